@@ -1,0 +1,25 @@
+"""Errors a user can act on. The CLI prints them as one line and exits non-zero."""
+
+from __future__ import annotations
+
+
+class MapgptError(Exception):
+    """Base class: the message names the problem and, where possible, what to do."""
+
+    exit_code: int = 1
+
+
+class DataError(MapgptError):
+    """Missing, unknown or corrupt data (data folder, split, scan, episode, file)."""
+
+
+class TrajectoryError(MapgptError):
+    """A trajectory that cannot be scored: unknown viewpoint, jump, wrong start."""
+
+
+class ConfigError(MapgptError):
+    """Bad flags or an incompatible run directory."""
+
+
+class LLMError(MapgptError):
+    """The model server failed in a way retries did not fix, or a cache miss in read-only mode."""
