@@ -18,7 +18,7 @@ from mapgpt_cli.data.paths import bbox_file
 from mapgpt_cli.errors import DataError
 
 DATASETS = ("r2r", "reverie", "reverie-v2")
-BASE_SPLITS = ("train", "val_seen", "val_unseen", "test")
+BASE_SPLITS = ("train", "val_seen", "val_unseen", "test", "demo")
 SUBSETS = {"r2r": ("72scenes",), "reverie": ("val_unseen_500",), "reverie-v2": ("val_unseen_500",)}
 DEFAULT_SUBSET_SEED = 0
 

@@ -10,6 +10,9 @@ import platformdirs
 from mapgpt_cli.errors import DataError
 
 ENV_VAR = "MAPGPT_DATA"
+# The embedded demo house ships inside the package, laid out like a real data folder.
+DEMO_DATA_DIR = Path(__file__).resolve().parent / "demo"
+DEMO_SPLIT = "demo"
 
 
 def default_data_dir() -> Path:
@@ -17,8 +20,10 @@ def default_data_dir() -> Path:
     return Path(platformdirs.user_data_dir("mapgpt", appauthor=False))
 
 
-def resolve_data_dir(data_dir: Path | str | None = None, *, must_exist: bool = True) -> Path:
-    """Pick the data folder from the flag, the environment or the user default."""
+def resolve_data_dir(data_dir: Path | str | None = None, *, split: str | None = None, must_exist: bool = True) -> Path:
+    """Pick the data folder: the demo house for `--split demo`, else the flag, the environment or the user default."""
+    if split == DEMO_SPLIT and data_dir is None:
+        return DEMO_DATA_DIR
     if data_dir is not None:
         path, source = Path(data_dir), "--data-dir"
     elif os.environ.get(ENV_VAR):
@@ -30,6 +35,11 @@ def resolve_data_dir(data_dir: Path | str | None = None, *, must_exist: bool = T
         raise DataError(
             f"data folder {path} (from {source}) does not exist; "
             f"run `mapgpt data download` or point --data-dir / ${ENV_VAR} at it"
+        )
+    if must_exist and not (path / "connectivity").is_dir():
+        raise DataError(
+            f"data folder {path} (from {source}) has no connectivity/ folder; "
+            "run `mapgpt data download --dest` there or point --data-dir at a complete data folder"
         )
     return path
 

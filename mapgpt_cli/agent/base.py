@@ -1,0 +1,62 @@
+"""What every agent (calibration baselines, heuristic, MapGPT) hands to the episode loop.
+
+An agent starts one policy per episode; the loop asks the policy for a decision at each step,
+walks the simulator along the decision's path, and logs the step record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Simulator
+
+# parse_status values: "ok"; "fallback:<reason>" when the reply had no valid action and the
+# paper's fallback was taken; "n/a" for agents that use no model.
+PARSE_OK = "ok"
+PARSE_NA = "n/a"
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One decision of one episode, as logged in episodes.jsonl."""
+
+    step: int
+    viewpoint: str
+    action: str  # chosen option without its label, e.g. "turn left to Place 3" or "stop"
+    action_label: str | None = None  # "A", "B", ... when the agent chose among lettered options
+    moved_to: tuple[str, ...] = ()  # viewpoints walked this step (several when planning jumps)
+    parse_status: str = PARSE_NA
+    prompt: dict[str, Any] | None = None  # the prompt's sections by name (images referenced, not embedded)
+    raw_reply: str | None = None
+    thought: str | None = None
+    plan: str | None = None
+    prompt_tokens: int | None = None
+    completion_tokens: int | None = None
+    cost_usd: float = 0.0
+    latency_s: float = 0.0
+    cache_hit: bool | None = None
+    retries: int = 0
+    error: str | None = None  # an API error that ended the episode
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Where to go next: walk `path` (each viewpoint adjacent to the one before), or stop."""
+
+    stop: bool
+    path: tuple[str, ...] = ()
+    record: StepRecord | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class EpisodePolicy(Protocol):
+    async def decide(self, sim: Simulator, step: int) -> Decision: ...
+
+
+class Agent(Protocol):
+    name: str
+
+    def start_episode(self, episode: Episode, scan: Scan) -> EpisodePolicy: ...

@@ -1,0 +1,108 @@
+"""Calibration agents that need no model: oracle, stop, random.
+
+They run through the same loop and write the same run directory as the LLM agent, so their
+known scores (oracle SR = SPL = 100, stop NE = mean start-goal distance, random SR about 16 %
+on R2R val_unseen) check the whole pipeline.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from mapgpt_cli.agent.base import Decision, StepRecord
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.sim.geometry import discretize_heading
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Simulator, navigable_locations
+
+
+def goal_for(episode: Episode, scan: Scan) -> str:
+    """The viewpoint an oracle walks to: R2R's goal, or REVERIE's nearest target viewpoint."""
+    if episode.goal_viewpoints:
+        dist = scan.distances_from(episode.start_viewpoint)
+        return min(episode.goal_viewpoints, key=lambda vp: (dist[scan.idx(vp)], vp))
+    return episode.goal_viewpoint
+
+
+@dataclass
+class _StopPolicy:
+    async def decide(self, sim: Simulator, step: int) -> Decision:
+        return Decision(stop=True, record=StepRecord(step=step, viewpoint=sim.state.viewpoint, action="stop"))
+
+
+class StopAgent:
+    """Stays at the start."""
+
+    name = "stop"
+
+    def start_episode(self, episode: Episode, scan: Scan) -> _StopPolicy:
+        return _StopPolicy()
+
+
+@dataclass
+class _OraclePolicy:
+    route: list[str]
+
+    async def decide(self, sim: Simulator, step: int) -> Decision:
+        here = sim.state.viewpoint
+        position = self.route.index(here)
+        if position == len(self.route) - 1:
+            return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop"))
+        nxt = self.route[position + 1]
+        return Decision(stop=False, path=(nxt,), record=StepRecord(step=step, viewpoint=here, action=f"go to {nxt}", moved_to=(nxt,)))
+
+
+class OracleAgent:
+    """Walks the shortest path to the goal and stops there."""
+
+    name = "oracle"
+
+    def start_episode(self, episode: Episode, scan: Scan) -> _OraclePolicy:
+        return _OraclePolicy(route=scan.shortest_path(episode.start_viewpoint, goal_for(episode, scan)))
+
+
+@dataclass
+class _RandomPolicy:
+    scan: Scan
+    heading_rad: float
+    turns_left: int
+    moves_left: int = 5
+    iterations_left: int = 30
+
+    async def decide(self, sim: Simulator, step: int) -> Decision:
+        # The official R2R RandomAgent: turn right a random number of 30-degree steps, then go
+        # "forward" (the nearest navigable location in view) up to five times, turning right
+        # whenever nothing is in view; at most 30 simulator actions. One decision here bundles
+        # the turns before a move, since turning does not change the viewpoint.
+        here = sim.state.viewpoint
+        while self.iterations_left > 0 and self.moves_left > 0:
+            self.iterations_left -= 1
+            if self.turns_left > 0:
+                self.turns_left -= 1
+                self.heading_rad = (self.heading_rad + math.pi / 6) % (2 * math.pi)
+                continue
+            in_view = navigable_locations(self.scan, here, self.heading_rad, 0.0)
+            if len(in_view) > 1:
+                self.moves_left -= 1
+                nxt = in_view[1].viewpoint
+                return Decision(stop=False, path=(nxt,), record=StepRecord(step=step, viewpoint=here, action=f"go forward to {nxt}", moved_to=(nxt,)))
+            self.heading_rad = (self.heading_rad + math.pi / 6) % (2 * math.pi)
+        return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop"))
+
+
+class RandomAgent:
+    """The R2R paper's random baseline, seeded per episode so runs are reproducible and resumable."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = seed
+
+    def start_episode(self, episode: Episode, scan: Scan) -> _RandomPolicy:
+        rng = random.Random(f"random-agent:{self.seed}:{episode.instr_id}")
+        return _RandomPolicy(scan=scan, heading_rad=discretize_heading(episode.start_heading_rad), turns_left=rng.randrange(12))
+
+
+BASELINES = {"oracle": OracleAgent, "stop": StopAgent, "random": RandomAgent}

@@ -1,0 +1,54 @@
+"""One episode's loop, shared by every agent: decide, log, walk, until stop or max steps."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mapgpt_cli.agent.base import Agent, StepRecord
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.errors import LLMError
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Simulator
+
+STATUS_OK = "ok"
+STATUS_API_ERROR = "api_error"
+STATUS_PARSE_FALLBACK = "parse_fallback"
+
+
+@dataclass(frozen=True)
+class EpisodeRun:
+    """What an agent did in one episode, before scoring."""
+
+    episode: Episode
+    trajectory: list[tuple[str, float, float]]  # (viewpoint, heading_rad, elevation_rad), start first
+    steps: list[StepRecord] = field(default_factory=list)
+    status: str = STATUS_OK
+    error: str | None = None
+
+    @property
+    def viewpoints(self) -> list[str]:
+        return [vp for vp, _, _ in self.trajectory]
+
+
+async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: int) -> EpisodeRun:
+    """Drive one episode; an API error ends it early and is recorded, never raised."""
+    sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
+    policy = agent.start_episode(episode, scan)
+    steps: list[StepRecord] = []
+    status, error = STATUS_OK, None
+    for step in range(max_steps):
+        try:
+            decision = await policy.decide(sim, step)
+        except LLMError as exc:
+            status, error = STATUS_API_ERROR, str(exc)
+            steps.append(StepRecord(step=step, viewpoint=sim.state.viewpoint, action="error", error=error))
+            break
+        if decision.record is not None:
+            steps.append(decision.record)
+            if decision.record.parse_status.startswith("fallback") and status == STATUS_OK:
+                status = STATUS_PARSE_FALLBACK
+        if decision.stop:
+            break
+        for viewpoint in decision.path:
+            sim.move_to(viewpoint)
+    return EpisodeRun(episode=episode, trajectory=list(sim.trajectory), steps=steps, status=status, error=error)

@@ -1,0 +1,58 @@
+"""The `mapgpt` command: a Typer app whose sub-commands live one per module in this folder."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import typer
+
+from mapgpt_cli.errors import MapgptError
+
+app = typer.Typer(
+    name="mapgpt",
+    help="Evaluate zero-shot LLM agents (MapGPT and baselines) for vision-and-language navigation.",
+    no_args_is_help=False,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# Each module defines register(app); adding a command is adding a name here.
+COMMAND_MODULES = ("run", "score", "replay", "data", "graph")
+
+
+def _register_all() -> None:
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"mapgpt_cli.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"mapgpt_cli.cli.{name}":
+                continue
+            raise
+        module.register(app)
+
+
+_register_all()
+
+
+def main() -> None:
+    """Console entry point: one-line errors and a non-zero exit instead of tracebacks."""
+    debug = "--debug" in sys.argv or os.environ.get("MAPGPT_DEBUG") == "1"
+    if "--debug" in sys.argv:
+        sys.argv.remove("--debug")
+    try:
+        app()  # standalone mode: usage errors print their own one-line message and exit 2
+    except MapgptError as exc:
+        if debug:
+            raise
+        typer.secho(f"error: {exc}", err=True, fg="red")
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        typer.secho("interrupted: finished episodes are saved; run the same command to resume", err=True, fg="yellow")
+        sys.exit(130)
+    except Exception as exc:
+        if debug:
+            raise
+        typer.secho(f"error: unexpected {type(exc).__name__}: {exc} (run with --debug for the traceback)", err=True, fg="red")
+        sys.exit(1)

@@ -1,0 +1,148 @@
+"""The async scheduler: K episodes in flight, each appended to the run store when it finishes.
+
+Steps inside an episode are sequential; episodes run concurrently as asyncio tasks pulled from
+one queue by K workers, so a cost limit can stop new episodes from starting while the ones in
+flight finish and are saved.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from mapgpt_cli.agent.base import Agent
+from mapgpt_cli.agent.loop import EpisodeRun, run_episode
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.eval.metrics import score_episode
+from mapgpt_cli.runs.store import RunStore
+from mapgpt_cli.sim.scan import load_scan
+
+
+@dataclass
+class RunProgress:
+    """Live counters the CLI shows in its progress bar."""
+
+    total: int
+    done: int = 0
+    skipped: int = 0  # already finished in an earlier (resumed) run
+    successes: int = 0
+    oracle_successes: int = 0
+    nav_error_sum_m: float = 0.0
+    scored: int = 0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    cost_usd: float = 0.0
+    api_errors: int = 0
+    parse_fallbacks: int = 0
+    stopped_by_cost_limit: bool = False
+
+    def add(self, line: dict[str, Any]) -> None:
+        self.done += 1
+        metrics = line.get("metrics")
+        if metrics:
+            self.scored += 1
+            self.successes += int(metrics["success"])
+            self.oracle_successes += int(metrics["oracle_success"])
+            self.nav_error_sum_m += float(metrics["nav_error"])
+        self.prompt_tokens += line["tokens"]["prompt"]
+        self.completion_tokens += line["tokens"]["completion"]
+        self.cost_usd += line["cost_usd"]
+        self.api_errors += line["status"] == "api_error"
+        self.parse_fallbacks += sum(1 for s in line["steps"] if s["parse_status"].startswith("fallback"))
+
+    @property
+    def sr(self) -> float:
+        return 100.0 * self.successes / self.scored if self.scored else 0.0
+
+    @property
+    def osr(self) -> float:
+        return 100.0 * self.oracle_successes / self.scored if self.scored else 0.0
+
+    @property
+    def ne_m(self) -> float:
+        return self.nav_error_sum_m / self.scored if self.scored else 0.0
+
+
+def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: str, duration_s: float) -> dict[str, Any]:
+    """The JSON record of one finished episode in episodes.jsonl."""
+    steps = [asdict(s) for s in run.steps]
+    prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
+    completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
+    ep = run.episode
+    return {
+        "instr_id": ep.instr_id,
+        "scan": ep.scan,
+        "dataset": ep.dataset,
+        "instruction": ep.instruction,
+        "agent": agent_name,
+        "status": run.status,
+        "error": run.error,
+        "trajectory": [[vp, heading, elevation] for vp, heading, elevation in run.trajectory],
+        "metrics": metrics,
+        "tokens": {"prompt": prompt_tokens, "completion": completion_tokens},
+        "cost_usd": sum(s.cost_usd for s in run.steps),
+        "retries": sum(s.retries for s in run.steps),
+        "duration_s": round(duration_s, 4),
+        "steps": steps,
+    }
+
+
+@dataclass
+class RunOutcome:
+    progress: RunProgress
+    new_lines: list[dict[str, Any]] = field(default_factory=list)
+
+
+async def run_episodes(
+    agent: Agent,
+    episodes: list[Episode],
+    store: RunStore,
+    *,
+    data_dir: Path,
+    max_concurrency: int = 8,
+    max_steps: int = 15,
+    cost_limit_usd: float | None = None,
+    reverie_spl: str = "annotated",
+    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+) -> RunOutcome:
+    """Run every episode not already in the store, at most `max_concurrency` at a time."""
+    progress = RunProgress(total=len(episodes))
+    for ep in episodes:
+        if ep.instr_id in store.finished:
+            progress.skipped += 1
+            progress.add(store.finished[ep.instr_id])
+    todo: asyncio.Queue[Episode] = asyncio.Queue()
+    for ep in episodes:
+        if ep.instr_id not in store.finished:
+            todo.put_nowait(ep)
+    outcome = RunOutcome(progress=progress)
+
+    async def worker() -> None:
+        while not todo.empty():
+            if cost_limit_usd is not None and progress.cost_usd >= cost_limit_usd:
+                progress.stopped_by_cost_limit = True
+                return
+            ep = todo.get_nowait()
+            started = time.perf_counter()
+            scan = load_scan(data_dir, ep.scan)
+            run = await run_episode(agent, ep, scan, max_steps=max_steps)
+            metrics = None
+            if ep.has_goal:
+                metrics = asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=reverie_spl))
+            line = episode_line(run, metrics, agent.name, time.perf_counter() - started)
+            store.append(line)
+            progress.add(line)
+            outcome.new_lines.append(line)
+            if on_episode is not None:
+                on_episode(line, progress)
+
+    workers = [asyncio.create_task(worker()) for _ in range(max(1, max_concurrency))]
+    try:
+        await asyncio.gather(*workers)
+    finally:
+        for task in workers:
+            task.cancel()
+    return outcome

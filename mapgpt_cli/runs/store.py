@@ -1,0 +1,179 @@
+"""The run directory: manifest.json, episodes.jsonl (append-only, resumable) and summary.json.
+
+This module is the only writer of a run directory. Every episode is one JSON line written with a
+single append, flushed and fsynced, so a crash loses at most the episode in flight; a torn last
+line left by a crash is detected and dropped when the run is opened again.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from mapgpt_cli.errors import ConfigError, DataError
+
+MANIFEST = "manifest.json"
+EPISODES = "episodes.jsonl"
+SUMMARY = "summary.json"
+
+
+class TornLineWarning(UserWarning):
+    """The last line of episodes.jsonl was cut short by a crash and has been dropped."""
+
+
+@dataclass
+class LoadedRun:
+    """A run directory read back: its manifest and the episodes finished so far."""
+
+    path: Path
+    manifest: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    dropped_torn_line: bool = False
+
+
+def atomic_write_json(path: Path, payload: Any) -> None:
+    """Write JSON to a temporary file, fsync it, then rename it into place."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as handle:
+        json.dump(payload, handle, indent=2, sort_keys=True)
+        handle.write("\n")
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def _read_episode_lines(path: Path, *, repair: bool) -> tuple[list[dict[str, Any]], bool]:
+    """Parse episodes.jsonl; a torn final line is dropped (and cut off the file when repair)."""
+    if not path.exists():
+        return [], False
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # bytes after the last newline: empty unless a write was cut short
+    episodes: list[dict[str, Any]] = []
+    good_end, torn = 0, bool(tail.strip())
+    for number, raw in enumerate(lines, start=1):
+        if raw.strip():
+            try:
+                episodes.append(json.loads(raw))
+            except json.JSONDecodeError:
+                if number < len(lines):
+                    raise DataError(f"{path} line {number} is corrupt; this file was not written by mapgpt") from None
+                torn = True  # a crash can leave a garbled last line even with its newline
+                break
+        good_end += len(raw) + 1
+    if torn:
+        if repair:
+            with open(path, "r+b") as handle:
+                handle.truncate(good_end)
+                handle.flush()
+                os.fsync(handle.fileno())
+        warnings.warn(f"{path}: dropped a torn last line left by an interrupted run", TornLineWarning, stacklevel=3)
+    return episodes, torn
+
+
+def load_run(run_dir: Path | str) -> LoadedRun:
+    """Read a run directory without changing it (for `score` and `replay`)."""
+    path = Path(run_dir)
+    manifest_path = path / MANIFEST
+    if not manifest_path.exists():
+        raise DataError(f"{path} is not a run directory: {MANIFEST} is missing")
+    try:
+        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DataError(f"{manifest_path} cannot be read ({exc})") from None
+    episodes, torn = _read_episode_lines(path / EPISODES, repair=False)
+    return LoadedRun(path=path, manifest=manifest, episodes=_first_per_id(episodes), dropped_torn_line=torn)
+
+
+def _first_per_id(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    seen: set[str] = set()
+    unique = []
+    for ep in episodes:
+        if ep.get("instr_id") not in seen:
+            seen.add(ep.get("instr_id"))
+            unique.append(ep)
+    return unique
+
+
+@dataclass
+class RunStore:
+    """An open run directory that a runner appends finished episodes to."""
+
+    path: Path
+    manifest: dict[str, Any]
+    finished: dict[str, dict[str, Any]] = field(default_factory=dict)
+    _handle: Any = field(default=None, repr=False)
+
+    @classmethod
+    def open(cls, run_dir: Path | str, manifest: dict[str, Any]) -> "RunStore":
+        """Create a run directory, or reopen one made with the same configuration to resume it."""
+        path = Path(run_dir)
+        manifest_path = path / MANIFEST
+        if manifest_path.exists():
+            try:
+                existing = json.loads(manifest_path.read_text(encoding="utf-8"))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise DataError(f"{manifest_path} cannot be read ({exc}); move the run directory away") from None
+            if existing.get("config") != manifest.get("config"):
+                diff = sorted(
+                    k
+                    for k in set(existing.get("config", {})) | set(manifest.get("config", {}))
+                    if existing.get("config", {}).get(k) != manifest.get("config", {}).get(k)
+                )
+                raise ConfigError(
+                    f"{path} holds a run with a different configuration (differs in: {', '.join(diff)}); "
+                    "use another --out or the original flags"
+                )
+            # Keep the original start time; record that the run was resumed.
+            merged = dict(existing)
+            merged["resumed_at"] = existing.get("resumed_at", []) + [manifest.get("started_at")]
+            merged["selection"] = manifest.get("selection", existing.get("selection"))
+            merged.pop("finished_at", None)
+            manifest = merged
+        elif path.exists() and any(path.iterdir()):
+            raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
+        path.mkdir(parents=True, exist_ok=True)
+        episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
+        store = cls(path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)})
+        atomic_write_json(manifest_path, manifest)
+        return store
+
+    def append(self, episode: dict[str, Any]) -> None:
+        """Durably append one finished episode (one write of one line, then fsync)."""
+        if episode["instr_id"] in self.finished:
+            return
+        if self._handle is None:
+            self._handle = open(self.path / EPISODES, "ab", buffering=0)
+        line = (json.dumps(episode, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8")
+        self._handle.write(line)
+        os.fsync(self._handle.fileno())
+        self.finished[episode["instr_id"]] = episode
+
+    def rewrite_without(self, instr_ids: set[str]) -> None:
+        """Drop some finished episodes (for --retry-failed) by atomically rewriting episodes.jsonl."""
+        self.close()
+        kept = [ep for iid, ep in self.finished.items() if iid not in instr_ids]
+        tmp = self.path / (EPISODES + ".tmp")
+        with open(tmp, "wb") as handle:
+            for ep in kept:
+                handle.write((json.dumps(ep, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8"))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, self.path / EPISODES)
+        self.finished = {ep["instr_id"]: ep for ep in kept}
+
+    def finish(self, summary: dict[str, Any], finished_at: str) -> None:
+        """Write summary.json and stamp the manifest with the end time."""
+        self.close()
+        atomic_write_json(self.path / SUMMARY, summary)
+        self.manifest["finished_at"] = finished_at
+        atomic_write_json(self.path / MANIFEST, self.manifest)
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
