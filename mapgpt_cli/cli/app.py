@@ -13,7 +13,7 @@ from mapgpt_cli.errors import MapgptError
 app = typer.Typer(
     name="mapgpt",
     help="Evaluate zero-shot LLM agents (MapGPT and baselines) for vision-and-language navigation.",
-    no_args_is_help=False,
+    no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )

@@ -1,0 +1,164 @@
+"""What the agent sees of each place: a text description, an image file, REVERIE surroundings.
+
+Captions file (optional, `--captions`): one JSON object mapping a key to a scene caption.
+Keys are `<scan>_<viewpoint>_<view_index>` for one of the 36 discretised views, or
+`<scan>_<viewpoint>` for a whole viewpoint; the per-view key wins when both exist, e.g.
+`{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`.
+
+Images folder (optional, `--images-dir`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
+per discretised view, sent to the model as base64 data URIs with detail "low".
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+from mapgpt_cli.data.jsonio import read_json
+from mapgpt_cli.data.objects import objects_at, objects_in_view
+from mapgpt_cli.errors import DataError
+
+MAX_OBJECTS_PER_VIEW = 8
+NO_DESCRIPTION = "no description available"
+
+
+@dataclass(frozen=True)
+class PlaceObservation:
+    """One place as seen from a neighbour: its chosen view, a text description, an image file."""
+
+    viewpoint: str
+    view_index: int
+    text: str
+    image_path: Path | None = None  # set when observations are images
+
+
+@dataclass(frozen=True)
+class ImageRef:
+    """An image put into a prompt: which place, which file, and a digest for logs."""
+
+    place_id: int
+    path: Path
+    sha256: str
+    data_uri: str
+
+
+def text_observation(scene: str | None, objects: Sequence[str]) -> str:
+    """'{scene}, which also includes {objects}', degrading to whichever half is known."""
+    names = ", ".join(objects)
+    scene = scene.strip().rstrip(".") if scene else ""
+    if scene and names:
+        return f"{scene}, which also includes {names}"
+    if scene:
+        return scene
+    if names:
+        return f"a view which includes {names}"
+    return NO_DESCRIPTION
+
+
+def _unique(names: Iterable[str]) -> list[str]:
+    seen: dict[str, None] = {}
+    for name in names:
+        clean = " ".join(name.split())
+        if clean:
+            seen.setdefault(clean, None)
+    return list(seen)
+
+
+@lru_cache(maxsize=8)
+def _load_captions_cached(path: str) -> Mapping[str, str]:
+    captions = read_json(Path(path), "captions file")
+    if not isinstance(captions, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in captions.items()):
+        raise DataError(
+            f"captions file {path} must be one JSON object mapping '<scan>_<viewpoint>[_<view_index>]' to a caption string"
+        )
+    return captions
+
+
+def load_captions(path: Path | str) -> Mapping[str, str]:
+    """Read (once per process) a captions file; a malformed one raises DataError naming it."""
+    return _load_captions_cached(str(path))
+
+
+def image_file(images_dir: Path, scan: str, viewpoint: str, view_index: int) -> Path:
+    return Path(images_dir) / scan / viewpoint / f"{view_index}.jpg"
+
+
+@lru_cache(maxsize=512)
+def _read_image(path: str) -> tuple[str, str]:
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise DataError(f"image {path} is missing; check --images-dir (expected <scan>/<viewpoint>/<view_index>.jpg)") from None
+    except OSError as exc:
+        raise DataError(f"image {path} cannot be read: {exc}") from None
+    return hashlib.sha256(data).hexdigest(), "data:image/jpeg;base64," + base64.b64encode(data).decode("ascii")
+
+
+def load_image(place_id: int, path: Path) -> ImageRef:
+    """Read an image file as a data URI; a missing file raises DataError naming it."""
+    digest, uri = _read_image(str(path))
+    return ImageRef(place_id=place_id, path=Path(path), sha256=digest, data_uri=uri)
+
+
+class ObservationSource:
+    """Builds the observation of a candidate view and the surroundings of a viewpoint in one scan."""
+
+    def __init__(
+        self,
+        data_dir: Path,
+        scan: str,
+        *,
+        captions: Mapping[str, str] | None = None,
+        images_dir: Path | None = None,
+        max_objects: int = MAX_OBJECTS_PER_VIEW,
+    ) -> None:
+        self.data_dir = Path(data_dir)
+        self.scan = scan
+        self.captions = captions or {}
+        self.images_dir = Path(images_dir) if images_dir is not None else None
+        self.max_objects = max_objects
+
+    def caption(self, viewpoint: str, view_index: int) -> str | None:
+        return self.captions.get(f"{self.scan}_{viewpoint}_{view_index}") or self.captions.get(f"{self.scan}_{viewpoint}")
+
+    def observe(self, viewpoint: str, view_index: int) -> PlaceObservation:
+        """The place at `viewpoint` as seen in discretised view `view_index` of the current panorama."""
+        objects = _unique(objects_in_view(self.data_dir, self.scan, viewpoint, view_index))[: self.max_objects]
+        image = image_file(self.images_dir, self.scan, viewpoint, view_index) if self.images_dir is not None else None
+        return PlaceObservation(
+            viewpoint=viewpoint,
+            view_index=view_index,
+            text=text_observation(self.caption(viewpoint, view_index), objects),
+            image_path=image,
+        )
+
+    def surroundings(self, viewpoint: str) -> str:
+        """REVERIE 'Surroundings': every object visible from the viewpoint, most salient first."""
+        names = _unique(objects_at(self.data_dir, self.scan, viewpoint))
+        return ", ".join(names) if names else "no objects recognised"
+
+
+def choose_image_places(
+    candidate_ids: Sequence[int],
+    supplementary_ids_recent_first: Sequence[int],
+    visited_ids_recent_first: Sequence[int],
+    limit: int | None,
+) -> list[int]:
+    """Places that get an image under the model's limit, in priority order.
+
+    Current candidates first (they are the action space), then the most recently seen
+    supplementary places, then visited places; whatever does not fit is described in text.
+    """
+    ordered = _unique_ids([*candidate_ids, *supplementary_ids_recent_first, *visited_ids_recent_first])
+    return ordered if limit is None else ordered[: max(limit, 0)]
+
+
+def _unique_ids(ids: Iterable[int]) -> list[int]:
+    seen: dict[int, None] = {}
+    for i in ids:
+        seen.setdefault(i, None)
+    return list(seen)

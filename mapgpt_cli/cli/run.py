@@ -1,0 +1,149 @@
+"""`mapgpt run`: evaluate an agent on a split and write a run directory (resumable)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.runs.execute import RunOptions, RunResult, execute_run, read_run_options
+from mapgpt_cli.runs.runner import RunProgress
+
+
+def _stats_text(p: RunProgress) -> str:
+    text = f"SR {p.sr:5.1f}  OSR {p.osr:5.1f}  NE {p.ne_m:5.2f} m"
+    if p.prompt_tokens or p.completion_tokens:
+        text += f"  tok {p.prompt_tokens + p.completion_tokens:,}  ${p.cost_usd:.2f}"
+    return text
+
+
+def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    config = read_run_options(run_dir)
+    agent_keys = {"observations", "output", "stop_after", "max_tokens", "image_limit", "seed", "llm"}
+    agent = {k: v for k, v in config.items() if k in agent_keys}
+    if "map" in config:
+        agent["map_mode"] = config["map"]
+    if "planning" in config:
+        agent["planning"] = config["planning"]
+    for key in ("images_dir", "captions_file"):
+        if config.get(key):
+            agent[key] = Path(config[key])
+    top = {k: config[k] for k in ("dataset", "split", "subset_seed", "max_steps") if k in config}
+    return agent, top
+
+
+def run_command(
+    split: str = typer.Option("demo", "--split", help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo."),
+    dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
+    llm: str = typer.Option("heuristic", "--llm", help="oracle, stop, random, heuristic, gpt-4v, gpt-4o, gpt-4, gpt-3.5 or openai:<model>."),
+    limit: Optional[int] = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
+    episodes: Optional[str] = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
+    max_connections: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>)."),
+    data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."),
+    base_url: Optional[str] = typer.Option(None, "--base-url", help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI)."),
+    api_key_env: str = typer.Option("OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."),
+    max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
+    observations: Optional[str] = typer.Option(None, "--observations", help="images (one-stage) or text (two-stage); default from --llm."),
+    output: Optional[str] = typer.Option(None, "--output", help="Reply format: text or json; default from --llm."),
+    map_mode: str = typer.Option("topological", "--map", help="Map in the prompt: none, coordinate or topological."),
+    planning: str = typer.Option("adaptive", "--planning", help="none, action (unexplored places join the actions) or adaptive."),
+    stop_after: int = typer.Option(3, "--stop-after", help="Offer the stop option only from this step on."),
+    max_steps: int = typer.Option(15, "--max-steps", help="Decisions per episode before it ends."),
+    images: Optional[Path] = typer.Option(None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."),
+    captions: Optional[Path] = typer.Option(None, "--captions", help="Scene captions JSON for text observations (see README)."),
+    image_limit: Optional[int] = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
+    cache: str = typer.Option("read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."),
+    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."),
+    cost_limit: Optional[float] = typer.Option(None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."),
+    prices: Optional[Path] = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
+    rpm: Optional[int] = typer.Option(None, "--rpm", help="Requests per minute limit shared by all episodes."),
+    tpm: Optional[int] = typer.Option(None, "--tpm", help="Tokens per minute limit shared by all episodes."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
+    subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
+    reverie_spl: str = typer.Option("annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."),
+    timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."),
+    retry_failed: Optional[Path] = typer.Option(None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
+    agent_kwargs: dict[str, Any] = dict(
+        llm=llm, observations=observations, output=output, map_mode=map_mode, planning=planning,
+        stop_after=stop_after, max_tokens=max_tokens, images_dir=images, captions_file=captions,
+        image_limit=image_limit, seed=seed, base_url=base_url, api_key_env=api_key_env,
+        cache_mode=cache, cache_dir=cache_dir, rpm=rpm, tpm=tpm, prices_file=prices,
+        reverie_spl=reverie_spl, timeout_s=timeout,
+    )
+    top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
+    if retry_failed is not None:
+        if not (retry_failed / "manifest.json").exists():
+            raise ConfigError(f"--retry-failed {retry_failed}: not a run directory (no manifest.json)")
+        stored_agent, stored_top = _options_from_run(retry_failed)
+        agent_kwargs.update(stored_agent)
+        top.update(stored_top)
+        out = retry_failed
+    options = RunOptions(
+        agent=AgentOptions(**agent_kwargs),
+        limit=limit,
+        episode_ids=tuple(e.strip() for e in episodes.split(",") if e.strip()) if episodes else (),
+        out=out,
+        data_dir=data_dir,
+        max_concurrency=max_connections,
+        cost_limit_usd=cost_limit,
+        retry_failed=retry_failed is not None,
+        **top,
+    )
+    console = Console(stderr=True)
+    result = _execute_with_progress(options, console, quiet)
+    from mapgpt_cli.cli.score import render_run_summary  # one table renderer for run and score
+
+    Console().print(render_run_summary(result.run_dir))
+    run = result.summary.get("run", {})
+    notes = [f"run directory: {result.run_dir}"]
+    if result.progress.skipped:
+        notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
+    if result.retried:
+        notes.append(f"re-ran {result.retried} failed episodes")
+    if run.get("api_errors"):
+        notes.append(f"{run['api_errors']} episodes ended with an API error (re-run them with --retry-failed {result.run_dir})")
+    if run.get("stopped_by_cost_limit"):
+        notes.append(f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues")
+    for note in notes:
+        console.print(note)
+
+
+def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -> RunResult:
+    if quiet:
+        return execute_run(options)
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[stats]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    )
+    task_id = None
+
+    def on_start(p: RunProgress, run_dir: Path) -> None:
+        nonlocal task_id
+        task_id = progress.add_task(options.agent.llm, total=p.total, stats="")
+
+    def on_episode(line: dict[str, Any], p: RunProgress) -> None:
+        progress.update(task_id, completed=p.done, stats=_stats_text(p))
+
+    with progress:
+        result = execute_run(options, on_episode=on_episode, on_start=on_start)
+        progress.update(task_id, completed=result.progress.done, stats=_stats_text(result.progress))
+    return result
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run_command)

@@ -1,0 +1,69 @@
+"""Many episodes' metrics -> a per-episode table and the benchmark summary.
+
+Summary units: `ne` and `tl` in metres, `steps` in moves per episode, `episodes` a count, every
+other value a percentage (SR 16.01 means 16.01 %, not 0.1601). `backtrack_corrected_ratio` is the
+share of the backtracking episodes that corrected, None when no episode backtracked.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import fields
+
+import numpy as np
+import pandas as pd
+
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.eval.metrics import EpisodeMetrics
+
+SUMMARY_KEYS = (
+    "episodes", "ne", "osr", "sr", "spl", "ndtw", "sdtw", "cls", "tl", "steps",
+    "backtrack_ratio", "backtrack_corrected_ratio",
+)
+PERCENT_KEYS = ("osr", "sr", "spl", "ndtw", "sdtw", "cls", "backtrack_ratio", "backtrack_corrected_ratio")
+SUMMARY_UNITS = {key: "%" for key in PERCENT_KEYS} | {"episodes": "count", "ne": "m", "tl": "m", "steps": "moves"}
+GROUP_KEYS = ("scan",)
+
+# summary key -> EpisodeMetrics field averaged (percent keys are scaled by 100)
+_MEANS = {
+    "ne": "nav_error", "osr": "oracle_success", "sr": "success", "spl": "spl", "ndtw": "ndtw",
+    "sdtw": "sdtw", "cls": "cls", "tl": "trajectory_length", "steps": "steps", "backtrack_ratio": "backtracked",
+}
+
+
+def episodes_frame(metrics: Sequence[EpisodeMetrics]) -> pd.DataFrame:
+    """One row per episode, one column per EpisodeMetrics field (metres, 0/1 flags, scores in [0, 1])."""
+    columns = [f.name for f in fields(EpisodeMetrics)]
+    return pd.DataFrame([m.as_dict() for m in metrics], columns=columns)
+
+
+def summarize(metrics: Sequence[EpisodeMetrics]) -> dict[str, float | int | None]:
+    """The benchmark summary of a set of episodes; see the module docstring for units."""
+    summary: dict[str, float | int | None] = {"episodes": len(metrics)}
+    for key, field_name in _MEANS.items():
+        if not metrics:
+            summary[key] = None
+            continue
+        mean = float(np.mean([float(getattr(m, field_name)) for m in metrics]))
+        summary[key] = mean * 100.0 if key in PERCENT_KEYS else mean
+    corrected = [m.backtrack_corrected for m in metrics if m.backtracked]
+    summary["backtrack_corrected_ratio"] = 100.0 * sum(map(bool, corrected)) / len(corrected) if corrected else None
+    return {key: summary[key] for key in SUMMARY_KEYS}
+
+
+def summarize_by(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> dict[str, dict[str, float | int | None]]:
+    """Summaries per group (sorted by group name); `by` is an EpisodeMetrics field such as "scan"."""
+    if by not in GROUP_KEYS:
+        raise ConfigError(f"cannot break down by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
+    groups: dict[str, list[EpisodeMetrics]] = defaultdict(list)
+    for m in metrics:
+        groups[str(getattr(m, by))].append(m)
+    return {name: summarize(groups[name]) for name in sorted(groups)}
+
+
+def summary_frame(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> pd.DataFrame:
+    """The `summarize_by` breakdown as a DataFrame indexed by group."""
+    table = pd.DataFrame.from_dict(summarize_by(metrics, by), orient="index", columns=list(SUMMARY_KEYS))
+    table.index.name = by
+    return table

@@ -1,0 +1,28 @@
+"""What a model call costs, from the server's token usage and the model's price."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mapgpt_cli.llm.models import ModelSpec
+
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.client import ChatResponse
+
+TOKENS_PER_PRICE_UNIT = 1_000_000
+
+
+def cost_usd(spec: ModelSpec, prompt_tokens: int | None, completion_tokens: int | None) -> float:
+    """USD for the given token counts; a count the server did not report counts as zero."""
+    prompt = prompt_tokens or 0
+    completion = completion_tokens or 0
+    if prompt < 0 or completion < 0:
+        raise ValueError("token counts cannot be negative")
+    return (prompt * spec.input_per_1m_usd + completion * spec.output_per_1m_usd) / TOKENS_PER_PRICE_UNIT
+
+
+def response_cost_usd(spec: ModelSpec, response: ChatResponse, *, count_cache_hits: bool = False) -> float:
+    """USD spent on one response: a cache hit costs nothing unless `count_cache_hits` (the cost of recording it)."""
+    if response.cache_hit and not count_cache_hits:
+        return 0.0
+    return cost_usd(spec, response.prompt_tokens, response.completion_tokens)

@@ -1,0 +1,139 @@
+"""The model table: what each `--model` alias sends to the server, what it can see, and its price."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli.data.jsonio import read_json
+from mapgpt_cli.errors import ConfigError
+
+OUTPUTS = ("text", "json")
+OBSERVATIONS = ("images", "text")
+CUSTOM_PREFIX = "openai:"
+
+
+@dataclass(frozen=True)
+class ModelPrice:
+    """USD per one million tokens."""
+
+    input_per_1m_usd: float
+    output_per_1m_usd: float
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model alias: the name sent to the server and how the agent should talk to it."""
+
+    alias: str
+    model: str  # the `model` field of the Chat Completions request
+    supports_images: bool
+    output: str  # "text": free-text reply parsed by labels; "json": JSON object reply
+    observations: str  # default observation mode: "images" (data URIs) or "text" (descriptions)
+    image_limit: int | None  # most images one request may carry; None = no limit
+    input_per_1m_usd: float
+    output_per_1m_usd: float
+    price_known: bool = True  # False for `openai:<model>` without a price override: costs show as 0
+    # Text-only models see each view as a description written by a separate captioning stage.
+    two_stage: bool = False
+
+    def __post_init__(self) -> None:
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, not {self.output!r}")
+        if self.observations not in OBSERVATIONS:
+            raise ValueError(f"observations must be one of {OBSERVATIONS}, not {self.observations!r}")
+        if self.observations == "images" and not self.supports_images:
+            raise ValueError(f"{self.alias}: image observations need a model that supports images")
+        if self.image_limit is not None and self.image_limit < 1:
+            raise ValueError(f"{self.alias}: image_limit must be positive or None")
+
+    @property
+    def price(self) -> ModelPrice:
+        return ModelPrice(self.input_per_1m_usd, self.output_per_1m_usd)
+
+
+# List prices (USD per 1M tokens) at the time the MapGPT experiments were run; override with
+# --prices FILE when they change.
+_BUILTIN: tuple[ModelSpec, ...] = (
+    ModelSpec(
+        alias="gpt-4v", model="gpt-4-vision-preview", supports_images=True, output="text",
+        observations="images", image_limit=None, input_per_1m_usd=10.0, output_per_1m_usd=30.0,
+    ),
+    ModelSpec(
+        alias="gpt-4o", model="gpt-4o", supports_images=True, output="json",
+        observations="images", image_limit=20, input_per_1m_usd=2.5, output_per_1m_usd=10.0,
+    ),
+    ModelSpec(
+        alias="gpt-4", model="gpt-4", supports_images=False, output="text",
+        observations="text", image_limit=None, input_per_1m_usd=30.0, output_per_1m_usd=60.0,
+        two_stage=True,
+    ),
+    ModelSpec(
+        alias="gpt-3.5", model="gpt-3.5-turbo", supports_images=False, output="text",
+        observations="text", image_limit=None, input_per_1m_usd=0.5, output_per_1m_usd=1.5,
+    ),
+)
+BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
+
+
+def known_aliases() -> tuple[str, ...]:
+    """The aliases `resolve_model` accepts, plus the `openai:<model>` form."""
+    return tuple(BUILTIN_MODELS) + (f"{CUSTOM_PREFIX}<model>",)
+
+
+def parse_prices(table: Mapping[str, Any], source: str = "price table") -> dict[str, ModelPrice]:
+    """Validate `{model: {"input_per_1m": x, "output_per_1m": y}}`; keys are model names or aliases."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{source} must be a JSON object {{model: {{\"input_per_1m\": x, \"output_per_1m\": y}}}}")
+    prices: dict[str, ModelPrice] = {}
+    for name, entry in table.items():
+        if isinstance(entry, ModelPrice):
+            prices[str(name)] = entry
+            continue
+        if not isinstance(entry, Mapping) or set(entry) != {"input_per_1m", "output_per_1m"}:
+            raise ConfigError(
+                f"{source}: entry {name!r} must be {{\"input_per_1m\": x, \"output_per_1m\": y}} (USD per 1M tokens)"
+            )
+        values = []
+        for field in ("input_per_1m", "output_per_1m"):
+            value = entry[field]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                raise ConfigError(f"{source}: {name}.{field} must be a non-negative number, not {value!r}")
+            values.append(float(value))
+        prices[str(name)] = ModelPrice(values[0], values[1])
+    return prices
+
+
+def load_prices(path: Path) -> dict[str, ModelPrice]:
+    """Read a price override file (JSON); errors name the file."""
+    return parse_prices(read_json(Path(path), what="price file"), source=f"price file {path}")
+
+
+def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -> ModelSpec:
+    """Look up a `--model` value; `price_overrides` (raw JSON or parsed) replaces list prices."""
+    prices = parse_prices(price_overrides) if price_overrides else {}
+    key = name.strip()
+    if key in BUILTIN_MODELS:
+        spec = BUILTIN_MODELS[key]
+    elif key.startswith(CUSTOM_PREFIX):
+        model = key[len(CUSTOM_PREFIX):].strip()
+        if not model:
+            raise ConfigError("--model openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
+        # An unknown model may or may not see images; text in and text out always works.
+        spec = ModelSpec(
+            alias=key, model=model, supports_images=False, output="text", observations="text",
+            image_limit=None, input_per_1m_usd=0.0, output_per_1m_usd=0.0, price_known=False,
+        )
+    elif key == "heuristic":
+        raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")
+    else:
+        raise ConfigError(f"unknown model {name!r}; use one of: {', '.join(known_aliases())}")
+    override = prices.get(spec.model) or prices.get(spec.alias)
+    if override is not None:
+        spec = replace(
+            spec, input_per_1m_usd=override.input_per_1m_usd,
+            output_per_1m_usd=override.output_per_1m_usd, price_known=True,
+        )
+    return spec

@@ -1,0 +1,68 @@
+"""What a run directory's manifest.json records: configuration, data checksums, times."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from datetime import datetime, timezone
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli import __version__
+from mapgpt_cli.data.episodes import Episode, split_file
+from mapgpt_cli.data.paths import bbox_file, connectivity_file
+
+
+def now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def config_digest(config: dict[str, Any]) -> str:
+    """A short stable hash of a run configuration (names the default run directory)."""
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":")).encode()
+    return hashlib.sha256(blob).hexdigest()[:8]
+
+
+@lru_cache(maxsize=512)
+def _sha256(path: str, mtime_ns: int, size: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    stat = path.stat()
+    return _sha256(str(path), stat.st_mtime_ns, stat.st_size)
+
+
+def data_checksums(data_dir: Path, dataset: str, splits: list[str], episodes: list[Episode]) -> dict[str, str]:
+    """sha256 of every data file the run reads: annotations, connectivity and object files."""
+    files: list[Path] = []
+    for split in splits:
+        files.append(split_file(data_dir, dataset, split))
+    for scan in sorted({ep.scan for ep in episodes}):
+        files.append(connectivity_file(data_dir, scan))
+        if dataset.startswith("reverie") or bbox_file(data_dir, scan).exists():
+            files.append(bbox_file(data_dir, scan))
+    return {str(p.relative_to(data_dir)): file_sha256(p) for p in files if p.exists()}
+
+
+def build_manifest(config: dict[str, Any], selection: dict[str, Any], data_dir: Path, data_files: dict[str, str]) -> dict[str, Any]:
+    """The manifest of a new run. `config` is what must match to resume; it never holds a key."""
+    return {
+        "toolkit": "mapgpt",
+        "toolkit_version": __version__,
+        "python": platform.python_version(),
+        "config": config,
+        "config_digest": config_digest(config),
+        "selection": selection,
+        "dataset": config["dataset"],
+        "split": config["split"],
+        "data_dir": str(data_dir),
+        "data_files": data_files,
+        "started_at": now_iso(),
+    }
