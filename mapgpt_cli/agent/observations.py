@@ -1,12 +1,18 @@
 """What the agent sees of each place: a text description, an image file, REVERIE surroundings.
 
+A place is observed the way MapGPT observes a candidate: through the view (one of the 36
+discretised views of the panorama the agent stands in) that looks most directly at it. So its
+image, caption and objects belong to the *observing* viewpoint's view `view_index`.
+
 Captions file (optional, `--captions`): one JSON object mapping a key to a scene caption.
-Keys are `<scan>_<viewpoint>_<view_index>` for one of the 36 discretised views, or
-`<scan>_<viewpoint>` for a whole viewpoint; the per-view key wins when both exist, e.g.
+`<scan>_<viewpoint>_<view_index>` captions that view of that viewpoint's panorama;
+`<scan>_<viewpoint>` captions a place as a whole and is used, when no per-view caption exists,
+for every sighting of that place. E.g.
 `{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`.
 
 Images folder (optional, `--images-dir`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
-per discretised view, sent to the model as base64 data URIs with detail "low".
+per discretised view of each viewpoint (as the official code reads them), sent to the model
+as base64 data URIs with detail "low".
 """
 
 from __future__ import annotations
@@ -24,14 +30,16 @@ from mapgpt_cli.errors import DataError
 
 MAX_OBJECTS_PER_VIEW = 8
 NO_DESCRIPTION = "no description available"
+NO_OBJECTS = "no objects recognised"
 
 
 @dataclass(frozen=True)
 class PlaceObservation:
-    """One place as seen from a neighbour: its chosen view, a text description, an image file."""
+    """One place as seen from a neighbour: the view that shows it, a text description, an image file."""
 
-    viewpoint: str
-    view_index: int
+    viewpoint: str  # the place seen
+    seen_from: str  # the viewpoint whose panorama holds the view
+    view_index: int  # 0..35 in seen_from's panorama
     text: str
     image_path: Path | None = None  # set when observations are images
 
@@ -122,24 +130,26 @@ class ObservationSource:
         self.images_dir = Path(images_dir) if images_dir is not None else None
         self.max_objects = max_objects
 
-    def caption(self, viewpoint: str, view_index: int) -> str | None:
-        return self.captions.get(f"{self.scan}_{viewpoint}_{view_index}") or self.captions.get(f"{self.scan}_{viewpoint}")
+    def caption(self, seen_from: str, view_index: int, place: str) -> str | None:
+        """The per-view caption of seen_from's view, else the place's own caption."""
+        return self.captions.get(f"{self.scan}_{seen_from}_{view_index}") or self.captions.get(f"{self.scan}_{place}")
 
-    def observe(self, viewpoint: str, view_index: int) -> PlaceObservation:
-        """The place at `viewpoint` as seen in discretised view `view_index` of the current panorama."""
-        objects = _unique(objects_in_view(self.data_dir, self.scan, viewpoint, view_index))[: self.max_objects]
-        image = image_file(self.images_dir, self.scan, viewpoint, view_index) if self.images_dir is not None else None
+    def observe(self, seen_from: str, view_index: int, place: str) -> PlaceObservation:
+        """The place `place` as it appears in view `view_index` of the panorama at `seen_from`."""
+        objects = _unique(objects_in_view(self.data_dir, self.scan, seen_from, view_index))[: self.max_objects]
+        image = image_file(self.images_dir, self.scan, seen_from, view_index) if self.images_dir is not None else None
         return PlaceObservation(
-            viewpoint=viewpoint,
+            viewpoint=place,
+            seen_from=seen_from,
             view_index=view_index,
-            text=text_observation(self.caption(viewpoint, view_index), objects),
+            text=text_observation(self.caption(seen_from, view_index, place), objects),
             image_path=image,
         )
 
     def surroundings(self, viewpoint: str) -> str:
         """REVERIE 'Surroundings': every object visible from the viewpoint, most salient first."""
         names = _unique(objects_at(self.data_dir, self.scan, viewpoint))
-        return ", ".join(names) if names else "no objects recognised"
+        return ", ".join(names) if names else NO_OBJECTS
 
 
 def choose_image_places(

@@ -187,7 +187,10 @@ class TopologicalMap:
 
     def coordinate_lines(self) -> list[str]:
         """'Place i is at x=.., y=.., z=.. m' for every observed place."""
-        return [f"Place {c.place_id} is at x={c.x_m:.1f}, y={c.y_m:.1f}, z={c.z_m:.1f}" for c in self.coordinates()]
+        def metres(value: float) -> str:
+            return f"{round(value, 1) + 0.0:.1f}"  # + 0.0 turns -0.0 into 0.0
+
+        return [f"Place {c.place_id} is at x={metres(c.x_m)}, y={metres(c.y_m)}, z={metres(c.z_m)}" for c in self.coordinates()]
 
     # -- planning -----------------------------------------------------------------
     def shortest_known_path(self, source: str, target: str) -> list[str] | None:

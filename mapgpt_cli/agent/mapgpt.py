@@ -1,0 +1,224 @@
+"""The MapGPT agent: at each step, map-guided prompt -> model -> parsed option -> where to walk.
+
+One policy per episode keeps the online topological map, the action history and the latest
+plan. The model is reached through any backend with `async complete(ChatRequest)`
+(normally mapgpt_cli.llm.client.ChatClient); its LLMError propagates to the episode loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Protocol
+
+from mapgpt_cli.agent.base import Decision, StepRecord
+from mapgpt_cli.agent.observations import ObservationSource, load_captions
+from mapgpt_cli.agent.parse import parse_reply
+from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
+from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm.cost import response_cost_usd
+from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Candidate, Simulator, direction_phrase, panorama_candidates
+
+
+class ChatBackend(Protocol):
+    async def complete(self, request: ChatRequest) -> ChatResponse: ...
+
+
+@dataclass(frozen=True)
+class MapGPTConfig:
+    """How the agent prompts its model; the ablation switches are map_mode and planning."""
+
+    model: str  # the `model` field sent to the server
+    data_dir: Path
+    dataset: str = "r2r"  # r2r, reverie or reverie-v2 (both REVERIE releases use the REVERIE prompt)
+    observations: str = "images"  # images (needs images_dir) or text
+    output: str = "text"  # text ("Thought: ... Action: B") or json
+    map_mode: str = "topological"  # none, coordinate or topological
+    planning: str = "adaptive"  # none, action (jumps to supplementary places) or adaptive (text plans)
+    stop_after: int = 3
+    max_tokens: int | None = 1000
+    temperature: float = 0.0
+    images_dir: Path | None = None
+    captions: Path | None = None
+    image_limit: int | None = None
+    # The official code measures step-0 directions from heading 0 rather than the episode's
+    # start heading; True reproduces that, False (default) uses the heading the agent faces.
+    start_heading_zero: bool = False
+
+    def __post_init__(self) -> None:
+        if self.observations == "images" and self.images_dir is None:
+            raise ConfigError(
+                "image observations need --images-dir DIR holding <scan>/<viewpoint>/<view_index>.jpg; "
+                "or use --observations text"
+            )
+        if self.images_dir is not None and self.observations == "images" and not Path(self.images_dir).is_dir():
+            raise ConfigError(f"images folder {self.images_dir} does not exist")
+        if self.max_tokens is not None and self.max_tokens <= 0:
+            raise ConfigError(f"max tokens must be positive, not {self.max_tokens}")
+        self.prompt_config()  # validates the remaining modes
+
+    @classmethod
+    def for_model(cls, spec: ModelSpec, data_dir: Path, **overrides: Any) -> "MapGPTConfig":
+        """Defaults taken from the model table (observations, output, image limit), then the overrides."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(overrides) - known
+        if unknown:
+            raise TypeError(f"unknown MapGPTConfig fields: {', '.join(sorted(unknown))}")
+        values: dict[str, Any] = {
+            "model": spec.model,
+            "data_dir": data_dir,
+            "observations": spec.observations,
+            "output": spec.output,
+            "image_limit": spec.image_limit,
+        }
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        if values.get("observations") == "images" and not spec.supports_images:
+            raise ConfigError(f"model {spec.alias} cannot read images; use --observations text")
+        return cls(**values)
+
+    def prompt_config(self) -> PromptConfig:
+        dataset = "reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset
+        return PromptConfig(
+            dataset=dataset,
+            observations=self.observations,
+            output=self.output,
+            map_mode=self.map_mode,
+            planning=self.planning,
+            stop_after=self.stop_after,
+            image_limit=self.image_limit,
+        )
+
+
+class MapGPTAgent:
+    """The paper's agent; `start_episode` gives a fresh policy (map, history, plan) per episode."""
+
+    name = "mapgpt"
+
+    def __init__(self, config: MapGPTConfig, backend: ChatBackend, model_spec: ModelSpec | None = None) -> None:
+        self.config = config
+        self.backend = backend
+        self.model_spec = model_spec
+        self.prompt_config = config.prompt_config()
+        self._captions = load_captions(config.captions) if config.captions is not None else None
+
+    def start_episode(self, episode: Episode, scan: Scan) -> "MapGPTPolicy":
+        source = ObservationSource(
+            self.config.data_dir,
+            episode.scan,
+            captions=self._captions,
+            images_dir=self.config.images_dir if self.config.observations == "images" else None,
+        )
+        return MapGPTPolicy(self, episode, scan, source)
+
+
+class MapGPTPolicy:
+    """One episode's state: the topological map, the history of actions and the plans."""
+
+    def __init__(self, agent: MapGPTAgent, episode: Episode, scan: Scan, source: ObservationSource) -> None:
+        self.agent = agent
+        self.episode = episode
+        self.scan = scan
+        self.source = source
+        self.topo_map: TopologicalMap | None = None
+        self.history: list[HistoryEntry] = []
+        self.plans: list[str] = []
+        self.last_prompt: Prompt | None = None
+        self._synced = 0  # simulator trajectory entries already on the map
+
+    def _sightings(self, viewpoint: str) -> tuple[list[Candidate], list[Sighting]]:
+        cands = panorama_candidates(self.scan, viewpoint)
+        return cands, [Sighting(c.viewpoint, c.position, self.source.observe(viewpoint, c.view_index, c.viewpoint)) for c in cands]
+
+    def _update_map(self, sim: Simulator) -> list[Candidate]:
+        """Put every viewpoint walked since the last step on the map; returns the current candidates."""
+        walked = [entry[0] for entry in sim.trajectory]
+        if self.topo_map is None:
+            start = walked[0]
+            x, y, z = (float(v) for v in self.scan.positions_f32[self.scan.idx(start)])
+            self.topo_map = TopologicalMap(start, (x, y, z), self.episode.start_heading_rad)
+        # A planning jump walks through places between two decisions: they are stood on too.
+        for viewpoint in walked[self._synced : len(walked) - 1]:
+            self.topo_map.observe_step(viewpoint, self._sightings(viewpoint)[1])
+        self._synced = len(walked)
+        cands, sightings = self._sightings(walked[-1])
+        self.topo_map.observe_step(walked[-1], sightings)
+        return cands
+
+    async def decide(self, sim: Simulator, step: int) -> Decision:
+        """Build the prompt, ask the model, parse the reply and say where to walk."""
+        config = self.agent.config
+        state = sim.state
+        cands = self._update_map(sim)
+        assert self.topo_map is not None
+        reference_heading = 0.0 if (step == 0 and config.start_heading_zero) else state.heading_rad
+        views = [
+            CandidateView(
+                self.topo_map.place_id(c.viewpoint), c.viewpoint, direction_phrase(c.heading_rad, reference_heading, c.elevation_rad)
+            )
+            for c in cands
+        ]
+        prompt_config = self.agent.prompt_config
+        prompt = build_prompt(
+            prompt_config,
+            instruction=self.episode.instruction,
+            step=step,
+            topo_map=self.topo_map,
+            candidates=views,
+            history=self.history,
+            previous_planning=self.plans[-1] if self.plans else None,
+            surroundings=self.source.surroundings(state.viewpoint) if prompt_config.dataset == "reverie" else None,
+        )
+        self.last_prompt = prompt
+        request = ChatRequest(
+            model=config.model,
+            messages=prompt.messages,
+            temperature=config.temperature,
+            max_tokens=config.max_tokens,
+            response_format=prompt.response_format,
+            json_schema=prompt.json_schema,
+        )
+        response = await self.agent.backend.complete(request)
+        parsed = parse_reply(response.text, prompt.options, stop_allowed=prompt.stop_allowed)
+        option = prompt.option(parsed.label)
+        assert option is not None  # parse_reply only returns labels of the given options
+        if prompt_config.planning == "adaptive":
+            self.plans.append(parsed.plan or NO_PLAN)
+        spec = self.agent.model_spec
+        record = StepRecord(
+            step=step,
+            viewpoint=state.viewpoint,
+            action=option.action,
+            action_label=option.label,
+            moved_to=option.path,
+            parse_status=parsed.status,
+            prompt=dict(prompt.sections),
+            raw_reply=response.text,
+            thought=parsed.thought,
+            plan=parsed.plan,
+            prompt_tokens=response.prompt_tokens,
+            completion_tokens=response.completion_tokens,
+            cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
+            latency_s=response.latency_s,
+            cache_hit=response.cache_hit,
+            retries=response.retries,
+        )
+        extra: dict[str, Any] = {"images": len(prompt.images), "options": len(prompt.options)}
+        if parsed.distance is not None:
+            extra["distance_estimate"] = parsed.distance
+        if response.response_format_used != prompt.response_format:
+            extra["response_format_used"] = response.response_format_used
+        if option.is_stop:
+            return Decision(stop=True, record=record, extra=extra)
+        assert option.place_id is not None
+        via = tuple(self.topo_map.place_id(vp) for vp in option.path[:-1])
+        seen = self.topo_map.observation(option.place_id)
+        self.history.append(
+            HistoryEntry(step, option.direction or JUMP, option.place_id, via, seen.text if seen is not None else None)
+        )
+        return Decision(stop=False, path=option.path, record=record, extra=extra)
+
