@@ -2,10 +2,12 @@
 
 Conventions (those of the compiled simulator, checked against the golden references):
 heading 0 looks along +y and grows clockwise toward +x; elevation 0 is the horizon. Poses are
-float32, so relative bearings are computed in float32 exactly as the C++ code does (including
-its operation order), while the discretisation of headings and elevations works in float64.
-Transcendental functions use the platform libm (`math`), not numpy's SIMD kernels, whose
-last-bit results differ from libm and would break bit-exact parity.
+float32 and relative bearings are computed in float32 in the C++ code's operation order, so
+rel_distance and rel_elevation come out bit-exact and rel_heading within one float32 ulp (the
+simulator calls glibc's atan2f, which is not correctly rounded; we round libm's double atan2 to
+float32, the correctly rounded atan2f, whatever the libc). Discretisation is float64, as there.
+Transcendental functions come from `math` (libm), never numpy's SIMD kernels, whose last bits
+differ from libm and vary with the CPU.
 """
 
 from __future__ import annotations
@@ -78,6 +80,16 @@ def elevation_row(elevation_rad: float) -> int:
     return 1
 
 
+def discretize_heading(heading_rad: float) -> float:
+    """The discretised heading the simulator snaps a heading to: a multiple of pi/6 in [0, 2pi)."""
+    return float(heading_step(heading_rad)) * HEADING_INCREMENT_RAD
+
+
+def discretize_elevation(elevation_rad: float) -> float:
+    """The discretised elevation the simulator snaps an elevation to: -pi/6, 0 or +pi/6."""
+    return (elevation_row(elevation_rad) - 1) * ELEVATION_INCREMENT_RAD
+
+
 def view_index(step: int, row: int) -> int:
     return step + HEADING_COUNT * row
 
@@ -94,9 +106,8 @@ def view_elevation(index: int) -> float:
 
 def discretized_pose(heading_rad: float, elevation_rad: float) -> Pose:
     """The simulator's setHeadingElevation in discretised mode (elevation limits ignored)."""
-    step = heading_step(heading_rad)
-    row = elevation_row(elevation_rad)
-    return Pose(float(step) * HEADING_INCREMENT_RAD, (row - 1) * ELEVATION_INCREMENT_RAD, view_index(step, row))
+    step, row = heading_step(heading_rad), elevation_row(elevation_rad)
+    return Pose(discretize_heading(heading_rad), discretize_elevation(elevation_rad), view_index(step, row))
 
 
 def continuous_pose(heading_rad: float, elevation_rad: float) -> Pose:
@@ -168,19 +179,16 @@ def relative_headings(geom: EdgeGeometry, dir_x: np.ndarray, dir_y: np.ndarray) 
         visible = cos_angle.astype(np.float64) >= COS_HALF_HFOV  # NaN (straight above) is never visible
     cross = geom.dx[None, :] * cy - geom.dy[None, :] * cx
     dot = geom.dx[None, :] * cx + geom.dy[None, :] * cy
-    # A float64 atan2 rounded to float32 is the correctly rounded atan2f (<= 1 ulp from glibc's).
-    rel_heading = np.arctan2(cross.astype(np.float64), dot.astype(np.float64)).astype(np.float32).astype(np.float64)
+    # libm's double atan2 rounded to float32 is the correctly rounded atan2f: within 1 ulp of the
+    # simulator's glibc atan2f, and the same on every platform (numpy's SIMD atan2 is not).
+    angles = np.fromiter(map(math.atan2, cross.ravel().tolist(), dot.ravel().tolist()), np.float64, cross.size)
+    rel_heading = angles.astype(np.float32).astype(np.float64).reshape(cross.shape)
     return visible, rel_heading
 
 
 def angular_distance(rel_heading_rad: np.ndarray | float, rel_elevation_rad: np.ndarray | float) -> np.ndarray | float:
     """The simulator's sort key and MapGPT's candidate 'distance': sqrt(dh^2 + de^2)."""
     return np.sqrt(rel_heading_rad * rel_heading_rad + rel_elevation_rad * rel_elevation_rad)
-
-
-def heading_difference(view_heading_rad: float, agent_heading_rad: float) -> float:
-    """view - agent heading, unwrapped (MapGPT compares it against +-pi/2 and +-3pi/2)."""
-    return view_heading_rad - agent_heading_rad
 
 
 def direction_phrase(view_heading_rad: float, agent_heading_rad: float, view_elevation_rad: float) -> str:
@@ -191,7 +199,7 @@ def direction_phrase(view_heading_rad: float, agent_heading_rad: float, view_ele
     elif view_elevation_rad < -tol:
         concept = "go down"
     else:
-        rel = heading_difference(view_heading_rad, agent_heading_rad)
+        rel = view_heading_rad - agent_heading_rad  # unwrapped, in (-2pi, 2pi), as MapGPT compares it
         half, three_halves = math.pi / 2.0, math.pi * 3.0 / 2.0
         if abs(rel) <= tol:
             concept = "go forward"
