@@ -7,13 +7,12 @@ on R2R val_unseen) check the whole pipeline.
 
 from __future__ import annotations
 
-import math
 import random
 from dataclasses import dataclass
 
 from mapgpt_cli.agent.base import Decision, StepRecord
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.sim.geometry import discretize_heading
+from mapgpt_cli.sim.geometry import HEADING_INCREMENT_RAD, discretize_heading
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator, navigable_locations
 
@@ -81,14 +80,14 @@ class _RandomPolicy:
             self.iterations_left -= 1
             if self.turns_left > 0:
                 self.turns_left -= 1
-                self.heading_rad = (self.heading_rad + math.pi / 6) % (2 * math.pi)
+                self.heading_rad = discretize_heading(self.heading_rad + HEADING_INCREMENT_RAD)
                 continue
             in_view = navigable_locations(self.scan, here, self.heading_rad, 0.0)
             if len(in_view) > 1:
                 self.moves_left -= 1
                 nxt = in_view[1].viewpoint
                 return Decision(stop=False, path=(nxt,), record=StepRecord(step=step, viewpoint=here, action=f"go forward to {nxt}", moved_to=(nxt,)))
-            self.heading_rad = (self.heading_rad + math.pi / 6) % (2 * math.pi)
+            self.heading_rad = discretize_heading(self.heading_rad + HEADING_INCREMENT_RAD)
         return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop"))
 
 

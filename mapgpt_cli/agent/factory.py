@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Awaitable, Callable
 
@@ -79,16 +79,22 @@ class AgentOptions:
             raise ConfigError(f"--observations must be images or text, got {self.observations!r}")
 
 
-Closer = Callable[[], Awaitable[None]] | None
+@dataclass
+class AgentHandle:
+    """An agent, how to release what it holds (an HTTP client, a cache), and its counters."""
+
+    agent: Agent
+    aclose: Callable[[], Awaitable[None]] | None = None
+    stats: Callable[[], dict[str, Any]] = field(default=lambda: {})
 
 
-def build_agent(options: AgentOptions, *, data_dir: Path, dataset: str) -> tuple[Agent, Closer]:
-    """The agent for these options and an async function that releases what it holds."""
+def build_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int = 8) -> AgentHandle:
+    """The agent for these options, ready for the episode loop."""
     options.validate()
     if options.llm == "random":
-        return RandomAgent(seed=options.seed), None
+        return AgentHandle(agent=RandomAgent(seed=options.seed))
     if options.is_baseline:
-        return BASELINES[options.llm](), None
+        return AgentHandle(agent=BASELINES[options.llm]())
     from mapgpt_cli.agent.llm_setup import build_model_agent  # the model stack loads only when needed
 
-    return build_model_agent(options, data_dir=data_dir, dataset=dataset)
+    return build_model_agent(options, data_dir=data_dir, dataset=dataset, max_concurrency=max_concurrency)

@@ -53,7 +53,7 @@ class MapGPTConfig:
     def __post_init__(self) -> None:
         if self.observations == "images" and self.images_dir is None:
             raise ConfigError(
-                "image observations need --images-dir DIR holding <scan>/<viewpoint>/<view_index>.jpg; "
+                "image observations need --images DIR holding <scan>/<viewpoint>/<view_index>.jpg; "
                 "or use --observations text"
             )
         if self.images_dir is not None and self.observations == "images" and not Path(self.images_dir).is_dir():

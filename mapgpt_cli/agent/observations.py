@@ -10,7 +10,7 @@ Captions file (optional, `--captions`): one JSON object mapping a key to a scene
 for every sighting of that place. E.g.
 `{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`.
 
-Images folder (optional, `--images-dir`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
+Images folder (optional, `--images`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
 per discretised view of each viewpoint (as the official code reads them), sent to the model
 as base64 data URIs with detail "low".
 """
@@ -100,7 +100,7 @@ def _read_image(path: str) -> tuple[str, str]:
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
-        raise DataError(f"image {path} is missing; check --images-dir (expected <scan>/<viewpoint>/<view_index>.jpg)") from None
+        raise DataError(f"image {path} is missing; check --images (expected <scan>/<viewpoint>/<view_index>.jpg)") from None
     except OSError as exc:
         raise DataError(f"image {path} cannot be read: {exc}") from None
     return hashlib.sha256(data).hexdigest(), "data:image/jpeg;base64," + base64.b64encode(data).decode("ascii")

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from mapgpt_cli.agent.factory import AgentOptions, build_agent
+from mapgpt_cli.agent.factory import AgentHandle, AgentOptions, build_agent
 from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, load_episodes, select_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
@@ -96,13 +96,13 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
         failed = {iid for iid, line in store.finished.items() if line.get("status") in FAILED_STATUSES}
         store.rewrite_without(failed)
         retried = len(failed)
-    agent, closer = build_agent(options.agent, data_dir=data_dir, dataset=options.dataset)
+    handle = build_agent(options.agent, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency)
     try:
         progress = RunProgress(total=len(episodes))
         if on_start is not None:
             on_start(progress, run_dir)
         outcome = asyncio.run(
-            _run(agent, closer, episodes, store, data_dir, options, on_episode)
+            _run(handle, episodes, store, data_dir, options, on_episode)
         )
     finally:
         store.close()
@@ -118,16 +118,16 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
         "prompt_tokens": outcome.progress.prompt_tokens,
         "completion_tokens": outcome.progress.completion_tokens,
         "cost_usd": outcome.progress.cost_usd,
-        **getattr(agent, "stats", lambda: {})(),
+        **handle.stats(),
     }
     store.finish(summary, now_iso())
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, retried=retried)
 
 
-async def _run(agent, closer, episodes, store, data_dir, options: RunOptions, on_episode):
+async def _run(handle: AgentHandle, episodes, store, data_dir, options: RunOptions, on_episode):
     try:
         return await run_episodes(
-            agent,
+            handle.agent,
             episodes,
             store,
             data_dir=data_dir,
@@ -138,8 +138,8 @@ async def _run(agent, closer, episodes, store, data_dir, options: RunOptions, on
             on_episode=on_episode,
         )
     finally:
-        if closer is not None:
-            await closer()
+        if handle.aclose is not None:
+            await handle.aclose()
 
 
 def read_run_options(run_dir: Path) -> dict[str, Any]:

@@ -261,7 +261,7 @@ def test_api_errors_propagate_to_the_loop(data_dir, episode, scan):
 
 
 def test_config_errors_are_one_line(data_dir, tmp_path):
-    with pytest.raises(ConfigError, match="--images-dir"):
+    with pytest.raises(ConfigError, match="--images DIR"):
         MapGPTConfig(model="m", data_dir=data_dir)
     with pytest.raises(ConfigError, match="does not exist"):
         MapGPTConfig(model="m", data_dir=data_dir, images_dir=tmp_path / "nope")
