@@ -11,8 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.eval.submission import score_path
-from mapgpt_cli.report.tables import render_table
+from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.runs.execute import RunOptions, RunResult, execute_run, read_run_options
 from mapgpt_cli.runs.runner import RunProgress
 
@@ -102,8 +101,9 @@ def run_command(
     )
     console = Console(stderr=True)
     result = _execute_with_progress(options, console, quiet)
-    report = score_path(result.run_dir, allow_partial=True, reverie_spl=reverie_spl, name=result.run_dir.name)
-    Console(highlight=False, width=None if console.is_terminal else 200).print(render_table([report]))
+    Console(highlight=False, width=None if console.is_terminal else 200).print(
+        render_run_summary(result.run_dir, reverie_spl=reverie_spl)
+    )
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
     if result.progress.skipped:

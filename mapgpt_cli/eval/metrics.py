@@ -11,13 +11,23 @@ are distances to the nearest goal viewpoint; SPL uses the annotated path length
 (`reverie_spl="annotated"`, as DUET) or the shortest distance from the start to the nearest goal
 viewpoint (`reverie_spl="shortest"`, the official REVERIE script's variant).
 
+`shortest_path_length` is the length SPL divides by: start -> goal for R2R, the annotated or
+shortest length for REVERIE as `reverie_spl` says.
+
 nDTW, sDTW and CLS follow the reference implementations (google-research `r4r/dtw.py`,
 `r4r/cls.py`, reproduced by VLN-DUET/HAMT's `cal_dtw`, `cal_cls`), threshold d_th = 3 m:
   nDTW = exp(-DTW(Q, R) / (d_th * |R|)) with |R| the number of reference viewpoints (Ilharco et
-  al. 2019), sDTW = success * nDTW (success as SR defines it), CLS = PC * LS with
-  PC = mean_{r in R} exp(-min_{q in Q} d(r, q) / d_th), LS = PC*PL(R) / (PC*PL(R) + |PC*PL(R) - PL(Q)|)
-  (Jain et al. 2019). Q is the trajectory with consecutive repeats (turns in place) collapsed, so
-  the scores do not depend on how many turn entries a submission logs; R is `episode.gt_path`.
+  al. 2019); sDTW = success * nDTW with success as SR defines it (DUET's `cal_dtw`; r4r's own
+  script tests d <= d_th instead); CLS = PC * LS with PC = mean_{r in R} exp(-min_{q in Q} d(r, q) / d_th)
+  and LS = PC*PL(R) / (PC*PL(R) + |PC*PL(R) - PL(Q)|) (Jain et al. 2019). Q is the trajectory with
+  consecutive repeats (turns in place) collapsed, so the scores do not depend on how many turn
+  entries a submission logs; R is `episode.gt_path`, PL a path's length along shortest paths.
+
+Backtracking (the MapGPT paper's analysis): an episode backtracks when its trajectory returns to
+a viewpoint it already visited (staying put does not count). It corrected (None when it did not
+backtrack) when, after the first revisit, it reaches a viewpoint strictly closer (shortest-path
+distance; REVERIE: to the nearest goal viewpoint) to the goal than every viewpoint it had reached
+before that revisit.
 """
 
 from __future__ import annotations
@@ -91,8 +101,11 @@ def check_trajectory(scan: Scan, episode: Episode, trajectory: list[str]) -> Non
         raise TrajectoryError(f"episode {eid}: viewpoint(s) {_named(unknown)} are not included viewpoints of scan {scan.scan_id}")
     if trajectory[0] != episode.start_viewpoint:
         raise TrajectoryError(f"episode {eid}: the trajectory starts at {trajectory[0]}, not at the episode start {episode.start_viewpoint}")
+    index, neighbours = scan.index, scan.neighbour_ids
     for step, (a, b) in enumerate(zip(trajectory, trajectory[1:]), start=1):
-        if a != b and not scan.is_edge(a, b):
+        # Adjacency lists, not Scan.is_edge: a sparse-matrix lookup per entry dominated scoring time.
+        # Either direction counts, as in the symmetric graph the official evaluation builds.
+        if a != b and index[b] not in neighbours[index[a]] and index[a] not in neighbours[index[b]]:
             raise TrajectoryError(
                 f"episode {eid}: entry {step} jumps from {a} to {b}, which are not joined by a navigation-graph edge in scan {scan.scan_id}"
             )
@@ -121,7 +134,8 @@ def coverage_weighted_by_length(
     cost: np.ndarray, pred_length_m: float, ref_length_m: float, threshold_m: float = SUCCESS_DISTANCE_M
 ) -> float:
     """CLS (Jain et al. 2019) from cost[i, j] = d(pred_i, ref_j) and the two path lengths."""
-    coverage = float(np.mean(np.exp(-cost.min(axis=0) / threshold_m)))
+    nearest = cost.min(axis=0).tolist()  # per reference viewpoint, the closest predicted one
+    coverage = sum(math.exp(-d / threshold_m) for d in nearest) / len(nearest)
     expected = coverage * ref_length_m
     denominator = expected + abs(expected - pred_length_m)
     # Only a zero-length reference walked by a zero-length prediction gets here: lengths agree.
@@ -148,9 +162,8 @@ def backtracking(walk_goal_dist_m: np.ndarray, walk: list[str]) -> tuple[bool, b
     k = _first_revisit(walk)
     if k is None:
         return False, None
-    best_before = float(walk_goal_dist_m[:k].min())
-    after = walk_goal_dist_m[k + 1 :]
-    return True, bool(after.size and float(after.min()) < best_before)
+    dist = list(map(float, walk_goal_dist_m))
+    return True, min(dist[k + 1 :], default=math.inf) < min(dist[:k])
 
 
 def _goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
@@ -161,6 +174,17 @@ def _goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
             raise DataError(f"episode {episode.instr_id}: none of its goal viewpoints is an included viewpoint of scan {scan.scan_id}")
         return np.min(np.stack([scan.distances_from(g) for g in goals]), axis=0)
     return scan.distances_from(episode.goal_viewpoint)
+
+
+def _start_to_goal(scan: Scan, episode: Episode) -> float:
+    """Shortest distance from the start to the goal (REVERIE: the nearest goal viewpoint).
+
+    Solved from the start, as the official evaluation does: summed in walking order, it equals
+    the length of a shortest walk to the last bit, so such a walk gets SPL exactly 1.
+    """
+    from_start = scan.distances_from(episode.start_viewpoint)
+    goals = [g for g in episode.goal_viewpoints if g in scan] if is_reverie(episode) else [episode.goal_viewpoint]
+    return float(min(from_start[scan.index[g]] for g in goals))
 
 
 def score_episode(scan: Scan, episode: Episode, trajectory: list[str], *, reverie_spl: str = "annotated") -> EpisodeMetrics:
@@ -178,23 +202,25 @@ def score_episode(scan: Scan, episode: Episode, trajectory: list[str], *, reveri
     goal_dist = _goal_distances(scan, episode)
     walk_goal_dist = goal_dist[walk_idx]
     nav_error = float(walk_goal_dist[-1])
-    oracle_error = float(walk_goal_dist.min())
-    trajectory_length = float(sum(scan.edge_length(a, b) for a, b in zip(walk, walk[1:])))
+    oracle_error = float(min(walk_goal_dist.tolist()))
+    # Summed edge weights (the walk is checked to follow edges): walking a shortest path gives
+    # exactly the shortest-path distance, so SPL is exactly 1 there.
+    trajectory_length = scan.path_length(walk)
 
     reference = list(episode.gt_path)
-    ref_rows = np.stack([scan.distances_from(vp) for vp in reference])  # (|R|, n), undirected graph
-    cost = ref_rows[:, walk_idx].T  # cost[i, j] = d(walk_i, ref_j)
-    ref_length = float(sum(ref_rows[j, scan.index[reference[j + 1]]] for j in range(len(reference) - 1)))
+    ref_rows = [scan.distances_from(vp) for vp in reference]  # the graph is undirected: d(r, w) = d(w, r)
+    cost = np.array([row[walk_idx] for row in ref_rows]).T  # cost[i, j] = d(walk_i, ref_j)
+    ref_length = float(sum(float(ref_rows[j][scan.index[reference[j + 1]]]) for j in range(len(reference) - 1)))
 
     if is_reverie(episode):
         goals = set(episode.goal_viewpoints)
         success = int(walk[-1] in goals)
         oracle_success = int(any(vp in goals for vp in walk))
-        sp_length = ref_length if reverie_spl == "annotated" else float(goal_dist[scan.index[episode.start_viewpoint]])
+        sp_length = ref_length if reverie_spl == "annotated" else _start_to_goal(scan, episode)
     else:
         success = int(nav_error < SUCCESS_DISTANCE_M)
         oracle_success = int(oracle_error < SUCCESS_DISTANCE_M)
-        sp_length = float(goal_dist[scan.index[episode.start_viewpoint]])
+        sp_length = _start_to_goal(scan, episode)
 
     longest = max(trajectory_length, sp_length)
     # A start that already is the goal (sp 0) walked without moving: the best possible path.

@@ -8,8 +8,9 @@ share of the backtracking episodes that corrected, None when no episode backtrac
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -50,6 +51,17 @@ def summarize(metrics: Sequence[EpisodeMetrics]) -> dict[str, float | int | None
     corrected = [m.backtrack_corrected for m in metrics if m.backtracked]
     summary["backtrack_corrected_ratio"] = 100.0 * sum(map(bool, corrected)) / len(corrected) if corrected else None
     return {key: summary[key] for key in SUMMARY_KEYS}
+
+
+def summarize_lines(lines: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Summary of run-directory episode records, from their "metrics" (records without metrics are skipped)."""
+    known = {f.name for f in fields(EpisodeMetrics)}
+    metrics = [
+        EpisodeMetrics(**{k: v for k, v in line["metrics"].items() if k in known})
+        for line in lines
+        if line.get("metrics")
+    ]
+    return summarize(metrics)
 
 
 def summarize_by(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> dict[str, dict[str, float | int | None]]:

@@ -30,6 +30,7 @@ class Scan:
     neighbour_ids: list[list[int]]  # per viewpoint, navigable neighbours in json order
     index: dict[str, int] = field(init=False)
     _graph: csr_matrix = field(init=False, repr=False)
+    _edge_lengths: dict[tuple[int, int], float] = field(init=False, repr=False)
     _dist_rows: dict[int, np.ndarray] = field(init=False, repr=False, default_factory=dict)
     _pred_rows: dict[int, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
@@ -47,6 +48,7 @@ class Scan:
         else:
             rows, cols, weights = (), (), []
         self._graph = csr_matrix((weights, (rows, cols)), shape=(n, n))
+        self._edge_lengths = edges
 
     # -- lookups -------------------------------------------------------------------
     def idx(self, viewpoint: str) -> int:
@@ -67,9 +69,13 @@ class Scan:
         return [self.viewpoints[j] for j in self.neighbour_ids[self.idx(viewpoint)]]
 
     def is_edge(self, a: str, b: str) -> bool:
-        return self._graph[self.idx(a), self.idx(b)] > 0
+        return (self.idx(a), self.idx(b)) in self._edge_lengths
 
     def edge_length(self, a: str, b: str) -> float:
+        """Euclidean length in metres; the graph's own weight when a and b are joined by an edge."""
+        key = (self.idx(a), self.idx(b))
+        if key in self._edge_lengths:
+            return self._edge_lengths[key]
         return float(np.linalg.norm(self.position(a) - self.position(b)))
 
     # -- shortest paths --------------------------------------------------------------

@@ -1,0 +1,85 @@
+"""`mapgpt score PATH...`: official metrics of submission files or run directories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console, RenderableType
+from rich.text import Text
+
+from mapgpt_cli.cli.options import DataDirOption, FormatOption
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
+from mapgpt_cli.eval.submission import ScoreReport, score_path
+from mapgpt_cli.eval.summary import GROUP_KEYS
+from mapgpt_cli.report.tables import FORMATS, render, render_table
+
+_TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
+
+
+def _names(paths: list[Path]) -> list[str]:
+    """Display names: the file or folder name, the full path where two names would clash."""
+    short = [p.resolve().name or str(p) for p in paths]
+    return [s if short.count(s) == 1 else str(p) for s, p in zip(short, paths)]
+
+
+def _warn(console: Console, report: ScoreReport) -> None:
+    for note in report.notes:
+        console.print(f"warning: {note}")
+    if report.duplicate_ids:
+        console.print(f"warning: {report.name}: {len(report.duplicate_ids)} instruction id(s) appear more than once; only the first entry counts")
+    if report.missing_ids or report.unknown_ids:
+        console.print(
+            f"warning: {report.name}: scored {len(report.metrics)} of {report.split_size} episodes "
+            f"({len(report.missing_ids)} missing, {len(report.unknown_ids)} ids not in {report.dataset} {report.split} ignored)"
+        )
+
+
+def render_run_summary(run_dir: Path, *, reverie_spl: str = "annotated") -> RenderableType:
+    """The score table of the episodes a run directory holds, as `mapgpt score RUN` prints it."""
+    try:
+        report = score_path(run_dir, allow_partial=True, reverie_spl=reverie_spl)
+    except DataError as exc:
+        # A test split has no ground truth; an empty run has nothing to score yet.
+        return Text(f"no scores: {exc}")
+    return render_table([report])
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("score")
+    def score(
+        paths: list[Path] = typer.Argument(..., metavar="PATH", help="Submission JSON files or run directories."),
+        dataset: Optional[str] = typer.Option(None, "--dataset", help="r2r, reverie or reverie-v2 (default: the run's, else r2r)."),
+        split: Optional[str] = typer.Option(None, "--split", help="Split to score against (default: the run's, else val_unseen)."),
+        data_dir: Optional[Path] = DataDirOption,
+        by: Optional[str] = typer.Option(None, "--by", help="Also break the summary down by: scan."),
+        fmt: str = FormatOption,
+        allow_partial: bool = typer.Option(False, "--allow-partial", help="Score the episodes present instead of failing on missing or unknown ids."),
+        reverie_spl: str = typer.Option("annotated", "--reverie-spl", help="REVERIE SPL reference: annotated path length (DUET) or shortest distance to a goal viewpoint."),
+    ) -> None:
+        """Score trajectories with the official R2R / REVERIE metrics (NE, OSR, SR, SPL, nDTW, sDTW, CLS) and backtracking."""
+        if fmt not in FORMATS:
+            raise ConfigError(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        if by is not None and by not in GROUP_KEYS:
+            raise ConfigError(f"unknown --by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
+        if reverie_spl not in REVERIE_SPL_MODES:
+            raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
+        err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+        reports = []
+        for path, name in zip(paths, _names(paths)):
+            report = score_path(
+                path, dataset=dataset, split=split, data_dir=data_dir,
+                allow_partial=allow_partial, reverie_spl=reverie_spl, name=name,
+            )
+            _warn(err, report)
+            reports.append(report)
+        output = render(reports, fmt, by)
+        if isinstance(output, str):
+            typer.echo(output, nl=False)
+            return
+        out = Console(highlight=False)
+        if not out.is_terminal:
+            out = Console(highlight=False, width=_TABLE_WIDTH)
+        out.print(output)

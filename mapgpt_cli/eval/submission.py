@@ -1,0 +1,229 @@
+"""Reading R2R-format submissions and run directories, and scoring them against a split.
+
+A submission is `[{"instr_id": ..., "trajectory": [[viewpoint, heading, elevation], ...]}, ...]`.
+As the official evaluation does, only the first entry of an instruction id counts.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli.data.episodes import Episode, load_episodes
+from mapgpt_cli.data.jsonio import read_json
+from mapgpt_cli.data.paths import resolve_data_dir
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES, EpisodeMetrics, score_episode
+from mapgpt_cli.eval.summary import summarize, summarize_by
+from mapgpt_cli.sim.scan import load_scan
+
+_MAX_LISTED = 5  # ids quoted in one error message
+
+
+class DuplicateEntryWarning(UserWarning):
+    """A submission names an instruction id more than once; only the first entry counts."""
+
+
+@dataclass(frozen=True)
+class Submission:
+    """Trajectories by instruction id (viewpoints only, start first), and the ids given twice or more."""
+
+    source: str
+    trajectories: dict[str, list[str]]
+    duplicate_ids: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ScoreReport:
+    """The scores of one set of trajectories against one split."""
+
+    name: str
+    dataset: str
+    split: str
+    reverie_spl: str
+    metrics: tuple[EpisodeMetrics, ...]
+    summary: dict[str, float | int | None]
+    missing_ids: tuple[str, ...] = ()  # in the split, absent from the trajectories
+    unknown_ids: tuple[str, ...] = ()  # in the trajectories, not in the split
+    duplicate_ids: tuple[str, ...] = ()
+    split_size: int = 0  # episodes in the split, scored or not
+    notes: tuple[str, ...] = ()  # warnings raised while reading the input (e.g. a torn last line)
+
+    def by(self, key: str = "scan") -> dict[str, dict[str, float | int | None]]:
+        """Summary per group of episodes, e.g. per scan."""
+        return summarize_by(self.metrics, key)
+
+
+def _listed(ids: list[str]) -> str:
+    return ", ".join(ids[:_MAX_LISTED]) + (f" (and {len(ids) - _MAX_LISTED} more)" if len(ids) > _MAX_LISTED else "")
+
+
+def _viewpoints(trajectory: Any, where: str) -> list[str]:
+    if not isinstance(trajectory, list):
+        raise DataError(f"{where}: 'trajectory' must be a list of [viewpoint, heading, elevation] entries")
+    viewpoints: list[str] = []
+    for k, entry in enumerate(trajectory):
+        # The standard entry is [viewpoint, heading, elevation]; a bare viewpoint id is accepted too.
+        if isinstance(entry, str):
+            viewpoints.append(entry)
+        elif isinstance(entry, (list, tuple)) and entry and isinstance(entry[0], str):
+            viewpoints.append(entry[0])
+        else:
+            raise DataError(f"{where}: trajectory entry {k} is {entry!r}, expected [viewpoint, heading, elevation]")
+    return viewpoints
+
+
+def trajectories_from_records(records: Iterable[Any], source: str) -> Submission:
+    """Collect `{"instr_id", "trajectory"}` records; a malformed one raises DataError naming `source`."""
+    trajectories: dict[str, list[str]] = {}
+    duplicates: dict[str, None] = {}
+    for n, record in enumerate(records):
+        if not isinstance(record, Mapping) or "instr_id" not in record or "trajectory" not in record:
+            raise DataError(f"{source}: entry {n} must be an object with 'instr_id' and 'trajectory'")
+        instr_id = record["instr_id"]
+        if isinstance(instr_id, bool) or not isinstance(instr_id, (str, int)):
+            raise DataError(f"{source}: entry {n} has instr_id {instr_id!r}; expected a string such as \"4332_0\"")
+        instr_id = str(instr_id)
+        viewpoints = _viewpoints(record["trajectory"], f"{source}: entry {n} (instr_id {instr_id})")
+        if instr_id in trajectories:
+            duplicates[instr_id] = None
+            continue
+        trajectories[instr_id] = viewpoints
+    return Submission(source=source, trajectories=trajectories, duplicate_ids=tuple(duplicates))
+
+
+def parse_submission(path: Path | str) -> Submission:
+    """Read a submission JSON file; corrupt, truncated or wrongly shaped files raise DataError naming it."""
+    path = Path(path)
+    records = read_json(path, "submission file")
+    if not isinstance(records, list):
+        raise DataError(f"submission file {path} must hold a JSON list of {{\"instr_id\", \"trajectory\"}} objects")
+    return trajectories_from_records(records, f"submission file {path}")
+
+
+def read_submission(path: Path | str) -> dict[str, list[str]]:
+    """instr_id -> viewpoints of a submission file; warns (DuplicateEntryWarning) about repeated ids."""
+    submission = parse_submission(path)
+    if submission.duplicate_ids:
+        warnings.warn(
+            f"{submission.source}: {len(submission.duplicate_ids)} instruction id(s) appear more than once "
+            f"({_listed(list(submission.duplicate_ids))}); only the first entry counts",
+            DuplicateEntryWarning,
+            stacklevel=2,
+        )
+    return submission.trajectories
+
+
+def score_trajectories(
+    data_dir: Path | str | None,
+    dataset: str,
+    split: str,
+    trajectories: Mapping[str, list[str]],
+    *,
+    allow_partial: bool = False,
+    reverie_spl: str = "annotated",
+    name: str = "",
+) -> ScoreReport:
+    """Score trajectories (instr_id -> viewpoints) against every episode of a split.
+
+    Ids absent from the split, or episodes of the split without a trajectory, raise DataError
+    unless `allow_partial`, which scores the episodes that have one and reports both id lists.
+    """
+    if reverie_spl not in REVERIE_SPL_MODES:
+        raise ConfigError(f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
+    data_path = resolve_data_dir(data_dir, split=split)
+    episodes = load_episodes(data_path, dataset, split)
+    if episodes and not any(ep.has_goal for ep in episodes):
+        raise DataError(f"split {split} of {dataset} has no ground-truth goals (a test split); it cannot be scored locally")
+    by_id: dict[str, Episode] = {ep.instr_id: ep for ep in episodes}
+    unknown = [i for i in trajectories if i not in by_id]
+    missing = [ep.instr_id for ep in episodes if ep.instr_id not in trajectories]
+    label = name or "the trajectories"
+    if not allow_partial:
+        if unknown:
+            raise DataError(
+                f"{label}: {len(unknown)} instruction id(s) are not in {dataset} {split}: {_listed(unknown)}; "
+                "check --dataset / --split, or pass --allow-partial to score the rest"
+            )
+        if missing:
+            raise DataError(
+                f"{label}: {len(missing)} of the {len(episodes)} episodes of {dataset} {split} have no trajectory: "
+                f"{_listed(missing)}; pass --allow-partial to score the ones present"
+            )
+    scored = [ep for ep in episodes if ep.instr_id in trajectories]
+    if not scored:
+        raise DataError(f"{label}: no trajectory matches an episode of {dataset} {split}; check --dataset / --split")
+    metrics = tuple(
+        score_episode(load_scan(data_path, ep.scan), ep, list(trajectories[ep.instr_id]), reverie_spl=reverie_spl)
+        for ep in scored
+    )
+    return ScoreReport(
+        name=name,
+        dataset=dataset,
+        split=split,
+        reverie_spl=reverie_spl,
+        metrics=metrics,
+        summary=summarize(metrics),
+        missing_ids=tuple(missing),
+        unknown_ids=tuple(unknown),
+        split_size=len(episodes),
+    )
+
+
+def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
+    """--data-dir, else the folder the run was made with if it exists here, else the usual lookup."""
+    if flag is not None:
+        return flag
+    recorded = manifest.get("data_dir")
+    if isinstance(recorded, str) and Path(recorded).expanduser().is_dir():
+        return recorded
+    return None  # resolve_data_dir: the demo house for split demo, else $MAPGPT_DATA, else the default
+
+
+def score_path(
+    path: Path | str,
+    *,
+    dataset: str | None = None,
+    split: str | None = None,
+    data_dir: Path | str | None = None,
+    allow_partial: bool = False,
+    reverie_spl: str = "annotated",
+    name: str | None = None,
+) -> ScoreReport:
+    """Score a submission JSON file or a run directory.
+
+    A run directory's manifest sets dataset and split; `dataset` / `split` given here must agree
+    with it. For a submission file they default to r2r / val_unseen.
+    """
+    path = Path(path)
+    label = name or path.resolve().name or str(path)
+    if path.is_dir():
+        from mapgpt_cli.runs.store import load_run  # the run store imports agents; load it only for run folders
+
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            run = load_run(path)
+        notes = tuple(str(w.message) for w in caught)
+        manifest = run.manifest
+        for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
+            recorded = manifest.get(key)
+            if given is not None and recorded is not None and given != recorded:
+                raise ConfigError(f"run {path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's")
+        dataset = dataset or manifest.get("dataset") or "r2r"
+        split = split or manifest.get("split") or "val_unseen"
+        submission = trajectories_from_records(run.episodes, f"run {path}")
+        data_dir = _run_data_dir(data_dir, manifest)
+    elif path.exists():
+        notes = ()
+        submission = parse_submission(path)
+        dataset, split = dataset or "r2r", split or "val_unseen"
+    else:
+        raise DataError(f"{path} does not exist; give a submission JSON file or a run directory")
+    report = score_trajectories(
+        data_dir, dataset, split, submission.trajectories,
+        allow_partial=allow_partial, reverie_spl=reverie_spl, name=label,
+    )
+    return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)
