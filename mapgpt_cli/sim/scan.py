@@ -36,19 +36,20 @@ class Scan:
 
     def __post_init__(self) -> None:
         self.index = {vp: i for i, vp in enumerate(self.viewpoints)}
-        # Undirected, as the official evaluation's networkx graph is.
-        edges: dict[tuple[int, int], float] = {}
-        for i, nbrs in enumerate(self.neighbour_ids):
-            for j in nbrs:
-                length = float(np.linalg.norm(self.positions[i] - self.positions[j]))
-                edges[(i, j)] = edges[(j, i)] = length
+        # Undirected, as the official evaluation's networkx graph is: an edge listed by either
+        # end counts both ways. Lengths are computed in one vectorised pass.
+        pairs = {(i, j) if i < j else (j, i) for i, nbrs in enumerate(self.neighbour_ids) for j in nbrs}
         n = len(self.viewpoints)
-        if edges:
-            (rows, cols), weights = zip(*edges.keys()), list(edges.values())
+        if pairs:
+            src, dst = np.array(sorted(pairs)).T
+            lengths = np.sqrt(((self.positions[src] - self.positions[dst]) ** 2).sum(axis=1))
+            rows, cols = np.concatenate([src, dst]), np.concatenate([dst, src])
+            weights = np.concatenate([lengths, lengths])
         else:
-            rows, cols, weights = (), (), []
+            rows = cols = np.zeros(0, dtype=int)
+            weights = np.zeros(0)
         self._graph = csr_matrix((weights, (rows, cols)), shape=(n, n))
-        self._edge_lengths = edges
+        self._edge_lengths = dict(zip(zip(rows.tolist(), cols.tolist()), weights.tolist()))
 
     # -- lookups -------------------------------------------------------------------
     def idx(self, viewpoint: str) -> int:

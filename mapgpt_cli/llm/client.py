@@ -1,0 +1,487 @@
+"""An async OpenAI Chat Completions client with retries, a response cache and format fallback.
+
+Transient failures (429, 5xx, timeouts, dropped connections, malformed bodies) are retried with
+exponential backoff and jitter, honouring Retry-After, within a bounded number of attempts and
+total time. Other 4xx fail at once with the server's message. When a server rejects a
+response_format, the client steps down json_schema -> json_object -> text and remembers the
+level that worked. The API key is sent in the Authorization header only: it is redacted from
+every error and log line and never reaches the cache.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import os
+import random
+import re
+import time
+from dataclasses import dataclass
+from email.utils import parsedate_to_datetime
+from types import TracebackType
+from typing import Any
+from urllib.parse import urlsplit
+
+import httpx
+from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
+
+from mapgpt_cli.errors import ConfigError, LLMError
+from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
+from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
+
+log = logging.getLogger("mapgpt.llm")
+
+DEFAULT_BASE_URL = "https://api.openai.com/v1"
+BASE_URL_ENV = "OPENAI_BASE_URL"
+API_KEY_ENV = "OPENAI_API_KEY"
+OPENAI_HOST = "api.openai.com"
+# Most to least structured; a rejected level falls back to the next one.
+RESPONSE_FORMATS = ("json_schema", "json_object", "text")
+_MAX_MESSAGE_CHARS = 300
+_USER_AGENT = "mapgpt-cli"
+
+
+@dataclass(frozen=True)
+class ChatRequest:
+    """One Chat Completions call; `messages` are OpenAI message dicts (images as data-URI parts)."""
+
+    model: str
+    messages: tuple
+    temperature: float = 0.0
+    max_tokens: int | None = None
+    response_format: str = "text"  # "text" | "json_schema" | "json_object"
+    json_schema: dict | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.messages, tuple):
+            object.__setattr__(self, "messages", tuple(self.messages))
+        if self.response_format not in RESPONSE_FORMATS:
+            raise ValueError(f"response_format must be one of {RESPONSE_FORMATS}, not {self.response_format!r}")
+        if self.response_format == "json_schema" and not self.json_schema:
+            raise ValueError("response_format json_schema needs a json_schema")
+        if self.max_tokens is not None and self.max_tokens <= 0:
+            raise ValueError("max_tokens must be positive")
+
+
+@dataclass(frozen=True)
+class ChatResponse:
+    text: str
+    prompt_tokens: int | None
+    completion_tokens: int | None
+    cache_hit: bool
+    latency_s: float  # wall time of complete(), retries and backoff included
+    retries: int  # HTTP attempts beyond the first (format fallbacks not counted)
+    response_format_used: str
+    raw: dict
+    finish_reason: str | None = None
+
+
+@dataclass
+class ClientStats:
+    """Counters over a client's lifetime."""
+
+    http_calls: int = 0
+    cache_hits: int = 0
+    retries: int = 0
+    fallbacks_response_format: int = 0
+    errors: int = 0  # complete() calls that raised
+    rate_limited: int = 0  # 429 answers
+    prompt_tokens: int = 0  # as reported by the server, cache hits excluded
+    completion_tokens: int = 0
+
+
+def resolve_base_url(flag: str | None = None) -> str:
+    """The server: the flag, else $OPENAI_BASE_URL, else the OpenAI API; trailing slash removed."""
+    if flag:
+        url, source = flag, "--base-url"
+    elif os.environ.get(BASE_URL_ENV):
+        url, source = os.environ[BASE_URL_ENV], f"${BASE_URL_ENV}"
+    else:
+        url, source = DEFAULT_BASE_URL, "the default"
+    url = url.strip().rstrip("/")
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.netloc:
+        raise ConfigError(f"base URL {url!r} (from {source}) must look like http://host:port/v1 or https://host/v1")
+    return url
+
+
+def requires_api_key(base_url: str) -> bool:
+    """Only the OpenAI API insists on a key; local servers run without one."""
+    return (urlsplit(base_url).hostname or "").lower() == OPENAI_HOST
+
+
+def resolve_api_key(env_name: str | None = None, *, base_url: str = DEFAULT_BASE_URL) -> str | None:
+    """The API key from $OPENAI_API_KEY (or the named variable); missing is an error only for api.openai.com."""
+    name = env_name or API_KEY_ENV
+    key = os.environ.get(name, "").strip() or None
+    if key is None and requires_api_key(base_url):
+        raise ConfigError(f"no API key: set ${name} (the key is read from the environment, never from a flag)")
+    return key
+
+
+def parse_retry_after(value: str | None, *, now_epoch_s: float | None = None) -> float | None:
+    """Seconds to wait from a Retry-After header: delta-seconds or an HTTP date; None if absent or unreadable."""
+    if value is None or not value.strip():
+        return None
+    text = value.strip()
+    try:
+        seconds = float(text)
+    except ValueError:
+        try:
+            when = parsedate_to_datetime(text)
+        except (TypeError, ValueError, IndexError):
+            return None
+        if when is None:
+            return None
+        now = time.time() if now_epoch_s is None else now_epoch_s
+        seconds = when.timestamp() - now
+    if not math.isfinite(seconds):
+        return None
+    return max(0.0, seconds)
+
+
+def _retry_after_from(headers: httpx.Headers) -> float | None:
+    millis = headers.get("retry-after-ms")
+    if millis is not None:
+        try:
+            return max(0.0, float(millis) / 1000.0)
+        except ValueError:
+            pass
+    return parse_retry_after(headers.get("retry-after"))
+
+
+class _Transient(Exception):
+    """A failure worth retrying."""
+
+    def __init__(self, reason: str, retry_after_s: float | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.retry_after_s = retry_after_s
+
+
+class _FormatRejected(Exception):
+    """The server refused the response_format level tried."""
+
+
+def _one_line(text: str) -> str:
+    line = re.sub(r"\s+", " ", text).strip()
+    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
+
+
+def _error_message(response: httpx.Response) -> tuple[str | None, str | None]:
+    """(message, param) from an OpenAI-style error body, or (None, None) when it is not one."""
+    try:
+        body = response.json()
+    except ValueError:
+        return None, None
+    if not isinstance(body, dict):
+        return None, None
+    error = body.get("error", body.get("detail"))
+    if isinstance(error, dict):
+        message = error.get("message")
+        return (str(message) if message is not None else None), (str(error.get("param")) if error.get("param") else None)
+    if isinstance(error, str):
+        return error, None
+    if isinstance(body.get("message"), str):
+        return body["message"], None
+    return None, None
+
+
+def _is_format_complaint(message: str | None, param: str | None) -> bool:
+    if param == "response_format":
+        return True
+    text = (message or "").lower()
+    return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
+
+
+def _message_text(content: Any) -> str:
+    if content is None:
+        return ""
+    if isinstance(content, str):
+        return content
+    if isinstance(content, list):  # some servers answer with content parts
+        return "".join(str(part.get("text", "")) for part in content if isinstance(part, dict))
+    return str(content)
+
+
+def _usage(raw: dict) -> tuple[int | None, int | None]:
+    usage = raw.get("usage")
+    if not isinstance(usage, dict):
+        return None, None
+
+    def count(name: str) -> int | None:
+        value = usage.get(name)
+        return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+    return count("prompt_tokens"), count("completion_tokens")
+
+
+def _response_format_body(request: ChatRequest, level: str) -> dict | None:
+    if level == "text":
+        return None
+    if level == "json_object":
+        return {"type": "json_object"}
+    schema = request.json_schema or {}
+    wrapped = schema if "schema" in schema and "name" in schema else {"name": "reply", "schema": schema}
+    return {"type": "json_schema", "json_schema": wrapped}
+
+
+class ChatClient:
+    """Sends ChatRequests to one Chat Completions server; use as `async with ChatClient(...) as c:`."""
+
+    def __init__(
+        self,
+        base_url: str = DEFAULT_BASE_URL,
+        api_key: str | None = None,
+        *,
+        cache: ResponseCache | None = None,
+        cache_mode: str = "read-write",
+        timeout_s: float = 60,
+        max_attempts: int = 6,
+        max_retry_time_s: float = 300,
+        max_connections: int = 32,
+        rate_limiter: RateLimiter | None = None,
+        backoff_base_s: float = 1.0,
+        backoff_max_s: float = 30.0,
+    ) -> None:
+        if cache_mode not in CACHE_MODES:
+            raise ConfigError(f"cache mode must be one of {', '.join(CACHE_MODES)}, not {cache_mode!r}")
+        if cache_mode == "read-only" and cache is None:
+            raise ConfigError("cache mode read-only needs a response cache file")
+        if max_attempts < 1 or max_connections < 1 or timeout_s <= 0 or max_retry_time_s < 0:
+            raise ConfigError("max attempts and connections must be at least 1, and the timeout positive")
+        self.base_url = base_url.rstrip("/")
+        if not api_key and requires_api_key(self.base_url):
+            raise ConfigError(f"no API key for {self.base_url}: set ${API_KEY_ENV}")
+        self._api_key = api_key or None
+        self.cache = cache if cache_mode != "off" else None
+        self.cache_mode = cache_mode
+        self.timeout_s = float(timeout_s)
+        self.max_attempts = int(max_attempts)
+        self.max_retry_time_s = float(max_retry_time_s)
+        self.backoff_base_s = float(backoff_base_s)
+        self.backoff_max_s = float(backoff_max_s)
+        # Without a shared limiter the client still adapts its concurrency to 429s.
+        self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
+        self.stats = ClientStats()
+        self._format_floor = 0  # index into RESPONSE_FORMATS of the most structured level that works
+        headers = {"User-Agent": _USER_AGENT}
+        if self._api_key:
+            headers["Authorization"] = f"Bearer {self._api_key}"
+        self._http = httpx.AsyncClient(
+            headers=headers,
+            timeout=httpx.Timeout(self.timeout_s, pool=None),
+            limits=httpx.Limits(max_connections=max_connections, max_keepalive_connections=max_connections),
+            follow_redirects=False,
+        )
+
+    @property
+    def endpoint(self) -> str:
+        return f"{self.base_url}/chat/completions"
+
+    @property
+    def response_format_level(self) -> str:
+        """The most structured response format this server has accepted so far."""
+        return RESPONSE_FORMATS[self._format_floor]
+
+    async def __aenter__(self) -> ChatClient:
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    def _redact(self, text: str) -> str:
+        return text.replace(self._api_key, "***") if self._api_key else text
+
+    async def complete(self, request: ChatRequest) -> ChatResponse:
+        """The reply to one request: from the cache when recorded, else from the server."""
+        started = time.monotonic()
+        try:
+            return await self._complete(request, started)
+        except Exception:
+            self.stats.errors += 1
+            raise
+
+    async def _complete(self, request: ChatRequest, started: float) -> ChatResponse:
+        key = None
+        if self.cache is not None:
+            key = request_key(request, self.base_url)
+            entry = await self.cache.aget(key)
+            if entry is not None:
+                self.stats.cache_hits += 1
+                return self._response(entry.raw, cache_hit=True, started=started, retries=0,
+                                      level=entry.response_format_used)
+            if self.cache_mode == "read-only":
+                raise LLMError(
+                    f"cache miss in read-only mode for {request.model} request {key[:12]} "
+                    f"(cache {self.cache.path}); record it with cache mode read-write"
+                )
+        level = max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)
+        retries = 0
+        while True:
+            try:
+                raw, attempts = await self._post_with_retries(request, RESPONSE_FORMATS[level])
+                retries += attempts - 1
+                break
+            except _FormatRejected:
+                # Never raised at the text level, so there is always a next level.
+                level += 1
+                self.stats.fallbacks_response_format += 1
+                self._format_floor = max(self._format_floor, level)
+                log.info("server refused response_format %s; falling back to %s", RESPONSE_FORMATS[level - 1],
+                         RESPONSE_FORMATS[level])
+        used = RESPONSE_FORMATS[level]
+        if self.cache is not None and key is not None and self.cache_mode == "read-write":
+            await self.cache.aput(
+                key, model=request.model, base_url=self.base_url, response_format_used=used,
+                request_json=canonical_request_json(request, self.base_url), raw=raw,
+            )
+        return self._response(raw, cache_hit=False, started=started, retries=retries, level=used)
+
+    def _response(self, raw: dict, *, cache_hit: bool, started: float, retries: int, level: str) -> ChatResponse:
+        choice = raw["choices"][0]
+        message = choice.get("message") or {}
+        prompt_tokens, completion_tokens = _usage(raw)
+        return ChatResponse(
+            text=_message_text(message.get("content")),
+            prompt_tokens=prompt_tokens,
+            completion_tokens=completion_tokens,
+            cache_hit=cache_hit,
+            latency_s=time.monotonic() - started,
+            retries=retries,
+            response_format_used=level,
+            raw=raw,
+            finish_reason=choice.get("finish_reason"),
+        )
+
+    def _body(self, request: ChatRequest, level: str) -> dict[str, Any]:
+        body: dict[str, Any] = {
+            "model": request.model,
+            "messages": list(request.messages),
+            "temperature": request.temperature,
+        }
+        if request.max_tokens is not None:
+            body["max_tokens"] = request.max_tokens
+        response_format = _response_format_body(request, level)
+        if response_format is not None:
+            body["response_format"] = response_format
+        return body
+
+    def _wait_s(self, state: RetryCallState) -> float:
+        exc = state.outcome.exception() if state.outcome is not None else None
+        if isinstance(exc, _Transient) and exc.retry_after_s is not None:
+            # A little jitter keeps many waiting tasks from returning in the same instant.
+            return exc.retry_after_s + random.uniform(0.0, self.backoff_base_s)
+        # Exponential backoff with "equal jitter": half fixed, half random.
+        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2 ** (state.attempt_number - 1))
+        return ceiling / 2 + random.uniform(0.0, ceiling / 2)
+
+    def _stop(self, state: RetryCallState) -> bool:
+        if state.attempt_number >= self.max_attempts:
+            return True
+        upcoming = getattr(state, "upcoming_sleep", 0.0) or 0.0
+        return state.seconds_since_start + upcoming > self.max_retry_time_s
+
+    def _before_sleep(self, state: RetryCallState) -> None:
+        exc = state.outcome.exception() if state.outcome is not None else None
+        self.stats.retries += 1
+        # Info, not warning: the caller reports retries per step, and a progress display owns stderr.
+        log.info(
+            "model server attempt %d failed (%s); retrying in %.2f s",
+            state.attempt_number, self._redact(str(exc)), getattr(state, "upcoming_sleep", 0.0) or 0.0,
+        )
+
+    async def _post_with_retries(self, request: ChatRequest, level: str) -> tuple[dict, int]:
+        body = self._body(request, level)
+        estimate = estimate_request_tokens(body)
+        started = time.monotonic()
+        attempts = 0
+        retrying = AsyncRetrying(
+            stop=self._stop,
+            wait=self._wait_s,
+            retry=retry_if_exception_type(_Transient),
+            before_sleep=self._before_sleep,
+            reraise=True,
+        )
+        try:
+            async for attempt in retrying:
+                with attempt:
+                    attempts += 1
+                    raw = await self._post_once(body, level, estimate)
+        except _Transient as exc:
+            elapsed = time.monotonic() - started
+            raise LLMError(self._redact(
+                f"model server {self.endpoint} failed after {attempts} attempt{'s' * (attempts != 1)} "
+                f"over {elapsed:.1f} s: {exc.reason}"
+            )) from None
+        return raw, attempts
+
+    async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict:
+        async with self.rate_limiter.permit(estimate) as permit:
+            self.stats.http_calls += 1
+            try:
+                response = await asyncio.wait_for(self._http.post(self.endpoint, json=body), self.timeout_s)
+            except (asyncio.TimeoutError, httpx.TimeoutException):
+                raise _Transient(f"no answer within {self.timeout_s:g} s") from None
+            except httpx.TransportError as exc:
+                detail = _one_line(self._redact(str(exc))) or type(exc).__name__
+                raise _Transient(f"connection failed ({detail})") from None
+            raw = self._check(response, level, permit)
+            prompt_tokens, completion_tokens = _usage(raw)
+            if prompt_tokens is not None or completion_tokens is not None:
+                permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
+                self.stats.prompt_tokens += prompt_tokens or 0
+                self.stats.completion_tokens += completion_tokens or 0
+            return raw
+
+    def _not_chat_completions(self, what: str) -> LLMError:
+        return LLMError(self._redact(
+            f"{self.endpoint} is not a Chat Completions API ({what}); "
+            "check the base URL (it usually ends in /v1)"
+        ))
+
+    def _check(self, response: httpx.Response, level: str, permit: Any) -> dict:
+        """The parsed body of a usable answer; raises _Transient, _FormatRejected or LLMError otherwise."""
+        status = response.status_code
+        message, param = _error_message(response)
+        shown = _one_line(self._redact(message)) if message else None
+        if status == 429:
+            retry_after = _retry_after_from(response.headers)
+            self.stats.rate_limited += 1
+            permit.record_rate_limited(retry_after)
+            raise _Transient(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
+        if status >= 500:
+            raise _Transient(f"{status} server error{': ' + shown if shown else ''}", _retry_after_from(response.headers))
+        if status in (400, 422) and level != "text" and _is_format_complaint(message, param):
+            raise _FormatRejected(shown or f"{status} about response_format")
+        if status in (404, 405) and message is None:
+            raise self._not_chat_completions(f"HTTP {status} on POST")
+        if 300 <= status < 400:
+            raise self._not_chat_completions(f"HTTP {status} redirect to {response.headers.get('location', '?')}")
+        if status >= 400:
+            raise LLMError(self._redact(
+                f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}"
+            ))
+        content_type = response.headers.get("content-type", "").lower()
+        try:
+            raw = response.json()
+        except ValueError:
+            if "html" in content_type:
+                raise self._not_chat_completions("it answered with an HTML page") from None
+            raise _Transient("malformed body: not JSON") from None
+        if not isinstance(raw, dict) or "choices" not in raw:
+            if shown:
+                raise _Transient(f"malformed body: no choices ({shown})")
+            raise _Transient("malformed body: no choices")
+        choices = raw["choices"]
+        if not isinstance(choices, list) or not choices:
+            raise _Transient("malformed body: empty choices")
+        if not isinstance(choices[0], dict) or not isinstance(choices[0].get("message"), dict):
+            raise _Transient("malformed body: a choice without a message")
+        return raw
