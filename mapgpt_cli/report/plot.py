@@ -1,0 +1,198 @@
+"""A top-down PNG of one episode: the explored graph, the agent's numbered path, the ground truth, the goals.
+
+Only the floors the episode touches are drawn: viewpoints more than a metre below or above
+everything the episode involves are left out, and the explored places are coloured by height so
+a path over the stairs stays readable. matplotlib is imported inside the functions (it takes
+a noticeable time to import) and used through its object API with the Agg canvas, so no global
+backend or pyplot state is touched.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.report.replay import goal_viewpoints
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import panorama_candidates
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+FLOOR_MARGIN_M = 1.0  # how far above / below the episode's viewpoints the faint scan is still drawn
+VIEW_MARGIN_M = 2.5  # padding around the episode's viewpoints
+MIN_HEIGHT_SPAN_M = 3.0  # a single floor keeps one colour instead of stretching the colour map
+
+AGENT_COLOUR = "#1f5fbf"
+GT_COLOUR = "#2ca02c"
+GOAL_COLOUR = "#d62728"
+
+
+@dataclass(frozen=True)
+class ExploredGraph:
+    """What the agent knew of the scan: places stood on, candidates seen from them, and those edges."""
+
+    stood: tuple[str, ...]  # in order of first visit
+    candidates: tuple[str, ...]  # seen as a candidate but never stood on
+    edges: tuple[tuple[str, str], ...]  # (stood-on viewpoint, candidate seen from it)
+
+    @property
+    def viewpoints(self) -> tuple[str, ...]:
+        return self.stood + self.candidates
+
+
+def explored_graph(scan: Scan, trajectory: Sequence[str]) -> ExploredGraph:
+    """The explored part of the scan for a walk: every viewpoint stood on and its panorama candidates."""
+    stood = tuple(dict.fromkeys(trajectory))
+    on_path = set(stood)
+    seen: dict[str, None] = {}
+    edges: dict[frozenset[str], tuple[str, str]] = {}
+    for viewpoint in stood:
+        for cand in panorama_candidates(scan, viewpoint):
+            if cand.viewpoint not in on_path:
+                seen.setdefault(cand.viewpoint, None)
+            edges.setdefault(frozenset((viewpoint, cand.viewpoint)), (viewpoint, cand.viewpoint))
+    return ExploredGraph(stood=stood, candidates=tuple(seen), edges=tuple(edges.values()))
+
+
+def step_labels(line: dict[str, Any]) -> dict[str, list[int]]:
+    """viewpoint -> the step numbers decided there (a place visited twice gets both)."""
+    labels: dict[str, list[int]] = defaultdict(list)
+    for k, record in enumerate(line.get("steps") or ()):
+        if record.get("viewpoint"):
+            labels[record["viewpoint"]].append(int(record.get("step", k)))
+    return dict(labels)
+
+
+def _title(episode: Episode, line: dict[str, Any]) -> str:
+    metrics = line.get("metrics") or {}
+    head = f"{line.get('instr_id', episode.instr_id)}   ({episode.scan}, agent {line.get('agent', '?')})"
+    if "success" in metrics and "nav_error" in metrics:
+        return f"{head}\nSR {int(metrics['success'])}   NE {float(metrics['nav_error']):.2f} m"
+    return f"{head}\nnot scored (no ground truth)"
+
+
+def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> "Figure":
+    """The top-down figure of one episode (not saved); see draw_episode_png."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    trajectory = [entry[0] for entry in line.get("trajectory") or ()] or [episode.start_viewpoint]
+    graph = explored_graph(scan, trajectory)
+    goals = [g for g in goal_viewpoints(episode) if g in scan]
+    gt_path = [vp for vp in episode.gt_path if vp in scan] if len(episode.gt_path) > 1 else []
+    involved = list(dict.fromkeys([*graph.viewpoints, *gt_path, *goals]))
+    xyz = scan.positions
+
+    def xy(viewpoints: Sequence[str]) -> np.ndarray:
+        return xyz[[scan.idx(vp) for vp in viewpoints], :2]
+
+    inv = xyz[[scan.idx(vp) for vp in involved]]
+    z_low, z_high = float(inv[:, 2].min()), float(inv[:, 2].max())
+    norm = Normalize(z_low, max(z_high, z_low + MIN_HEIGHT_SPAN_M))
+
+    fig = Figure(figsize=(10, 9), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+
+    # The rest of the floors involved, faint.
+    in_window = (xyz[:, 2] >= z_low - FLOOR_MARGIN_M) & (xyz[:, 2] <= z_high + FLOOR_MARGIN_M)
+    background = [
+        (xyz[i, :2], xyz[j, :2])
+        for i, nbrs in enumerate(scan.neighbour_ids)
+        for j in nbrs
+        if i < j and in_window[i] and in_window[j]
+    ]
+    if background:
+        ax.add_collection(LineCollection(background, colors="#d0d0d0", linewidths=0.6, zorder=1))
+    ax.scatter(xyz[in_window, 0], xyz[in_window, 1], s=6, color="#c8c8c8", zorder=1, label="other viewpoints")
+
+    if graph.edges:
+        segments = [(scan.position(a)[:2], scan.position(b)[:2]) for a, b in graph.edges]
+        ax.add_collection(LineCollection(segments, colors="#808080", linewidths=1.1, zorder=2))
+
+    if gt_path:
+        pts = xy(gt_path)
+        ax.plot(pts[:, 0], pts[:, 1], color=GT_COLOUR, linewidth=8, alpha=0.35, solid_capstyle="round", zorder=3, label="ground-truth path")
+
+    cmap = "viridis"
+    if graph.candidates:
+        cand_idx = [scan.idx(vp) for vp in graph.candidates]
+        ax.scatter(
+            xyz[cand_idx, 0], xyz[cand_idx, 1], s=45, facecolors="white", linewidths=1.6,
+            edgecolors=_colours(cmap, norm, xyz[cand_idx, 2]),
+            zorder=4, label="seen as candidate",
+        )
+    stood_idx = [scan.idx(vp) for vp in graph.stood]
+    dots = ax.scatter(
+        xyz[stood_idx, 0], xyz[stood_idx, 1], s=70, c=xyz[stood_idx, 2], cmap=cmap, norm=norm,
+        edgecolors="black", linewidths=0.6, zorder=5, label="stood on",
+    )
+
+    # The agent's walk, one arrow per move so that backtracking shows its direction.
+    for a, b in zip(trajectory, trajectory[1:]):
+        if a != b:
+            ax.annotate(
+                "", xy=scan.position(b)[:2], xytext=scan.position(a)[:2], zorder=6,
+                arrowprops=dict(arrowstyle="-|>", color=AGENT_COLOUR, lw=2.2, shrinkA=5, shrinkB=5, mutation_scale=16),
+            )
+    for viewpoint, numbers in step_labels(line).items():
+        if viewpoint in scan:
+            ax.annotate(
+                ",".join(str(n) for n in numbers), xy=scan.position(viewpoint)[:2], xytext=(7, 7),
+                textcoords="offset points", fontsize=9, color=AGENT_COLOUR, fontweight="bold", zorder=8,
+                bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=AGENT_COLOUR, linewidth=0.6, alpha=0.85),
+            )
+
+    start = scan.position(trajectory[0])
+    ax.scatter([start[0]], [start[1]], s=300, facecolors="none", edgecolors="black", linewidths=2.5, zorder=7, label="start")
+    if goals:
+        pts = xy(goals)
+        goal_label = "goal viewpoints (target visible)" if episode.goal_viewpoints else "goal"
+        ax.scatter(pts[:, 0], pts[:, 1], s=650, marker="*", color=GOAL_COLOUR, edgecolors="black", linewidths=0.8, zorder=7, label=goal_label)
+    end = scan.position(trajectory[-1])
+    ax.scatter([end[0]], [end[1]], s=110, marker="X", color=AGENT_COLOUR, edgecolors="white", linewidths=1.0, zorder=9, label="final position")
+
+    handles, labels = ax.get_legend_handles_labels()
+    handles.insert(0, Line2D([], [], color=AGENT_COLOUR, lw=2.2, marker=">", markersize=6, label="agent path (numbers: steps)"))
+    labels.insert(0, "agent path (numbers: steps)")
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=3.2, ncol=3, fontsize=9, frameon=False)
+
+    if z_high - z_low > FLOOR_MARGIN_M:
+        fig.colorbar(dots, ax=ax, shrink=0.7, label="height z (m)")
+    lo, hi = xy(involved).min(axis=0) - VIEW_MARGIN_M, xy(involved).max(axis=0) + VIEW_MARGIN_M
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, color="#eeeeee", linewidth=0.5, zorder=0)
+    ax.set_title(_title(episode, line), fontsize=11)
+    return fig
+
+
+def _colours(cmap: str, norm: Any, values: np.ndarray) -> np.ndarray:
+    from matplotlib import colormaps
+
+    return colormaps[cmap](norm(values))
+
+
+def draw_episode_png(scan: Scan, episode: Episode, line: dict[str, Any], path: Path) -> None:
+    """Write a top-down PNG of one episode: explored graph, agent path with step numbers, ground truth, goals."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise ConfigError(f"cannot write {path}: folder {path.parent} does not exist")
+    fig = build_episode_figure(scan, episode, line)
+    try:
+        fig.savefig(path, format="png", bbox_inches="tight")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {path} ({exc.strerror or exc})") from None
