@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+import os
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
 from mapgpt_cli.llm.models import load_prices, resolve_model
@@ -16,6 +19,24 @@ if TYPE_CHECKING:
     from mapgpt_cli.agent.factory import AgentHandle, AgentOptions
 
 CACHE_FILE = "responses.sqlite"
+# Seconds of the first retry's backoff (doubling after each failure). Tests and local servers
+# set it small; the default suits a hosted API.
+BACKOFF_ENV = "MAPGPT_BACKOFF_BASE_S"
+DEFAULT_BACKOFF_BASE_S = 1.0
+
+
+def backoff_base_s() -> float:
+    """The client's backoff base from $MAPGPT_BACKOFF_BASE_S, else the default."""
+    text = os.environ.get(BACKOFF_ENV, "").strip()
+    if not text:
+        return DEFAULT_BACKOFF_BASE_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(f"${BACKOFF_ENV} must be a number of seconds of 0 or more, got {text!r}")
+    return value
 
 
 def cache_path(cache_dir: Path | None) -> Path:
@@ -30,7 +51,8 @@ def build_model_agent(options: "AgentOptions", *, data_dir: Path, dataset: str, 
     if options.llm == "heuristic":
         from mapgpt_cli.agent.heuristic import heuristic_agent
 
-        overrides = {"map_mode": options.map_mode, "planning": options.planning, "stop_after": options.stop_after}
+        overrides = {"map_mode": options.map_mode, "planning": options.planning, "stop_after": options.stop_after,
+                     "output": options.output, "captions": options.captions_file}
         return AgentHandle(agent=heuristic_agent(data_dir, dataset, **overrides))
 
     prices = load_prices(options.prices_file) if options.prices_file else None
@@ -51,6 +73,7 @@ def build_model_agent(options: "AgentOptions", *, data_dir: Path, dataset: str, 
     )
     base_url = resolve_base_url(options.base_url)
     api_key = resolve_api_key(options.api_key_env, base_url=base_url)
+    backoff_s = backoff_base_s()
     cache = None
     if options.cache_mode != "off":
         cache = ResponseCache(cache_path(options.cache_dir), create=options.cache_mode != "read-only")
@@ -63,6 +86,8 @@ def build_model_agent(options: "AgentOptions", *, data_dir: Path, dataset: str, 
         timeout_s=options.timeout_s,
         max_connections=max_concurrency,
         rate_limiter=limiter,
+        backoff_base_s=backoff_s,
+        refresh_cache=options.cache_refresh,
     )
 
     async def aclose() -> None:

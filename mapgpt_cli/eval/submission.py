@@ -216,6 +216,10 @@ def score_path(
         split = split or manifest.get("split") or "val_unseen"
         submission = trajectories_from_records(run.episodes, f"run {path}")
         data_dir = _run_data_dir(data_dir, manifest)
+        # A finished run over --limit / --episodes is complete for what it selected.
+        selection = manifest.get("selection") or {}
+        if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
+            allow_partial = True
     elif path.exists():
         notes = ()
         submission = parse_submission(path)

@@ -106,6 +106,9 @@ class ResponseCache:
         self._lock = threading.Lock()
         if not create and not self.path.is_file():
             raise DataError(f"no response cache at {self.path}; record one first with cache mode read-write")
+        if not create:
+            self._open_read_only(busy_timeout_s)
+            return
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -121,6 +124,19 @@ class ResponseCache:
             self._conn.execute("PRAGMA synchronous = NORMAL")
             self._conn.execute(_SCHEMA)
             self._conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        except sqlite3.DatabaseError as exc:
+            raise DataError(
+                f"response cache {self.path} is not a usable SQLite file ({exc}); delete it or choose another cache path"
+            ) from None
+
+    def _open_read_only(self, busy_timeout_s: float) -> None:
+        # mode=ro leaves the file byte-identical (no WAL switch, no side files), so a cache
+        # committed to a repository can be replayed in place.
+        try:
+            uri = f"{self.path.resolve().as_uri()}?mode=ro"
+            self._conn = sqlite3.connect(uri, uri=True, timeout=busy_timeout_s, isolation_level=None, check_same_thread=False)
+            self._conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
+            self._conn.execute("SELECT 1 FROM responses LIMIT 1")
         except sqlite3.DatabaseError as exc:
             raise DataError(
                 f"response cache {self.path} is not a usable SQLite file ({exc}); delete it or choose another cache path"

@@ -196,6 +196,9 @@ def first_move_responder(request_json: dict[str, Any]) -> str:
 
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"  # keep-alive, like a real API server
+    # Headers and body go out in two writes; with Nagle the body would wait ~40 ms for the
+    # client's delayed ACK and every request would look that slow.
+    disable_nagle_algorithm = True
     server: _HTTPServer
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
