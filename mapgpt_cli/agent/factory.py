@@ -39,6 +39,7 @@ class AgentOptions:
     prices_file: Path | None = None
     reverie_spl: str = "annotated"
     timeout_s: float = 60.0
+    cache_refresh: bool = False  # ask the model even when a reply is cached (--retry-failed does)
 
     @property
     def is_baseline(self) -> bool:
@@ -77,6 +78,10 @@ class AgentOptions:
                 raise ConfigError(f"{name} must be a positive number, got {value}")
         if self.observations not in (None, "images", "text"):
             raise ConfigError(f"--observations must be images or text, got {self.observations!r}")
+        if self.output not in (None, "text", "json"):
+            raise ConfigError(f"--output must be text or json, got {self.output!r}")
+        if not self.timeout_s > 0:
+            raise ConfigError(f"--timeout must be a positive number of seconds, got {self.timeout_s:g}")
 
 
 @dataclass

@@ -31,7 +31,11 @@ class EpisodeRun:
 
 
 async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: int) -> EpisodeRun:
-    """Drive one episode; an API error ends it early and is recorded, never raised."""
+    """Drive one episode; an API error ends it early and is recorded, never raised.
+
+    The exception is an error marked `ends_run` (an unreachable server, a refused key): it would
+    fail every episode alike, so it propagates and stops the run.
+    """
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     policy = agent.start_episode(episode, scan)
     steps: list[StepRecord] = []
@@ -40,6 +44,8 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
         try:
             decision = await policy.decide(sim, step)
         except LLMError as exc:
+            if getattr(exc, "ends_run", False):
+                raise
             status, error = STATUS_API_ERROR, str(exc)
             steps.append(StepRecord(step=step, viewpoint=sim.state.viewpoint, action="error", error=error))
             break

@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
+from typing import Any
 
 import typer
 
@@ -36,11 +38,19 @@ def _register_all() -> None:
 _register_all()
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    # A warning is for the user (a torn line dropped, a duplicate id): one line, no source location.
+    typer.secho(f"warning: {message}", err=True, fg="yellow")
+
+
 def main() -> None:
     """Console entry point: one-line errors and a non-zero exit instead of tracebacks."""
     debug = "--debug" in sys.argv or os.environ.get("MAPGPT_DEBUG") == "1"
     if "--debug" in sys.argv:
         sys.argv.remove("--debug")
+    if not debug:
+        warnings.showwarning = _show_warning
     try:
         app()  # standalone mode: usage errors print their own one-line message and exit 2
     except MapgptError as exc:

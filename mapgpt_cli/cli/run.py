@@ -12,8 +12,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.cli.score import render_run_summary
-from mapgpt_cli.runs.execute import RunOptions, RunResult, execute_run, read_run_options
+from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
 from mapgpt_cli.runs.runner import RunProgress
+from mapgpt_cli.runs.store import read_manifest
 
 
 def _stats_text(p: RunProgress) -> str:
@@ -23,8 +24,10 @@ def _stats_text(p: RunProgress) -> str:
     return text
 
 
-def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    config = read_run_options(run_dir)
+def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The agent options, run options and episode selection a run directory was made with."""
+    manifest = read_manifest(run_dir)
+    config = manifest.get("config") or {}
     agent_keys = {"observations", "output", "stop_after", "max_tokens", "image_limit", "seed", "llm"}
     agent = {k: v for k, v in config.items() if k in agent_keys}
     if "map" in config:
@@ -35,7 +38,8 @@ def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         if config.get(key):
             agent[key] = Path(config[key])
     top = {k: config[k] for k in ("dataset", "split", "subset_seed", "max_steps") if k in config}
-    return agent, top
+    selection = manifest.get("selection") or {}
+    return agent, top, selection
 
 
 def run_command(
@@ -83,10 +87,17 @@ def run_command(
     top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
     if retry_failed is not None:
         if not (retry_failed / "manifest.json").exists():
-            raise ConfigError(f"--retry-failed {retry_failed}: not a run directory (no manifest.json)")
-        stored_agent, stored_top = _options_from_run(retry_failed)
+            raise ConfigError(f"--retry-failed {retry_failed}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote")
+        if out is not None and out.resolve() != retry_failed.resolve():
+            raise ConfigError("--retry-failed rewrites the run it names; drop --out")
+        stored_agent, stored_top, selection = _options_from_run(retry_failed)
         agent_kwargs.update(stored_agent)
         top.update(stored_top)
+        # The same episodes as the original run, unless narrowed here.
+        if limit is None and isinstance(selection.get("limit"), int):
+            limit = selection["limit"]
+        if episodes is None and selection.get("episodes"):
+            episodes = ",".join(str(e) for e in selection["episodes"])
         out = retry_failed
     options = RunOptions(
         agent=AgentOptions(**agent_kwargs),
@@ -100,7 +111,14 @@ def run_command(
         **top,
     )
     console = Console(stderr=True)
-    result = _execute_with_progress(options, console, quiet)
+    try:
+        result = _execute_with_progress(options, console, quiet)
+    except KeyboardInterrupt:
+        # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
+        run_dir = options.out or default_run_dir(options, run_config(options))
+        typer.secho(f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
+                    err=True, fg="yellow")
+        raise typer.Exit(130) from None
     Console(highlight=False, width=None if console.is_terminal else 200).print(
         render_run_summary(result.run_dir, reverie_spl=reverie_spl)
     )
@@ -108,18 +126,23 @@ def run_command(
     notes = [f"run directory: {result.run_dir}"]
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
-    if result.retried:
-        notes.append(f"re-ran {result.retried} failed episodes")
-    if run.get("api_errors"):
-        notes.append(f"{run['api_errors']} episodes ended with an API error (re-run them with --retry-failed {result.run_dir})")
+    if options.retry_failed:
+        notes.append(f"re-ran {result.retried} failed episodes" if result.retried
+                     else "no episode had ended with an API error or a parse failure; nothing to re-run")
+    failed = [f"{run['api_errors']} with an API error"] if run.get("api_errors") else []
+    if run.get("parse_fallback_episodes"):
+        failed.append(f"{run['parse_fallback_episodes']} with an unparseable reply (the paper's fallback was taken)")
+    if failed:
+        notes.append(f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`")
     if run.get("stopped_by_cost_limit"):
         notes.append(f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues")
     for note in notes:
-        console.print(note)
+        console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 
 
 def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -> RunResult:
-    if quiet:
+    # A bar is for a person watching; in a pipe or a log it would only be a stale last frame.
+    if quiet or not console.is_terminal:
         return execute_run(options)
     progress = Progress(
         TextColumn("[bold]{task.description}"),
@@ -141,7 +164,12 @@ def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -
         progress.update(task_id, completed=p.done, stats=_stats_text(p))
 
     with progress:
-        result = execute_run(options, on_episode=on_episode, on_start=on_start)
+        try:
+            result = execute_run(options, on_episode=on_episode, on_start=on_start)
+        except BaseException:
+            # The one-line error (or "interrupted") says what happened; a stale bar above it is noise.
+            progress.live.transient = True
+            raise
         progress.update(task_id, completed=result.progress.done, stats=_stats_text(result.progress))
     return result
 

@@ -2,9 +2,11 @@
 
 Transient failures (429, 5xx, timeouts, dropped connections, malformed bodies) are retried with
 exponential backoff and jitter, honouring Retry-After, within a bounded number of attempts and
-total time. Other 4xx fail at once with the server's message. When a server rejects a
-response_format, the client steps down json_schema -> json_object -> text and remembers the
-level that worked. The API key is sent in the Authorization header only: it is redacted from
+total time. Other 4xx fail at once with the server's message. Failures that every later request
+would repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions
+API, a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a
+run instead of one episode. When a server rejects a response_format, the client steps down
+json_schema -> json_object -> text and remembers the level that worked. The API key is sent in the Authorization header only: it is redacted from
 every error and log line and never reaches the cache.
 """
 
@@ -151,13 +153,20 @@ def _retry_after_from(headers: httpx.Headers) -> float | None:
     return parse_retry_after(headers.get("retry-after"))
 
 
+class FatalLLMError(LLMError):
+    """A model failure that makes going on pointless: the run stops (finished episodes stay saved)."""
+
+    ends_run = True  # read by the episode loop, which records other LLMErrors as an episode's api_error
+
+
 class _Transient(Exception):
     """A failure worth retrying."""
 
-    def __init__(self, reason: str, retry_after_s: float | None = None) -> None:
+    def __init__(self, reason: str, retry_after_s: float | None = None, *, connect: bool = False) -> None:
         super().__init__(reason)
         self.reason = reason
         self.retry_after_s = retry_after_s
+        self.connect = connect  # no connection could be made at all (refused, unknown host)
 
 
 class _FormatRejected(Exception):
@@ -239,18 +248,22 @@ class ChatClient:
         cache_mode: str = "read-write",
         timeout_s: float = 60,
         max_attempts: int = 6,
+        max_connect_attempts: int = 3,
         max_retry_time_s: float = 300,
         max_connections: int = 32,
         rate_limiter: RateLimiter | None = None,
         backoff_base_s: float = 1.0,
         backoff_max_s: float = 30.0,
+        refresh_cache: bool = False,
     ) -> None:
         if cache_mode not in CACHE_MODES:
             raise ConfigError(f"cache mode must be one of {', '.join(CACHE_MODES)}, not {cache_mode!r}")
         if cache_mode == "read-only" and cache is None:
             raise ConfigError("cache mode read-only needs a response cache file")
-        if max_attempts < 1 or max_connections < 1 or timeout_s <= 0 or max_retry_time_s < 0:
-            raise ConfigError("max attempts and connections must be at least 1, and the timeout positive")
+        if max_attempts < 1 or max_connect_attempts < 1 or max_connections < 1 or max_retry_time_s < 0:
+            raise ConfigError("max attempts and connections must be at least 1")
+        if not timeout_s > 0:
+            raise ConfigError(f"the request timeout (--timeout) must be a positive number of seconds, got {timeout_s:g}")
         self.base_url = base_url.rstrip("/")
         if not api_key and requires_api_key(self.base_url):
             raise ConfigError(f"no API key for {self.base_url}: set ${API_KEY_ENV}")
@@ -259,6 +272,11 @@ class ChatClient:
         self.cache_mode = cache_mode
         self.timeout_s = float(timeout_s)
         self.max_attempts = int(max_attempts)
+        # Before the server has ever answered, a refused connection is most likely a wrong URL or
+        # a server that is not running: give up after fewer attempts and stop the run.
+        self.max_connect_attempts = int(max_connect_attempts)
+        # Ask the server even when a reply is cached (new replies still replace the stored ones).
+        self.refresh_cache = bool(refresh_cache)
         self.max_retry_time_s = float(max_retry_time_s)
         self.backoff_base_s = float(backoff_base_s)
         self.backoff_max_s = float(backoff_max_s)
@@ -266,6 +284,7 @@ class ChatClient:
         self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
         self.stats = ClientStats()
         self._format_floor = 0  # index into RESPONSE_FORMATS of the most structured level that works
+        self._answered = False  # has the server given one usable Chat Completions answer yet?
         headers = {"User-Agent": _USER_AGENT}
         if self._api_key:
             headers["Authorization"] = f"Bearer {self._api_key}"
@@ -312,13 +331,15 @@ class ChatClient:
         key = None
         if self.cache is not None:
             key = request_key(request, self.base_url)
-            entry = await self.cache.aget(key)
+            # Refreshing only makes sense where new replies can be stored.
+            refresh = self.refresh_cache and self.cache_mode == "read-write"
+            entry = None if refresh else await self.cache.aget(key)
             if entry is not None:
                 self.stats.cache_hits += 1
                 return self._response(entry.raw, cache_hit=True, started=started, retries=0,
                                       level=entry.response_format_used)
             if self.cache_mode == "read-only":
-                raise LLMError(
+                raise FatalLLMError(
                     f"cache miss in read-only mode for {request.model} request {key[:12]} "
                     f"(cache {self.cache.path}); record it with cache mode read-write"
                 )
@@ -385,6 +406,9 @@ class ChatClient:
     def _stop(self, state: RetryCallState) -> bool:
         if state.attempt_number >= self.max_attempts:
             return True
+        exc = state.outcome.exception() if state.outcome is not None else None
+        if isinstance(exc, _Transient) and exc.connect and not self._answered:
+            return state.attempt_number >= self.max_connect_attempts
         upcoming = getattr(state, "upcoming_sleep", 0.0) or 0.0
         return state.seconds_since_start + upcoming > self.max_retry_time_s
 
@@ -416,10 +440,15 @@ class ChatClient:
                     raw = await self._post_once(body, level, estimate)
         except _Transient as exc:
             elapsed = time.monotonic() - started
-            raise LLMError(self._redact(
+            message = (
                 f"model server {self.endpoint} failed after {attempts} attempt{'s' * (attempts != 1)} "
                 f"over {elapsed:.1f} s: {exc.reason}"
-            )) from None
+            )
+            if exc.connect and not self._answered:
+                raise FatalLLMError(self._redact(
+                    f"{message}; check --base-url (or ${BASE_URL_ENV}) and that the server is running"
+                )) from None
+            raise LLMError(self._redact(message)) from None
         return raw, attempts
 
     async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict:
@@ -431,8 +460,9 @@ class ChatClient:
                 raise _Transient(f"no answer within {self.timeout_s:g} s") from None
             except httpx.TransportError as exc:
                 detail = _one_line(self._redact(str(exc))) or type(exc).__name__
-                raise _Transient(f"connection failed ({detail})") from None
+                raise _Transient(f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)) from None
             raw = self._check(response, level, permit)
+            self._answered = True
             prompt_tokens, completion_tokens = _usage(raw)
             if prompt_tokens is not None or completion_tokens is not None:
                 permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
@@ -441,7 +471,7 @@ class ChatClient:
             return raw
 
     def _not_chat_completions(self, what: str) -> LLMError:
-        return LLMError(self._redact(
+        return FatalLLMError(self._redact(
             f"{self.endpoint} is not a Chat Completions API ({what}); "
             "check the base URL (it usually ends in /v1)"
         ))
@@ -464,6 +494,12 @@ class ChatClient:
             raise self._not_chat_completions(f"HTTP {status} on POST")
         if 300 <= status < 400:
             raise self._not_chat_completions(f"HTTP {status} redirect to {response.headers.get('location', '?')}")
+        if status in (401, 403, 404):
+            # A refused key or an unknown model fails every request alike.
+            hint = f"check the API key (${API_KEY_ENV} or --api-key-env)" if status != 404 else "check --llm and --base-url"
+            raise FatalLLMError(self._redact(
+                f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}; {hint}"
+            ))
         if status >= 400:
             raise LLMError(self._redact(
                 f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}"
@@ -473,6 +509,9 @@ class ChatClient:
             raw = response.json()
         except ValueError:
             if "html" in content_type:
+                if self._answered:
+                    # It has answered as an API before: a proxy or gateway page in between is transient.
+                    raise _Transient("an HTML page instead of a Chat Completions body") from None
                 raise self._not_chat_completions("it answered with an HTML page") from None
             raise _Transient("malformed body: not JSON") from None
         if not isinstance(raw, dict) or "choices" not in raw:

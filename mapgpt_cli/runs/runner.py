@@ -145,4 +145,6 @@ async def run_episodes(
     finally:
         for task in workers:
             task.cancel()
+        # Let the episodes still in flight unwind before the caller closes the client they use.
+        await asyncio.gather(*workers, return_exceptions=True)
     return outcome

@@ -21,6 +21,10 @@ EPISODES = "episodes.jsonl"
 SUMMARY = "summary.json"
 
 
+# What a crash during the very first atomic write can leave in an otherwise new run directory.
+_LEFTOVERS = frozenset(name + ".tmp" for name in (MANIFEST, EPISODES, SUMMARY))
+
+
 class TornLineWarning(UserWarning):
     """The last line of episodes.jsonl was cut short by a crash and has been dropped."""
 
@@ -75,16 +79,25 @@ def _read_episode_lines(path: Path, *, repair: bool) -> tuple[list[dict[str, Any
     return episodes, torn
 
 
-def load_run(run_dir: Path | str) -> LoadedRun:
-    """Read a run directory without changing it (for `score` and `replay`)."""
+def read_manifest(run_dir: Path | str) -> dict[str, Any]:
+    """The manifest of a run directory; DataError when it is missing or unreadable."""
     path = Path(run_dir)
     manifest_path = path / MANIFEST
     if not manifest_path.exists():
-        raise DataError(f"{path} is not a run directory: {MANIFEST} is missing")
+        raise DataError(f"{path} is not a run directory: {MANIFEST} is missing; give a folder that `mapgpt run` wrote")
     try:
         manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DataError(f"{manifest_path} cannot be read ({exc})") from None
+    if not isinstance(manifest, dict):
+        raise DataError(f"{manifest_path} is not a mapgpt manifest (not a JSON object)")
+    return manifest
+
+
+def load_run(run_dir: Path | str) -> LoadedRun:
+    """Read a run directory without changing it (for `score` and `replay`)."""
+    path = Path(run_dir)
+    manifest = read_manifest(path)
     episodes, torn = _read_episode_lines(path / EPISODES, repair=False)
     return LoadedRun(path=path, manifest=manifest, episodes=_first_per_id(episodes), dropped_torn_line=torn)
 
@@ -134,7 +147,7 @@ class RunStore:
             merged["selection"] = manifest.get("selection", existing.get("selection"))
             merged.pop("finished_at", None)
             manifest = merged
-        elif path.exists() and any(path.iterdir()):
+        elif path.exists() and any(p.name not in _LEFTOVERS for p in path.iterdir()):
             raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
         path.mkdir(parents=True, exist_ok=True)
         episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
