@@ -22,4 +22,8 @@ class ConfigError(MapgptError):
 
 
 class LLMError(MapgptError):
-    """The model server failed in a way retries did not fix, or a cache miss in read-only mode."""
+    """The model server failed in a way retries did not fix; the episode records it and the run goes on."""
+
+
+class FatalLLMError(LLMError):
+    """A model failure every later request would repeat (refused key, wrong URL, read-only cache miss): the run stops."""

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from mapgpt_cli.agent.base import Agent, StepRecord
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.errors import LLMError
+from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator
 
@@ -33,8 +33,8 @@ class EpisodeRun:
 async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: int) -> EpisodeRun:
     """Drive one episode; an API error ends it early and is recorded, never raised.
 
-    The exception is an error marked `ends_run` (an unreachable server, a refused key): it would
-    fail every episode alike, so it propagates and stops the run.
+    The exception is FatalLLMError (an unreachable server, a refused key): it would fail every
+    episode alike, so it propagates and stops the run.
     """
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     policy = agent.start_episode(episode, scan)
@@ -44,7 +44,7 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
         try:
             decision = await policy.decide(sim, step)
         except LLMError as exc:
-            if getattr(exc, "ends_run", False):
+            if isinstance(exc, FatalLLMError):
                 raise
             status, error = STATUS_API_ERROR, str(exc)
             steps.append(StepRecord(step=step, viewpoint=sim.state.viewpoint, action="error", error=error))

@@ -168,7 +168,10 @@ def select_episodes(episodes: list[Episode], ids: list[str] | None = None, limit
         by_id = {ep.instr_id: ep for ep in episodes}
         missing = [i for i in ids if i not in by_id]
         if missing:
-            raise DataError(f"unknown episode id(s) {', '.join(missing[:5])}" + (" ..." if len(missing) > 5 else ""))
+            raise DataError(
+                f"unknown episode id(s) {', '.join(missing[:5])}" + (" ..." if len(missing) > 5 else "")
+                + f" in this split of {len(episodes)} episodes; ids look like <path_id>_<k> (R2R) or <path_id>_<objId>_<k> (REVERIE)"
+            )
         episodes = [by_id[i] for i in ids]
     if limit is not None:
         if limit <= 0:

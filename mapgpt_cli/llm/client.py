@@ -28,7 +28,7 @@ from urllib.parse import urlsplit
 import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
-from mapgpt_cli.errors import ConfigError, LLMError
+from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 
@@ -151,12 +151,6 @@ def _retry_after_from(headers: httpx.Headers) -> float | None:
         except ValueError:
             pass
     return parse_retry_after(headers.get("retry-after"))
-
-
-class FatalLLMError(LLMError):
-    """A model failure that makes going on pointless: the run stops (finished episodes stay saved)."""
-
-    ends_run = True  # read by the episode loop, which records other LLMErrors as an episode's api_error
 
 
 class _Transient(Exception):

@@ -1,4 +1,4 @@
-"""The model table: what each `--model` alias sends to the server, what it can see, and its price."""
+"""The model table: what each `--llm` alias sends to the server, what it can see, and its price."""
 
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def load_prices(path: Path) -> dict[str, ModelPrice]:
 
 
 def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -> ModelSpec:
-    """Look up a `--model` value; `price_overrides` (raw JSON or parsed) replaces list prices."""
+    """Look up a `--llm` value; `price_overrides` (raw JSON or parsed) replaces list prices."""
     prices = parse_prices(price_overrides) if price_overrides else {}
     key = name.strip()
     if key in BUILTIN_MODELS:
@@ -120,7 +120,7 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
     elif key.startswith(CUSTOM_PREFIX):
         model = key[len(CUSTOM_PREFIX):].strip()
         if not model:
-            raise ConfigError("--model openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
+            raise ConfigError("--llm openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
         # An unknown model may or may not see images; text in and text out always works.
         spec = ModelSpec(
             alias=key, model=model, supports_images=False, output="text", observations="text",

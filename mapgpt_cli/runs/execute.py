@@ -11,7 +11,7 @@ from typing import Any, Callable
 from mapgpt_cli.agent.factory import AgentHandle, AgentOptions, build_agent
 from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes, select_episodes
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
-from mapgpt_cli.errors import ConfigError, DataError, MapgptError
+from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.runner import RunProgress, run_episodes
@@ -140,9 +140,7 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
         if on_start is not None:
             on_start(RunProgress(total=len(episodes)), run_dir)
         outcome = asyncio.run(_run(handle, episodes, store, data_dir, options, on_episode))
-    except MapgptError as exc:
-        if not getattr(exc, "ends_run", False):
-            raise
+    except FatalLLMError as exc:
         saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
         if not saved:
             raise

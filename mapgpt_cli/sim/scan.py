@@ -57,7 +57,10 @@ class Scan:
         try:
             return self.index[viewpoint]
         except KeyError:
-            raise DataError(f"viewpoint {viewpoint} is not an included viewpoint of scan {self.scan_id}") from None
+            raise DataError(
+                f"viewpoint {viewpoint} is not an included viewpoint of scan {self.scan_id}; "
+                f"check the id against connectivity/{self.scan_id}_connectivity.json"
+            ) from None
 
     def __contains__(self, viewpoint: object) -> bool:
         return viewpoint in self.index
@@ -150,7 +153,7 @@ def parse_connectivity(scan_id: str, records: list[dict], source: str = "connect
 def _load_scan_cached(data_dir: str, scan_id: str) -> Scan:
     path = connectivity_file(Path(data_dir), scan_id)
     if not path.exists():
-        raise DataError(f"scan {scan_id} is unknown: {path} does not exist")
+        raise DataError(f"scan {scan_id} is unknown: {path} does not exist; `mapgpt data check` lists the scans present")
     return parse_connectivity(scan_id, read_json(path, "connectivity file"), str(path))
 
 
