@@ -120,14 +120,30 @@ class ResponseCache:
                 str(self.path), timeout=busy_timeout_s, isolation_level=None, check_same_thread=False
             )
             self._conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
-            self._conn.execute("PRAGMA journal_mode = WAL")
-            self._conn.execute("PRAGMA synchronous = NORMAL")
-            self._conn.execute(_SCHEMA)
-            self._conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            self._initialise(busy_timeout_s)
         except sqlite3.DatabaseError as exc:
             raise DataError(
                 f"response cache {self.path} is not a usable SQLite file ({exc}); delete it or choose another cache path"
             ) from None
+
+    def _initialise(self, busy_timeout_s: float) -> None:
+        # Switching to WAL takes an exclusive lock that SQLite does not wait for with the busy
+        # handler, so two processes opening a new cache at once can see "database is locked":
+        # retry for up to the busy timeout. WAL is persistent, so later opens skip the switch.
+        deadline = time.monotonic() + busy_timeout_s
+        while True:
+            try:
+                if self._conn.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
+                    self._conn.execute("PRAGMA journal_mode = WAL")
+                self._conn.execute("PRAGMA synchronous = NORMAL")
+                self._conn.execute(_SCHEMA)
+                if self._conn.execute("PRAGMA user_version").fetchone()[0] != SCHEMA_VERSION:
+                    self._conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
 
     def _open_read_only(self, busy_timeout_s: float) -> None:
         # mode=ro leaves the file byte-identical (no WAL switch, no side files), so a cache
