@@ -26,6 +26,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm.messages import message_text
 
 MODEL_NAME = "heuristic"
 
@@ -261,14 +262,6 @@ _SUPPLEMENTARY = re.compile(r"^Place (\d+)(?:: (.*)|, which is corresponding to 
 _STEP_NUMBER = re.compile(r"^Action options \(step (\d+)\):", re.M)
 
 
-def _text_of(content: Any) -> str:
-    if isinstance(content, str):
-        return content
-    if isinstance(content, Sequence):
-        return "\n".join(str(part.get("text", "")) for part in content if isinstance(part, Mapping) and part.get("type") == "text")
-    return ""
-
-
 def _sections(user_text: str) -> dict[str, str]:
     """Section name -> its text, splitting at the headers that start a line."""
     marks: list[tuple[int, int, str]] = []
@@ -315,8 +308,8 @@ def _parse_history(text: str) -> tuple[PastStep, ...]:
 
 def read_prompt(messages: Sequence[Mapping[str, Any]]) -> PromptView:
     """Read a MapGPT prompt (system + user message) back into its parts."""
-    system = _text_of(messages[0].get("content")) if messages else ""
-    user = _text_of(messages[-1].get("content")) if messages else ""
+    system = message_text(messages[0].get("content")) if messages else ""
+    user = message_text(messages[-1].get("content")) if messages else ""
     sections = _sections(user)
     step_match = _STEP_NUMBER.search(user)
     options = []

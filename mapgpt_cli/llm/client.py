@@ -29,6 +29,7 @@ import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
+from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 
@@ -198,16 +199,6 @@ def _is_format_complaint(message: str | None, param: str | None) -> bool:
     return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
 
 
-def _message_text(content: Any) -> str:
-    if content is None:
-        return ""
-    if isinstance(content, str):
-        return content
-    if isinstance(content, list):  # some servers answer with content parts
-        return "".join(str(part.get("text", "")) for part in content if isinstance(part, dict))
-    return str(content)
-
-
 def _usage(raw: dict) -> tuple[int | None, int | None]:
     usage = raw.get("usage")
     if not isinstance(usage, dict):
@@ -364,7 +355,7 @@ class ChatClient:
         message = choice.get("message") or {}
         prompt_tokens, completion_tokens = _usage(raw)
         return ChatResponse(
-            text=_message_text(message.get("content")),
+            text=message_text(message.get("content"), sep=""),
             prompt_tokens=prompt_tokens,
             completion_tokens=completion_tokens,
             cache_hit=cache_hit,

@@ -28,6 +28,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from types import TracebackType
 from typing import Any
 
+from mapgpt_cli.llm.messages import message_text
+
 LOOPBACK = "127.0.0.1"
 CHAT_PATH = "/v1/chat/completions"
 MODELS_PATH = "/v1/models"
@@ -109,21 +111,13 @@ class RecordedRequest:
         return str(fmt.get("type", "text")) if isinstance(fmt, dict) else "text"
 
 
-def _message_text(content: Any) -> str:
-    if isinstance(content, str):
-        return content
-    if isinstance(content, list):
-        return "\n".join(str(p.get("text", "")) for p in content if isinstance(p, dict) and p.get("type") == "text")
-    return ""
-
-
 def estimate_usage(request_json: Mapping[str, Any], reply: str) -> tuple[int, int]:
     """(prompt_tokens, completion_tokens) estimated from text length, a flat count per image."""
     prompt = 0
     for message in request_json.get("messages", []) or []:
         if not isinstance(message, dict):
             continue
-        prompt += TOKENS_PER_MESSAGE + math.ceil(len(_message_text(message.get("content"))) / CHARS_PER_TOKEN)
+        prompt += TOKENS_PER_MESSAGE + math.ceil(len(message_text(message.get("content"))) / CHARS_PER_TOKEN)
         content = message.get("content")
         if isinstance(content, list):
             prompt += TOKENS_PER_IMAGE * sum(1 for p in content if isinstance(p, dict) and p.get("type") == "image_url")
@@ -172,8 +166,8 @@ def _fill_schema(schema: Mapping[str, Any], action: str, thought: str) -> dict[s
 def first_move_responder(request_json: dict[str, Any]) -> str:
     """Pick the first non-stop action option of the prompt (stop when it is the only one)."""
     messages = [m for m in request_json.get("messages", []) if isinstance(m, dict)]
-    user_texts = [_message_text(m.get("content")) for m in reversed(messages) if m.get("role") == "user"]
-    other_texts = [_message_text(m.get("content")) for m in reversed(messages) if m.get("role") != "user"]
+    user_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") == "user"]
+    other_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") != "user"]
     options: list[tuple[str, str]] = []
     for text in user_texts + other_texts:  # the last user message first
         options = parse_action_options(text)

@@ -22,16 +22,6 @@ from mapgpt_cli.sim.simulator import Simulator, direction_phrase
 OPTION = re.compile(r"^([A-Z]+)\. (.*)$", re.M)
 
 
-@pytest.fixture(scope="module")
-def episode(data_dir):
-    return next(e for e in load_episodes(data_dir, "r2r", "val_unseen") if e.instr_id == "4332_0")
-
-
-@pytest.fixture(scope="module")
-def scan(data_dir, episode):
-    return load_scan(data_dir, episode.scan)
-
-
 def _user_text(request_json) -> str:
     content = request_json["messages"][-1]["content"]
     return content if isinstance(content, str) else content[-1]["text"]

@@ -29,16 +29,6 @@ from mapgpt_cli.sim.simulator import Simulator, direction_phrase
 OPTION_LINE = re.compile(r"^([A-Z]+)\. (stop|(go forward|turn left|turn right|turn around|go up|go down) to Place (\d+)(.*))$")
 
 
-@pytest.fixture(scope="module")
-def episode(data_dir):
-    return next(e for e in load_episodes(data_dir, "r2r", "val_unseen") if e.instr_id == "4332_0")
-
-
-@pytest.fixture(scope="module")
-def scan(data_dir, episode):
-    return load_scan(data_dir, episode.scan)
-
-
 class Walk:
     """Walks the annotated path like the agent does, keeping the map and history for prompts."""
 

@@ -7,20 +7,7 @@ import math
 import pytest
 
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
-from mapgpt_cli.data.episodes import load_episodes
-from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import panorama_candidates
-
-
-@pytest.fixture(scope="module")
-def episode(data_dir):
-    # 4332_0: 8194nk5LbLH, a 4-viewpoint path through a hotel lobby.
-    return next(e for e in load_episodes(data_dir, "r2r", "val_unseen") if e.instr_id == "4332_0")
-
-
-@pytest.fixture(scope="module")
-def scan(data_dir, episode):
-    return load_scan(data_dir, episode.scan)
 
 
 def _sightings(scan, viewpoint):

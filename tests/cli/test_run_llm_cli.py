@@ -21,6 +21,7 @@ import pytest
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
+from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer, parse_action_options
 from mapgpt_cli.runs.store import load_run
@@ -37,19 +38,11 @@ EPISODE_TIMING_FIELDS = ("duration_s",)
 runner = CliRunner()
 
 
-def _text(content: Any) -> str:
-    if isinstance(content, str):
-        return content
-    if isinstance(content, list):
-        return "\n".join(str(p.get("text", "")) for p in content if isinstance(p, dict) and p.get("type") == "text")
-    return ""
-
-
 def hashed_choice_responder(request: dict[str, Any]) -> str:
     """Pick an action option by the sha256 of the prompt; reply in the requested format."""
     messages = [m for m in request.get("messages", []) if isinstance(m, dict)]
-    prompt = "\n".join(_text(m.get("content")) for m in messages)
-    user = "\n".join(_text(m.get("content")) for m in messages if m.get("role") == "user")
+    prompt = "\n".join(message_text(m.get("content")) for m in messages)
+    user = "\n".join(message_text(m.get("content")) for m in messages if m.get("role") == "user")
     options = parse_action_options(user)
     assert options, "the prompt carries no action options"
     index = int(hashlib.sha256(prompt.encode("utf-8")).hexdigest(), 16) % len(options)

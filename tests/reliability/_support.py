@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.llm.scripted_server import ScriptedHTTPError, parse_action_options
+from mapgpt_cli.llm.messages import message_text
 
 # `python -m mapgpt_cli` is the console script without depending on where pip put it.
 MAPGPT = (sys.executable, "-m", "mapgpt_cli")
@@ -28,20 +29,12 @@ EPISODE_TIMING_FIELDS = ("duration_s", "retries")
 STEP_TIMING_FIELDS = ("latency_s", "cache_hit", "retries")
 
 
-def text_of(content: Any) -> str:
-    if isinstance(content, str):
-        return content
-    if isinstance(content, list):
-        return "\n".join(str(p.get("text", "")) for p in content if isinstance(p, dict) and p.get("type") == "text")
-    return ""
-
-
 def user_text(request: dict[str, Any]) -> str:
-    return "\n".join(text_of(m.get("content")) for m in request.get("messages", []) if m.get("role") == "user")
+    return "\n".join(message_text(m.get("content")) for m in request.get("messages", []) if m.get("role") == "user")
 
 
 def _digest(request: dict[str, Any]) -> int:
-    prompt = "\n".join(text_of(m.get("content")) for m in request.get("messages", []) if isinstance(m, dict))
+    prompt = "\n".join(message_text(m.get("content")) for m in request.get("messages", []) if isinstance(m, dict))
     return int(hashlib.sha256(prompt.encode("utf-8")).hexdigest(), 16)
 
 
