@@ -12,7 +12,8 @@ from rich.text import Text
 from mapgpt_cli.cli.options import DataDirOption, FormatOption
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
-from mapgpt_cli.eval.submission import ScoreReport, score_path
+from mapgpt_cli.eval.submission import ScoreReport
+from mapgpt_cli.runs.scoring import score_path
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
 

@@ -1,4 +1,4 @@
-"""Reading R2R-format submissions and run directories, and scoring them against a split.
+"""Reading R2R-format submissions and scoring trajectories against a split.
 
 A submission is `[{"instr_id": ..., "trajectory": [[viewpoint, heading, elevation], ...]}, ...]`.
 As the official evaluation does, only the first entry of an instruction id counts.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -171,63 +171,3 @@ def score_trajectories(
         unknown_ids=tuple(unknown),
         split_size=len(episodes),
     )
-
-
-def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
-    """--data-dir, else the folder the run was made with if it exists here, else the usual lookup."""
-    if flag is not None:
-        return flag
-    recorded = manifest.get("data_dir")
-    if isinstance(recorded, str) and Path(recorded).expanduser().is_dir():
-        return recorded
-    return None  # resolve_data_dir: the demo house for split demo, else $MAPGPT_DATA, else the default
-
-
-def score_path(
-    path: Path | str,
-    *,
-    dataset: str | None = None,
-    split: str | None = None,
-    data_dir: Path | str | None = None,
-    allow_partial: bool = False,
-    reverie_spl: str = "annotated",
-    name: str | None = None,
-) -> ScoreReport:
-    """Score a submission JSON file or a run directory.
-
-    A run directory's manifest sets dataset and split; `dataset` / `split` given here must agree
-    with it. For a submission file they default to r2r / val_unseen.
-    """
-    path = Path(path)
-    label = name or path.resolve().name or str(path)
-    if path.is_dir():
-        from mapgpt_cli.runs.store import load_run  # the run store imports agents; load it only for run folders
-
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            run = load_run(path)
-        notes = tuple(str(w.message) for w in caught)
-        manifest = run.manifest
-        for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
-            recorded = manifest.get(key)
-            if given is not None and recorded is not None and given != recorded:
-                raise ConfigError(f"run {path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's")
-        dataset = dataset or manifest.get("dataset") or "r2r"
-        split = split or manifest.get("split") or "val_unseen"
-        submission = trajectories_from_records(run.episodes, f"run {path}")
-        data_dir = _run_data_dir(data_dir, manifest)
-        # A finished run over --limit / --episodes is complete for what it selected.
-        selection = manifest.get("selection") or {}
-        if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
-            allow_partial = True
-    elif path.exists():
-        notes = ()
-        submission = parse_submission(path)
-        dataset, split = dataset or "r2r", split or "val_unseen"
-    else:
-        raise DataError(f"{path} does not exist; give a submission JSON file or a run directory")
-    report = score_trajectories(
-        data_dir, dataset, split, submission.trajectories,
-        allow_partial=allow_partial, reverie_spl=reverie_spl, name=label,
-    )
-    return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)

@@ -13,7 +13,6 @@ from mapgpt_cli.eval.submission import (
     DuplicateEntryWarning,
     parse_submission,
     read_submission,
-    score_path,
     score_trajectories,
 )
 from mapgpt_cli.eval.summary import episodes_frame, summarize_lines, summary_frame
@@ -138,40 +137,6 @@ def test_reverie_scores_use_goal_viewpoints(data_dir: Path) -> None:
     stay = {ep.instr_id: [ep.start_viewpoint] for ep in episodes}
     stayed = score_trajectories(data_dir, "reverie", "val_unseen", stay, allow_partial=True)
     assert stayed.summary["sr"] == 0.0 and stayed.summary["ne"] > 0.0
-
-
-# -- run directories ------------------------------------------------------------------------------
-def write_run(folder: Path, entries: list[dict], **manifest) -> Path:
-    folder.mkdir()
-    write(folder / "manifest.json", {"config": {}, "dataset": "r2r", "split": "val_unseen", **manifest})
-    (folder / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in entries))
-    return folder
-
-
-def test_run_directory_takes_dataset_and_split_from_its_manifest(tmp_path: Path, data_dir: Path, r2r_episodes) -> None:
-    run = write_run(tmp_path / "run", oracle_entries(data_dir, r2r_episodes[:5]), data_dir=str(data_dir))
-    report = score_path(run, allow_partial=True, data_dir=data_dir)
-    assert (report.name, report.dataset, report.split, report.summary["episodes"]) == ("run", "r2r", "val_unseen", 5)
-    with pytest.raises(DataError, match="--allow-partial"):
-        score_path(run, data_dir=data_dir)
-    with pytest.raises(ConfigError, match="--split val_seen"):
-        score_path(run, split="val_seen", data_dir=data_dir, allow_partial=True)
-
-
-def test_run_directory_with_reverie_manifest(tmp_path: Path, data_dir: Path) -> None:
-    episodes = load_episodes(data_dir, "reverie", "val_seen")[:4]
-    entries = [{"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in ep.gt_path], "metrics": None} for ep in episodes]
-    run = write_run(tmp_path / "rev", entries, dataset="reverie", split="val_seen")
-    report = score_path(run, allow_partial=True, data_dir=data_dir)
-    assert (report.dataset, report.split, report.summary["sr"]) == ("reverie", "val_seen", 100.0)
-
-
-def test_folder_without_manifest_is_not_a_run(tmp_path: Path, data_dir: Path) -> None:
-    (tmp_path / "empty").mkdir()
-    with pytest.raises(DataError, match="not a run directory"):
-        score_path(tmp_path / "empty", data_dir=data_dir)
-    with pytest.raises(DataError, match="does not exist"):
-        score_path(tmp_path / "nothing.json", data_dir=data_dir)
 
 
 def test_summarize_lines_reads_run_records(data_dir: Path, r2r_episodes) -> None:

@@ -1,0 +1,64 @@
+"""Scoring run directories: dataset and split from the manifest, partial runs, bad folders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mapgpt_cli.data.episodes import load_episodes
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.runs.scoring import score_path
+from mapgpt_cli.sim.scan import load_scan
+
+
+@pytest.fixture(scope="module")
+def r2r_episodes(data_dir: Path):
+    return load_episodes(data_dir, "r2r", "val_unseen")
+
+
+def write(path: Path, payload) -> Path:
+    path.write_text(json.dumps(payload))
+    return path
+
+
+def oracle_entries(data_dir: Path, episodes) -> list[dict]:
+    entries = []
+    for ep in episodes:
+        walk = load_scan(data_dir, ep.scan).shortest_path(ep.start_viewpoint, ep.goal_viewpoint)
+        entries.append({"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in walk]})
+    return entries
+
+
+def write_run(folder: Path, entries: list[dict], **manifest) -> Path:
+    folder.mkdir()
+    write(folder / "manifest.json", {"config": {}, "dataset": "r2r", "split": "val_unseen", **manifest})
+    (folder / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in entries))
+    return folder
+
+
+def test_run_directory_takes_dataset_and_split_from_its_manifest(tmp_path: Path, data_dir: Path, r2r_episodes) -> None:
+    run = write_run(tmp_path / "run", oracle_entries(data_dir, r2r_episodes[:5]), data_dir=str(data_dir))
+    report = score_path(run, allow_partial=True, data_dir=data_dir)
+    assert (report.name, report.dataset, report.split, report.summary["episodes"]) == ("run", "r2r", "val_unseen", 5)
+    with pytest.raises(DataError, match="--allow-partial"):
+        score_path(run, data_dir=data_dir)
+    with pytest.raises(ConfigError, match="--split val_seen"):
+        score_path(run, split="val_seen", data_dir=data_dir, allow_partial=True)
+
+
+def test_run_directory_with_reverie_manifest(tmp_path: Path, data_dir: Path) -> None:
+    episodes = load_episodes(data_dir, "reverie", "val_seen")[:4]
+    entries = [{"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in ep.gt_path], "metrics": None} for ep in episodes]
+    run = write_run(tmp_path / "rev", entries, dataset="reverie", split="val_seen")
+    report = score_path(run, allow_partial=True, data_dir=data_dir)
+    assert (report.dataset, report.split, report.summary["sr"]) == ("reverie", "val_seen", 100.0)
+
+
+def test_folder_without_manifest_is_not_a_run(tmp_path: Path, data_dir: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="not a run directory"):
+        score_path(tmp_path / "empty", data_dir=data_dir)
+    with pytest.raises(DataError, match="does not exist"):
+        score_path(tmp_path / "nothing.json", data_dir=data_dir)
