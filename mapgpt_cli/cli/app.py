@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 import warnings
 from typing import Any
@@ -44,6 +45,15 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
     typer.secho(f"warning: {message}", err=True, fg="yellow")
 
 
+# Typer vendors click in recent releases and depends on it in older ones; its exception base
+# class is reachable from typer's public BadParameter either way.
+_ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # SIGTERM (a job scheduler, `kill`) saves and exits like Ctrl-C
+
+
 def main() -> None:
     """Console entry point: one-line errors and a non-zero exit instead of tracebacks."""
     debug = "--debug" in sys.argv or os.environ.get("MAPGPT_DEBUG") == "1"
@@ -51,8 +61,19 @@ def main() -> None:
         sys.argv.remove("--debug")
     if not debug:
         warnings.showwarning = _show_warning
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
-        app()  # standalone mode: usage errors print their own one-line message and exit 2
+        # Not standalone: usage errors reach us and print as one line like every other error.
+        result = app(standalone_mode=False)
+    except _ClickException as exc:
+        if debug:
+            raise
+        command = f" (see `{exc.ctx.command_path} --help`)" if getattr(exc, "ctx", None) is not None else ""
+        typer.secho(f"error: {exc.format_message()}{command}", err=True, fg="red")
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.secho("aborted", err=True, fg="yellow")
+        sys.exit(1)
     except MapgptError as exc:
         if debug:
             raise
@@ -66,3 +87,4 @@ def main() -> None:
             raise
         typer.secho(f"error: unexpected {type(exc).__name__}: {exc} (run with --debug for the traceback)", err=True, fg="red")
         sys.exit(1)
+    sys.exit(result if isinstance(result, int) else 0)

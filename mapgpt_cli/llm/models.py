@@ -121,9 +121,10 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
         model = key[len(CUSTOM_PREFIX):].strip()
         if not model:
             raise ConfigError("--llm openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
-        # An unknown model may or may not see images; text in and text out always works.
+        # An unknown model may or may not see images: default to text, which always works, and
+        # let --observations images ask for images (a vision model behind vLLM or Ollama).
         spec = ModelSpec(
-            alias=key, model=model, supports_images=False, output="text", observations="text",
+            alias=key, model=model, supports_images=True, output="text", observations="text",
             image_limit=None, input_per_1m_usd=0.0, output_per_1m_usd=0.0, price_known=False,
         )
     elif key == "heuristic":

@@ -22,10 +22,10 @@ def test_builtin_aliases():
     assert all(spec.price_known and spec.input_per_1m_usd > 0 for spec in BUILTIN_MODELS.values())
 
 
-def test_custom_openai_models_are_text_only_with_unknown_price():
+def test_custom_openai_models_default_to_text_with_unknown_price():
     spec = resolve_model("openai:qwen2-vl-7b")
     assert spec.model == "qwen2-vl-7b" and spec.alias == "openai:qwen2-vl-7b"
-    assert (spec.supports_images, spec.observations, spec.output) == (False, "text", "text")
+    assert (spec.supports_images, spec.observations, spec.output) == (True, "text", "text")
     assert not spec.price_known and cost_usd(spec, 1000, 1000) == 0.0
     with pytest.raises(ConfigError, match="needs a model name"):
         resolve_model("openai:")
