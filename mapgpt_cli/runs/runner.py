@@ -66,9 +66,24 @@ class RunProgress:
         return self.nav_error_sum_m / self.scored if self.scored else 0.0
 
 
+def _log_task_once(steps: list[dict[str, Any]]) -> None:
+    # The task description (the system message) repeats at every step and was half of a log's
+    # bytes: keep it in the first step that has it, drop identical copies after it.
+    first: str | None = None
+    for step in steps:
+        prompt = step.get("prompt")
+        if not prompt or "task" not in prompt:
+            continue
+        if first is None:
+            first = prompt["task"]
+        elif prompt["task"] == first:
+            del prompt["task"]
+
+
 def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: str, duration_s: float) -> dict[str, Any]:
     """The JSON record of one finished episode in episodes.jsonl."""
     steps = [asdict(s) for s in run.steps]
+    _log_task_once(steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
     completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
     ep = run.episode
