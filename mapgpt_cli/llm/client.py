@@ -234,6 +234,7 @@ class ChatClient:
         timeout_s: float = 60,
         max_attempts: int = 6,
         max_connect_attempts: int = 3,
+        max_consecutive_failures: int = 5,
         max_retry_time_s: float = 300,
         max_connections: int = 32,
         rate_limiter: RateLimiter | None = None,
@@ -260,6 +261,11 @@ class ChatClient:
         # Before the server has ever answered, a refused connection is most likely a wrong URL or
         # a server that is not running: give up after fewer attempts and stop the run.
         self.max_connect_attempts = int(max_connect_attempts)
+        # A server that went away mid-run fails every request after its full retry budget; after
+        # this many requests in a row have, the run stops instead of recording every remaining
+        # episode as an API error one slow retry budget at a time.
+        self.max_consecutive_failures = max(1, int(max_consecutive_failures))
+        self._consecutive_failures = 0
         # Ask the server even when a reply is cached (new replies still replace the stored ones).
         self.refresh_cache = bool(refresh_cache)
         self.max_retry_time_s = float(max_retry_time_s)
@@ -433,7 +439,14 @@ class ChatClient:
                 raise FatalLLMError(self._redact(
                     f"{message}; check --base-url (or ${BASE_URL_ENV}) and that the server is running"
                 )) from None
+            self._consecutive_failures += 1
+            if self._consecutive_failures >= self.max_consecutive_failures:
+                raise FatalLLMError(self._redact(
+                    f"{message}; {self._consecutive_failures} requests in a row have failed, so the run stops "
+                    "(once the server is back, `mapgpt run --retry-failed RUN` re-runs the episodes that ended with an API error)"
+                )) from None
             raise LLMError(self._redact(message)) from None
+        self._consecutive_failures = 0
         return raw, attempts
 
     async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict:

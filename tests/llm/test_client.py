@@ -11,7 +11,7 @@ from email.utils import formatdate
 
 import pytest
 
-from mapgpt_cli.errors import ConfigError, LLMError
+from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.llm.client import (
     ChatClient,
     ChatRequest,
@@ -85,6 +85,33 @@ def test_retries_are_bounded_by_attempts():
         assert srv.request_count == 3
     message = str(info.value)
     assert "after 3 attempts" in message and "503" in message and "\n" not in message
+
+
+def test_a_server_that_keeps_failing_stops_the_run():
+    """After the server has answered once, a run of exhausted requests ends in FatalLLMError."""
+    answered = {"n": 0}
+
+    def responder(request):
+        answered["n"] += 1
+        if answered["n"] > 1:
+            raise ScriptedHTTPError(503, "server going down")
+        return "Action: B"
+
+    async def go(base_url: str) -> list[type]:
+        outcomes = []
+        async with fast_client(base_url, max_attempts=2, max_consecutive_failures=3) as client:
+            await client.complete(user_request())
+            for _ in range(3):
+                try:
+                    await client.complete(user_request())
+                except LLMError as exc:
+                    outcomes.append(type(exc))
+        return outcomes
+
+    with ScriptedChatServer(responder) as srv:
+        outcomes = run(go(srv.base_url))
+    # Two failures are the episodes' own API errors; the third in a row stops the run.
+    assert outcomes == [LLMError, LLMError, FatalLLMError]
 
 
 def test_retries_are_bounded_by_total_time():
