@@ -12,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.cli.score import render_run_summary
+from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import read_manifest
@@ -136,8 +137,16 @@ def run_command(
         notes.append(f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`")
     if run.get("stopped_by_cost_limit"):
         notes.append(f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues")
+    first = _first_instr_id(result.run_dir)
+    if first is not None:
+        notes.append(f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
+
+
+def _first_instr_id(run_dir: Path) -> str | None:
+    episodes = load_run(run_dir).episodes
+    return episodes[0]["instr_id"] if episodes else None
 
 
 def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -> RunResult:
