@@ -10,12 +10,11 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from mapgpt_cli.agent.factory import AgentOptions
-from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.cli.score import render_run_summary
-from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
 from mapgpt_cli.runs.runner import RunProgress
-from mapgpt_cli.runs.store import read_manifest
+from mapgpt_cli.runs.store import load_run, read_manifest
 
 
 def _stats_text(p: RunProgress) -> str:
