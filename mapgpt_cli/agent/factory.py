@@ -39,6 +39,8 @@ class AgentOptions:
     prices_file: Path | None = None
     reverie_spl: str = "annotated"
     timeout_s: float = 60.0
+    max_attempts: int = 6  # per request, the first try included
+    max_retry_time_s: float = 300.0  # per request, across its retries
     cache_refresh: bool = False  # ask the model even when a reply is cached (--retry-failed does)
 
     @property
@@ -80,6 +82,10 @@ class AgentOptions:
             raise ConfigError(f"--observations must be images or text, got {self.observations!r}")
         if self.output not in (None, "text", "json"):
             raise ConfigError(f"--output must be text or json, got {self.output!r}")
+        if self.max_attempts < 1:
+            raise ConfigError(f"--max-attempts must be at least 1, got {self.max_attempts}")
+        if self.max_retry_time_s < 0:
+            raise ConfigError(f"--max-retry-time must be 0 or more seconds, got {self.max_retry_time_s:g}")
         if not self.timeout_s > 0:
             raise ConfigError(f"--timeout must be a positive number of seconds, got {self.timeout_s:g}")
 

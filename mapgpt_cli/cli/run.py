@@ -73,6 +73,8 @@ def run_command(
     subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
     reverie_spl: str = typer.Option("annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."),
     timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."),
+    max_attempts: int = typer.Option(6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."),
+    max_retry_time: float = typer.Option(300.0, "--max-retry-time", help="Seconds one request may spend retrying before the episode records an API error."),
     retry_failed: Optional[Path] = typer.Option(None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
@@ -82,7 +84,7 @@ def run_command(
         stop_after=stop_after, max_tokens=max_tokens, images_dir=images, captions_file=captions,
         image_limit=image_limit, seed=seed, base_url=base_url, api_key_env=api_key_env,
         cache_mode=cache, cache_dir=cache_dir, rpm=rpm, tpm=tpm, prices_file=prices,
-        reverie_spl=reverie_spl, timeout_s=timeout,
+        reverie_spl=reverie_spl, timeout_s=timeout, max_attempts=max_attempts, max_retry_time_s=max_retry_time,
     )
     top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
     if retry_failed is not None:

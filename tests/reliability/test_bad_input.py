@@ -115,6 +115,8 @@ CASES = [
     Case("--tpm 0", _model("--tpm", "0"), ("--tpm", "positive")),
     Case("--max-tokens 0", _model("--max-tokens", "0"), ("--max-tokens", "positive")),
     Case("--timeout 0", _model("--timeout", "0"), ("--timeout", "positive")),
+    Case("--max-attempts 0", _model("--max-attempts", "0"), ("--max-attempts", "at least 1")),
+    Case("--max-retry-time -1", _model("--max-retry-time", "-1"), ("--max-retry-time", "0 or more")),
     Case("--stop-after -1", _model("--stop-after", "-1"), ("--stop-after", "0 or more")),
     Case("unknown --llm", _run_args("--llm", "gpt-5-ultra"), ("unknown model 'gpt-5-ultra'", "openai:<model>")),
     Case("unknown --map", _model("--map", "metric"), ("--map", "'metric'", "topological")),
