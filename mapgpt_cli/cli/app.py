@@ -62,29 +62,24 @@ def main() -> None:
     if not debug:
         warnings.showwarning = _show_warning
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    def fail(message: str, code: int = 1, colour: str = "red") -> None:
+        if debug and colour == "red":
+            raise
+        typer.secho(message, err=True, fg=colour)
+        sys.exit(code)
+
     try:
         # Not standalone: usage errors reach us and print as one line like every other error.
         result = app(standalone_mode=False)
     except _ClickException as exc:
-        if debug:
-            raise
         command = f" (see `{exc.ctx.command_path} --help`)" if getattr(exc, "ctx", None) is not None else ""
-        typer.secho(f"error: {exc.format_message()}{command}", err=True, fg="red")
-        sys.exit(exc.exit_code)
+        fail(f"error: {exc.format_message()}{command}", exc.exit_code)
     except typer.Abort:
-        typer.secho("aborted", err=True, fg="yellow")
-        sys.exit(1)
+        fail("aborted", 1, "yellow")
     except MapgptError as exc:
-        if debug:
-            raise
-        typer.secho(f"error: {exc}", err=True, fg="red")
-        sys.exit(exc.exit_code)
+        fail(f"error: {exc}", exc.exit_code)
     except KeyboardInterrupt:
-        typer.secho("interrupted: finished episodes are saved; run the same command to resume", err=True, fg="yellow")
-        sys.exit(130)
+        fail("interrupted: finished episodes are saved; run the same command to resume", 130, "yellow")
     except Exception as exc:
-        if debug:
-            raise
-        typer.secho(f"error: unexpected {type(exc).__name__}: {exc} (run with --debug for the traceback)", err=True, fg="red")
-        sys.exit(1)
+        fail(f"error: unexpected {type(exc).__name__}: {exc} (run with --debug for the traceback)")
     sys.exit(result if isinstance(result, int) else 0)

@@ -14,7 +14,7 @@ from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
 from mapgpt_cli.runs.runner import RunProgress
-from mapgpt_cli.runs.store import load_run, read_manifest
+from mapgpt_cli.runs.store import read_manifest
 
 
 def _stats_text(p: RunProgress) -> str:
@@ -122,7 +122,7 @@ def run_command(
                     err=True, fg="yellow")
         raise typer.Exit(130) from None
     Console(highlight=False, width=None if console.is_terminal else 200).print(
-        render_run_summary(result.run_dir, reverie_spl=reverie_spl)
+        render_run_summary(result.run, reverie_spl=reverie_spl)
     )
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
@@ -138,16 +138,11 @@ def run_command(
         notes.append(f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`")
     if run.get("stopped_by_cost_limit"):
         notes.append(f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues")
-    first = _first_instr_id(result.run_dir)
-    if first is not None:
+    if result.run.episodes:
+        first = result.run.episodes[0]["instr_id"]
         notes.append(f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
-
-
-def _first_instr_id(run_dir: Path) -> str | None:
-    episodes = load_run(run_dir).episodes
-    return episodes[0]["instr_id"] if episodes else None
 
 
 def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -> RunResult:

@@ -13,7 +13,8 @@ from mapgpt_cli.cli.options import DataDirOption, FormatOption
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.eval.submission import ScoreReport
-from mapgpt_cli.runs.scoring import score_path
+from mapgpt_cli.runs.scoring import score_path, score_run
+from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
 
@@ -38,10 +39,11 @@ def _warn(console: Console, report: ScoreReport) -> None:
         )
 
 
-def render_run_summary(run_dir: Path, *, reverie_spl: str = "annotated") -> RenderableType:
-    """The score table of the episodes a run directory holds, as `mapgpt score RUN` prints it."""
+def render_run_summary(run: LoadedRun | Path, *, reverie_spl: str = "annotated") -> RenderableType:
+    """The score table of a run's episodes (in memory, or a run directory), as `mapgpt score RUN` prints it."""
     try:
-        report = score_path(run_dir, allow_partial=True, reverie_spl=reverie_spl)
+        loaded = run if isinstance(run, LoadedRun) else load_run(run)
+        report = score_run(loaded, allow_partial=True, reverie_spl=reverie_spl)
     except DataError as exc:
         # A test split has no ground truth; an empty run has nothing to score yet.
         return Text(f"no scores: {exc}")

@@ -15,7 +15,7 @@ from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.runner import RunProgress, run_episodes
-from mapgpt_cli.runs.store import RunStore, read_manifest
+from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
 from mapgpt_cli.sim.scan import load_scan
 
 SUBSET_SOURCES = {"72scenes": ["train", "val_unseen"], "val_unseen_500": ["val_unseen"]}
@@ -44,6 +44,7 @@ class RunResult:
     run_dir: Path
     progress: RunProgress
     summary: dict[str, Any]
+    run: LoadedRun  # the finished episodes of the selection, in memory, as load_run would read them
     retried: int = 0
 
 
@@ -166,7 +167,8 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
         **handle.stats(),
     }
     store.finish(summary, now_iso())
-    return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, retried=retried)
+    run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
+    return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
 
 
 async def _run(handle: AgentHandle, episodes, store, data_dir, options: RunOptions, on_episode):

@@ -13,7 +13,7 @@ from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
-from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.runs.store import LoadedRun, load_run
 
 
 def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
@@ -47,28 +47,45 @@ def score_path(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             run = load_run(path)
-        notes = tuple(str(w.message) for w in caught)
-        manifest = run.manifest
-        for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
-            recorded = manifest.get(key)
-            if given is not None and recorded is not None and given != recorded:
-                raise ConfigError(f"run {path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's")
-        dataset = dataset or manifest.get("dataset") or "r2r"
-        split = split or manifest.get("split") or "val_unseen"
-        submission = trajectories_from_records(run.episodes, f"run {path}")
-        data_dir = _run_data_dir(data_dir, manifest)
-        # A finished run over --limit / --episodes is complete for what it selected.
-        selection = manifest.get("selection") or {}
-        if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
-            allow_partial = True
-    elif path.exists():
-        notes = ()
-        submission = parse_submission(path)
-        dataset, split = dataset or "r2r", split or "val_unseen"
-    else:
+        return score_run(
+            run, dataset=dataset, split=split, data_dir=data_dir, allow_partial=allow_partial,
+            reverie_spl=reverie_spl, name=label, notes=tuple(str(w.message) for w in caught),
+        )
+    if not path.exists():
         raise DataError(f"{path} does not exist; give a submission JSON file or a run directory")
+    submission = parse_submission(path)
     report = score_trajectories(
-        data_dir, dataset, split, submission.trajectories,
+        data_dir, dataset or "r2r", split or "val_unseen", submission.trajectories,
         allow_partial=allow_partial, reverie_spl=reverie_spl, name=label,
+    )
+    return replace(report, duplicate_ids=submission.duplicate_ids)
+
+
+def score_run(
+    run: LoadedRun,
+    *,
+    dataset: str | None = None,
+    split: str | None = None,
+    data_dir: Path | str | None = None,
+    allow_partial: bool = False,
+    reverie_spl: str = "annotated",
+    name: str | None = None,
+    notes: tuple[str, ...] = (),
+) -> ScoreReport:
+    """Score the episodes of a run already in memory (read back by load_run, or just written)."""
+    manifest = run.manifest
+    for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
+        recorded = manifest.get(key)
+        if given is not None and recorded is not None and given != recorded:
+            raise ConfigError(f"run {run.path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's")
+    submission = trajectories_from_records(run.episodes, f"run {run.path}")
+    # A finished run over --limit / --episodes is complete for what it selected.
+    selection = manifest.get("selection") or {}
+    if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
+        allow_partial = True
+    report = score_trajectories(
+        _run_data_dir(data_dir, manifest), dataset or manifest.get("dataset") or "r2r",
+        split or manifest.get("split") or "val_unseen", submission.trajectories,
+        allow_partial=allow_partial, reverie_spl=reverie_spl, name=name or run.path.resolve().name,
     )
     return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)
