@@ -131,42 +131,44 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
         if handle.aclose is not None:
             asyncio.run(handle.aclose())
         raise
-    retried = 0
-    if options.retry_failed:
-        failed = {iid for iid, line in store.finished.items() if line.get("status") in FAILED_STATUSES}
-        # Dropped lines are unfinished episodes now, so an interrupted retry resumes like any run.
-        store.rewrite_without(failed)
-        retried = sum(1 for ep in episodes if ep.instr_id in failed)
+    # The store holds the run directory's lock until the summary is written.
     try:
-        if on_start is not None:
-            on_start(RunProgress(total=len(episodes)), run_dir)
-        outcome = asyncio.run(_run(handle, episodes, store, data_dir, options, on_episode))
-    except FatalLLMError as exc:
-        saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
-        if not saved:
-            raise
-        # Same class, one line: what failed, then where the finished work is.
-        raise type(exc)(f"{exc} (run stopped; {saved} finished episodes are saved in {run_dir}; "
-                        "the same command resumes)") from None
+        retried = 0
+        if options.retry_failed:
+            failed = {iid for iid, line in store.finished.items() if line.get("status") in FAILED_STATUSES}
+            # Dropped lines are unfinished episodes now, so an interrupted retry resumes like any run.
+            store.rewrite_without(failed)
+            retried = sum(1 for ep in episodes if ep.instr_id in failed)
+        try:
+            if on_start is not None:
+                on_start(RunProgress(total=len(episodes)), run_dir)
+            outcome = asyncio.run(_run(handle, episodes, store, data_dir, options, on_episode))
+        except FatalLLMError as exc:
+            saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
+            if not saved:
+                raise
+            # Same class, one line: what failed, then where the finished work is.
+            raise type(exc)(f"{exc} (run stopped; {saved} finished episodes are saved in {run_dir}; "
+                            "the same command resumes)") from None
+        lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
+        counted = _counters(lines)
+        summary = summarize_lines(lines)
+        summary["run"] = {
+            "episodes_requested": len(episodes),
+            "episodes_finished": len(lines),
+            "stopped_by_cost_limit": outcome.progress.stopped_by_cost_limit,
+            "api_errors": counted.api_errors,
+            "parse_fallbacks": counted.parse_fallbacks,
+            "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
+            "retries": sum(line.get("retries", 0) for line in lines),
+            "prompt_tokens": counted.prompt_tokens,
+            "completion_tokens": counted.completion_tokens,
+            "cost_usd": counted.cost_usd,
+            **handle.stats(),
+        }
+        store.finish(summary, now_iso())
     finally:
         store.close()
-    lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
-    counted = _counters(lines)
-    summary = summarize_lines(lines)
-    summary["run"] = {
-        "episodes_requested": len(episodes),
-        "episodes_finished": len(lines),
-        "stopped_by_cost_limit": outcome.progress.stopped_by_cost_limit,
-        "api_errors": counted.api_errors,
-        "parse_fallbacks": counted.parse_fallbacks,
-        "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
-        "retries": sum(line.get("retries", 0) for line in lines),
-        "prompt_tokens": counted.prompt_tokens,
-        "completion_tokens": counted.completion_tokens,
-        "cost_usd": counted.cost_usd,
-        **handle.stats(),
-    }
-    store.finish(summary, now_iso())
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,13 +17,19 @@ from typing import Any, Iterable
 
 from mapgpt_cli.errors import ConfigError, DataError
 
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory locks; one run per directory is then the user's care
+    fcntl = None  # type: ignore[assignment]
+
 MANIFEST = "manifest.json"
 EPISODES = "episodes.jsonl"
 SUMMARY = "summary.json"
 
 
 # What a crash during the very first atomic write can leave in an otherwise new run directory.
-_LEFTOVERS = frozenset(name + ".tmp" for name in (MANIFEST, EPISODES, SUMMARY))
+LOCK = ".lock"
+_LEFTOVERS = frozenset(name + ".tmp" for name in (MANIFEST, EPISODES, SUMMARY)) | {LOCK}
 
 
 class TornLineWarning(UserWarning):
@@ -41,13 +48,17 @@ class LoadedRun:
 
 def atomic_write_json(path: Path, payload: Any) -> None:
     """Write JSON to a temporary file, fsync it, then rename it into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as handle:
-        json.dump(payload, handle, indent=2, sort_keys=True)
-        handle.write("\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    # A name of its own per writer, so two writers never rename each other's file away.
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as handle:
+            json.dump(payload, handle, indent=2, sort_keys=True)
+            handle.write("\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _read_episode_lines(path: Path, *, repair: bool) -> tuple[list[dict[str, Any]], bool]:
@@ -120,11 +131,25 @@ class RunStore:
     manifest: dict[str, Any]
     finished: dict[str, dict[str, Any]] = field(default_factory=dict)
     _handle: Any = field(default=None, repr=False)
+    _lock: Any = field(default=None, repr=False)
 
     @classmethod
     def open(cls, run_dir: Path | str, manifest: dict[str, Any]) -> "RunStore":
         """Create a run directory, or reopen one made with the same configuration to resume it."""
         path = Path(run_dir)
+        manifest_path = path / MANIFEST
+        if not manifest_path.exists() and path.exists() and any(not _is_leftover(p.name) for p in path.iterdir()):
+            raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
+        path.mkdir(parents=True, exist_ok=True)
+        lock = _lock_run_dir(path)
+        try:
+            return cls._open_locked(path, manifest, lock)
+        except BaseException:
+            lock.close()
+            raise
+
+    @classmethod
+    def _open_locked(cls, path: Path, manifest: dict[str, Any], lock: Any) -> "RunStore":
         manifest_path = path / MANIFEST
         if manifest_path.exists():
             try:
@@ -147,11 +172,8 @@ class RunStore:
             merged["selection"] = manifest.get("selection", existing.get("selection"))
             merged.pop("finished_at", None)
             manifest = merged
-        elif path.exists() and any(p.name not in _LEFTOVERS for p in path.iterdir()):
-            raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
-        path.mkdir(parents=True, exist_ok=True)
         episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
-        store = cls(path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)})
+        store = cls(path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)}, _lock=lock)
         atomic_write_json(manifest_path, manifest)
         return store
 
@@ -168,7 +190,7 @@ class RunStore:
 
     def rewrite_without(self, instr_ids: set[str]) -> None:
         """Drop some finished episodes (for --retry-failed) by atomically rewriting episodes.jsonl."""
-        self.close()
+        self._close_file()
         kept = [ep for iid, ep in self.finished.items() if iid not in instr_ids]
         tmp = self.path / (EPISODES + ".tmp")
         with open(tmp, "wb") as handle:
@@ -181,12 +203,38 @@ class RunStore:
 
     def finish(self, summary: dict[str, Any], finished_at: str) -> None:
         """Write summary.json and stamp the manifest with the end time."""
-        self.close()
+        self._close_file()
         atomic_write_json(self.path / SUMMARY, summary)
         self.manifest["finished_at"] = finished_at
         atomic_write_json(self.path / MANIFEST, self.manifest)
 
-    def close(self) -> None:
+    def _close_file(self) -> None:
         if self._handle is not None:
             self._handle.close()
             self._handle = None
+
+    def close(self) -> None:
+        """Close episodes.jsonl and let other processes open the run directory."""
+        self._close_file()
+        if self._lock is not None:
+            self._lock.close()  # closing the descriptor releases the flock
+            self._lock = None
+
+
+def _is_leftover(name: str) -> bool:
+    return name in _LEFTOVERS or name.endswith(".tmp")
+
+
+def _lock_run_dir(path: Path) -> Any:
+    """An exclusive lock on the run directory for this process, so two runs never append to one file."""
+    handle = open(path / LOCK, "a+")
+    if fcntl is None:
+        return handle
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise ConfigError(
+            f"{path} is in use by another mapgpt run; wait for it to finish, or choose another --out"
+        ) from None
+    return handle

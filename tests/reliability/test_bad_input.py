@@ -7,6 +7,7 @@ traceback. The cases run a few at a time in one module fixture; the tests only r
 
 from __future__ import annotations
 
+import hashlib
 import json
 import socket
 import subprocess
@@ -234,8 +235,11 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, data_dir: Path) -> dict[s
             args = [a.format(**paths) for a in case.args]
             # The default retry backoff: failing fast must not depend on a test setting.
             env = cli_env(**case.env)
+            # Cases run four at a time; a folder each keeps their default run directories apart.
+            cwd = work / "cwd" / hashlib.sha256(case.name.encode()).hexdigest()[:12]
+            cwd.mkdir(parents=True, exist_ok=True)
             started = time.monotonic()
-            result: subprocess.CompletedProcess = run_cli(args, env, work, timeout_s=60)
+            result: subprocess.CompletedProcess = run_cli(args, env, cwd, timeout_s=60)
             return {"result": result, "elapsed_s": time.monotonic() - started, "paths": paths}
 
         with ThreadPoolExecutor(max_workers=4) as pool:

@@ -79,3 +79,23 @@ def test_rewrite_without_drops_episodes_atomically(tmp_path: Path) -> None:
 def test_not_a_run_directory(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="not a run directory"):
         load_run(tmp_path)
+
+
+def test_a_run_directory_is_locked_while_open(tmp_path: Path) -> None:
+    store = RunStore.open(tmp_path / "run", _manifest())
+    with pytest.raises(ConfigError, match="in use by another mapgpt run"):
+        RunStore.open(tmp_path / "run", _manifest())
+    store.close()
+    RunStore.open(tmp_path / "run", _manifest()).close()
+
+
+def test_concurrent_atomic_writes_never_collide(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mapgpt_cli.runs.store import atomic_write_json
+
+    target = tmp_path / "manifest.json"
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        list(pool.map(lambda i: atomic_write_json(target, {"writer": i}), range(64)))
+    assert json.loads(target.read_text())["writer"] in range(64)
+    assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
