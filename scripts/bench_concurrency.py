@@ -85,7 +85,7 @@ class ServerProcess:
         if not line.startswith(SERVER_READY):
             self.close()
             raise SystemExit(f"error: the scripted server did not start (it said {line!r})")
-        self.base_url = line[len(SERVER_READY):].strip()
+        self.base_url = line[len(SERVER_READY) :].strip()
 
     def stats(self) -> dict[str, int]:
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -102,7 +102,7 @@ class ServerProcess:
             self._proc.kill()
             self._proc.wait()
 
-    def __enter__(self) -> "ServerProcess":
+    def __enter__(self) -> ServerProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -135,13 +135,19 @@ def ideal_wall_s(calls_per_episode: list[int], latency_s: float, k: int) -> floa
     return max(critical, sum(calls_per_episode) * latency_s / k)
 
 
-def bench_one(k: int, latency_s: float, *, split: str, data_dir: Path | None, episodes: int | None,
-              work: Path, nodelay: bool) -> BenchRow:
+def bench_one(
+    k: int, latency_s: float, *, split: str, data_dir: Path | None, episodes: int | None, work: Path, nodelay: bool
+) -> BenchRow:
     out = work / f"k{k}-lat{latency_s:g}"
     with ServerProcess(latency_s, nodelay) as server:
         options = RunOptions(
             agent=AgentOptions(llm=MODEL, base_url=server.base_url, cache_mode="off"),
-            dataset="r2r", split=split, data_dir=data_dir, limit=episodes, out=out, max_concurrency=k,
+            dataset="r2r",
+            split=split,
+            data_dir=data_dir,
+            limit=episodes,
+            out=out,
+            max_concurrency=k,
         )
         started: list[float] = []
         result = execute_run(options, on_start=lambda progress, run_dir: started.append(time.perf_counter()))
@@ -150,17 +156,28 @@ def bench_one(k: int, latency_s: float, *, split: str, data_dir: Path | None, ep
     lines = load_run(out).episodes
     calls = [len(line["steps"]) for line in lines]
     if result.summary["run"]["api_errors"] or sum(calls) != stats["requests"]:
-        raise SystemExit(f"error: K={k}: {result.summary['run']['api_errors']} API errors, "
-                         f"{sum(calls)} steps but {stats['requests']} requests; the benchmark is not clean")
-    return BenchRow(k=k, latency_s=latency_s, episodes=len(lines), calls=sum(calls),
-                    longest_episode_calls=max(calls), wall_s=wall_s,
-                    ideal_s=ideal_wall_s(calls, latency_s, k), max_in_flight=stats["max_in_flight"])
+        raise SystemExit(
+            f"error: K={k}: {result.summary['run']['api_errors']} API errors, "
+            f"{sum(calls)} steps but {stats['requests']} requests; the benchmark is not clean"
+        )
+    return BenchRow(
+        k=k,
+        latency_s=latency_s,
+        episodes=len(lines),
+        calls=sum(calls),
+        longest_episode_calls=max(calls),
+        wall_s=wall_s,
+        ideal_s=ideal_wall_s(calls, latency_s, k),
+        max_in_flight=stats["max_in_flight"],
+    )
 
 
 def print_table(rows: list[BenchRow]) -> None:
     floors = {r.k: r.wall_s for r in rows if r.latency_s == 0}
-    header = (f"{'K':>3} {'latency':>8} {'episodes':>8} {'calls':>6} {'longest':>7} {'wall s':>8} {'ideal s':>8} "
-              f"{'ideal/wall':>10} {'client floor s':>14} {'peak in flight':>14}")
+    header = (
+        f"{'K':>3} {'latency':>8} {'episodes':>8} {'calls':>6} {'longest':>7} {'wall s':>8} {'ideal s':>8} "
+        f"{'ideal/wall':>10} {'client floor s':>14} {'peak in flight':>14}"
+    )
     print(header)
     print("-" * len(header))
     for r in rows:
@@ -168,8 +185,10 @@ def print_table(rows: list[BenchRow]) -> None:
             continue
         floor = floors.get(r.k)
         floor_text = f"{floor:>14.2f}" if floor is not None else f"{'-':>14}"
-        print(f"{r.k:>3} {r.latency_s * 1000:>6.0f}ms {r.episodes:>8} {r.calls:>6} {r.longest_episode_calls:>7} "
-              f"{r.wall_s:>8.2f} {r.ideal_s:>8.2f} {r.efficiency:>10.2f} {floor_text} {r.max_in_flight:>14}")
+        print(
+            f"{r.k:>3} {r.latency_s * 1000:>6.0f}ms {r.episodes:>8} {r.calls:>6} {r.longest_episode_calls:>7} "
+            f"{r.wall_s:>8.2f} {r.ideal_s:>8.2f} {r.efficiency:>10.2f} {floor_text} {r.max_in_flight:>14}"
+        )
     for r in rows:
         if r.latency_s == 0 and r.calls:
             print(f"client time per call at K={r.k} (zero latency): {1000 * r.wall_s / r.calls:.2f} ms")
@@ -178,9 +197,16 @@ def print_table(rows: list[BenchRow]) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=200, help="episodes per run (default 200)")
-    parser.add_argument("--latency", type=float, default=0.05, help="server latency per request in seconds (default 0.05)")
+    parser.add_argument(
+        "--latency", type=float, default=0.05, help="server latency per request in seconds (default 0.05)"
+    )
     parser.add_argument("--k", default="1,32", help="comma-separated concurrency levels (default 1,32)")
-    parser.add_argument("--data-dir", type=Path, default=None, help="real data folder (default: $MAPGPT_DATA; without it the demo house)")
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=None,
+        help="real data folder (default: $MAPGPT_DATA; without it the demo house)",
+    )
     parser.add_argument("--keep-nagle", action="store_true", help="leave the scripted server's Nagle delay in place")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
     parser.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
@@ -192,14 +218,25 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--k needs positive integers, --latency >= 0 and --episodes >= 1")
     data_dir = args.data_dir or (Path(os.environ["MAPGPT_DATA"]) if os.environ.get("MAPGPT_DATA") else None)
     split = "val_unseen" if data_dir is not None else "demo"
-    print(f"R2R {split} ({data_dir or 'packaged demo house'}), {args.episodes} episodes max, "
-          f"latency {args.latency * 1000:g} ms, cache off")
+    print(
+        f"R2R {split} ({data_dir or 'packaged demo house'}), {args.episodes} episodes max, "
+        f"latency {args.latency * 1000:g} ms, cache off"
+    )
     rows = []
     with tempfile.TemporaryDirectory(prefix="mapgpt-bench-") as tmp:
         plan = [(k, latency) for k in ks for latency in dict.fromkeys((args.latency, 0.0))]
         for k, latency in plan:
-            rows.append(bench_one(k, latency, split=split, data_dir=data_dir, episodes=args.episodes,
-                                  work=Path(tmp), nodelay=not args.keep_nagle))
+            rows.append(
+                bench_one(
+                    k,
+                    latency,
+                    split=split,
+                    data_dir=data_dir,
+                    episodes=args.episodes,
+                    work=Path(tmp),
+                    nodelay=not args.keep_nagle,
+                )
+            )
             print(f"  K={k:<3} latency {latency * 1000:g} ms: {rows[-1].wall_s:.2f} s", flush=True)
     print()
     print_table(rows)

@@ -44,7 +44,7 @@ def obvious_load(path: Path) -> nx.Graph:
     with open(path) as handle:
         records = json.load(handle)
     graph = nx.Graph()
-    for i, item in enumerate(records):
+    for _i, item in enumerate(records):
         if not item["included"]:
             continue
         for j, linked in enumerate(item["unobstructed"]):
@@ -92,7 +92,9 @@ def _dtw(dist: dict[str, dict[str, float]], prediction: list[str], reference: li
     table[0][0] = 0.0
     for i in range(1, len(prediction) + 1):
         for j in range(1, len(reference) + 1):
-            table[i][j] = dist[prediction[i - 1]][reference[j - 1]] + min(table[i - 1][j], table[i][j - 1], table[i - 1][j - 1])
+            table[i][j] = dist[prediction[i - 1]][reference[j - 1]] + min(
+                table[i - 1][j], table[i][j - 1], table[i - 1][j - 1]
+            )
     return float(table[len(prediction)][len(reference)])
 
 
@@ -109,19 +111,25 @@ def obvious_score(data_dir: Path, trajectories: dict[str, list[str]]) -> dict[st
         for k in range(len(item["instructions"])):
             raw = trajectories[f"{item['path_id']}_{k}"]
             walk = [v for n, v in enumerate(raw) if n == 0 or raw[n - 1] != v]
-            length = sum(dist[a][b] for a, b in zip(walk, walk[1:]))
+            length = sum(dist[a][b] for a, b in zip(walk, walk[1:], strict=False))
             shortest = dist[walk[0]][goal]
             nav_error = dist[walk[-1]][goal]
             success = float(nav_error < THRESHOLD_M)
             ndtw = math.exp(-_dtw(dist, walk, reference) / (THRESHOLD_M * len(reference)))
             coverage = float(np.mean([math.exp(-min(dist[r][q] for q in walk) / THRESHOLD_M) for r in reference]))
-            expected = coverage * sum(dist[a][b] for a, b in zip(reference, reference[1:]))
-            rows.append({
-                "ne": nav_error, "tl": length, "sr": success,
-                "osr": float(min(dist[v][goal] for v in walk) < THRESHOLD_M),
-                "spl": success * shortest / max(length, shortest), "ndtw": ndtw, "sdtw": success * ndtw,
-                "cls": coverage * expected / (expected + abs(expected - length)),
-            })
+            expected = coverage * sum(dist[a][b] for a, b in zip(reference, reference[1:], strict=False))
+            rows.append(
+                {
+                    "ne": nav_error,
+                    "tl": length,
+                    "sr": success,
+                    "osr": float(min(dist[v][goal] for v in walk) < THRESHOLD_M),
+                    "spl": success * shortest / max(length, shortest),
+                    "ndtw": ndtw,
+                    "sdtw": success * ndtw,
+                    "cls": coverage * expected / (expected + abs(expected - length)),
+                }
+            )
     return {key: float(np.mean([r[key] for r in rows])) for key in rows[0]}
 
 
@@ -165,20 +173,30 @@ def main() -> None:
     t_obvious, graphs = timed(repeat, lambda: None, lambda _: {s: obvious_load(p) for s, p in files.items()})
     edges = sum(g.number_of_edges() for g in graphs.values())
     assert edges == sum(len(n) for sc in loaded.values() for n in sc.neighbour_ids) // 2
-    rows.append((f"load {len(scans)} scans ({sum(len(s.viewpoints) for s in loaded.values())} viewpoints)", t_ours, t_obvious))
+    rows.append(
+        (f"load {len(scans)} scans ({sum(len(s.viewpoints) for s in loaded.values())} viewpoints)", t_ours, t_obvious)
+    )
 
     try:
         from mapgpt_cli.sim.simulator import candidate_sets_for_scan
     except ImportError as exc:
         print(f"candidate sets skipped: {exc}")
     else:
+
         def ours_candidates(fresh: dict[str, Scan]) -> dict[str, dict[str, list[tuple[str, int]]]]:
-            return {s: {vp: [(c.viewpoint, c.view_index) for c in cands] for vp, cands in candidate_sets_for_scan(sc).items()}
-                    for s, sc in fresh.items()}
+            return {
+                s: {
+                    vp: [(c.viewpoint, c.view_index) for c in cands]
+                    for vp, cands in candidate_sets_for_scan(sc).items()
+                }
+                for s, sc in fresh.items()
+            }
 
         # Fresh Scan objects each run: the simulator caches candidates per scan object.
         t_ours, ours = timed(repeat, lambda: ours_load(None), ours_candidates)
-        t_obvious, plain = timed(repeat, lambda: ours_load(None), lambda fresh: {s: obvious_candidates(sc) for s, sc in fresh.items()})
+        t_obvious, plain = timed(
+            repeat, lambda: ours_load(None), lambda fresh: {s: obvious_candidates(sc) for s, sc in fresh.items()}
+        )
         total = sum(len(c) for per_scan in ours.values() for c in per_scan.values())
         differ = sum(ours[s][vp] != plain[s][vp] for s in ours for vp in ours[s])
         rows.append((f"candidate sets ({total} candidates; {differ} viewpoints differ)", t_ours, t_obvious))
@@ -187,8 +205,10 @@ def main() -> None:
 
     def ours_score(_: Any) -> dict[str, float]:
         summary = score_trajectories(data_dir, "r2r", "val_unseen", trajectories).summary
-        return {k: summary[k] / (100.0 if k in ("sr", "osr", "spl", "ndtw", "sdtw", "cls") else 1.0)
-                for k in ("ne", "tl", "sr", "osr", "spl", "ndtw", "sdtw", "cls")}
+        return {
+            k: summary[k] / (100.0 if k in ("sr", "osr", "spl", "ndtw", "sdtw", "cls") else 1.0)
+            for k in ("ne", "tl", "sr", "osr", "spl", "ndtw", "sdtw", "cls")
+        }
 
     t_ours, ours_summary = timed(repeat, clear_caches, ours_score)
     t_obvious, plain_summary = timed(repeat, lambda: None, lambda _: obvious_score(data_dir, trajectories))

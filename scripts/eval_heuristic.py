@@ -14,8 +14,9 @@ import json
 import os
 import time
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.baselines import RandomAgent
@@ -42,7 +43,9 @@ def make_agent(name: str, data_dir: Path, dataset: str) -> Agent:
     raise SystemExit(f"unknown agent {name!r}; choose heuristic or random")
 
 
-async def run_all(agent: Agent, episodes: Sequence[Episode], data_dir: Path, max_steps: int) -> list[tuple[EpisodeRun, EpisodeMetrics]]:
+async def run_all(
+    agent: Agent, episodes: Sequence[Episode], data_dir: Path, max_steps: int
+) -> list[tuple[EpisodeRun, EpisodeMetrics]]:
     """Every episode through the loop, one scan at a time (its episodes gathered), each scored."""
     by_scan: dict[str, list[Episode]] = defaultdict(list)
     for episode in episodes:

@@ -16,9 +16,9 @@ import json
 import math
 import random
 import sys
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Collection
 
 import networkx as nx
 
@@ -47,6 +47,7 @@ N_REVERIE_PATHS, N_REVERIE_CROSS_FLOOR, N_REVERIE_SECOND_TARGETS = 16, 4, 4
 
 
 # -- floor plan ------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Room:
@@ -234,6 +235,7 @@ ERRANDS: dict[str, tuple[str, ...]] = {
 
 # -- house records ----------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Viewpoint:
     image_id: str
@@ -255,7 +257,7 @@ class HouseObject:
 
     @property
     def centre(self) -> tuple[float, float, float]:
-        return tuple((a + b) / 2 for a, b in zip(self.lo, self.hi))  # type: ignore[return-value]
+        return tuple((a + b) / 2 for a, b in zip(self.lo, self.hi, strict=False))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -268,7 +270,7 @@ class House:
 
 
 def _dist(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b, strict=False)))
 
 
 def _heading_to(a: tuple[float, ...], b: tuple[float, ...]) -> float:
@@ -342,7 +344,9 @@ def _connect(vps: list[Viewpoint]) -> tuple[set[tuple[int, int]], set[tuple[int,
             if MIN_EDGE_M <= _dist(vps[a].position, vps[b].position) <= limit
         )
         if not steps:
-            raise SystemExit(f"doorway {door.room_a} / {door.room_b} has no viewpoints 1.5-{limit} m apart on its two sides")
+            raise SystemExit(
+                f"doorway {door.room_a} / {door.room_b} has no viewpoints 1.5-{limit} m apart on its two sides"
+            )
         edges.add(steps[0][1:])
     # The excluded twin keeps its flags: the simulator, not the file, drops it.
     twin = next(i for i in range(n) if not vps[i].included)
@@ -388,6 +392,7 @@ def _make_objects() -> list[HouseObject]:
 
 # -- object annotations -------------------------------------------------------------------
 
+
 def _camera_axes(heading_rad: float, elevation_rad: float) -> tuple[tuple[float, float, float], ...]:
     """Right, up and forward unit vectors of a camera at a heading (clockwise from +y) and elevation."""
     ch, sh, ce, se = math.cos(heading_rad), math.sin(heading_rad), math.cos(elevation_rad), math.sin(elevation_rad)
@@ -410,7 +415,7 @@ def project_box(
     cam = []
     for c in corners:
         rel = (c[0] - camera[0], c[1] - camera[1], c[2] - camera[2])
-        cam.append(tuple(sum(r * a for r, a in zip(rel, axis)) for axis in (right, up, forward)))
+        cam.append(tuple(sum(r * a for r, a in zip(rel, axis, strict=False)) for axis in (right, up, forward)))
     # Clip the box's edges at the near plane so a box beside or behind the camera still projects correctly.
     points = [p for p in cam if p[2] >= NEAR_M]
     for i in range(8):
@@ -420,7 +425,7 @@ def project_box(
             p, q = cam[i], cam[j]
             if (p[2] - NEAR_M) * (q[2] - NEAR_M) < 0:
                 t = (NEAR_M - p[2]) / (q[2] - p[2])
-                points.append(tuple(a + t * (b - a) for a, b in zip(p, q)))
+                points.append(tuple(a + t * (b - a) for a, b in zip(p, q, strict=False)))
     if not points:
         return None
     pixels = [(IMAGE_W / 2 + FOCAL_PX * p[0] / p[2], IMAGE_H / 2 - FOCAL_PX * p[1] / p[2]) for p in points]
@@ -490,7 +495,10 @@ def _in_sight(vp: Viewpoint, obj: HouseObject) -> bool:
         to_door = _dist(vp.position, door.point)
         if to_door > DOOR_VIEW_RANGE_M or to_door >= _dist(vp.position, centre):
             continue
-        gap = abs((_heading_to(vp.position, door.point) - _heading_to(vp.position, centre) + math.pi) % (2 * math.pi) - math.pi)
+        gap = abs(
+            (_heading_to(vp.position, door.point) - _heading_to(vp.position, centre) + math.pi) % (2 * math.pi)
+            - math.pi
+        )
         if gap <= DOOR_VIEW_CONE_RAD:
             return True
     return False
@@ -526,7 +534,13 @@ def build_house(seed: int = DEFAULT_SEED) -> tuple[House, random.Random]:
     for obj in objects:
         for vp in vps:
             # Only what stands below the camera can be in the way; a ceiling light is not.
-            if vp.room == obj.room and obj.lo[2] < vp.position[2] and all(lo - 0.3 < p < hi + 0.3 for p, lo, hi in zip(vp.position[:2], obj.lo[:2], obj.hi[:2])):
+            if (
+                vp.room == obj.room
+                and obj.lo[2] < vp.position[2]
+                and all(
+                    lo - 0.3 < p < hi + 0.3 for p, lo, hi in zip(vp.position[:2], obj.lo[:2], obj.hi[:2], strict=False)
+                )
+            ):
                 raise SystemExit(f"a viewpoint in the {vp.room} stands inside the {obj.name}")
     edges, visible = _connect(vps)
     bbox = _annotate(vps, objects)
@@ -571,6 +585,7 @@ def connectivity_records(house: House) -> list[dict]:
 
 
 # -- episodes ------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Route:
@@ -618,8 +633,8 @@ class Narrator:
 
     def _turns(self, path: tuple[int, ...], start_heading_rad: float) -> list[str]:
         pos = [self.house.viewpoints[i].position for i in path]
-        headings = [start_heading_rad] + [_heading_to(a, b) for a, b in zip(pos, pos[1:])]
-        return [_turn(b - a) for a, b in zip(headings, headings[1:])]  # turns[k]: before step k
+        headings = [start_heading_rad] + [_heading_to(a, b) for a, b in zip(pos, pos[1:], strict=False)]
+        return [_turn(b - a) for a, b in zip(headings, headings[1:], strict=False)]  # turns[k]: before step k
 
     def _segments(self, path: tuple[int, ...]) -> list[tuple[str, list[int]]]:
         segments: list[tuple[str, list[int]]] = []
@@ -639,8 +654,18 @@ class Narrator:
     def step_by_step(self, path: tuple[int, ...], heading_rad: float, goal: HouseObject) -> str:
         turns = self._turns(path, heading_rad)
         segments = self._segments(path)
-        opening = {"straight": "Walk forward", "left": "Turn left and walk", "right": "Turn right and walk", "around": "Turn around and walk"}
-        entering = {"straight": "Go straight into", "left": "Turn left into", "right": "Turn right into", "around": "Turn around and go into"}
+        opening = {
+            "straight": "Walk forward",
+            "left": "Turn left and walk",
+            "right": "Turn right and walk",
+            "around": "Turn around and walk",
+        }
+        entering = {
+            "straight": "Go straight into",
+            "left": "Turn left into",
+            "right": "Turn right into",
+            "around": "Turn around and go into",
+        }
         goal_text = f"stop next to the {_display(goal.name)}"
         used = {goal.name}
         sentences = []
@@ -694,7 +719,12 @@ class Narrator:
 
     def by_landmarks(self, path: tuple[int, ...], heading_rad: float, goal: HouseObject) -> str:
         turns = self._turns(path, heading_rad)
-        lead = {"straight": "Head", "left": "Turn left and head", "right": "Turn right and head", "around": "Turn around and head"}[turns[0]]
+        lead = {
+            "straight": "Head",
+            "left": "Turn left and head",
+            "right": "Turn right and head",
+            "around": "Turn around and head",
+        }[turns[0]]
         clauses: list[str] = []
         used = {goal.name}
         climbed = False
@@ -709,7 +739,9 @@ class Narrator:
             if mark is None:
                 continue
             used.add(mark.name)
-            clauses.append(f"{lead.lower()} toward the {_display(mark.name)}" if not clauses else f"pass the {_display(mark.name)}")
+            clauses.append(
+                f"{lead.lower()} toward the {_display(mark.name)}" if not clauses else f"pass the {_display(mark.name)}"
+            )
         end_room = self.house.viewpoints[path[-1]].room
         finish = f"stop in front of the {_display(goal.name)} in the {end_room}"
         if not clauses:
@@ -811,11 +843,15 @@ def _reference(house: House, target: HouseObject) -> tuple[str, str]:
         raise SystemExit(f"the {target.name} in the {target.room} cannot be told apart from its twins")
     near = min(helpers, key=lambda o: (_dist(o.centre, target.centre), o.obj_id))
     name = _display(target.name)
-    with_helper = f"the {name} closest to the {_display(near.name)}" if twins else f"the {name} next to the {_display(near.name)}"
+    with_helper = (
+        f"the {name} closest to the {_display(near.name)}" if twins else f"the {name} next to the {_display(near.name)}"
+    )
     return (with_helper if twins else f"the {name}"), with_helper
 
 
-def _errand_instructions(house: House, narrator: Narrator, route: Route, target: HouseObject, rng: random.Random) -> list[str]:
+def _errand_instructions(
+    house: House, narrator: Narrator, route: Route, target: HouseObject, rng: random.Random
+) -> list[str]:
     """Three high-level, object-centred instructions in the REVERIE style."""
     errands = list(ERRANDS[target.name])
     rng.shuffle(errands)
@@ -857,7 +893,9 @@ def reverie_records(house: House, rng: random.Random) -> list[dict]:
         end = route.path[-1]
         candidates = sorted(obj_id for obj_id, vp in best_view.items() if vp == end)
         seen_here = sorted(
-            int(k) for k in house.bbox[vps[end].image_id] if by_id[k].room == vps[end].room and by_id[k].room != "stairs"
+            int(k)
+            for k in house.bbox[vps[end].image_id]
+            if by_id[k].room == vps[end].room and by_id[k].room != "stairs"
         )
         targets = [rng.choice(candidates)]
         others = [k for k in seen_here if k not in targets]
@@ -935,7 +973,7 @@ def _validate(connectivity: list[dict], bbox: dict, r2r: list[dict], reverie: li
     scan = parse_connectivity(SCAN_ID, connectivity)
     for rec in r2r + reverie:
         path = rec["path"]
-        for a, b in zip(path, path[1:]):
+        for a, b in zip(path, path[1:], strict=False):
             if not scan.is_edge(a, b):
                 raise SystemExit(f"episode {rec['path_id']}: {a} -> {b} is not an edge")
         if abs(scan.path_length(path) - scan.distance(path[0], path[-1])) > 1e-6:

@@ -53,8 +53,13 @@ _ROOM_WORDS = frozenset(
     "room living dining hallway hall bedroom master bathroom kitchen office laundry entrance upstair".split()
 )
 _IRREGULAR = {"stairs": "stair", "shelves": "shelf", "books": "book", "flowers": "flower", "glasses": "glass"}
-_DIRECTION_CUES = {"left": "turn left", "right": "turn right", "around": "turn around", "forward": "go forward",
-                   "straight": "go forward"}
+_DIRECTION_CUES = {
+    "left": "turn left",
+    "right": "turn right",
+    "around": "turn around",
+    "forward": "go forward",
+    "straight": "go forward",
+}
 # When nothing it looks for is in view, it still stops once the route should be over.
 R2R_EXTRA_STEPS = 1  # beyond one step per clause of the instruction
 REVERIE_STEP_BUDGET = 8
@@ -79,8 +84,16 @@ def _objects(description: str) -> list[str]:
     return [o.strip() for o in listed.split(",") if o.strip()] if found else []
 
 
-_HEADERS = ("Instruction", "History", "Trajectory", "Map", "Supplementary Info", "Surroundings",
-            "Previous Planning", r"Action options \(step \d+\)")
+_HEADERS = (
+    "Instruction",
+    "History",
+    "Trajectory",
+    "Map",
+    "Supplementary Info",
+    "Surroundings",
+    "Previous Planning",
+    r"Action options \(step \d+\)",
+)
 _NEXT_HEADER = "|".join(_HEADERS)
 
 
@@ -108,8 +121,8 @@ def _goal_words(instruction: str, reverie: bool) -> list[str]:
         clause = re.split(r" and |,", lowered)[-1]
         return _content_words(clause)[1:] or _content_words(lowered)
     marks = list(re.finditer(r"\b(?:stop|wait)\b", lowered))
-    if marks and _content_words(lowered[marks[-1].end():]):
-        return _content_words(lowered[marks[-1].end():])
+    if marks and _content_words(lowered[marks[-1].end() :]):
+        return _content_words(lowered[marks[-1].end() :])
     sentences = [s for s in re.split(r"[.!?]", lowered) if s.strip()] or [lowered]
     return _content_words(sentences[-1])
 
@@ -140,7 +153,7 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
     history = _section(text, "History")
     # The view that led here: the text after the history's last mention of this place.
     mentions = list(re.finditer(rf"\bPlace {here}\b", history))
-    here_view = history[mentions[-1].end():] if mentions else ""
+    here_view = history[mentions[-1].end() :] if mentions else ""
     instruction_words = set(_content_words(instruction))
     goal_list = [w for w in _goal_words(instruction, reverie) if w not in _ROOM_WORDS]
     goal_words = set(goal_list)
@@ -148,29 +161,42 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
     stop = next((label for label, option in options if option == "stop"), None)
 
     # Stop when the goal is in view: all around (REVERIE) or in the view that led here (R2R).
-    seen_here = _matching(_objects("includes " + _section(text, "Surroundings")) if reverie else _objects(here_view),
-                          goal_words)
+    seen_here = _matching(
+        _objects("includes " + _section(text, "Surroundings")) if reverie else _objects(here_view), goal_words
+    )
     clauses = len([c for c in re.split(r"[.,;!?]|\bthen\b|\band\b", instruction) if c.strip()])
     out_of_route = step >= (REVERIE_STEP_BUDGET if reverie else clauses + R2R_EXTRA_STEPS)
     dead_end = all(option == "stop" for _, option in options)
     if stop is not None and (seen_here or out_of_route or dead_end):
         if seen_here:
-            reason = (f"The {_join(seen_here)} the instruction asks for {'is' if len(seen_here) == 1 else 'are'} "
-                      f"visible from Place {here}, so I have reached the goal.")
+            reason = (
+                f"The {_join(seen_here)} the instruction asks for {'is' if len(seen_here) == 1 else 'are'} "
+                f"visible from Place {here}, so I have reached the goal."
+            )
         elif dead_end:
             reason = f"There is nowhere to go from Place {here}, so I stop."
         elif reverie:
-            reason = (f"I have explored for {step} steps without seeing the {target}; Place {here} is the most "
-                      "likely spot left, so I stop.")
+            reason = (
+                f"I have explored for {step} steps without seeing the {target}; Place {here} is the most "
+                "likely spot left, so I stop."
+            )
         else:
-            reason = (f"I have carried out every part of the instruction I can match, and after {step} steps "
-                      f"Place {here} should be the destination.")
+            reason = (
+                f"I have carried out every part of the instruction I can match, and after {step} steps "
+                f"Place {here} should be the destination."
+            )
         distance_line = "" if reverie else "Distance: 0\n"
-        return (f"Thought: I am at Place {here}. {reason}\n{distance_line}"
-                f"New Planning: Stop here at Place {here}.\nAction: {stop}")
+        return (
+            f"Thought: I am at Place {here}. {reason}\n{distance_line}"
+            f"New Planning: Stop here at Place {here}.\nAction: {stop}"
+        )
 
     # The first turn of an R2R-style instruction ("Turn left and ...") picks the first move.
-    cue = next((_DIRECTION_CUES[w] for w in _words(instruction[:40]) if w in _DIRECTION_CUES), None) if step == 0 else None
+    cue = (
+        next((_DIRECTION_CUES[w] for w in _words(instruction[:40]) if w in _DIRECTION_CUES), None)
+        if step == 0
+        else None
+    )
     scored = []
     for index, (label, option) in enumerate(options):
         if option == "stop":
@@ -204,7 +230,9 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
         why = f"Every neighbour has been visited, so I go back through Place {place_id} to explore elsewhere."
         distance = "unknown"
     supplementary = [int(n) for n in re.findall(r"^Place (\d+)", _section(text, "Supplementary Info"), re.M)]
-    fallback = f" If it does not appear, return to Place {supplementary[0]} and explore from there." if supplementary else ""
+    fallback = (
+        f" If it does not appear, return to Place {supplementary[0]} and explore from there." if supplementary else ""
+    )
     plan = f"Go to Place {place_id} and look for the {target}.{fallback}"
     thought = f"I am at Place {here} after {step} step{'s' * (step != 1)}. {why}"
     distance_line = "" if reverie else f"Distance: {distance}\n"
@@ -217,8 +245,19 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
 def run_args(dataset: str, base_url: str) -> list[str]:
     """The `mapgpt run` arguments of one example run (without --out, --cache and --cache-dir)."""
     return [
-        "run", "--split", "demo", "--dataset", dataset, "--llm", MODEL, "--base-url", base_url,
-        "--episodes", ",".join(EPISODES[dataset]), "--max-connections", str(MAX_CONNECTIONS),
+        "run",
+        "--split",
+        "demo",
+        "--dataset",
+        dataset,
+        "--llm",
+        MODEL,
+        "--base-url",
+        base_url,
+        "--episodes",
+        ",".join(EPISODES[dataset]),
+        "--max-connections",
+        str(MAX_CONNECTIONS),
     ]
 
 
@@ -283,7 +322,9 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="example folder (default: examples/scripted-gpt)")
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help="loopback port of the scripted server; part of the cache key")
+    parser.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help="loopback port of the scripted server; part of the cache key"
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing recording")
     args = parser.parse_args(argv)
     try:

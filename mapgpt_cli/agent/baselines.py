@@ -50,7 +50,11 @@ class _OraclePolicy:
         if position == len(self.route) - 1:
             return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop"))
         nxt = self.route[position + 1]
-        return Decision(stop=False, path=(nxt,), record=StepRecord(step=step, viewpoint=here, action=f"go to {nxt}", moved_to=(nxt,)))
+        return Decision(
+            stop=False,
+            path=(nxt,),
+            record=StepRecord(step=step, viewpoint=here, action=f"go to {nxt}", moved_to=(nxt,)),
+        )
 
 
 class OracleAgent:
@@ -86,7 +90,11 @@ class _RandomPolicy:
             if len(in_view) > 1:
                 self.moves_left -= 1
                 nxt = in_view[1].viewpoint
-                return Decision(stop=False, path=(nxt,), record=StepRecord(step=step, viewpoint=here, action=f"go forward to {nxt}", moved_to=(nxt,)))
+                return Decision(
+                    stop=False,
+                    path=(nxt,),
+                    record=StepRecord(step=step, viewpoint=here, action=f"go forward to {nxt}", moved_to=(nxt,)),
+                )
             self.heading_rad = discretize_heading(self.heading_rad + HEADING_INCREMENT_RAD)
         return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop"))
 
@@ -101,7 +109,9 @@ class RandomAgent:
 
     def start_episode(self, episode: Episode, scan: Scan) -> _RandomPolicy:
         rng = random.Random(f"random-agent:{self.seed}:{episode.instr_id}")
-        return _RandomPolicy(scan=scan, heading_rad=discretize_heading(episode.start_heading_rad), turns_left=rng.randrange(12))
+        return _RandomPolicy(
+            scan=scan, heading_rad=discretize_heading(episode.start_heading_rad), turns_left=rng.randrange(12)
+        )
 
 
 BASELINES = {"oracle": OracleAgent, "stop": StopAgent, "random": RandomAgent}

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Awaitable, Callable
+from typing import Any
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.baselines import BASELINES, RandomAgent
@@ -75,7 +76,12 @@ class AgentOptions:
             raise ConfigError(f"--reverie-spl must be annotated or shortest, got {self.reverie_spl!r}")
         if self.stop_after < 0:
             raise ConfigError(f"--stop-after must be 0 or more, got {self.stop_after}")
-        for name, value in (("--max-tokens", self.max_tokens), ("--image-limit", self.image_limit), ("--rpm", self.rpm), ("--tpm", self.tpm)):
+        for name, value in (
+            ("--max-tokens", self.max_tokens),
+            ("--image-limit", self.image_limit),
+            ("--rpm", self.rpm),
+            ("--tpm", self.tpm),
+        ):
             if value is not None and value <= 0:
                 raise ConfigError(f"{name} must be a positive number, got {value}")
         if self.observations not in (None, "images", "text"):

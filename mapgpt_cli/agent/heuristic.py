@@ -20,9 +20,10 @@ import json
 import re
 import time
 from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.llm.client import ChatRequest, ChatResponse
@@ -55,15 +56,49 @@ R2R_LANDMARK_EARLY = 1  # a final landmark in view may end the route this many m
 # -- words ----------------------------------------------------------------------------
 
 _IRREGULAR = {
-    "stairs": "stair", "staircase": "stair", "stairway": "stair", "stairwell": "stair", "steps": "stair",
-    "step": "stair", "upstairs": "stair", "downstairs": "stair", "shelves": "shelf", "doors": "door",
-    "doorway": "door", "doorways": "door", "archway": "door", "entrance": "door", "entryway": "door",
-    "fridge": "refrigerator", "sofa": "couch", "sofas": "couch", "couches": "couch", "television": "tv",
-    "painting": "picture", "paintings": "picture", "photo": "picture", "photos": "picture", "artwork": "picture",
-    "portrait": "picture", "carpet": "rug", "tub": "bathtub", "washbasin": "sink", "countertop": "counter",
-    "trashcan": "trash", "windows": "window", "windowframe": "window", "lamps": "lamp", "bannister": "railing",
-    "banister": "railing", "handrail": "railing", "cushions": "pillow", "cushion": "pillow",
-    "armchair": "chair", "armchairs": "chair", "highchair": "chair", "toiletries": "toiletry",
+    "stairs": "stair",
+    "staircase": "stair",
+    "stairway": "stair",
+    "stairwell": "stair",
+    "steps": "stair",
+    "step": "stair",
+    "upstairs": "stair",
+    "downstairs": "stair",
+    "shelves": "shelf",
+    "doors": "door",
+    "doorway": "door",
+    "doorways": "door",
+    "archway": "door",
+    "entrance": "door",
+    "entryway": "door",
+    "fridge": "refrigerator",
+    "sofa": "couch",
+    "sofas": "couch",
+    "couches": "couch",
+    "television": "tv",
+    "painting": "picture",
+    "paintings": "picture",
+    "photo": "picture",
+    "photos": "picture",
+    "artwork": "picture",
+    "portrait": "picture",
+    "carpet": "rug",
+    "tub": "bathtub",
+    "washbasin": "sink",
+    "countertop": "counter",
+    "trashcan": "trash",
+    "windows": "window",
+    "windowframe": "window",
+    "lamps": "lamp",
+    "bannister": "railing",
+    "banister": "railing",
+    "handrail": "railing",
+    "cushions": "pillow",
+    "cushion": "pillow",
+    "armchair": "chair",
+    "armchairs": "chair",
+    "highchair": "chair",
+    "toiletries": "toiletry",
 }
 
 # Two-word names written as one word in instructions.
@@ -143,7 +178,7 @@ class ObjectName:
     head: str | None
 
     @classmethod
-    def parse(cls, text: str) -> "ObjectName":
+    def parse(cls, text: str) -> ObjectName:
         main = text.split("/")[0]  # 'shelf /w clutter': the part before the slash is the object
         main_stems = content_stems(_COMPOUNDS.get(" ".join(main.split()).lower(), main))
         return cls(text, frozenset(content_stems(text)), main_stems[-1] if main_stems else None)
@@ -360,9 +395,22 @@ _TURN_VERB = (
     r"(?:a\s+|to\s+(?:the|your)\s+|slightly\s+|slight\s+|sharp\s+|hard\s+)?"
 )
 _CUES: tuple[tuple[str, re.Pattern[str]], ...] = (
-    (AROUND, re.compile(r"\b(?:turn(?:ing)? (?:all the way )?around|turn back|about[- ]face|180|u[- ]turn|opposite direction)\b")),
-    (UP, re.compile(r"\b(?:upstairs|up (?:the |a |one |two |few |some |\w+ )?" + _STAIR_WORDS + r"|climb\w*|ascend\w*)\b")),
-    (DOWN, re.compile(r"\b(?:downstairs|down (?:the |a |one |two |few |some |\w+ )?" + _STAIR_WORDS + r"|descend\w*)\b")),
+    (
+        AROUND,
+        re.compile(
+            r"\b(?:turn(?:ing)? (?:all the way )?around|turn back|about[- ]face|180|u[- ]turn|opposite direction)\b"
+        ),
+    ),
+    (
+        UP,
+        re.compile(
+            r"\b(?:upstairs|up (?:the |a |one |two |few |some |\w+ )?" + _STAIR_WORDS + r"|climb\w*|ascend\w*)\b"
+        ),
+    ),
+    (
+        DOWN,
+        re.compile(r"\b(?:downstairs|down (?:the |a |one |two |few |some |\w+ )?" + _STAIR_WORDS + r"|descend\w*)\b"),
+    ),
     (LEFT, re.compile(_TURN_VERB + r"left\b|\bleft turn\b|\bleft$")),
     (RIGHT, re.compile(_TURN_VERB + r"right\b|\bright turn\b|\bright$")),
     (FORWARD, re.compile(r"\b(?:straight|forward|ahead|continue)\b")),
@@ -457,11 +505,11 @@ def split_clauses(instruction: str) -> list[Clause]:
 
 def _object_phrase(words: Sequence[str]) -> list[str]:
     """Stems of the noun phrase at the start of `words`, up to a preposition or a relative clause."""
-    k = 0
-    while k < len(words) and words[k] in _PARTICLES:
-        k += 1  # "turn on the lamp", "bring me the towel"
+    first = 0
+    while first < len(words) and words[first] in _PARTICLES:
+        first += 1  # "turn on the lamp", "bring me the towel"
     stems: list[str] = []
-    for k in range(k, len(words)):
+    for k in range(first, len(words)):
         word, nxt = words[k], words[k + 1] if k + 1 < len(words) else ""
         if word == "of" and stems and stems[-1] in _PART_WORDS:
             stems = []  # "the top of the side table": the object comes after "of"
@@ -545,7 +593,7 @@ class HeuristicState:
         return "[state: " + "; ".join(f"{name}={show(getattr(self, name))}" for name in self._FIELDS) + "]"
 
     @classmethod
-    def read(cls, planning: str | None) -> "HeuristicState | None":
+    def read(cls, planning: str | None) -> HeuristicState | None:
         """The state tag of a previous plan, or None when there is none (first step, other planner)."""
         match = _STATE.search(planning or "")
         if match is None:
@@ -559,6 +607,7 @@ class HeuristicState:
 
 
 # -- deciding -------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Choice:
@@ -678,7 +727,7 @@ class HeuristicPolicy:
         landmarks = plan.landmarks
         clause = None if self.reverie else self.current_clause()
         if clause is not None:
-            near = (_matches(names, clause.landmarks) | (words & clause.landmarks))
+            near = _matches(names, clause.landmarks) | (words & clause.landmarks)
             if near:
                 score += W_LANDMARK * len(near)
                 why.append(f"shows {', '.join(sorted(near))} from the current step")
@@ -837,7 +886,12 @@ def _planning(policy: HeuristicPolicy, choice: Choice) -> str:
     return f"{text} {state.tag()}"
 
 
-def reply_for(messages: Sequence[Mapping[str, Any]], *, response_format: str = "text", json_schema: Mapping[str, Any] | None = None) -> str:
+def reply_for(
+    messages: Sequence[Mapping[str, Any]],
+    *,
+    response_format: str = "text",
+    json_schema: Mapping[str, Any] | None = None,
+) -> str:
     """The heuristic's reply to one prompt, in the prompt's output format."""
     view = read_prompt(messages)
     if not view.options:

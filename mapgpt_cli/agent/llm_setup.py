@@ -44,15 +44,20 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / CACHE_FILE if cache_dir else default_cache_path()
 
 
-def build_model_agent(options: "AgentOptions", *, data_dir: Path, dataset: str, max_concurrency: int) -> "AgentHandle":
+def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int) -> AgentHandle:
     """MapGPT on the model `options.llm` names, or on the no-model heuristic backend."""
     from mapgpt_cli.agent.factory import AgentHandle
 
     if options.llm == "heuristic":
         from mapgpt_cli.agent.heuristic import heuristic_agent
 
-        overrides = {"map_mode": options.map_mode, "planning": options.planning, "stop_after": options.stop_after,
-                     "output": options.output, "captions": options.captions_file}
+        overrides = {
+            "map_mode": options.map_mode,
+            "planning": options.planning,
+            "stop_after": options.stop_after,
+            "output": options.output,
+            "captions": options.captions_file,
+        }
         return AgentHandle(agent=heuristic_agent(data_dir, dataset, **overrides))
 
     prices = load_prices(options.prices_file) if options.prices_file else None
@@ -97,4 +102,6 @@ def build_model_agent(options: "AgentOptions", *, data_dir: Path, dataset: str, 
         if cache is not None:
             cache.close()
 
-    return AgentHandle(agent=MapGPTAgent(config, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)})
+    return AgentHandle(
+        agent=MapGPTAgent(config, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
+    )

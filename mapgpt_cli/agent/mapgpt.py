@@ -63,7 +63,7 @@ class MapGPTConfig:
         self.prompt_config()  # validates the remaining modes
 
     @classmethod
-    def for_model(cls, spec: ModelSpec, data_dir: Path, **overrides: Any) -> "MapGPTConfig":
+    def for_model(cls, spec: ModelSpec, data_dir: Path, **overrides: Any) -> MapGPTConfig:
         """Defaults taken from the model table (observations, output, image limit), then the overrides."""
         known = {f.name for f in fields(cls)}
         unknown = set(overrides) - known
@@ -106,7 +106,7 @@ class MapGPTAgent:
         self.prompt_config = config.prompt_config()
         self._captions = load_captions(config.captions) if config.captions is not None else None
 
-    def start_episode(self, episode: Episode, scan: Scan) -> "MapGPTPolicy":
+    def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
         source = ObservationSource(
             self.config.data_dir,
             episode.scan,
@@ -132,7 +132,9 @@ class MapGPTPolicy:
 
     def _sightings(self, viewpoint: str) -> tuple[list[Candidate], list[Sighting]]:
         cands = panorama_candidates(self.scan, viewpoint)
-        return cands, [Sighting(c.viewpoint, c.position, self.source.observe(viewpoint, c.view_index, c.viewpoint)) for c in cands]
+        return cands, [
+            Sighting(c.viewpoint, c.position, self.source.observe(viewpoint, c.view_index, c.viewpoint)) for c in cands
+        ]
 
     def _update_map(self, sim: Simulator) -> list[Candidate]:
         """Put every viewpoint walked since the last step on the map; returns the current candidates."""
@@ -158,7 +160,9 @@ class MapGPTPolicy:
         reference_heading = 0.0 if (step == 0 and config.start_heading_zero) else state.heading_rad
         views = [
             CandidateView(
-                self.topo_map.place_id(c.viewpoint), c.viewpoint, direction_phrase(c.heading_rad, reference_heading, c.elevation_rad)
+                self.topo_map.place_id(c.viewpoint),
+                c.viewpoint,
+                direction_phrase(c.heading_rad, reference_heading, c.elevation_rad),
             )
             for c in cands
         ]
@@ -221,4 +225,3 @@ class MapGPTPolicy:
             HistoryEntry(step, option.direction or JUMP, option.place_id, via, seen.text if seen is not None else None)
         )
         return Decision(stop=False, path=option.path, record=record, extra=extra)
-

@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import base64
 import hashlib
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.objects import objects_at, objects_in_view
@@ -79,7 +79,9 @@ def _unique(names: Iterable[str]) -> list[str]:
 @lru_cache(maxsize=8)
 def _load_captions_cached(path: str) -> Mapping[str, str]:
     captions = read_json(Path(path), "captions file")
-    if not isinstance(captions, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in captions.items()):
+    if not isinstance(captions, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in captions.items()
+    ):
         raise DataError(
             f"captions file {path} must be one JSON object mapping '<scan>_<viewpoint>[_<view_index>]' to a caption string"
         )
@@ -100,7 +102,9 @@ def _read_image(path: str) -> tuple[str, str]:
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
-        raise DataError(f"image {path} is missing; check --images (expected <scan>/<viewpoint>/<view_index>.jpg)") from None
+        raise DataError(
+            f"image {path} is missing; check --images (expected <scan>/<viewpoint>/<view_index>.jpg)"
+        ) from None
     except OSError as exc:
         raise DataError(f"image {path} cannot be read: {exc}") from None
     return hashlib.sha256(data).hexdigest(), "data:image/jpeg;base64," + base64.b64encode(data).decode("ascii")

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol
 
 PARSE_OK = "ok"
 
@@ -75,7 +76,11 @@ def parse_reply(text: str | None, options: Sequence[_Option], *, stop_allowed: b
     body = _FENCE.sub("", text).strip()
     fields = _json_fields(body)
     if fields is not None:
-        thought, plan, distance = fields.get("thought"), fields.get("newplanning") or fields.get("planning"), fields.get("distance")
+        thought, plan, distance = (
+            fields.get("thought"),
+            fields.get("newplanning") or fields.get("planning"),
+            fields.get("distance"),
+        )
         action = fields.get("action")
     else:
         thought, plan, distance = _free_text_sections(body)
@@ -85,7 +90,9 @@ def parse_reply(text: str | None, options: Sequence[_Option], *, stop_allowed: b
         last_line = body.splitlines()[-1] if fields is None else ""
         label = _resolve(last_line, options) if last_line and len(last_line) <= 80 else None
         if label is None:
-            return ParsedReply(fallback_label(options, stop_allowed), "fallback:no-action", thought, plan, distance, None)
+            return ParsedReply(
+                fallback_label(options, stop_allowed), "fallback:no-action", thought, plan, distance, None
+            )
         return ParsedReply(label, PARSE_OK, thought, plan, distance, last_line.strip())
     action = action.strip()
     label = _resolve(action, options)

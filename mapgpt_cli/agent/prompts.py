@@ -8,8 +8,9 @@ O_t (images labelled "Image i" for Place i, or text descriptions).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 from mapgpt_cli.agent.observations import (
     NO_DESCRIPTION,
@@ -139,7 +140,9 @@ def task_description(config: PromptConfig) -> str:
     reverie = config.dataset == "reverie"
     images = config.observations == "images"
     lines: list[str] = []
-    goal = "the place described by the instruction" if not reverie else "a place from which the target object is visible"
+    goal = (
+        "the place described by the instruction" if not reverie else "a place from which the target object is visible"
+    )
     lines.append(
         "You are a robot navigating inside a real building. The places you can move between carry numeric IDs; "
         f"move from place to place and stop once you have reached {goal}."
@@ -192,8 +195,12 @@ def task_description(config: PromptConfig) -> str:
         )
     if config.planning == "adaptive":
         lines.append("'Previous Planning' is the multi-step plan you wrote at the previous step; use it and revise it.")
-    stop_rule = f" 'stop' ends the navigation and is offered from step {config.stop_after} on." if config.stop_after else ""
-    lines.append(f"'Action options' are the actions you can take at this step, each marked with a capital letter.{stop_rule}")
+    stop_rule = (
+        f" 'stop' ends the navigation and is offered from step {config.stop_after} on." if config.stop_after else ""
+    )
+    lines.append(
+        f"'Action options' are the actions you can take at this step, each marked with a capital letter.{stop_rule}"
+    )
     lines.append(
         "Look closely at each place for scene types, landmarks and objects that the instruction mentions. Compare the "
         "instruction with your history to judge how far along you are"
@@ -214,9 +221,17 @@ def _answer_fields(config: PromptConfig) -> list[tuple[str, str, str]]:
     """(text header, JSON key, meaning) of each part of the answer, in order."""
     fields = [("Thought", "thought", "your reasoning about what to do next and why, using all the information above")]
     if config.dataset == "r2r":
-        fields.append(("Distance", "distance", "your estimate of the distance to the destination in metres, or 'unknown'"))
+        fields.append(
+            ("Distance", "distance", "your estimate of the distance to the destination in metres, or 'unknown'")
+        )
     if config.planning == "adaptive":
-        fields.append(("New Planning", "new_planning", "your updated multi-step plan, based on the map, the previous planning and your thought"))
+        fields.append(
+            (
+                "New Planning",
+                "new_planning",
+                "your updated multi-step plan, based on the map, the previous planning and your thought",
+            )
+        )
     fields.append(("Action", "action", "the letter of the one option you choose, and nothing else"))
     return fields
 

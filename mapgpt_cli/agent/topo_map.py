@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 Position = tuple[float, float, float]
 
@@ -187,10 +188,14 @@ class TopologicalMap:
 
     def coordinate_lines(self) -> list[str]:
         """'Place i is at x=.., y=.., z=.. m' for every observed place."""
+
         def metres(value: float) -> str:
             return f"{round(value, 1) + 0.0:.1f}"  # + 0.0 turns -0.0 into 0.0
 
-        return [f"Place {c.place_id} is at x={metres(c.x_m)}, y={metres(c.y_m)}, z={metres(c.z_m)}" for c in self.coordinates()]
+        return [
+            f"Place {c.place_id} is at x={metres(c.x_m)}, y={metres(c.y_m)}, z={metres(c.z_m)}"
+            for c in self.coordinates()
+        ]
 
     # -- planning -----------------------------------------------------------------
     def shortest_known_path(self, source: str, target: str) -> list[str] | None:

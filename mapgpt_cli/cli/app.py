@@ -39,8 +39,14 @@ def _register_all() -> None:
 _register_all()
 
 
-def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-                  file: Any = None, line: str | None = None) -> None:
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
     # A warning is for the user (a torn line dropped, a duplicate id): one line, no source location.
     typer.secho(f"warning: {message}", err=True, fg="yellow")
 
@@ -62,6 +68,7 @@ def main() -> None:
     if not debug:
         warnings.showwarning = _show_warning
     signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
     def fail(message: str, code: int = 1, colour: str = "red") -> None:
         if debug and colour == "red":
             raise

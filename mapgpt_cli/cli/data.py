@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -52,15 +51,26 @@ def _split_status(report: SplitReport) -> str:
 
 def _print_check(console: Console, report: DataReport) -> None:
     table = Table(title=f"Data folder {report.data_dir}", title_justify="left")
-    for name, justify in (("dataset", "left"), ("split", "left"), ("paths", "right"), ("instructions", "right"), ("scans", "right"), ("status", "left")):
+    for name, justify in (
+        ("dataset", "left"),
+        ("split", "left"),
+        ("paths", "right"),
+        ("instructions", "right"),
+        ("scans", "right"),
+        ("status", "left"),
+    ):
         table.add_column(name, justify=justify)  # type: ignore[arg-type]
     for s in report.splits:
-        numbers = (str(s.paths), str(s.instructions), str(len(s.scans))) if s.present and s.readable else ("-", "-", "-")
+        numbers = (
+            (str(s.paths), str(s.instructions), str(len(s.scans))) if s.present and s.readable else ("-", "-", "-")
+        )
         table.add_row(s.dataset, s.split, *numbers, _split_status(s))
     console.print(table)
     scans = report.scans
     of_listed = f" of {len(scans.listed)} listed in scans.txt" if scans.listed else ""
-    console.print(f"connectivity graphs: {len(scans.graphs)}{of_listed}; REVERIE object files: {len(scans.bbox)}", soft_wrap=True)
+    console.print(
+        f"connectivity graphs: {len(scans.graphs)}{of_listed}; REVERIE object files: {len(scans.bbox)}", soft_wrap=True
+    )
     for finding in report.problems:
         console.print(f"[red]problem:[/red] {finding.path} {finding.message}", highlight=False, soft_wrap=True)
     for finding in report.warnings:
@@ -71,9 +81,11 @@ def _print_check(console: Console, report: DataReport) -> None:
 
 @data_app.command("check")
 def check_command(
-    data_dir: Optional[Path] = DataDirOption,
+    data_dir: Path | None = DataDirOption,
     fmt: str = typer.Option("table", "--format", help="table or json."),
-    strict: bool = typer.Option(False, "--strict", help="Also require every published file, with its published checksum."),
+    strict: bool = typer.Option(
+        False, "--strict", help="Also require every published file, with its published checksum."
+    ),
 ) -> None:
     """Count episodes and instructions per split, check graphs and object files per scan; exit 1 on a problem.
 
@@ -117,7 +129,11 @@ class _RichProgress:
             self.progress.advance(self.overall)  # failures are listed once the bars are gone
             return
         self.progress.update(
-            self.current, description=event.rel_path, completed=event.completed, total=event.total, detail=self._detail(event)
+            self.current,
+            description=event.rel_path,
+            completed=event.completed,
+            total=event.total,
+            detail=self._detail(event),
         )
 
 
@@ -125,7 +141,11 @@ def _print_download(console: Console, report: DownloadReport) -> None:
     counts = {status: len(report.with_status(status)) for status in ("downloaded", "resumed", "skipped", "failed")}
     summary = ", ".join(f"{n} {status}" for status, n in counts.items() if n) or "nothing to do"
     source = report.mirror or "upstream sources"
-    console.print(f"{report.dest}: {summary} ({report.bytes_fetched / 1e6:.1f} MB fetched from {source})", highlight=False, soft_wrap=True)
+    console.print(
+        f"{report.dest}: {summary} ({report.bytes_fetched / 1e6:.1f} MB fetched from {source})",
+        highlight=False,
+        soft_wrap=True,
+    )
     for outcome in report.failed[:10]:
         console.print(f"[red]failed:[/red] {outcome.rel_path}: {outcome.message}", highlight=False, soft_wrap=True)
     if report.ok:
@@ -134,14 +154,22 @@ def _print_download(console: Console, report: DownloadReport) -> None:
 
 @data_app.command("download")
 def download_command(
-    dest: Optional[Path] = typer.Option(None, "--dest", help="Data folder to fill (default: $MAPGPT_DATA, else the per-user data folder)."),
-    mirror: Optional[str] = typer.Option(
-        None, "--mirror", help=f"Base URL of a mirror holding Matterport3DSimulator/ and REVERIE/ in the upstream layout (default: ${MIRROR_ENV}, else upstream)."
+    dest: Path | None = typer.Option(
+        None, "--dest", help="Data folder to fill (default: $MAPGPT_DATA, else the per-user data folder)."
     ),
-    only: Optional[str] = typer.Option(
-        None, "--only", help=f"Comma-separated subset of {', '.join(GROUPS)} (default: all); reverie, reverie-v2 and bbox bring the graphs and object files they need."
+    mirror: str | None = typer.Option(
+        None,
+        "--mirror",
+        help=f"Base URL of a mirror holding Matterport3DSimulator/ and REVERIE/ in the upstream layout (default: ${MIRROR_ENV}, else upstream).",
     ),
-    scans: Optional[str] = typer.Option(None, "--scans", help="Comma-separated scan ids: fetch graphs and object files of these scans only."),
+    only: str | None = typer.Option(
+        None,
+        "--only",
+        help=f"Comma-separated subset of {', '.join(GROUPS)} (default: all); reverie, reverie-v2 and bbox bring the graphs and object files they need.",
+    ),
+    scans: str | None = typer.Option(
+        None, "--scans", help="Comma-separated scan ids: fetch graphs and object files of these scans only."
+    ),
     workers: int = typer.Option(8, "--workers", help="Parallel requests for the per-viewpoint REVERIE object files."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
@@ -154,10 +182,23 @@ def download_command(
     total_files = len(plan_download(load_manifest(), groups, scan_ids))
     console = Console(stderr=True)
     with Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[detail]}"), TimeElapsedColumn(),
-        console=console, disable=quiet or not console.is_terminal, transient=True,
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[detail]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=quiet or not console.is_terminal,
+        transient=True,
     ) as progress:
-        report = download_data(target, only=groups, scans=scan_ids, mirror=mirror, progress=_RichProgress(progress, total_files), workers=workers)
+        report = download_data(
+            target,
+            only=groups,
+            scans=scan_ids,
+            mirror=mirror,
+            progress=_RichProgress(progress, total_files),
+            workers=workers,
+        )
     _print_download(Console(), report)
     if not report.ok:
         raise DataError(report.failure_message())

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich import box
@@ -53,10 +52,18 @@ def rows_as_table(rows: list[CandidateRow], title: str) -> Table:
     table.add_column("direction", no_wrap=True)
     table.add_column("objects in view", overflow="fold")
     for k, r in enumerate(rows):
-        objects = ", ".join(r.objects[:TABLE_OBJECTS]) + (f" (+{len(r.objects) - TABLE_OBJECTS})" if len(r.objects) > TABLE_OBJECTS else "")
+        objects = ", ".join(r.objects[:TABLE_OBJECTS]) + (
+            f" (+{len(r.objects) - TABLE_OBJECTS})" if len(r.objects) > TABLE_OBJECTS else ""
+        )
         table.add_row(
-            str(k), r.viewpoint, str(r.view_index), f"{math.degrees(r.heading):.0f}", f"{math.degrees(r.elevation):+.0f}",
-            f"{r.distance_m:.2f}", r.direction, objects or "-",
+            str(k),
+            r.viewpoint,
+            str(r.view_index),
+            f"{math.degrees(r.heading):.0f}",
+            f"{math.degrees(r.elevation):+.0f}",
+            f"{r.distance_m:.2f}",
+            r.direction,
+            objects or "-",
         )
     return table
 
@@ -65,8 +72,10 @@ def rows_as_table(rows: list[CandidateRow], title: str) -> Table:
 def candidates_command(
     scan: str = typer.Argument(..., help="Scan id, e.g. zsNo4HB9uLZ."),
     viewpoint: str = typer.Argument(..., help="Viewpoint id (an included viewpoint of the scan)."),
-    heading: float = typer.Option(0.0, "--heading", help="Agent heading in radians (snapped to 30° steps as the simulator does)."),
-    data_dir: Optional[Path] = DataDirOption,
+    heading: float = typer.Option(
+        0.0, "--heading", help="Agent heading in radians (snapped to 30° steps as the simulator does)."
+    ),
+    data_dir: Path | None = DataDirOption,
     fmt: str = typer.Option("table", "--format", help="table or json."),
 ) -> None:
     """List the navigable candidates at a viewpoint: view, direction phrase, distance, objects."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -18,12 +17,18 @@ def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay(
         episode_id: str = typer.Argument(..., metavar="EPISODE_ID", help="Instruction id, e.g. 4332_0."),
-        run: Optional[Path] = typer.Option(
-            None, "--run", help=f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode)."
+        run: Path | None = typer.Option(
+            None,
+            "--run",
+            help=f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode).",
         ),
-        png: Optional[Path] = typer.Option(None, "--png", help="Also draw a top-down map of the episode to this PNG file."),
-        data_dir: Optional[Path] = DataDirOption,
-        full: bool = typer.Option(False, "--full", help="Show every prompt section (history, previous planning, images) and the raw replies."),
+        png: Path | None = typer.Option(
+            None, "--png", help="Also draw a top-down map of the episode to this PNG file."
+        ),
+        data_dir: Path | None = DataDirOption,
+        full: bool = typer.Option(
+            False, "--full", help="Show every prompt section (history, previous planning, images) and the raw replies."
+        ),
     ) -> None:
         """Replay one episode of a run: prompts, replies, actions and the distance to the goal after each step."""
         inputs = load_replay(episode_id, run_dir=run, data_dir=data_dir)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -43,53 +43,112 @@ def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any], di
 
 
 def run_command(
-    split: str = typer.Option("demo", "--split", help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo."),
+    split: str = typer.Option(
+        "demo", "--split", help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo."
+    ),
     dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
-    llm: str = typer.Option("heuristic", "--llm", help="oracle, stop, random, heuristic, gpt-4v, gpt-4o, gpt-4, gpt-3.5 or openai:<model>."),
-    limit: Optional[int] = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
-    episodes: Optional[str] = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
+    llm: str = typer.Option(
+        "heuristic", "--llm", help="oracle, stop, random, heuristic, gpt-4v, gpt-4o, gpt-4, gpt-3.5 or openai:<model>."
+    ),
+    limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
+    episodes: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
     max_connections: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>)."),
-    data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."),
-    base_url: Optional[str] = typer.Option(None, "--base-url", help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI)."),
-    api_key_env: str = typer.Option("OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>)."
+    ),
+    data_dir: Path | None = typer.Option(
+        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."
+    ),
+    base_url: str | None = typer.Option(
+        None,
+        "--base-url",
+        help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI).",
+    ),
+    api_key_env: str = typer.Option(
+        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."
+    ),
     max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
-    observations: Optional[str] = typer.Option(None, "--observations", help="images (one-stage) or text (two-stage); default from --llm."),
-    output: Optional[str] = typer.Option(None, "--output", help="Reply format: text or json; default from --llm."),
+    observations: str | None = typer.Option(
+        None, "--observations", help="images (one-stage) or text (two-stage); default from --llm."
+    ),
+    output: str | None = typer.Option(None, "--output", help="Reply format: text or json; default from --llm."),
     map_mode: str = typer.Option("topological", "--map", help="Map in the prompt: none, coordinate or topological."),
-    planning: str = typer.Option("adaptive", "--planning", help="none, action (unexplored places join the actions) or adaptive."),
+    planning: str = typer.Option(
+        "adaptive", "--planning", help="none, action (unexplored places join the actions) or adaptive."
+    ),
     stop_after: int = typer.Option(3, "--stop-after", help="Offer the stop option only from this step on."),
     max_steps: int = typer.Option(15, "--max-steps", help="Decisions per episode before it ends."),
-    images: Optional[Path] = typer.Option(None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."),
-    captions: Optional[Path] = typer.Option(None, "--captions", help="Scene captions JSON for text observations (see README)."),
-    image_limit: Optional[int] = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
-    cache: str = typer.Option("read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."),
-    cache_dir: Optional[Path] = typer.Option(None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."),
-    cost_limit: Optional[float] = typer.Option(None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."),
-    prices: Optional[Path] = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
-    rpm: Optional[int] = typer.Option(None, "--rpm", help="Requests per minute limit shared by all episodes."),
-    tpm: Optional[int] = typer.Option(None, "--tpm", help="Tokens per minute limit shared by all episodes."),
+    images: Path | None = typer.Option(
+        None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."
+    ),
+    captions: Path | None = typer.Option(
+        None, "--captions", help="Scene captions JSON for text observations (see README)."
+    ),
+    image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
+    cache: str = typer.Option(
+        "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
+    ),
+    cache_dir: Path | None = typer.Option(
+        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."
+    ),
+    cost_limit: float | None = typer.Option(
+        None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
+    ),
+    prices: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
+    rpm: int | None = typer.Option(None, "--rpm", help="Requests per minute limit shared by all episodes."),
+    tpm: int | None = typer.Option(None, "--tpm", help="Tokens per minute limit shared by all episodes."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
     subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
-    reverie_spl: str = typer.Option("annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."),
-    timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."),
-    max_attempts: int = typer.Option(6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."),
-    max_retry_time: float = typer.Option(300.0, "--max-retry-time", help="Seconds one request may spend retrying before the episode records an API error."),
-    retry_failed: Optional[Path] = typer.Option(None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."),
+    reverie_spl: str = typer.Option(
+        "annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."
+    ),
+    timeout: float = typer.Option(
+        60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."
+    ),
+    max_attempts: int = typer.Option(
+        6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."
+    ),
+    max_retry_time: float = typer.Option(
+        300.0,
+        "--max-retry-time",
+        help="Seconds one request may spend retrying before the episode records an API error.",
+    ),
+    retry_failed: Path | None = typer.Option(
+        None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
     agent_kwargs: dict[str, Any] = dict(
-        llm=llm, observations=observations, output=output, map_mode=map_mode, planning=planning,
-        stop_after=stop_after, max_tokens=max_tokens, images_dir=images, captions_file=captions,
-        image_limit=image_limit, seed=seed, base_url=base_url, api_key_env=api_key_env,
-        cache_mode=cache, cache_dir=cache_dir, rpm=rpm, tpm=tpm, prices_file=prices,
-        reverie_spl=reverie_spl, timeout_s=timeout, max_attempts=max_attempts, max_retry_time_s=max_retry_time,
+        llm=llm,
+        observations=observations,
+        output=output,
+        map_mode=map_mode,
+        planning=planning,
+        stop_after=stop_after,
+        max_tokens=max_tokens,
+        images_dir=images,
+        captions_file=captions,
+        image_limit=image_limit,
+        seed=seed,
+        base_url=base_url,
+        api_key_env=api_key_env,
+        cache_mode=cache,
+        cache_dir=cache_dir,
+        rpm=rpm,
+        tpm=tpm,
+        prices_file=prices,
+        reverie_spl=reverie_spl,
+        timeout_s=timeout,
+        max_attempts=max_attempts,
+        max_retry_time_s=max_retry_time,
     )
     top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
     if retry_failed is not None:
         if not (retry_failed / "manifest.json").exists():
-            raise ConfigError(f"--retry-failed {retry_failed}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote")
+            raise ConfigError(
+                f"--retry-failed {retry_failed}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
+            )
         if out is not None and out.resolve() != retry_failed.resolve():
             raise ConfigError("--retry-failed rewrites the run it names; drop --out")
         stored_agent, stored_top, selection = _options_from_run(retry_failed)
@@ -118,8 +177,11 @@ def run_command(
     except KeyboardInterrupt:
         # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
         run_dir = options.out or default_run_dir(options, run_config(options))
-        typer.secho(f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
-                    err=True, fg="yellow")
+        typer.secho(
+            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
+            err=True,
+            fg="yellow",
+        )
         raise typer.Exit(130) from None
     Console(highlight=False, width=None if console.is_terminal else 200).print(
         render_run_summary(result.run, reverie_spl=reverie_spl)
@@ -129,18 +191,27 @@ def run_command(
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
     if options.retry_failed:
-        notes.append(f"re-ran {result.retried} failed episodes" if result.retried
-                     else "no episode had ended with an API error or a parse failure; nothing to re-run")
+        notes.append(
+            f"re-ran {result.retried} failed episodes"
+            if result.retried
+            else "no episode had ended with an API error or a parse failure; nothing to re-run"
+        )
     failed = [f"{run['api_errors']} with an API error"] if run.get("api_errors") else []
     if run.get("parse_fallback_episodes"):
         failed.append(f"{run['parse_fallback_episodes']} with an unparseable reply (the paper's fallback was taken)")
     if failed:
-        notes.append(f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`")
+        notes.append(
+            f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`"
+        )
     if run.get("stopped_by_cost_limit"):
-        notes.append(f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues")
+        notes.append(
+            f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues"
+        )
     if result.run.episodes:
         first = result.run.episodes[0]["instr_id"]
-        notes.append(f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
+        notes.append(
+            f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`"
+        )
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 

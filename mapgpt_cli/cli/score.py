@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console, RenderableType
@@ -13,10 +12,10 @@ from mapgpt_cli.cli.options import DataDirOption, FormatOption
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.eval.submission import ScoreReport
-from mapgpt_cli.runs.scoring import score_path, score_run
-from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
+from mapgpt_cli.runs.scoring import score_path, score_run
+from mapgpt_cli.runs.store import LoadedRun, load_run
 
 _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
 
@@ -24,14 +23,16 @@ _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
 def _names(paths: list[Path]) -> list[str]:
     """Display names: the file or folder name, the full path where two names would clash."""
     short = [p.resolve().name or str(p) for p in paths]
-    return [s if short.count(s) == 1 else str(p) for s, p in zip(short, paths)]
+    return [s if short.count(s) == 1 else str(p) for s, p in zip(short, paths, strict=False)]
 
 
 def _warn(console: Console, report: ScoreReport) -> None:
     for note in report.notes:
         console.print(f"warning: {note}")
     if report.duplicate_ids:
-        console.print(f"warning: {report.name}: {len(report.duplicate_ids)} instruction id(s) appear more than once; only the first entry counts")
+        console.print(
+            f"warning: {report.name}: {len(report.duplicate_ids)} instruction id(s) appear more than once; only the first entry counts"
+        )
     if report.missing_ids or report.unknown_ids:
         console.print(
             f"warning: {report.name}: scored {len(report.metrics)} of {report.split_size} episodes "
@@ -54,13 +55,23 @@ def register(app: typer.Typer) -> None:
     @app.command("score")
     def score(
         paths: list[Path] = typer.Argument(..., metavar="PATH", help="Submission JSON files or run directories."),
-        dataset: Optional[str] = typer.Option(None, "--dataset", help="r2r, reverie or reverie-v2 (default: the run's, else r2r)."),
-        split: Optional[str] = typer.Option(None, "--split", help="Split to score against (default: the run's, else val_unseen)."),
-        data_dir: Optional[Path] = DataDirOption,
-        by: Optional[str] = typer.Option(None, "--by", help="Also break the summary down by: scan."),
+        dataset: str | None = typer.Option(
+            None, "--dataset", help="r2r, reverie or reverie-v2 (default: the run's, else r2r)."
+        ),
+        split: str | None = typer.Option(
+            None, "--split", help="Split to score against (default: the run's, else val_unseen)."
+        ),
+        data_dir: Path | None = DataDirOption,
+        by: str | None = typer.Option(None, "--by", help="Also break the summary down by: scan."),
         fmt: str = FormatOption,
-        allow_partial: bool = typer.Option(False, "--allow-partial", help="Score the episodes present instead of failing on missing or unknown ids."),
-        reverie_spl: str = typer.Option("annotated", "--reverie-spl", help="REVERIE SPL reference: annotated path length (DUET) or shortest distance to a goal viewpoint."),
+        allow_partial: bool = typer.Option(
+            False, "--allow-partial", help="Score the episodes present instead of failing on missing or unknown ids."
+        ),
+        reverie_spl: str = typer.Option(
+            "annotated",
+            "--reverie-spl",
+            help="REVERIE SPL reference: annotated path length (DUET) or shortest distance to a goal viewpoint.",
+        ),
     ) -> None:
         """Score trajectories with the official R2R / REVERIE metrics (NE, OSR, SR, SPL, nDTW, sDTW, CLS) and backtracking."""
         if fmt not in FORMATS:
@@ -71,10 +82,15 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
-        for path, name in zip(paths, _names(paths)):
+        for path, name in zip(paths, _names(paths), strict=False):
             report = score_path(
-                path, dataset=dataset, split=split, data_dir=data_dir,
-                allow_partial=allow_partial, reverie_spl=reverie_spl, name=name,
+                path,
+                dataset=dataset,
+                split=split,
+                data_dir=data_dir,
+                allow_partial=allow_partial,
+                reverie_spl=reverie_spl,
+                name=name,
             )
             _warn(err, report)
             reports.append(report)

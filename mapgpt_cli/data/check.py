@@ -113,8 +113,12 @@ class _Reader:
         try:
             return json.loads(raw)
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            where = f" (line {exc.lineno}, column {exc.colno}: {exc.msg})" if isinstance(exc, json.JSONDecodeError) else ""
-            self.problems.append(Finding(rel, f"is not valid JSON{where}; it may be truncated: run `mapgpt data download` to replace it"))
+            where = (
+                f" (line {exc.lineno}, column {exc.colno}: {exc.msg})" if isinstance(exc, json.JSONDecodeError) else ""
+            )
+            self.problems.append(
+                Finding(rel, f"is not valid JSON{where}; it may be truncated: run `mapgpt data download` to replace it")
+            )
             return None
 
     def text(self, path: Path) -> str | None:
@@ -128,7 +132,9 @@ class _Reader:
 
 
 def _scans_on_disk(data_dir: Path) -> tuple[list[str], list[str]]:
-    graphs = sorted(p.name[: -len("_connectivity.json")] for p in (data_dir / "connectivity").glob("*_connectivity.json"))
+    graphs = sorted(
+        p.name[: -len("_connectivity.json")] for p in (data_dir / "connectivity").glob("*_connectivity.json")
+    )
     boxes = sorted(p.stem for p in (data_dir / "REVERIE" / "bbox").glob("*.json"))
     return graphs, boxes
 
@@ -165,7 +171,9 @@ def _check_bbox(reader: _Reader, data_dir: Path, scans: list[str]) -> list[str]:
     return readable
 
 
-def _check_split(reader: _Reader, data_dir: Path, dataset: str, split: str, graphs: set[str], boxes: set[str]) -> SplitReport | None:
+def _check_split(
+    reader: _Reader, data_dir: Path, dataset: str, split: str, graphs: set[str], boxes: set[str]
+) -> SplitReport | None:
     path = split_file(data_dir, dataset, split)
     rel = reader.rel(path)
     if not path.is_file():
@@ -187,17 +195,36 @@ def _check_split(reader: _Reader, data_dir: Path, dataset: str, split: str, grap
     missing_bbox = tuple(sorted(scans - boxes)) if dataset != "r2r" else ()
     if missing_graphs:
         more = " ..." if len(missing_graphs) > 5 else ""
-        reader.problems.append(Finding(rel, f"references {len(missing_graphs)} scan(s) without a readable connectivity graph: {', '.join(missing_graphs[:5])}{more}"))
+        reader.problems.append(
+            Finding(
+                rel,
+                f"references {len(missing_graphs)} scan(s) without a readable connectivity graph: {', '.join(missing_graphs[:5])}{more}",
+            )
+        )
     if missing_bbox:
         more = " ..." if len(missing_bbox) > 5 else ""
-        reader.problems.append(Finding(rel, f"references {len(missing_bbox)} scan(s) without a readable object file in REVERIE/bbox/: {', '.join(missing_bbox[:5])}{more}"))
+        reader.problems.append(
+            Finding(
+                rel,
+                f"references {len(missing_bbox)} scan(s) without a readable object file in REVERIE/bbox/: {', '.join(missing_bbox[:5])}{more}",
+            )
+        )
     return SplitReport(
-        dataset, split, rel, present=True, paths=len(records), instructions=instructions,
-        scans=tuple(sorted(scans)), missing_graphs=missing_graphs, missing_bbox=missing_bbox,
+        dataset,
+        split,
+        rel,
+        present=True,
+        paths=len(records),
+        instructions=instructions,
+        scans=tuple(sorted(scans)),
+        missing_graphs=missing_graphs,
+        missing_bbox=missing_bbox,
     )
 
 
-def _manifest_findings(reader: _Reader, data_dir: Path, manifest: dict[str, FileChecksum], strict: bool) -> tuple[list[Finding], list[Finding]]:
+def _manifest_findings(
+    reader: _Reader, data_dir: Path, manifest: dict[str, FileChecksum], strict: bool
+) -> tuple[list[Finding], list[Finding]]:
     problems, warnings = [], []
     for rel, expected in sorted(manifest.items()):
         seen = reader.digests.get(rel)
@@ -233,13 +260,23 @@ def check_data(data_dir: Path, *, strict: bool = False, manifest: dict[str, File
     else:
         warnings.append(Finding("connectivity/scans.txt", "is missing (the list of the 90 scans)"))
     if not graph_files:
-        reader.problems.append(Finding("connectivity", "holds no <scan>_connectivity.json graph; run `mapgpt data download --only connectivity`"))
+        reader.problems.append(
+            Finding(
+                "connectivity",
+                "holds no <scan>_connectivity.json graph; run `mapgpt data download --only connectivity`",
+            )
+        )
     missing_graphs = tuple(s for s in listed if s not in set(graph_files))
     missing_bbox = tuple(s for s in listed if s not in set(bbox_files))
     if missing_graphs:
         # Only the scans that present splits reference are needed (checked per split below).
         more = " ..." if len(missing_graphs) > 5 else ""
-        warnings.append(Finding("connectivity", f"lacks the graphs of {len(missing_graphs)} scan(s) listed in scans.txt: {', '.join(missing_graphs[:5])}{more}"))
+        warnings.append(
+            Finding(
+                "connectivity",
+                f"lacks the graphs of {len(missing_graphs)} scan(s) listed in scans.txt: {', '.join(missing_graphs[:5])}{more}",
+            )
+        )
 
     splits: list[SplitReport] = []
     for dataset in DATASETS:
@@ -251,8 +288,12 @@ def check_data(data_dir: Path, *, strict: bool = False, manifest: dict[str, File
         reader.problems.append(Finding(".", "holds no R2R or REVERIE annotation file; run `mapgpt data download`"))
 
     for part in sorted(data_dir.rglob(f"*{PART_SUFFIX}")):
-        warnings.append(Finding(reader.rel(part), "is an interrupted download; run `mapgpt data download` to finish it"))
-    manifest_problems, manifest_warnings = _manifest_findings(reader, data_dir, load_manifest() if manifest is None else manifest, strict)
+        warnings.append(
+            Finding(reader.rel(part), "is an interrupted download; run `mapgpt data download` to finish it")
+        )
+    manifest_problems, manifest_warnings = _manifest_findings(
+        reader, data_dir, load_manifest() if manifest is None else manifest, strict
+    )
 
     return DataReport(
         data_dir=data_dir,

@@ -93,7 +93,9 @@ def load_manifest(path: Path | None = None) -> dict[str, FileChecksum]:
         return {rel: FileChecksum(str(e["sha256"]), int(e["size"])) for rel, e in files.items()}
     except (OSError, ValueError, KeyError, TypeError) as exc:
         where = path or f"mapgpt_cli/data/{MANIFEST_NAME}"
-        raise DataError(f"checksum manifest {where} cannot be read ({type(exc).__name__}: {exc}); reinstall mapgpt-cli") from None
+        raise DataError(
+            f"checksum manifest {where} cannot be read ({type(exc).__name__}: {exc}); reinstall mapgpt-cli"
+        ) from None
 
 
 def sha256_file(path: Path) -> str:
@@ -208,7 +210,9 @@ def plan_download(
         known = {f.scan for f in files if f.scan}
         unknown_scans = sorted(wanted - known)
         if unknown_scans:
-            raise ConfigError(f"unknown scan {unknown_scans[0]!r} in --scans; connectivity/scans.txt lists the 90 scans")
+            raise ConfigError(
+                f"unknown scan {unknown_scans[0]!r} in --scans; connectivity/scans.txt lists the 90 scans"
+            )
         files = [f for f in files if f.scan is None or f.scan in wanted]
     order = {g: i for i, g in enumerate(GROUPS)}
     return sorted((f for f in files if f.group in selected), key=lambda f: (order[f.group], f.rel_path))
@@ -413,7 +417,9 @@ def _included_viewpoints(dest: Path, scan: str) -> list[str]:
     except FileNotFoundError:
         raise _FileFailure(f"needs {graph_path.relative_to(dest)}, which is missing (it failed to download)") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise _FileFailure(f"cannot read the viewpoints of scan {scan} from {graph_path} ({type(exc).__name__})") from None
+        raise _FileFailure(
+            f"cannot read the viewpoints of scan {scan} from {graph_path} ({type(exc).__name__})"
+        ) from None
 
 
 def _viewpoint_objects(raw: bytes, scan: str, viewpoint: str) -> dict:
@@ -421,7 +427,7 @@ def _viewpoint_objects(raw: bytes, scan: str, viewpoint: str) -> dict:
     content = json.loads(raw)
     if not isinstance(content, dict) or len(content) != 1:
         raise ValueError("expected one viewpoint key")
-    (key, objects), = content.items()
+    ((key, objects),) = content.items()
     if key not in (viewpoint, f"{scan}_{viewpoint}") or not isinstance(objects, dict):
         raise ValueError(f"unexpected key {key!r}")
     return objects
@@ -433,7 +439,9 @@ def merge_bbox(per_viewpoint: Mapping[str, dict]) -> bytes:
 
 
 class _Downloader:
-    def __init__(self, dest: Path, transfer: _Transfer, mirror: str | None, emit: ProgressCallback, workers: int) -> None:
+    def __init__(
+        self, dest: Path, transfer: _Transfer, mirror: str | None, emit: ProgressCallback, workers: int
+    ) -> None:
         self.dest = dest
         self.transfer = transfer
         self.mirror = mirror
@@ -551,7 +559,9 @@ def download_data(
     try:
         dest.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise DataError(f"cannot create the data folder {dest} ({exc.strerror or exc}); choose another --dest") from None
+        raise DataError(
+            f"cannot create the data folder {dest} ({exc.strerror or exc}); choose another --dest"
+        ) from None
     emit = progress or _no_progress
     client = httpx.Client(
         follow_redirects=True,
@@ -567,5 +577,7 @@ def download_data(
             try:
                 outcomes.append(downloader.run(item))
             except OSError as exc:
-                raise DataError(f"cannot write {dest / item.rel_path} ({exc.strerror or exc}); check the space and permissions of {dest}") from None
+                raise DataError(
+                    f"cannot write {dest / item.rel_path} ({exc.strerror or exc}); check the space and permissions of {dest}"
+                ) from None
     return DownloadReport(dest=dest, mirror=mirror, outcomes=tuple(outcomes))

@@ -90,7 +90,9 @@ def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> 
                 base_id, obj_id = str(rec["id"]), str(rec["objId"])
                 goals = _target_viewpoints(str(data_dir), scan).get(obj_id, ())
                 if not goals:
-                    raise DataError(f"{source}: target object {obj_id} of episode {base_id} is visible from no viewpoint")
+                    raise DataError(
+                        f"{source}: target object {obj_id} of episode {base_id} is visible from no viewpoint"
+                    )
             if not path:
                 raise DataError(f"{source}: episode {base_id} has an empty path")
             for k, text in enumerate(instructions):
@@ -118,7 +120,11 @@ def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> 
 def _load_base(data_dir: str, dataset: str, split: str) -> tuple[Episode, ...]:
     path = split_file(Path(data_dir), dataset, split)
     if not path.exists():
-        hint = " (the original REVERIE release has no train file; use --dataset reverie-v2)" if dataset == "reverie" and split == "train" else ""
+        hint = (
+            " (the original REVERIE release has no train file; use --dataset reverie-v2)"
+            if dataset == "reverie" and split == "train"
+            else ""
+        )
         raise DataError(f"split {split} of {dataset} is missing: {path} does not exist{hint}")
     records = read_json(path, "annotation file")
     if not isinstance(records, list):
@@ -150,7 +156,9 @@ def _sample_reverie_500(data_dir: Path, dataset: str, seed: int) -> list[Episode
     return sorted(random.Random(f"val_unseen_500:{seed}").sample(pool, 500), key=lambda e: e.instr_id)
 
 
-def load_episodes(data_dir: Path, dataset: str = "r2r", split: str = "val_unseen", seed: int = DEFAULT_SUBSET_SEED) -> list[Episode]:
+def load_episodes(
+    data_dir: Path, dataset: str = "r2r", split: str = "val_unseen", seed: int = DEFAULT_SUBSET_SEED
+) -> list[Episode]:
     """All episodes of a split (or of a seeded evaluation subset), one per instruction."""
     splits = available_splits(dataset)
     if split not in splits:
@@ -169,7 +177,8 @@ def select_episodes(episodes: list[Episode], ids: list[str] | None = None, limit
         missing = [i for i in ids if i not in by_id]
         if missing:
             raise DataError(
-                f"unknown episode id(s) {', '.join(missing[:5])}" + (" ..." if len(missing) > 5 else "")
+                f"unknown episode id(s) {', '.join(missing[:5])}"
+                + (" ..." if len(missing) > 5 else "")
                 + f" in this split of {len(episodes)} episodes; ids look like <path_id>_<k> (R2R) or <path_id>_<objId>_<k> (REVERIE)"
             )
         episodes = [by_id[i] for i in ids]

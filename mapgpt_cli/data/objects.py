@@ -47,7 +47,7 @@ def _parse_viewpoint(path: Path, viewpoint: str, objects: object) -> tuple[Objec
             if len(views) != len(boxes):
                 raise ValueError(f"{len(views)} views but {len(boxes)} boxes")
             areas: dict[int, float] = {}
-            for view, box in zip(views, boxes):
+            for view, box in zip(views, boxes, strict=False):
                 if not 0 <= view < VIEW_COUNT:
                     raise ValueError(f"view index {view} outside 0..{VIEW_COUNT - 1}")
                 areas[view] = max(areas.get(view, 0.0), float(box[2]) * float(box[3]))
@@ -89,7 +89,11 @@ def objects_in_view(data_dir: Path | str, scan: str, viewpoint: str, view_index:
     if not 0 <= view_index < VIEW_COUNT:
         raise ValueError(f"view index {view_index} is outside 0..{VIEW_COUNT - 1}")
     return _ranked_names(
-        [(s.name, s.area_by_view[view_index]) for s in sightings_at(data_dir, scan, viewpoint) if view_index in s.area_by_view]
+        [
+            (s.name, s.area_by_view[view_index])
+            for s in sightings_at(data_dir, scan, viewpoint)
+            if view_index in s.area_by_view
+        ]
     )
 
 

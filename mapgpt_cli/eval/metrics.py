@@ -98,11 +98,15 @@ def check_trajectory(scan: Scan, episode: Episode, trajectory: list[str]) -> Non
         raise TrajectoryError(f"episode {eid}: the trajectory is empty; it must start at {episode.start_viewpoint}")
     unknown = list(dict.fromkeys(vp for vp in trajectory if vp not in scan))
     if unknown:
-        raise TrajectoryError(f"episode {eid}: viewpoint(s) {_named(unknown)} are not included viewpoints of scan {scan.scan_id}")
+        raise TrajectoryError(
+            f"episode {eid}: viewpoint(s) {_named(unknown)} are not included viewpoints of scan {scan.scan_id}"
+        )
     if trajectory[0] != episode.start_viewpoint:
-        raise TrajectoryError(f"episode {eid}: the trajectory starts at {trajectory[0]}, not at the episode start {episode.start_viewpoint}")
+        raise TrajectoryError(
+            f"episode {eid}: the trajectory starts at {trajectory[0]}, not at the episode start {episode.start_viewpoint}"
+        )
     index, neighbours = scan.index, scan.neighbour_ids
-    for step, (a, b) in enumerate(zip(trajectory, trajectory[1:]), start=1):
+    for step, (a, b) in enumerate(zip(trajectory, trajectory[1:], strict=False), start=1):
         # Adjacency lists, not Scan.is_edge: a sparse-matrix lookup per entry dominated scoring time.
         # Either direction counts, as in the symmetric graph the official evaluation builds.
         if a != b and index[b] not in neighbours[index[a]] and index[a] not in neighbours[index[b]]:
@@ -171,7 +175,9 @@ def _goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
     if is_reverie(episode):
         goals = [g for g in episode.goal_viewpoints if g in scan]
         if not goals:
-            raise DataError(f"episode {episode.instr_id}: none of its goal viewpoints is an included viewpoint of scan {scan.scan_id}")
+            raise DataError(
+                f"episode {episode.instr_id}: none of its goal viewpoints is an included viewpoint of scan {scan.scan_id}"
+            )
         return np.min(np.stack([scan.distances_from(g) for g in goals]), axis=0)
     return scan.distances_from(episode.goal_viewpoint)
 
@@ -187,10 +193,14 @@ def _start_to_goal(scan: Scan, episode: Episode) -> float:
     return float(min(from_start[scan.index[g]] for g in goals))
 
 
-def score_episode(scan: Scan, episode: Episode, trajectory: list[str], *, reverie_spl: str = "annotated") -> EpisodeMetrics:
+def score_episode(
+    scan: Scan, episode: Episode, trajectory: list[str], *, reverie_spl: str = "annotated"
+) -> EpisodeMetrics:
     """Score one trajectory (viewpoint ids, start first) against its episode; see the module docstring for the rules."""
     if reverie_spl not in REVERIE_SPL_MODES:
-        raise ConfigError(f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
+        raise ConfigError(
+            f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}"
+        )
     if not episode.has_goal:
         raise DataError(f"episode {episode.instr_id} has no ground-truth goal (a test split); it cannot be scored")
     if scan.scan_id != episode.scan:

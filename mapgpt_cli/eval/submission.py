@@ -85,7 +85,7 @@ def trajectories_from_records(records: Iterable[Any], source: str) -> Submission
             raise DataError(f"{source}: entry {n} must be an object with 'instr_id' and 'trajectory'")
         instr_id = record["instr_id"]
         if isinstance(instr_id, bool) or not isinstance(instr_id, (str, int)):
-            raise DataError(f"{source}: entry {n} has instr_id {instr_id!r}; expected a string such as \"4332_0\"")
+            raise DataError(f'{source}: entry {n} has instr_id {instr_id!r}; expected a string such as "4332_0"')
         instr_id = str(instr_id)
         viewpoints = _viewpoints(record["trajectory"], f"{source}: entry {n} (instr_id {instr_id})")
         if instr_id in trajectories:
@@ -100,7 +100,7 @@ def parse_submission(path: Path | str) -> Submission:
     path = Path(path)
     records = read_json(path, "submission file")
     if not isinstance(records, list):
-        raise DataError(f"submission file {path} must hold a JSON list of {{\"instr_id\", \"trajectory\"}} objects")
+        raise DataError(f'submission file {path} must hold a JSON list of {{"instr_id", "trajectory"}} objects')
     return trajectories_from_records(records, f"submission file {path}")
 
 
@@ -133,11 +133,15 @@ def score_trajectories(
     unless `allow_partial`, which scores the episodes that have one and reports both id lists.
     """
     if reverie_spl not in REVERIE_SPL_MODES:
-        raise ConfigError(f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
+        raise ConfigError(
+            f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}"
+        )
     data_path = resolve_data_dir(data_dir, split=split)
     episodes = load_episodes(data_path, dataset, split)
     if episodes and not any(ep.has_goal for ep in episodes):
-        raise DataError(f"split {split} of {dataset} has no ground-truth goals (a test split); it cannot be scored locally")
+        raise DataError(
+            f"split {split} of {dataset} has no ground-truth goals (a test split); it cannot be scored locally"
+        )
     by_id: dict[str, Episode] = {ep.instr_id: ep for ep in episodes}
     unknown = [i for i in trajectories if i not in by_id]
     missing = [ep.instr_id for ep in episodes if ep.instr_id not in trajectories]

@@ -19,8 +19,18 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import EpisodeMetrics
 
 SUMMARY_KEYS = (
-    "episodes", "ne", "osr", "sr", "spl", "ndtw", "sdtw", "cls", "tl", "steps",
-    "backtrack_ratio", "backtrack_corrected_ratio",
+    "episodes",
+    "ne",
+    "osr",
+    "sr",
+    "spl",
+    "ndtw",
+    "sdtw",
+    "cls",
+    "tl",
+    "steps",
+    "backtrack_ratio",
+    "backtrack_corrected_ratio",
 )
 PERCENT_KEYS = ("osr", "sr", "spl", "ndtw", "sdtw", "cls", "backtrack_ratio", "backtrack_corrected_ratio")
 SUMMARY_UNITS = {key: "%" for key in PERCENT_KEYS} | {"episodes": "count", "ne": "m", "tl": "m", "steps": "moves"}
@@ -28,8 +38,16 @@ GROUP_KEYS = ("scan",)
 
 # summary key -> EpisodeMetrics field averaged (percent keys are scaled by 100)
 _MEANS = {
-    "ne": "nav_error", "osr": "oracle_success", "sr": "success", "spl": "spl", "ndtw": "ndtw",
-    "sdtw": "sdtw", "cls": "cls", "tl": "trajectory_length", "steps": "steps", "backtrack_ratio": "backtracked",
+    "ne": "nav_error",
+    "osr": "oracle_success",
+    "sr": "success",
+    "spl": "spl",
+    "ndtw": "ndtw",
+    "sdtw": "sdtw",
+    "cls": "cls",
+    "tl": "trajectory_length",
+    "steps": "steps",
+    "backtrack_ratio": "backtracked",
 }
 
 

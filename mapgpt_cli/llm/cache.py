@@ -150,7 +150,9 @@ class ResponseCache:
         # committed to a repository can be replayed in place.
         try:
             uri = f"{self.path.resolve().as_uri()}?mode=ro"
-            self._conn = sqlite3.connect(uri, uri=True, timeout=busy_timeout_s, isolation_level=None, check_same_thread=False)
+            self._conn = sqlite3.connect(
+                uri, uri=True, timeout=busy_timeout_s, isolation_level=None, check_same_thread=False
+            )
             self._conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
             self._conn.execute("SELECT 1 FROM responses LIMIT 1")
         except sqlite3.DatabaseError as exc:

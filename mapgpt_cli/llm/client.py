@@ -29,8 +29,8 @@ import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
-from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
+from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 
 log = logging.getLogger("mapgpt.llm")
@@ -184,7 +184,9 @@ def _error_message(response: httpx.Response) -> tuple[str | None, str | None]:
     error = body.get("error", body.get("detail"))
     if isinstance(error, dict):
         message = error.get("message")
-        return (str(message) if message is not None else None), (str(error.get("param")) if error.get("param") else None)
+        return (str(message) if message is not None else None), (
+            str(error.get("param")) if error.get("param") else None
+        )
     if isinstance(error, str):
         return error, None
     if isinstance(body.get("message"), str):
@@ -249,7 +251,9 @@ class ChatClient:
         if max_attempts < 1 or max_connect_attempts < 1 or max_connections < 1 or max_retry_time_s < 0:
             raise ConfigError("max attempts and connections must be at least 1")
         if not timeout_s > 0:
-            raise ConfigError(f"the request timeout (--timeout) must be a positive number of seconds, got {timeout_s:g}")
+            raise ConfigError(
+                f"the request timeout (--timeout) must be a positive number of seconds, got {timeout_s:g}"
+            )
         self.base_url = base_url.rstrip("/")
         if not api_key and requires_api_key(self.base_url):
             raise ConfigError(f"no API key for {self.base_url}: set ${API_KEY_ENV}")
@@ -327,8 +331,9 @@ class ChatClient:
             entry = None if refresh else await self.cache.aget(key)
             if entry is not None:
                 self.stats.cache_hits += 1
-                return self._response(entry.raw, cache_hit=True, started=started, retries=0,
-                                      level=entry.response_format_used)
+                return self._response(
+                    entry.raw, cache_hit=True, started=started, retries=0, level=entry.response_format_used
+                )
             if self.cache_mode == "read-only":
                 raise FatalLLMError(
                     f"cache miss in read-only mode for {request.model} request {key[:12]} "
@@ -346,13 +351,20 @@ class ChatClient:
                 level += 1
                 self.stats.fallbacks_response_format += 1
                 self._format_floor = max(self._format_floor, level)
-                log.info("server refused response_format %s; falling back to %s", RESPONSE_FORMATS[level - 1],
-                         RESPONSE_FORMATS[level])
+                log.info(
+                    "server refused response_format %s; falling back to %s",
+                    RESPONSE_FORMATS[level - 1],
+                    RESPONSE_FORMATS[level],
+                )
         used = RESPONSE_FORMATS[level]
         if self.cache is not None and key is not None and self.cache_mode == "read-write":
             await self.cache.aput(
-                key, model=request.model, base_url=self.base_url, response_format_used=used,
-                request_json=canonical_request_json(request, self.base_url), raw=raw,
+                key,
+                model=request.model,
+                base_url=self.base_url,
+                response_format_used=used,
+                request_json=canonical_request_json(request, self.base_url),
+                raw=raw,
             )
         return self._response(raw, cache_hit=False, started=started, retries=retries, level=used)
 
@@ -409,7 +421,9 @@ class ChatClient:
         # Info, not warning: the caller reports retries per step, and a progress display owns stderr.
         log.info(
             "model server attempt %d failed (%s); retrying in %.2f s",
-            state.attempt_number, self._redact(str(exc)), getattr(state, "upcoming_sleep", 0.0) or 0.0,
+            state.attempt_number,
+            self._redact(str(exc)),
+            getattr(state, "upcoming_sleep", 0.0) or 0.0,
         )
 
     async def _post_with_retries(self, request: ChatRequest, level: str) -> tuple[dict, int]:
@@ -436,15 +450,17 @@ class ChatClient:
                 f"over {elapsed:.1f} s: {exc.reason}"
             )
             if exc.connect and not self._answered:
-                raise FatalLLMError(self._redact(
-                    f"{message}; check --base-url (or ${BASE_URL_ENV}) and that the server is running"
-                )) from None
+                raise FatalLLMError(
+                    self._redact(f"{message}; check --base-url (or ${BASE_URL_ENV}) and that the server is running")
+                ) from None
             self._consecutive_failures += 1
             if self._consecutive_failures >= self.max_consecutive_failures:
-                raise FatalLLMError(self._redact(
-                    f"{message}; {self._consecutive_failures} requests in a row have failed, so the run stops "
-                    "(once the server is back, `mapgpt run --retry-failed RUN` re-runs the episodes that ended with an API error)"
-                )) from None
+                raise FatalLLMError(
+                    self._redact(
+                        f"{message}; {self._consecutive_failures} requests in a row have failed, so the run stops "
+                        "(once the server is back, `mapgpt run --retry-failed RUN` re-runs the episodes that ended with an API error)"
+                    )
+                ) from None
             raise LLMError(self._redact(message)) from None
         self._consecutive_failures = 0
         return raw, attempts
@@ -469,10 +485,11 @@ class ChatClient:
             return raw
 
     def _not_chat_completions(self, what: str) -> LLMError:
-        return FatalLLMError(self._redact(
-            f"{self.endpoint} is not a Chat Completions API ({what}); "
-            "check the base URL (it usually ends in /v1)"
-        ))
+        return FatalLLMError(
+            self._redact(
+                f"{self.endpoint} is not a Chat Completions API ({what}); check the base URL (it usually ends in /v1)"
+            )
+        )
 
     def _check(self, response: httpx.Response, level: str, permit: Any) -> dict:
         """The parsed body of a usable answer; raises _Transient, _FormatRejected or LLMError otherwise."""
@@ -485,7 +502,9 @@ class ChatClient:
             permit.record_rate_limited(retry_after)
             raise _Transient(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
         if status >= 500:
-            raise _Transient(f"{status} server error{': ' + shown if shown else ''}", _retry_after_from(response.headers))
+            raise _Transient(
+                f"{status} server error{': ' + shown if shown else ''}", _retry_after_from(response.headers)
+            )
         if status in (400, 422) and level != "text" and _is_format_complaint(message, param):
             raise _FormatRejected(shown or f"{status} about response_format")
         if status in (404, 405) and message is None:
@@ -494,14 +513,22 @@ class ChatClient:
             raise self._not_chat_completions(f"HTTP {status} redirect to {response.headers.get('location', '?')}")
         if status in (401, 403, 404):
             # A refused key or an unknown model fails every request alike.
-            hint = f"check the API key (${API_KEY_ENV} or --api-key-env)" if status != 404 else "check --llm and --base-url"
-            raise FatalLLMError(self._redact(
-                f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}; {hint}"
-            ))
+            hint = (
+                f"check the API key (${API_KEY_ENV} or --api-key-env)"
+                if status != 404
+                else "check --llm and --base-url"
+            )
+            raise FatalLLMError(
+                self._redact(
+                    f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}; {hint}"
+                )
+            )
         if status >= 400:
-            raise LLMError(self._redact(
-                f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}"
-            ))
+            raise LLMError(
+                self._redact(
+                    f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}"
+                )
+            )
         content_type = response.headers.get("content-type", "").lower()
         try:
             raw = response.json()

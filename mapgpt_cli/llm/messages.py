@@ -14,6 +14,8 @@ def message_text(content: Any, *, sep: str = "\n") -> str:
         return content
     if isinstance(content, (list, tuple)):
         return sep.join(
-            str(part.get("text", "")) for part in content if isinstance(part, Mapping) and part.get("type", "text") == "text"
+            str(part.get("text", ""))
+            for part in content
+            if isinstance(part, Mapping) and part.get("type", "text") == "text"
         )
     return str(content)

@@ -58,21 +58,45 @@ class ModelSpec:
 # --prices FILE when they change.
 _BUILTIN: tuple[ModelSpec, ...] = (
     ModelSpec(
-        alias="gpt-4v", model="gpt-4-vision-preview", supports_images=True, output="text",
-        observations="images", image_limit=None, input_per_1m_usd=10.0, output_per_1m_usd=30.0,
+        alias="gpt-4v",
+        model="gpt-4-vision-preview",
+        supports_images=True,
+        output="text",
+        observations="images",
+        image_limit=None,
+        input_per_1m_usd=10.0,
+        output_per_1m_usd=30.0,
     ),
     ModelSpec(
-        alias="gpt-4o", model="gpt-4o", supports_images=True, output="json",
-        observations="images", image_limit=20, input_per_1m_usd=2.5, output_per_1m_usd=10.0,
+        alias="gpt-4o",
+        model="gpt-4o",
+        supports_images=True,
+        output="json",
+        observations="images",
+        image_limit=20,
+        input_per_1m_usd=2.5,
+        output_per_1m_usd=10.0,
     ),
     ModelSpec(
-        alias="gpt-4", model="gpt-4", supports_images=False, output="text",
-        observations="text", image_limit=None, input_per_1m_usd=30.0, output_per_1m_usd=60.0,
+        alias="gpt-4",
+        model="gpt-4",
+        supports_images=False,
+        output="text",
+        observations="text",
+        image_limit=None,
+        input_per_1m_usd=30.0,
+        output_per_1m_usd=60.0,
         two_stage=True,
     ),
     ModelSpec(
-        alias="gpt-3.5", model="gpt-3.5-turbo", supports_images=False, output="text",
-        observations="text", image_limit=None, input_per_1m_usd=0.5, output_per_1m_usd=1.5,
+        alias="gpt-3.5",
+        model="gpt-3.5-turbo",
+        supports_images=False,
+        output="text",
+        observations="text",
+        image_limit=None,
+        input_per_1m_usd=0.5,
+        output_per_1m_usd=1.5,
     ),
 )
 BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
@@ -86,7 +110,7 @@ def known_aliases() -> tuple[str, ...]:
 def parse_prices(table: Mapping[str, Any], source: str = "price table") -> dict[str, ModelPrice]:
     """Validate `{model: {"input_per_1m": x, "output_per_1m": y}}`; keys are model names or aliases."""
     if not isinstance(table, Mapping):
-        raise ConfigError(f"{source} must be a JSON object {{model: {{\"input_per_1m\": x, \"output_per_1m\": y}}}}")
+        raise ConfigError(f'{source} must be a JSON object {{model: {{"input_per_1m": x, "output_per_1m": y}}}}')
     prices: dict[str, ModelPrice] = {}
     for name, entry in table.items():
         if isinstance(entry, ModelPrice):
@@ -94,7 +118,7 @@ def parse_prices(table: Mapping[str, Any], source: str = "price table") -> dict[
             continue
         if not isinstance(entry, Mapping) or set(entry) != {"input_per_1m", "output_per_1m"}:
             raise ConfigError(
-                f"{source}: entry {name!r} must be {{\"input_per_1m\": x, \"output_per_1m\": y}} (USD per 1M tokens)"
+                f'{source}: entry {name!r} must be {{"input_per_1m": x, "output_per_1m": y}} (USD per 1M tokens)'
             )
         values = []
         for field in ("input_per_1m", "output_per_1m"):
@@ -118,14 +142,21 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
     if key in BUILTIN_MODELS:
         spec = BUILTIN_MODELS[key]
     elif key.startswith(CUSTOM_PREFIX):
-        model = key[len(CUSTOM_PREFIX):].strip()
+        model = key[len(CUSTOM_PREFIX) :].strip()
         if not model:
             raise ConfigError("--llm openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
         # An unknown model may or may not see images: default to text, which always works, and
         # let --observations images ask for images (a vision model behind vLLM or Ollama).
         spec = ModelSpec(
-            alias=key, model=model, supports_images=True, output="text", observations="text",
-            image_limit=None, input_per_1m_usd=0.0, output_per_1m_usd=0.0, price_known=False,
+            alias=key,
+            model=model,
+            supports_images=True,
+            output="text",
+            observations="text",
+            image_limit=None,
+            input_per_1m_usd=0.0,
+            output_per_1m_usd=0.0,
+            price_known=False,
         )
     elif key == "heuristic":
         raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")
@@ -134,7 +165,9 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
     override = prices.get(spec.model) or prices.get(spec.alias)
     if override is not None:
         spec = replace(
-            spec, input_per_1m_usd=override.input_per_1m_usd,
-            output_per_1m_usd=override.output_per_1m_usd, price_known=True,
+            spec,
+            input_per_1m_usd=override.input_per_1m_usd,
+            output_per_1m_usd=override.output_per_1m_usd,
+            price_known=True,
         )
     return spec

@@ -35,7 +35,16 @@ CHAT_PATH = "/v1/chat/completions"
 MODELS_PATH = "/v1/models"
 # Faults a client should survive by retrying.
 TRANSIENT_FAULTS = (
-    "429", "500", "502", "503", "drop", "timeout", "truncated", "not_json", "no_choices", "empty_choices",
+    "429",
+    "500",
+    "502",
+    "503",
+    "drop",
+    "timeout",
+    "truncated",
+    "not_json",
+    "no_choices",
+    "empty_choices",
 )
 FAULT_KINDS = TRANSIENT_FAULTS + ("html",)  # "html": a 200 web page, i.e. not a Chat Completions API
 CHARS_PER_TOKEN = 4
@@ -48,8 +57,9 @@ Responder = Callable[[dict[str, Any]], str]
 class ScriptedHTTPError(Exception):
     """Raise from a responder to answer with an OpenAI-style error body."""
 
-    def __init__(self, status: int, message: str, *, param: str | None = None,
-                 headers: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self, status: int, message: str, *, param: str | None = None, headers: Mapping[str, str] | None = None
+    ) -> None:
         super().__init__(message)
         self.status = status
         self.message = message
@@ -134,7 +144,7 @@ def parse_action_options(text: str) -> list[tuple[str, str]]:
     # The phrase may also occur in prose (a task description); the list follows the header line.
     for start in (i for i, line in enumerate(lines) if _OPTIONS_HEADER.search(line)):
         options: list[tuple[str, str]] = []
-        for line in lines[start + 1:]:
+        for line in lines[start + 1 :]:
             match = _OPTION_LINE.match(line)
             if match:
                 options.append((match.group(1), match.group(2)))
@@ -184,7 +194,9 @@ def first_move_responder(request_json: dict[str, Any]) -> str:
         schema = wrapper.get("schema", wrapper) if isinstance(wrapper, dict) else {}
         return json.dumps(_fill_schema(schema, action, thought))
     if fmt_type == "json_object":
-        return json.dumps({"thought": thought, "new_planning": "Explore the nearest unvisited place.", "action": action})
+        return json.dumps(
+            {"thought": thought, "new_planning": "Explore the nearest unvisited place.", "action": action}
+        )
     return f"Thought: {thought}\nNew Planning: Explore the nearest unvisited place.\nAction: {action}"
 
 
@@ -246,8 +258,9 @@ class ScriptedChatServer:
         httpd.owner = self
         self._httpd = httpd
         self._stopping.clear()
-        self._thread = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05},
-                                        name="scripted-chat-server", daemon=True)
+        self._thread = threading.Thread(
+            target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="scripted-chat-server", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -313,8 +326,14 @@ class ScriptedChatServer:
             self._in_flight += 1
             self._max_in_flight = max(self._max_in_flight, self._in_flight)
         outcome: dict[str, Any] = {
-            "index": index, "received_at": received, "headers": {k.lower(): v for k, v in handler.headers.items()},
-            "body": None, "status": None, "fault": None, "usage": (0, 0), "recorded": False,
+            "index": index,
+            "received_at": received,
+            "headers": {k.lower(): v for k, v in handler.headers.items()},
+            "body": None,
+            "status": None,
+            "fault": None,
+            "usage": (0, 0),
+            "recorded": False,
         }
         try:
             length = int(handler.headers.get("Content-Length") or 0)
@@ -339,7 +358,7 @@ class ScriptedChatServer:
                 self._inject(handler, outcome, fault, body)
                 return
             self._answer(handler, outcome, body)
-        except (BrokenPipeError, ConnectionResetError, socket.timeout):
+        except (TimeoutError, BrokenPipeError, ConnectionResetError):
             handler.close_connection = True  # the client went away; nothing to answer
         finally:
             self._record(handler, outcome)
@@ -353,12 +372,21 @@ class ScriptedChatServer:
         with self._idle:
             self._in_flight -= 1
             self._idle.notify_all()
-            self._records.append(RecordedRequest(
-                index=outcome["index"], method=handler.command, path=handler.path, headers=outcome["headers"],
-                body=outcome["body"], received_at=outcome["received_at"], finished_at=time.monotonic(),
-                status=outcome["status"], fault=outcome["fault"],
-                prompt_tokens=outcome["usage"][0], completion_tokens=outcome["usage"][1],
-            ))
+            self._records.append(
+                RecordedRequest(
+                    index=outcome["index"],
+                    method=handler.command,
+                    path=handler.path,
+                    headers=outcome["headers"],
+                    body=outcome["body"],
+                    received_at=outcome["received_at"],
+                    finished_at=time.monotonic(),
+                    status=outcome["status"],
+                    fault=outcome["fault"],
+                    prompt_tokens=outcome["usage"][0],
+                    completion_tokens=outcome["usage"][1],
+                )
+            )
 
     def _answer(self, handler: _Handler, outcome: dict[str, Any], body: dict[str, Any]) -> None:
         fmt = body.get("response_format")
@@ -366,9 +394,13 @@ class ScriptedChatServer:
         if (fmt_type == "json_schema" and self.faults.reject_json_schema) or (
             fmt_type == "json_object" and self.faults.reject_json_object
         ):
-            self._send_error(handler, outcome, 400,
-                             f"Invalid parameter: 'response_format' of type '{fmt_type}' is not supported with this model.",
-                             param="response_format")
+            self._send_error(
+                handler,
+                outcome,
+                400,
+                f"Invalid parameter: 'response_format' of type '{fmt_type}' is not supported with this model.",
+                param="response_format",
+            )
             return
         try:
             reply = self.responder(body)
@@ -408,12 +440,19 @@ class ScriptedChatServer:
 
     def _inject(self, handler: _Handler, outcome: dict[str, Any], fault: str, body: dict[str, Any]) -> None:
         if fault == "429":
-            self._send_error(handler, outcome, 429, "Rate limit reached for requests (scripted).",
-                             headers=self._retry_after_header(), code="rate_limit_exceeded")
+            self._send_error(
+                handler,
+                outcome,
+                429,
+                "Rate limit reached for requests (scripted).",
+                headers=self._retry_after_header(),
+                code="rate_limit_exceeded",
+            )
         elif fault in ("500", "502", "503"):
             headers = self._retry_after_header() if fault == "503" else {}
-            self._send_error(handler, outcome, int(fault), f"The server had an error (scripted {fault}).",
-                             headers=headers)
+            self._send_error(
+                handler, outcome, int(fault), f"The server had an error (scripted {fault}).", headers=headers
+            )
         elif fault == "drop":
             self._hang_up(handler, outcome)
         elif fault == "timeout":
@@ -427,18 +466,21 @@ class ScriptedChatServer:
         elif fault == "no_choices":
             self._send_json(handler, outcome, 200, {"id": "chatcmpl-scripted", "object": "chat.completion"})
         elif fault == "empty_choices":
-            self._send_json(handler, outcome, 200, {"id": "chatcmpl-scripted", "object": "chat.completion",
-                                                    "choices": []})
+            self._send_json(
+                handler, outcome, 200, {"id": "chatcmpl-scripted", "object": "chat.completion", "choices": []}
+            )
         elif fault == "html":
-            self._send_bytes(handler, outcome, 200, b"<!doctype html><html><body>Welcome</body></html>",
-                             "text/html; charset=utf-8")
+            self._send_bytes(
+                handler, outcome, 200, b"<!doctype html><html><body>Welcome</body></html>", "text/html; charset=utf-8"
+            )
 
     def _answer_other(self, handler: _Handler, outcome: dict[str, Any]) -> None:
         if handler.command == "GET" and handler.path.split("?")[0] == MODELS_PATH:
             self._send_json(handler, outcome, 200, {"object": "list", "data": [{"id": "scripted", "object": "model"}]})
             return
-        self._send_bytes(handler, outcome, 404, b"<html><body><h1>404 Not Found</h1></body></html>",
-                         "text/html; charset=utf-8")
+        self._send_bytes(
+            handler, outcome, 404, b"<html><body><h1>404 Not Found</h1></body></html>", "text/html; charset=utf-8"
+        )
 
     def _hang_up(self, handler: _Handler, outcome: dict[str, Any]) -> None:
         self._record(handler, outcome)
@@ -448,19 +490,40 @@ class ScriptedChatServer:
         except OSError:
             pass
 
-    def _send_error(self, handler: _Handler, outcome: dict[str, Any], status: int, message: str, *,
-                    param: str | None = None, headers: Mapping[str, str] | None = None,
-                    code: str | None = None) -> None:
+    def _send_error(
+        self,
+        handler: _Handler,
+        outcome: dict[str, Any],
+        status: int,
+        message: str,
+        *,
+        param: str | None = None,
+        headers: Mapping[str, str] | None = None,
+        code: str | None = None,
+    ) -> None:
         error_type = "invalid_request_error" if status < 500 else "server_error"
         body = {"error": {"message": message, "type": error_type, "param": param, "code": code}}
         self._send_json(handler, outcome, status, body, headers=headers)
 
-    def _send_json(self, handler: _Handler, outcome: dict[str, Any], status: int, body: Any,
-                   headers: Mapping[str, str] | None = None) -> None:
+    def _send_json(
+        self,
+        handler: _Handler,
+        outcome: dict[str, Any],
+        status: int,
+        body: Any,
+        headers: Mapping[str, str] | None = None,
+    ) -> None:
         self._send_bytes(handler, outcome, status, json.dumps(body).encode(), "application/json", headers)
 
-    def _send_bytes(self, handler: _Handler, outcome: dict[str, Any], status: int, payload: bytes,
-                    content_type: str, headers: Mapping[str, str] | None = None) -> None:
+    def _send_bytes(
+        self,
+        handler: _Handler,
+        outcome: dict[str, Any],
+        status: int,
+        payload: bytes,
+        content_type: str,
+        headers: Mapping[str, str] | None = None,
+    ) -> None:
         outcome["status"] = status
         self._record(handler, outcome)
         handler.send_response(status)
@@ -490,8 +553,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
         parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
-    server = ScriptedChatServer(latency_s=args.latency, port=args.port,
-                                faults=FaultPlan(rate=args.fault_rate, seed=args.seed))
+    server = ScriptedChatServer(
+        latency_s=args.latency, port=args.port, faults=FaultPlan(rate=args.fault_rate, seed=args.seed)
+    )
     try:
         server.start()
     except OSError as exc:

@@ -10,9 +10,10 @@ backend or pyplot state is touched.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -78,7 +79,7 @@ def _title(episode: Episode, line: dict[str, Any]) -> str:
     return f"{head}\nnot scored (no ground truth)"
 
 
-def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> "Figure":
+def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> Figure:
     """The top-down figure of one episode (not saved); see draw_episode_png."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
@@ -122,50 +123,116 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
 
     if gt_path:
         pts = xy(gt_path)
-        ax.plot(pts[:, 0], pts[:, 1], color=GT_COLOUR, linewidth=8, alpha=0.35, solid_capstyle="round", zorder=3, label="ground-truth path")
+        ax.plot(
+            pts[:, 0],
+            pts[:, 1],
+            color=GT_COLOUR,
+            linewidth=8,
+            alpha=0.35,
+            solid_capstyle="round",
+            zorder=3,
+            label="ground-truth path",
+        )
 
     cmap = "viridis"
     if graph.candidates:
         cand_idx = [scan.idx(vp) for vp in graph.candidates]
         ax.scatter(
-            xyz[cand_idx, 0], xyz[cand_idx, 1], s=45, facecolors="white", linewidths=1.6,
+            xyz[cand_idx, 0],
+            xyz[cand_idx, 1],
+            s=45,
+            facecolors="white",
+            linewidths=1.6,
             edgecolors=_colours(cmap, norm, xyz[cand_idx, 2]),
-            zorder=4, label="seen as candidate",
+            zorder=4,
+            label="seen as candidate",
         )
     stood_idx = [scan.idx(vp) for vp in graph.stood]
     dots = ax.scatter(
-        xyz[stood_idx, 0], xyz[stood_idx, 1], s=70, c=xyz[stood_idx, 2], cmap=cmap, norm=norm,
-        edgecolors="black", linewidths=0.6, zorder=5, label="stood on",
+        xyz[stood_idx, 0],
+        xyz[stood_idx, 1],
+        s=70,
+        c=xyz[stood_idx, 2],
+        cmap=cmap,
+        norm=norm,
+        edgecolors="black",
+        linewidths=0.6,
+        zorder=5,
+        label="stood on",
     )
 
     # The agent's walk, one arrow per move so that backtracking shows its direction.
-    for a, b in zip(trajectory, trajectory[1:]):
+    for a, b in zip(trajectory, trajectory[1:], strict=False):
         if a != b:
             ax.annotate(
-                "", xy=scan.position(b)[:2], xytext=scan.position(a)[:2], zorder=6,
+                "",
+                xy=scan.position(b)[:2],
+                xytext=scan.position(a)[:2],
+                zorder=6,
                 arrowprops=dict(arrowstyle="-|>", color=AGENT_COLOUR, lw=2.2, shrinkA=5, shrinkB=5, mutation_scale=16),
             )
     for viewpoint, numbers in step_labels(line).items():
         if viewpoint in scan:
             ax.annotate(
-                ",".join(str(n) for n in numbers), xy=scan.position(viewpoint)[:2], xytext=(7, 7),
-                textcoords="offset points", fontsize=9, color=AGENT_COLOUR, fontweight="bold", zorder=8,
-                bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=AGENT_COLOUR, linewidth=0.6, alpha=0.85),
+                ",".join(str(n) for n in numbers),
+                xy=scan.position(viewpoint)[:2],
+                xytext=(7, 7),
+                textcoords="offset points",
+                fontsize=9,
+                color=AGENT_COLOUR,
+                fontweight="bold",
+                zorder=8,
+                bbox=dict(
+                    boxstyle="round,pad=0.15", facecolor="white", edgecolor=AGENT_COLOUR, linewidth=0.6, alpha=0.85
+                ),
             )
 
     start = scan.position(trajectory[0])
-    ax.scatter([start[0]], [start[1]], s=300, facecolors="none", edgecolors="black", linewidths=2.5, zorder=7, label="start")
+    ax.scatter(
+        [start[0]], [start[1]], s=300, facecolors="none", edgecolors="black", linewidths=2.5, zorder=7, label="start"
+    )
     if goals:
         pts = xy(goals)
         goal_label = "goal viewpoints (target visible)" if episode.goal_viewpoints else "goal"
-        ax.scatter(pts[:, 0], pts[:, 1], s=650, marker="*", color=GOAL_COLOUR, edgecolors="black", linewidths=0.8, zorder=7, label=goal_label)
+        ax.scatter(
+            pts[:, 0],
+            pts[:, 1],
+            s=650,
+            marker="*",
+            color=GOAL_COLOUR,
+            edgecolors="black",
+            linewidths=0.8,
+            zorder=7,
+            label=goal_label,
+        )
     end = scan.position(trajectory[-1])
-    ax.scatter([end[0]], [end[1]], s=110, marker="X", color=AGENT_COLOUR, edgecolors="white", linewidths=1.0, zorder=9, label="final position")
+    ax.scatter(
+        [end[0]],
+        [end[1]],
+        s=110,
+        marker="X",
+        color=AGENT_COLOUR,
+        edgecolors="white",
+        linewidths=1.0,
+        zorder=9,
+        label="final position",
+    )
 
     handles, labels = ax.get_legend_handles_labels()
-    handles.insert(0, Line2D([], [], color=AGENT_COLOUR, lw=2.2, marker=">", markersize=6, label="agent path (numbers: steps)"))
+    handles.insert(
+        0, Line2D([], [], color=AGENT_COLOUR, lw=2.2, marker=">", markersize=6, label="agent path (numbers: steps)")
+    )
     labels.insert(0, "agent path (numbers: steps)")
-    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=3.2, ncol=3, fontsize=9, frameon=False)
+    ax.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        borderaxespad=3.2,
+        ncol=3,
+        fontsize=9,
+        frameon=False,
+    )
 
     if z_high - z_low > FLOOR_MARGIN_M:
         fig.colorbar(dots, ax=ax, shrink=0.7, label="height z (m)")

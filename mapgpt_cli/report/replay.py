@@ -11,9 +11,10 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from rich.console import Group, RenderableType
 from rich.markup import escape
@@ -184,7 +185,9 @@ def _require(line: dict[str, Any], key: str) -> Any:
     try:
         return line[key]
     except (KeyError, TypeError):
-        raise DataError(f"episode line {line.get('instr_id', '?') if isinstance(line, dict) else '?'} has no {key!r}; it was not written by mapgpt") from None
+        raise DataError(
+            f"episode line {line.get('instr_id', '?') if isinstance(line, dict) else '?'} has no {key!r}; it was not written by mapgpt"
+        ) from None
 
 
 def build_replay(scan: Scan, episode: Episode, line: dict[str, Any]) -> EpisodeReplay:
@@ -287,7 +290,9 @@ def find_run_with_episode(instr_id: str, runs_root: Path = DEFAULT_RUNS_ROOT) ->
             run, _ = _load_run_quietly(run_dir)
             if any(line.get("instr_id") == instr_id for line in run.episodes):
                 return run_dir
-    raise ConfigError(f"none of the {len(runs)} run directories under {runs_root} holds episode {instr_id}; pass --run DIR")
+    raise ConfigError(
+        f"none of the {len(runs)} run directories under {runs_root} holds episode {instr_id}; pass --run DIR"
+    )
 
 
 def episode_line(run: LoadedRun, instr_id: str) -> dict[str, Any]:
@@ -298,7 +303,9 @@ def episode_line(run: LoadedRun, instr_id: str) -> dict[str, Any]:
     count = len(run.episodes)
     examples = ", ".join(str(line.get("instr_id")) for line in run.episodes[:3])
     hint = f" (for example {examples})" if examples else ""
-    raise DataError(f"episode {instr_id} is not in run {run.path}, which has {count} episode{'s' if count != 1 else ''}{hint}")
+    raise DataError(
+        f"episode {instr_id} is not in run {run.path}, which has {count} episode{'s' if count != 1 else ''}{hint}"
+    )
 
 
 def run_data_dir(manifest: dict[str, Any], run_dir: Path, data_dir: Path | None) -> Path:
@@ -312,7 +319,9 @@ def run_data_dir(manifest: dict[str, Any], run_dir: Path, data_dir: Path | None)
     if not recorded:
         raise DataError(f"run {run_dir} does not record its data folder; pass --data-dir")
     if not Path(recorded).is_dir():
-        raise DataError(f"run {run_dir} was made with data folder {recorded}, which does not exist here; pass --data-dir")
+        raise DataError(
+            f"run {run_dir} was made with data folder {recorded}, which does not exist here; pass --data-dir"
+        )
     return resolve_data_dir(recorded, split=split)
 
 
@@ -335,9 +344,13 @@ def load_replay(
     seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
     episode = next((ep for ep in load_episodes(folder, dataset, split, seed=seed) if ep.instr_id == instr_id), None)
     if episode is None:
-        raise DataError(f"episode {instr_id} of run {run.path} is not in {dataset} {split} under {folder}; pass --data-dir with the data the run used")
+        raise DataError(
+            f"episode {instr_id} of run {run.path} is not in {dataset} {split} under {folder}; pass --data-dir with the data the run used"
+        )
     scan = load_scan(folder, episode.scan)
-    return ReplayInputs(run_dir=run.path, manifest=manifest, line=line, episode=episode, scan=scan, data_dir=folder, notes=notes)
+    return ReplayInputs(
+        run_dir=run.path, manifest=manifest, line=line, episode=episode, scan=scan, data_dir=folder, notes=notes
+    )
 
 
 # -- rendering -----------------------------------------------------------------------------------
@@ -395,7 +408,9 @@ def _options_text(options: str, label: str | None) -> Text:
 
 def _model_line(step: StepView) -> Text:
     parts: list[tuple[str, str]] = []
-    parse_style = "green" if step.parse_status == "ok" else ("yellow" if step.parse_status.startswith("fallback") else "")
+    parse_style = (
+        "green" if step.parse_status == "ok" else ("yellow" if step.parse_status.startswith("fallback") else "")
+    )
     parts.append((f"parse {step.parse_status}", parse_style))
     if step.prompt_tokens is not None or step.completion_tokens is not None:
         parts.append((f"tokens {step.prompt_tokens or 0} + {step.completion_tokens or 0}", ""))
@@ -447,7 +462,10 @@ def _step_panel(step: StepView, replay: EpisodeReplay, full: bool) -> Panel:
     if step.error:
         grid.add_row("Error", Text(step.error, style="red"))
     if replay.goal_viewpoints:
-        grid.add_row(f"to {_goal_label(replay)}", _metres(step.distance_after_m) + _delta(step.distance_before_m, step.distance_after_m))
+        grid.add_row(
+            f"to {_goal_label(replay)}",
+            _metres(step.distance_after_m) + _delta(step.distance_before_m, step.distance_after_m),
+        )
     title = f"[bold]step {step.step}[/bold]"
     if step.distance_after_m is not None:
         title += f"  {_metres(step.distance_after_m)} to {_goal_label(replay)}"

@@ -66,7 +66,9 @@ def render_table(reports: Sequence[ScoreReport], by: str | None = None) -> Table
     for report, group, summary in _rows(reports, by):
         # Text, not str: a run name such as "run[2]" must not be read as rich markup.
         lead = [Text(report.name)] + ([Text(group or "all")] if by else [])
-        table.add_row(*lead, *(_cell(summary[key], digits) for key, _, digits in COLUMNS), end_section=bool(by) and group is None)
+        table.add_row(
+            *lead, *(_cell(summary[key], digits) for key, _, digits in COLUMNS), end_section=bool(by) and group is None
+        )
     return table
 
 
@@ -78,7 +80,10 @@ def _title(reports: Sequence[ScoreReport]) -> str:
 def render_markdown(reports: Sequence[ScoreReport], by: str | None = None) -> str:
     """A GitHub-flavoured markdown table with the same rows and columns as the rich table."""
     headers = ["run"] + ([by] if by else []) + [header for _, header, _ in COLUMNS]
-    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(COLUMNS)) + "|"]
+    lines = [
+        "| " + " | ".join(headers) + " |",
+        "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(COLUMNS)) + "|",
+    ]
     for report, group, summary in _rows(reports, by):
         cells = [report.name.replace("|", "\\|")] + ([group or "all"] if by else [])
         cells += [_cell(summary[key], digits) for key, _, digits in COLUMNS]

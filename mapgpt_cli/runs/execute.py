@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from mapgpt_cli.agent.factory import AgentHandle, AgentOptions, build_agent
 from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes, select_episodes
@@ -83,8 +84,11 @@ def check_episodes_in_graphs(data_dir: Path, episodes: list[Episode]) -> None:
     """Fail before a run starts when an episode names a scan or viewpoint its graph does not have."""
     for ep in episodes:
         scan = load_scan(data_dir, ep.scan)
-        for role, viewpoints in (("start viewpoint", (ep.start_viewpoint,)), ("annotated path", ep.gt_path),
-                                 ("goal viewpoints", ep.goal_viewpoints)):
+        for role, viewpoints in (
+            ("start viewpoint", (ep.start_viewpoint,)),
+            ("annotated path", ep.gt_path),
+            ("goal viewpoints", ep.goal_viewpoints),
+        ):
             stray = next((vp for vp in viewpoints if vp not in scan), None)
             if stray is not None:
                 raise DataError(
@@ -100,8 +104,11 @@ def _counters(lines: list[dict[str, Any]]) -> RunProgress:
     return counted
 
 
-def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
-                on_start: Callable[[RunProgress, Path], None] | None = None) -> RunResult:
+def execute_run(
+    options: RunOptions,
+    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+    on_start: Callable[[RunProgress, Path], None] | None = None,
+) -> RunResult:
     """Run (or resume) an evaluation and write its run directory.
 
     With `retry_failed`, the episodes that ended with an API error or a parse fallback are dropped
@@ -124,7 +131,9 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
     )
     agent_options = replace(options.agent, cache_refresh=True) if options.retry_failed else options.agent
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
-    handle = build_agent(agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency)
+    handle = build_agent(
+        agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency
+    )
     try:
         store = RunStore.open(run_dir, manifest)
     except BaseException:
@@ -148,8 +157,9 @@ def execute_run(options: RunOptions, on_episode: Callable[[dict[str, Any], RunPr
             if not saved:
                 raise
             # Same class, one line: what failed, then where the finished work is.
-            raise type(exc)(f"{exc} (run stopped; {saved} finished episodes are saved in {run_dir}; "
-                            "the same command resumes)") from None
+            raise type(exc)(
+                f"{exc} (run stopped; {saved} finished episodes are saved in {run_dir}; the same command resumes)"
+            ) from None
         lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
         counted = _counters(lines)
         summary = summarize_lines(lines)

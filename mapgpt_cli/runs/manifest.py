@@ -51,7 +51,9 @@ def data_checksums(data_dir: Path, dataset: str, splits: list[str], episodes: li
     return {str(p.relative_to(data_dir)): file_sha256(p) for p in files if p.exists()}
 
 
-def build_manifest(config: dict[str, Any], selection: dict[str, Any], data_dir: Path, data_files: dict[str, str]) -> dict[str, Any]:
+def build_manifest(
+    config: dict[str, Any], selection: dict[str, Any], data_dir: Path, data_files: dict[str, str]
+) -> dict[str, Any]:
     """The manifest of a new run. `config` is what must match to resume; it never holds a key."""
     return {
         "toolkit": "mapgpt",

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeRun, run_episode

@@ -48,15 +48,26 @@ def score_path(
             warnings.simplefilter("always")
             run = load_run(path)
         return score_run(
-            run, dataset=dataset, split=split, data_dir=data_dir, allow_partial=allow_partial,
-            reverie_spl=reverie_spl, name=label, notes=tuple(str(w.message) for w in caught),
+            run,
+            dataset=dataset,
+            split=split,
+            data_dir=data_dir,
+            allow_partial=allow_partial,
+            reverie_spl=reverie_spl,
+            name=label,
+            notes=tuple(str(w.message) for w in caught),
         )
     if not path.exists():
         raise DataError(f"{path} does not exist; give a submission JSON file or a run directory")
     submission = parse_submission(path)
     report = score_trajectories(
-        data_dir, dataset or "r2r", split or "val_unseen", submission.trajectories,
-        allow_partial=allow_partial, reverie_spl=reverie_spl, name=label,
+        data_dir,
+        dataset or "r2r",
+        split or "val_unseen",
+        submission.trajectories,
+        allow_partial=allow_partial,
+        reverie_spl=reverie_spl,
+        name=label,
     )
     return replace(report, duplicate_ids=submission.duplicate_ids)
 
@@ -77,15 +88,21 @@ def score_run(
     for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
         recorded = manifest.get(key)
         if given is not None and recorded is not None and given != recorded:
-            raise ConfigError(f"run {run.path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's")
+            raise ConfigError(
+                f"run {run.path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's"
+            )
     submission = trajectories_from_records(run.episodes, f"run {run.path}")
     # A finished run over --limit / --episodes is complete for what it selected.
     selection = manifest.get("selection") or {}
     if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
         allow_partial = True
     report = score_trajectories(
-        _run_data_dir(data_dir, manifest), dataset or manifest.get("dataset") or "r2r",
-        split or manifest.get("split") or "val_unseen", submission.trajectories,
-        allow_partial=allow_partial, reverie_spl=reverie_spl, name=name or run.path.resolve().name,
+        _run_data_dir(data_dir, manifest),
+        dataset or manifest.get("dataset") or "r2r",
+        split or manifest.get("split") or "val_unseen",
+        submission.trajectories,
+        allow_partial=allow_partial,
+        reverie_spl=reverie_spl,
+        name=name or run.path.resolve().name,
     )
     return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)

@@ -11,9 +11,10 @@ import json
 import os
 import threading
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError
 
@@ -134,7 +135,7 @@ class RunStore:
     _lock: Any = field(default=None, repr=False)
 
     @classmethod
-    def open(cls, run_dir: Path | str, manifest: dict[str, Any]) -> "RunStore":
+    def open(cls, run_dir: Path | str, manifest: dict[str, Any]) -> RunStore:
         """Create a run directory, or reopen one made with the same configuration to resume it."""
         path = Path(run_dir)
         manifest_path = path / MANIFEST
@@ -149,7 +150,7 @@ class RunStore:
             raise
 
     @classmethod
-    def _open_locked(cls, path: Path, manifest: dict[str, Any], lock: Any) -> "RunStore":
+    def _open_locked(cls, path: Path, manifest: dict[str, Any], lock: Any) -> RunStore:
         manifest_path = path / MANIFEST
         if manifest_path.exists():
             try:
@@ -173,7 +174,9 @@ class RunStore:
             merged.pop("finished_at", None)
             manifest = merged
         episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
-        store = cls(path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)}, _lock=lock)
+        store = cls(
+            path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)}, _lock=lock
+        )
         atomic_write_json(manifest_path, manifest)
         return store
 

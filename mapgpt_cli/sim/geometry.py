@@ -160,7 +160,9 @@ def edge_geometry(origins_f32: np.ndarray, targets_f32: np.ndarray) -> EdgeGeome
     xy_sq = dx * dx + dy * dy  # glm::dot sums x, y, then z, each step rounded to float32
     distance = np.sqrt(xy_sq + dz * dz)
     xy_len = np.sqrt(xy_sq)
-    base_elevation = np.array([math.atan2(float(z), float(r)) for z, r in zip(dz, xy_len)], dtype=np.float64)
+    base_elevation = np.array(
+        [math.atan2(float(z), float(r)) for z, r in zip(dz, xy_len, strict=False)], dtype=np.float64
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_len = np.float32(1.0) / xy_len  # glm::normalize = v * (1 / sqrt(dot(v, v)))
         unit_x, unit_y = dx * inv_len, dy * inv_len
@@ -207,5 +209,7 @@ def direction_phrase(view_heading_rad: float, agent_heading_rad: float, view_ele
             # (0, pi/2] right, (pi/2, 3pi/2) around, [3pi/2, 2pi) the other side: left.
             concept = "turn right" if rel <= half + tol else "turn around" if rel < three_halves - tol else "turn left"
         else:
-            concept = "turn left" if rel >= -half - tol else "turn around" if rel > -three_halves + tol else "turn right"
+            concept = (
+                "turn left" if rel >= -half - tol else "turn around" if rel > -three_halves + tol else "turn right"
+            )
     return f"{concept} to"

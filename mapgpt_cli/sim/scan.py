@@ -49,7 +49,7 @@ class Scan:
             rows = cols = np.zeros(0, dtype=int)
             weights = np.zeros(0)
         self._graph = csr_matrix((weights, (rows, cols)), shape=(n, n))
-        self._edge_lengths = dict(zip(zip(rows.tolist(), cols.tolist()), weights.tolist()))
+        self._edge_lengths = dict(zip(zip(rows.tolist(), cols.tolist(), strict=False), weights.tolist(), strict=False))
 
     # -- lookups -------------------------------------------------------------------
     def idx(self, viewpoint: str) -> int:
@@ -113,7 +113,7 @@ class Scan:
 
     def path_length(self, viewpoints: list[str]) -> float:
         """Length in metres of a walk along graph edges."""
-        return float(sum(self.edge_length(a, b) for a, b in zip(viewpoints, viewpoints[1:])))
+        return float(sum(self.edge_length(a, b) for a, b in zip(viewpoints, viewpoints[1:], strict=False)))
 
 
 def parse_connectivity(scan_id: str, records: list[dict], source: str = "connectivity data") -> Scan:
@@ -153,7 +153,9 @@ def parse_connectivity(scan_id: str, records: list[dict], source: str = "connect
 def _load_scan_cached(data_dir: str, scan_id: str) -> Scan:
     path = connectivity_file(Path(data_dir), scan_id)
     if not path.exists():
-        raise DataError(f"scan {scan_id} is unknown: {path} does not exist; `mapgpt data check` lists the scans present")
+        raise DataError(
+            f"scan {scan_id} is unknown: {path} does not exist; `mapgpt data check` lists the scans present"
+        )
     return parse_connectivity(scan_id, read_json(path, "connectivity file"), str(path))
 
 

@@ -131,7 +131,9 @@ def _position_f32(scan: Scan, index: int) -> tuple[float, float, float]:
 
 
 # -- the simulator's navigableLocations -------------------------------------------------------
-def navigable_locations(scan: Scan, viewpoint: str, heading_rad: float, elevation_rad: float) -> list[NavigableLocation]:
+def navigable_locations(
+    scan: Scan, viewpoint: str, heading_rad: float, elevation_rad: float
+) -> list[NavigableLocation]:
     """What the simulator lists for a camera pose (already normalised): self first, then visible
     neighbours sorted by angular distance from the view centre."""
     index = scan.idx(viewpoint)
@@ -340,7 +342,9 @@ class CandidateRow:
     objects: tuple[str, ...]  # REVERIE objects annotated in that view, most salient first
 
 
-def candidate_rows(scan: Scan, viewpoint: str, heading_rad: float = 0.0, data_dir: Path | str | None = None) -> list[CandidateRow]:
+def candidate_rows(
+    scan: Scan, viewpoint: str, heading_rad: float = 0.0, data_dir: Path | str | None = None
+) -> list[CandidateRow]:
     """Candidates seen from a viewpoint by an agent facing `heading_rad` (discretised)."""
     agent = set_pose(heading_rad, 0.0, discretized=True)
     rows = []

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from mapgpt_cli.agent.baselines import OracleAgent, StopAgent, _RandomPolicy, RandomAgent
+from mapgpt_cli.agent.baselines import OracleAgent, RandomAgent, StopAgent, _RandomPolicy
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import score_episode
@@ -39,7 +39,7 @@ def test_random_policy_reproduces_the_official_random_agent(data_dir: Path, gold
         ep = episodes[entry["instr_id"]]
         scan = load_scan(data_dir, ep.scan)
         expected = [entry["trajectory"][0][0]]
-        expected += [b[0] for a, b in zip(entry["trajectory"], entry["trajectory"][1:]) if b[0] != a[0]]
+        expected += [b[0] for a, b in zip(entry["trajectory"], entry["trajectory"][1:], strict=False) if b[0] != a[0]]
         for turns in range(12):
             policy = _RandomPolicy(scan=scan, heading_rad=discretize_heading(ep.start_heading_rad), turns_left=turns)
             if _walk(policy, Simulator(scan, ep.start_viewpoint, ep.start_heading_rad)) == expected:
@@ -53,7 +53,10 @@ def test_random_agent_is_seeded_per_episode(data_dir: Path) -> None:
 
     def trajectories(seed: int) -> list[list[str]]:
         agent = RandomAgent(seed=seed)
-        return [asyncio.run(run_episode(agent, ep, load_scan(data_dir, ep.scan), max_steps=15)).viewpoints for ep in episodes]
+        return [
+            asyncio.run(run_episode(agent, ep, load_scan(data_dir, ep.scan), max_steps=15)).viewpoints
+            for ep in episodes
+        ]
 
     assert trajectories(0) == trajectories(0)
     assert trajectories(0) != trajectories(1)

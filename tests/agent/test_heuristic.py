@@ -14,9 +14,9 @@ from mapgpt_cli.agent.heuristic import (
     HeuristicBackend,
     HeuristicState,
     analyse_instruction,
+    content_stems,
     direction_cue,
     heuristic_agent,
-    content_stems,
     read_prompt,
     reply_for,
     target_stems,
@@ -56,7 +56,7 @@ async def _run_all(agent, episodes, data_dir):
     for episode in episodes:
         scan = scans.setdefault(episode.scan, load_scan(data_dir, episode.scan))
         runs.append(run_episode(agent, episode, scan, max_steps=MAX_STEPS))
-    return list(zip(await asyncio.gather(*runs), (scans[e.scan] for e in episodes)))
+    return list(zip(await asyncio.gather(*runs), (scans[e.scan] for e in episodes), strict=False))
 
 
 def _run(agent, episodes, data_dir):
@@ -112,7 +112,7 @@ def test_runs_are_deterministic_and_every_reply_parses(data_dir, r2r_episodes, r
         episodes = [e for d, e in sample if d == dataset]
         first += _run(heuristic_agent(data_dir, dataset), episodes, data_dir)
         second += _run(heuristic_agent(data_dir, dataset), episodes, data_dir)
-    for (run, _), (again, _) in zip(first, second):
+    for (run, _), (again, _) in zip(first, second, strict=False):
         assert run.trajectory == again.trajectory
         assert [s.raw_reply for s in run.steps] == [s.raw_reply for s in again.steps]
         assert run.status == STATUS_OK
@@ -189,7 +189,9 @@ def test_clauses_carry_direction_cues_in_order():
     assert [c.cue for c in plan.clauses] == ["around", "up", None, "left", "right", None]
     assert plan.clauses[-1].is_stop and "bed" in plan.goal_landmarks
     assert "couch" in plan.clauses[4].landmarks
-    assert direction_cue("the door on your left by the stairs") is None and direction_cue("make a sharp right") == "right"
+    assert (
+        direction_cue("the door on your left by the stairs") is None and direction_cue("make a sharp right") == "right"
+    )
     assert direction_cue("walk down the stairs") == "down" and direction_cue("walk down the hallway") is None
     # Rooms stand for the objects that suggest them.
     assert {"bed", "pillow"} <= analyse_instruction("Walk into the bedroom and stop.", "r2r").landmarks

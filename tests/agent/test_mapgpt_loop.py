@@ -60,7 +60,14 @@ class OracleResponder:
                     label = lab
         assert label is not None, _user_text(request_json)
         if self.output == "json":
-            return json.dumps({"thought": f"next is {label}", "distance": "3 m", "new_planning": f"plan {len(self.seen)}", "action": label})
+            return json.dumps(
+                {
+                    "thought": f"next is {label}",
+                    "distance": "3 m",
+                    "new_planning": f"plan {len(self.seen)}",
+                    "action": label,
+                }
+            )
         return f"Thought: next is {label}.\nDistance: 3 m\nNew Planning: plan {len(self.seen)}\nAction: {label}"
 
 
@@ -143,6 +150,7 @@ def test_unparseable_replies_fall_back_to_moving_then_stopping(data_dir, episode
 
     config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", stop_after=2)
     with ScriptedChatServer(mumble) as server:
+
         async def go():
             async with ChatClient(server.base_url, None) as client:
                 return await run_episode(MapGPTAgent(config, client), episode, scan, max_steps=10)
@@ -173,6 +181,7 @@ def test_planning_jump_walks_adjacent_viewpoints(data_dir, episode, scan):
 
     config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", planning="action")
     with ScriptedChatServer(jumper) as server:
+
         async def go():
             async with ChatClient(server.base_url, None) as client:
                 agent = MapGPTAgent(config, client)
@@ -230,7 +239,7 @@ def test_reverie_episode_prompts_carry_surroundings(data_dir):
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder))
     assert run.viewpoints == list(episode.gt_path)
     assert run.viewpoints[-1] in episode.goal_viewpoints
-    for request, record in zip(responder.seen, run.steps):
+    for request, record in zip(responder.seen, run.steps, strict=False):
         assert f"Surroundings: {record.prompt['surroundings']}\n" in _user_text(request)
         assert "Distance" not in request["messages"][0]["content"]
 
@@ -238,8 +247,11 @@ def test_reverie_episode_prompts_carry_surroundings(data_dir):
 def test_api_errors_propagate_to_the_loop(data_dir, episode, scan):
     config = MapGPTConfig(model="m", data_dir=data_dir, observations="text")
     with ScriptedChatServer(faults=FaultPlan(rate=1.0, kinds=("500",))) as server:
+
         async def go():
-            async with ChatClient(server.base_url, None, max_attempts=2, backoff_base_s=0.01, backoff_max_s=0.02) as client:
+            async with ChatClient(
+                server.base_url, None, max_attempts=2, backoff_base_s=0.01, backoff_max_s=0.02
+            ) as client:
                 agent = MapGPTAgent(config, client)
                 policy = agent.start_episode(episode, scan)
                 with pytest.raises(LLMError):
@@ -284,5 +296,8 @@ def test_step0_directions_from_the_start_heading_or_the_official_zero(data_dir, 
     assert [o.direction for o in policy.last_prompt.options] == expected
     assert decision.record.action == f"{expected[0]} Place 1" and decision.path == (sim.candidates()[0].viewpoint,)
     # This start heading (4.055 rad) makes the two conventions disagree.
-    other = [direction_phrase(c.heading_rad, sim.state.heading_rad if zero else 0.0, c.elevation_rad) for c in sim.candidates()]
+    other = [
+        direction_phrase(c.heading_rad, sim.state.heading_rad if zero else 0.0, c.elevation_rad)
+        for c in sim.candidates()
+    ]
     assert other != expected

@@ -93,7 +93,11 @@ def test_json_reply_in_markdown_fence():
     reply = '```json\n{"thought": "the bar is ahead", "distance": "4 m", "new_planning": "walk on", "action": "C"}\n```'
     parsed = _parse(reply)
     assert (parsed.label, parsed.status, parsed.thought, parsed.plan, parsed.distance) == (
-        "C", "ok", "the bar is ahead", "walk on", "4 m",
+        "C",
+        "ok",
+        "the bar is ahead",
+        "walk on",
+        "4 m",
     )
 
 

@@ -26,7 +26,9 @@ from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase
 
-OPTION_LINE = re.compile(r"^([A-Z]+)\. (stop|(go forward|turn left|turn right|turn around|go up|go down) to Place (\d+)(.*))$")
+OPTION_LINE = re.compile(
+    r"^([A-Z]+)\. (stop|(go forward|turn left|turn right|turn around|go up|go down) to Place (\d+)(.*))$"
+)
 
 
 class Walk:
@@ -48,10 +50,17 @@ class Walk:
         cands = self.sim.candidates()
         self.topo.observe_step(
             state.viewpoint,
-            [Sighting(c.viewpoint, c.position, self.source.observe(state.viewpoint, c.view_index, c.viewpoint)) for c in cands],
+            [
+                Sighting(c.viewpoint, c.position, self.source.observe(state.viewpoint, c.view_index, c.viewpoint))
+                for c in cands
+            ],
         )
         self.views = [
-            CandidateView(self.topo.place_id(c.viewpoint), c.viewpoint, direction_phrase(c.heading_rad, state.heading_rad, c.elevation_rad))
+            CandidateView(
+                self.topo.place_id(c.viewpoint),
+                c.viewpoint,
+                direction_phrase(c.heading_rad, state.heading_rad, c.elevation_rad),
+            )
             for c in cands
         ]
 
@@ -87,8 +96,20 @@ def _user_text(prompt) -> str:
 
 def test_task_description_explains_every_input_and_output():
     r2r = task_description(PromptConfig(dataset="r2r"))
-    for name in ("'Instruction'", "'History'", "'Trajectory'", "'Map'", "'Supplementary Info'", "'Previous Planning'",
-                 "'Action options'", "'Thought'", "'Distance'", "'New Planning'", "'Action'", "Image i"):
+    for name in (
+        "'Instruction'",
+        "'History'",
+        "'Trajectory'",
+        "'Map'",
+        "'Supplementary Info'",
+        "'Previous Planning'",
+        "'Action options'",
+        "'Thought'",
+        "'Distance'",
+        "'New Planning'",
+        "'Action'",
+        "Image i",
+    ):
         assert name in r2r, name
     assert "step after another" in r2r and "Surroundings" not in r2r
     reverie = task_description(PromptConfig(dataset="reverie", observations="text"))
@@ -105,21 +126,28 @@ def test_first_step_prompt_has_the_paper_sections(scan, episode, data_dir):
     prompt = walk.prompt(PromptConfig(observations="text"))
     text = _user_text(prompt)
     assert prompt.messages[0] == {"role": "system", "content": prompt.sections["task"]}
-    assert text.startswith(f"Instruction: {episode.instruction}\nHistory: {INITIAL_HISTORY}\nTrajectory: Place 0\nMap:\n")
+    assert text.startswith(
+        f"Instruction: {episode.instruction}\nHistory: {INITIAL_HISTORY}\nTrajectory: Place 0\nMap:\n"
+    )
     assert f"Previous Planning:\n{INITIAL_PLANNING}\n" in text
     assert "Supplementary Info:\nNothing yet.\n" in text
     assert "Action options (step 0):\n" in text
-    assert prompt.sections["map"] == "Place 0 is connected with Places " + ", ".join(str(i) for i in range(1, len(walk.views) + 1))
+    assert prompt.sections["map"] == "Place 0 is connected with Places " + ", ".join(
+        str(i) for i in range(1, len(walk.views) + 1)
+    )
     # Before stop_after, no stop: every option moves to a candidate, labelled from A.
     assert not prompt.stop_allowed
     lines = prompt.sections["action_options"].splitlines()
     assert len(lines) == len(walk.views) == len(prompt.options)
-    for k, (line, view, option) in enumerate(zip(lines, walk.views, prompt.options)):
+    for k, (line, view, option) in enumerate(zip(lines, walk.views, prompt.options, strict=False)):
         match = OPTION_LINE.match(line)
         assert match, line
         assert match.group(1) == option_label(k) == option.label
         assert int(match.group(4)) == view.place_id == option.place_id
-        assert line == f"{option.label}. {view.direction} Place {view.place_id}: {walk.topo.observation(view.place_id).text}"
+        assert (
+            line
+            == f"{option.label}. {view.direction} Place {view.place_id}: {walk.topo.observation(view.place_id).text}"
+        )
         assert option.path == (view.viewpoint,) and option.viewpoint == view.viewpoint
         assert option.action == f"{view.direction} Place {view.place_id}"
 
@@ -174,7 +202,7 @@ def test_planning_ablations(scan, episode, data_dir):
     for option in jumps:
         assert option.text.startswith(f"go to Place {option.place_id} via Place")
         walked = [here, *option.path]
-        assert all(scan.is_edge(a, b) for a, b in zip(walked, walked[1:]))
+        assert all(scan.is_edge(a, b) for a, b in zip(walked, walked[1:], strict=False))
         assert option.path[-1] == walk.topo.viewpoint_of(option.place_id)
     assert "previous_planning" not in action.sections
 
@@ -221,7 +249,10 @@ def test_observations_come_from_the_observing_viewpoints_view(scan, episode, dat
 def test_captions_make_the_scene_part(scan, episode, data_dir):
     start = episode.start_viewpoint
     cand = Simulator(scan, start, 0.0).candidates()[0]
-    captions = {f"{episode.scan}_{start}_{cand.view_index}": "a hotel lobby with a bar.", f"{episode.scan}_{cand.viewpoint}": "a lobby"}
+    captions = {
+        f"{episode.scan}_{start}_{cand.view_index}": "a hotel lobby with a bar.",
+        f"{episode.scan}_{cand.viewpoint}": "a lobby",
+    }
     source = ObservationSource(data_dir, episode.scan, captions=captions)
     assert source.observe(start, cand.view_index, cand.viewpoint).text.startswith("a hotel lobby with a bar")
     # Without a caption of that view, the place's own caption is used.
@@ -279,7 +310,10 @@ def test_images_are_labelled_and_embedded_as_data_uris(scan, episode, data_dir, 
     first = walk.topo.observation(with_image[0]).image_path
     assert base64.b64decode(images[0]["url"].split(",", 1)[1]) == first.read_bytes()
     for view in walk.views:
-        assert f"Place {view.place_id}, which is corresponding to Image {view.place_id}" in prompt.sections["action_options"]
+        assert (
+            f"Place {view.place_id}, which is corresponding to Image {view.place_id}"
+            in prompt.sections["action_options"]
+        )
     # Logs reference images by path and digest, never by their bytes.
     assert "base64" not in "".join(prompt.sections.values())
     assert f"Image {with_image[0]}: {first} sha256:" in prompt.sections["images"]
@@ -313,7 +347,9 @@ def test_image_budget_smaller_than_candidates_never_forces_a_stop(scan, episode,
     assert [img.place_id for img in prompt.images] == [walk.views[0].place_id]
     assert not prompt.stop_allowed and len(prompt.options) == len(walk.views)
     second = walk.views[1]
-    assert f"Place {second.place_id}: {walk.topo.observation(second.place_id).text}" in prompt.sections["action_options"]
+    assert (
+        f"Place {second.place_id}: {walk.topo.observation(second.place_id).text}" in prompt.sections["action_options"]
+    )
     none = walk.prompt(PromptConfig(observations="images", image_limit=0))
     assert none.images == () and isinstance(none.messages[1]["content"], str)
 

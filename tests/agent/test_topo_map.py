@@ -45,7 +45,7 @@ def test_connectivity_lines_match_the_graph(scan, episode):
     topo = _walk(scan, route)
     lines = topo.connectivity_lines()
     assert len(lines) == len(set(route))
-    for line, vp in zip(lines, route):
+    for line, vp in zip(lines, route, strict=False):
         head, _, tail = line.partition(" is connected with Places ")
         assert head == f"Place {topo.place_id(vp)}"
         listed = [topo.viewpoint_of(int(i)) for i in tail.split(", ")]
@@ -85,7 +85,7 @@ def test_shortest_known_path_walks_observed_edges(scan, episode):
     for place_id in topo.supplementary_ids():
         path = topo.shortest_known_path(here, topo.viewpoint_of(place_id))
         assert path is not None and path[0] == here and path[-1] == topo.viewpoint_of(place_id)
-        assert all(frozenset(pair) in topo.edges for pair in zip(path, path[1:]))
+        assert all(frozenset(pair) in topo.edges for pair in zip(path, path[1:], strict=False))
         assert scan.path_length(path) >= scan.distance(here, path[-1]) - 1e-6
 
 

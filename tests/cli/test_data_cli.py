@@ -26,7 +26,12 @@ from mapgpt_cli.errors import ConfigError
 
 MAPGPT = Path("/tmp/venv/bin/mapgpt")
 SCAN = "gZ6f7yhEvPG"
-FILES = ("connectivity/README.md", f"connectivity/{SCAN}_connectivity.json", "connectivity/scans.txt", f"REVERIE/bbox/{SCAN}.json")
+FILES = (
+    "connectivity/README.md",
+    f"connectivity/{SCAN}_connectivity.json",
+    "connectivity/scans.txt",
+    f"REVERIE/bbox/{SCAN}.json",
+)
 
 
 def _free_port() -> int:
@@ -102,7 +107,9 @@ def test_check_table_and_json_on_the_real_data(data_dir: Path) -> None:
 
 def test_check_exits_1_with_one_error_line_on_a_broken_folder(data_dir: Path, tmp_path: Path) -> None:
     (tmp_path / "connectivity").mkdir()
-    shutil.copyfile(data_dir / "connectivity" / f"{SCAN}_connectivity.json", tmp_path / "connectivity" / f"{SCAN}_connectivity.json")
+    shutil.copyfile(
+        data_dir / "connectivity" / f"{SCAN}_connectivity.json", tmp_path / "connectivity" / f"{SCAN}_connectivity.json"
+    )
     (tmp_path / "R2R").mkdir()
     (tmp_path / "R2R" / "R2R_val_unseen.json").write_text('[{"scan": "8194nk5LbLH", "instructions": ["a"]')  # truncated
     done = _mapgpt("data", "check", "--data-dir", str(tmp_path))
@@ -112,8 +119,12 @@ def test_check_exits_1_with_one_error_line_on_a_broken_folder(data_dir: Path, tm
 
 def test_check_rejects_an_unknown_format_and_a_missing_folder(data_dir: Path, tmp_path: Path) -> None:
     bad_format = CliRunner().invoke(app, ["data", "check", "--data-dir", str(data_dir), "--format", "xml"])
-    assert isinstance(bad_format.exception, ConfigError) and "--format must be table or json" in str(bad_format.exception)
-    _assert_one_line_error(_mapgpt("data", "check", "--data-dir", str(tmp_path / "nowhere")), "does not exist", "mapgpt data download")
+    assert isinstance(bad_format.exception, ConfigError) and "--format must be table or json" in str(
+        bad_format.exception
+    )
+    _assert_one_line_error(
+        _mapgpt("data", "check", "--data-dir", str(tmp_path / "nowhere")), "does not exist", "mapgpt data download"
+    )
 
 
 # -- download ------------------------------------------------------------------------
@@ -121,7 +132,9 @@ def test_check_rejects_an_unknown_format_and_a_missing_folder(data_dir: Path, tm
 
 def test_download_fills_the_folder_then_skips_verified_files(mirror: str, data_dir: Path, tmp_path: Path) -> None:
     dest = tmp_path / "data"
-    first = _mapgpt("data", "download", "--dest", str(dest), "--mirror", mirror, "--only", "bbox", "--scans", SCAN, "--quiet")
+    first = _mapgpt(
+        "data", "download", "--dest", str(dest), "--mirror", mirror, "--only", "bbox", "--scans", SCAN, "--quiet"
+    )
     assert first.returncode == 0, first.stderr
     assert "4 downloaded" in first.stdout and f"mapgpt data check --data-dir {dest}" in first.stdout
     for rel in FILES:
@@ -132,7 +145,15 @@ def test_download_fills_the_folder_then_skips_verified_files(mirror: str, data_d
 
 def test_download_defaults_to_mapgpt_data_and_the_mirror_variable(mirror: str, tmp_path: Path) -> None:
     dest = tmp_path / "from-env"
-    done = _mapgpt("data", "download", "--only", "connectivity", "--scans", SCAN, env=_env(MAPGPT_DATA=str(dest), MAPGPT_DOWNLOAD_BASE=mirror))
+    done = _mapgpt(
+        "data",
+        "download",
+        "--only",
+        "connectivity",
+        "--scans",
+        SCAN,
+        env=_env(MAPGPT_DATA=str(dest), MAPGPT_DOWNLOAD_BASE=mirror),
+    )
     assert done.returncode == 0, done.stderr
     assert sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()) == sorted(FILES[:3])
     assert f"fetched from {mirror}" in done.stdout
@@ -140,8 +161,12 @@ def test_download_defaults_to_mapgpt_data_and_the_mirror_variable(mirror: str, t
 
 def test_download_errors_are_one_line(mirror: str, tmp_path: Path) -> None:
     port = _free_port()
-    unreachable = _mapgpt("data", "download", "--dest", str(tmp_path), "--mirror", f"http://127.0.0.1:{port}", "--only", "connectivity")
-    _assert_one_line_error(unreachable, f"cannot connect for http://127.0.0.1:{port}/Matterport3DSimulator/connectivity/", "--mirror")
+    unreachable = _mapgpt(
+        "data", "download", "--dest", str(tmp_path), "--mirror", f"http://127.0.0.1:{port}", "--only", "connectivity"
+    )
+    _assert_one_line_error(
+        unreachable, f"cannot connect for http://127.0.0.1:{port}/Matterport3DSimulator/connectivity/", "--mirror"
+    )
     runner = CliRunner(env=_env())
     for args, message in (
         (["--only", "r2r,objects"], "unknown --only entry 'objects'"),

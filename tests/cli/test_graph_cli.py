@@ -22,7 +22,9 @@ runner = CliRunner()
 
 
 def _json(data_dir: Path, *extra: str) -> list[dict]:
-    result = runner.invoke(app, ["graph", "candidates", SCAN, VIEWPOINT, "--data-dir", str(data_dir), "--format", "json", *extra])
+    result = runner.invoke(
+        app, ["graph", "candidates", SCAN, VIEWPOINT, "--data-dir", str(data_dir), "--format", "json", *extra]
+    )
     assert result.exit_code == 0, result.output
     return json.loads(result.stdout)
 
@@ -31,9 +33,13 @@ def test_json_lists_every_candidate_with_its_view(data_dir: Path) -> None:
     rows = _json(data_dir)
     cands = panorama_candidates(load_scan(data_dir, SCAN), VIEWPOINT)
     assert [r["viewpoint"] for r in rows] == [c.viewpoint for c in cands]
-    for row, cand in zip(rows, cands):
+    for row, cand in zip(rows, cands, strict=False):
         assert {"viewpoint", "view_index", "heading", "elevation", "distance_m", "direction", "objects"} <= set(row)
-        assert (row["view_index"], row["heading"], row["elevation"]) == (cand.view_index, cand.heading_rad, cand.elevation_rad)
+        assert (row["view_index"], row["heading"], row["elevation"]) == (
+            cand.view_index,
+            cand.heading_rad,
+            cand.elevation_rad,
+        )
         assert row["distance_m"] == pytest.approx(cand.distance_m)
     assert [r["direction"] for r in rows] == ["go forward", "turn right", "turn around", "turn left"]
     assert rows[0]["objects"] == ["chair"]
@@ -79,7 +85,10 @@ def test_unknown_scan_or_viewpoint_is_a_one_line_error(data_dir: Path, args: lis
 
 @pytest.mark.parametrize(
     ("flags", "message"),
-    [(["--format", "csv"], "unknown --format 'csv'; choose one of table, json"), (["--heading", "nan"], "--heading must be a finite number")],
+    [
+        (["--format", "csv"], "unknown --format 'csv'; choose one of table, json"),
+        (["--heading", "nan"], "--heading must be a finite number"),
+    ],
 )
 def test_bad_flags_raise_config_errors(data_dir: Path, flags: list[str], message: str) -> None:
     result = runner.invoke(app, ["graph", "candidates", SCAN, VIEWPOINT, "--data-dir", str(data_dir), *flags])

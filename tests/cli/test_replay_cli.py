@@ -24,9 +24,15 @@ ORACLE_IDS = ["4332_0", "4332_1", "4332_2", "2390_0", "2390_1"]
 def runs(tmp_path_factory, data_dir):
     root = tmp_path_factory.mktemp("cli_runs")
     return {
-        "mapgpt": write_run(root / "mapgpt", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt"),
-        "oracle": write_run(root / "oracle", data_dir, dataset="r2r", split="val_unseen", ids=ORACLE_IDS, agent="oracle"),
-        "demo": write_run(root / "demo", DEMO_DATA_DIR, dataset="r2r", split="demo", ids=["9001_0", "9002_0"], agent="random"),
+        "mapgpt": write_run(
+            root / "mapgpt", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt"
+        ),
+        "oracle": write_run(
+            root / "oracle", data_dir, dataset="r2r", split="val_unseen", ids=ORACLE_IDS, agent="oracle"
+        ),
+        "demo": write_run(
+            root / "demo", DEMO_DATA_DIR, dataset="r2r", split="demo", ids=["9001_0", "9002_0"], agent="random"
+        ),
     }
 
 
@@ -98,7 +104,11 @@ def test_run_whose_data_folder_is_gone_asks_for_data_dir(runs, tmp_path, data_di
 def test_bad_inputs_are_one_line_errors(runs, tmp_path):
     assert "not a run directory" in _one_line_error(_cli("replay", "4332_1", "--run", str(tmp_path)))
     assert "pass --run" in _one_line_error(_cli("replay", "4332_1", cwd=tmp_path))
-    error = _one_line_error(_cli("replay", "4332_1", "--run", str(runs["oracle"]), "--png", str(tmp_path / "nope" / "x.png")))
+    error = _one_line_error(
+        _cli("replay", "4332_1", "--run", str(runs["oracle"]), "--png", str(tmp_path / "nope" / "x.png"))
+    )
     assert "does not exist" in error
-    error = _one_line_error(_cli("replay", "4332_1", "--run", str(runs["oracle"]), "--data-dir", str(tmp_path / "nodata")))
+    error = _one_line_error(
+        _cli("replay", "4332_1", "--run", str(runs["oracle"]), "--data-dir", str(tmp_path / "nodata"))
+    )
     assert "--data-dir" in error

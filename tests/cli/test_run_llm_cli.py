@@ -21,8 +21,8 @@ import pytest
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
-from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.data.episodes import load_episodes
+from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer, parse_action_options
 from mapgpt_cli.runs.store import load_run
 
@@ -93,24 +93,58 @@ def r2r_run(server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict
     """The first R2R run: every call reaches the server and fills the cache."""
     before = server.request_count
     result = invoke(
-        "run", "--split", "val_unseen", "--llm", "openai:any", "--base-url", server.base_url,
-        "--limit", str(R2R_LIMIT), "--max-connections", str(K), "--cache-dir", str(work / "cache"),
-        "--out", str(work / "r2r"), "--quiet", env=env,
+        "run",
+        "--split",
+        "val_unseen",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        server.base_url,
+        "--limit",
+        str(R2R_LIMIT),
+        "--max-connections",
+        str(K),
+        "--cache-dir",
+        str(work / "cache"),
+        "--out",
+        str(work / "r2r"),
+        "--quiet",
+        env=env,
     )
     return {
-        "dir": work / "r2r", "output": result.output, "calls": server.request_count - before,
+        "dir": work / "r2r",
+        "output": result.output,
+        "calls": server.request_count - before,
         "max_in_flight": server.max_in_flight,
     }
 
 
 @pytest.fixture(scope="module")
-def r2r_replayed(r2r_run: dict[str, Any], server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict[str, Any]:
+def r2r_replayed(
+    r2r_run: dict[str, Any], server: ScriptedChatServer, work: Path, env: dict[str, str]
+) -> dict[str, Any]:
     """The same run again into a new directory, from the cache alone."""
     before = server.request_count
     invoke(
-        "run", "--split", "val_unseen", "--llm", "openai:any", "--base-url", server.base_url,
-        "--limit", str(R2R_LIMIT), "--max-connections", str(K), "--cache-dir", str(work / "cache"),
-        "--cache", "read-only", "--out", str(work / "r2r_cached"), "--quiet", env=env,
+        "run",
+        "--split",
+        "val_unseen",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        server.base_url,
+        "--limit",
+        str(R2R_LIMIT),
+        "--max-connections",
+        str(K),
+        "--cache-dir",
+        str(work / "cache"),
+        "--cache",
+        "read-only",
+        "--out",
+        str(work / "r2r_cached"),
+        "--quiet",
+        env=env,
     )
     return {"dir": work / "r2r_cached", "calls": server.request_count - before}
 
@@ -168,10 +202,31 @@ def test_read_only_miss_stops_the_run_without_calling_the_server(
     """--stop-after 0 changes every prompt, so nothing is in the cache."""
     before = server.request_count
     result = subprocess.run(
-        [MAPGPT, "run", "--split", "val_unseen", "--llm", "openai:any", "--base-url", server.base_url,
-         "--limit", "2", "--stop-after", "0", "--cache-dir", str(work / "cache"), "--cache", "read-only",
-         "--out", str(work / "miss"), "--quiet"],
-        capture_output=True, text=True, env={**os.environ, **env}, timeout=120,
+        [
+            MAPGPT,
+            "run",
+            "--split",
+            "val_unseen",
+            "--llm",
+            "openai:any",
+            "--base-url",
+            server.base_url,
+            "--limit",
+            "2",
+            "--stop-after",
+            "0",
+            "--cache-dir",
+            str(work / "cache"),
+            "--cache",
+            "read-only",
+            "--out",
+            str(work / "miss"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=120,
     )
     assert server.request_count == before
     assert result.returncode == 1 and "Traceback" not in result.stdout + result.stderr
@@ -188,13 +243,28 @@ def test_replay_shows_an_episode_and_draws_a_png(r2r_run: dict[str, Any], work: 
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_reverie_success_is_object_visibility(server: ScriptedChatServer, work: Path, env: dict[str, str],
-                                              data_dir: Path) -> None:
+def test_reverie_success_is_object_visibility(
+    server: ScriptedChatServer, work: Path, env: dict[str, str], data_dir: Path
+) -> None:
     out = work / "reverie"
     invoke(
-        "run", "--dataset", "reverie", "--split", "val_unseen", "--llm", "openai:any",
-        "--base-url", server.base_url, "--limit", str(REVERIE_LIMIT), "--cache-dir", str(work / "cache"),
-        "--out", str(out), "--quiet", env=env,
+        "run",
+        "--dataset",
+        "reverie",
+        "--split",
+        "val_unseen",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        server.base_url,
+        "--limit",
+        str(REVERIE_LIMIT),
+        "--cache-dir",
+        str(work / "cache"),
+        "--out",
+        str(out),
+        "--quiet",
+        env=env,
     )
     lines = episode_lines(out)
     assert len(lines) == REVERIE_LIMIT
@@ -217,9 +287,23 @@ def test_json_output_mode_parses(server: ScriptedChatServer, work: Path, env: di
     first = len(server.requests)
     out = work / "json"
     invoke(
-        "run", "--split", "val_unseen", "--llm", "gpt-4o", "--observations", "text",
-        "--base-url", server.base_url, "--limit", str(JSON_LIMIT), "--cache", "off", "--out", str(out),
-        "--quiet", env=env,
+        "run",
+        "--split",
+        "val_unseen",
+        "--llm",
+        "gpt-4o",
+        "--observations",
+        "text",
+        "--base-url",
+        server.base_url,
+        "--limit",
+        str(JSON_LIMIT),
+        "--cache",
+        "off",
+        "--out",
+        str(out),
+        "--quiet",
+        env=env,
     )
     requests = server.requests[first:]
     assert requests and all(r.response_format == "json_schema" for r in requests)

@@ -71,8 +71,21 @@ def test_json_output_reproduces_the_official_summary(data_dir: Path, golden_rand
     assert data["summary"]["spl"] == pytest.approx(14.006810474940243)
     assert len(data["episodes"]) == 2349
     first = data["episodes"][0]
-    for key in ("instr_id", "nav_error", "oracle_error", "success", "oracle_success", "spl", "trajectory_length",
-                "shortest_path_length", "ndtw", "sdtw", "cls", "backtracked", "backtrack_corrected"):
+    for key in (
+        "instr_id",
+        "nav_error",
+        "oracle_error",
+        "success",
+        "oracle_success",
+        "spl",
+        "trajectory_length",
+        "shortest_path_length",
+        "ndtw",
+        "sdtw",
+        "cls",
+        "backtracked",
+        "backtrack_corrected",
+    ):
         assert key in first
 
 
@@ -93,7 +106,9 @@ def test_several_paths_side_by_side(tmp_path: Path, data_dir: Path, golden_dir: 
 
 
 def test_csv_and_markdown_with_a_per_scan_breakdown(data_dir: Path, golden_random: Path) -> None:
-    result = runner.invoke(app, ["score", str(golden_random), "--data-dir", str(data_dir), "--format", "csv", "--by", "scan"])
+    result = runner.invoke(
+        app, ["score", str(golden_random), "--data-dir", str(data_dir), "--format", "csv", "--by", "scan"]
+    )
     assert result.exit_code == 0, result.output
     rows = list(csv.DictReader(io.StringIO(result.stdout)))
     assert rows[0]["scan"] == "all" and int(rows[0]["episodes"]) == 2349
@@ -114,7 +129,12 @@ def test_run_directory_reads_its_manifest(tmp_path: Path, data_dir: Path, oracle
     result = runner.invoke(app, ["score", str(run), "--allow-partial", "--format", "json"], env={"MAPGPT_DATA": ""})
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    assert (data["name"], data["dataset"], data["summary"]["episodes"], data["summary"]["sr"]) == ("myrun", "r2r", 6, 100.0)
+    assert (data["name"], data["dataset"], data["summary"]["episodes"], data["summary"]["sr"]) == (
+        "myrun",
+        "r2r",
+        6,
+        100.0,
+    )
     assert len(data["missing_ids"]) == 2349 - 6
     assert "scored 6 of 2349 episodes" in result.stderr
 
@@ -123,36 +143,57 @@ def test_run_directory_reads_its_manifest(tmp_path: Path, data_dir: Path, oracle
 def test_corrupt_and_truncated_json(tmp_path: Path, data_dir: Path) -> None:
     truncated = tmp_path / "truncated.json"
     truncated.write_text('[{"instr_id": "4332_0", "trajectory": [["a", 0, 0]')
-    assert_one_line_error(mapgpt("score", str(truncated), "--data-dir", str(data_dir)), str(truncated), "not valid JSON")
+    assert_one_line_error(
+        mapgpt("score", str(truncated), "--data-dir", str(data_dir)), str(truncated), "not valid JSON"
+    )
     shape = write(tmp_path / "shape.json", {"4332_0": []})
     assert_one_line_error(mapgpt("score", str(shape), "--data-dir", str(data_dir)), str(shape), "JSON list")
 
 
 def test_unknown_ids_jump_and_unknown_viewpoint(tmp_path: Path, data_dir: Path, oracle_entries: list[dict]) -> None:
     unknown = write(tmp_path / "unknown.json", oracle_entries + [{"instr_id": "999999_0", "trajectory": [["x", 0, 0]]}])
-    assert_one_line_error(mapgpt("score", str(unknown), "--data-dir", str(data_dir)), "999999_0", "not in r2r val_unseen")
+    assert_one_line_error(
+        mapgpt("score", str(unknown), "--data-dir", str(data_dir)), "999999_0", "not in r2r val_unseen"
+    )
 
     first = oracle_entries[0]
     start = first["trajectory"][0][0]
     scan = load_scan(data_dir, load_episodes(data_dir, "r2r", "val_unseen")[0].scan)
     far = max(scan.viewpoints, key=lambda v: scan.distance(start, v))
     jump = write(tmp_path / "jump.json", [{"instr_id": first["instr_id"], "trajectory": [[start, 0, 0], [far, 0, 0]]}])
-    assert_one_line_error(mapgpt("score", str(jump), "--data-dir", str(data_dir), "--allow-partial"), first["instr_id"], far, "jumps")
+    assert_one_line_error(
+        mapgpt("score", str(jump), "--data-dir", str(data_dir), "--allow-partial"), first["instr_id"], far, "jumps"
+    )
 
-    ghost = write(tmp_path / "ghost.json", [{"instr_id": first["instr_id"], "trajectory": [[start, 0, 0], ["ffffffffffff", 0, 0]]}])
-    assert_one_line_error(mapgpt("score", str(ghost), "--data-dir", str(data_dir), "--allow-partial"), first["instr_id"], "ffffffffffff")
+    ghost = write(
+        tmp_path / "ghost.json",
+        [{"instr_id": first["instr_id"], "trajectory": [[start, 0, 0], ["ffffffffffff", 0, 0]]}],
+    )
+    assert_one_line_error(
+        mapgpt("score", str(ghost), "--data-dir", str(data_dir), "--allow-partial"), first["instr_id"], "ffffffffffff"
+    )
 
 
 def test_unknown_split_missing_data_and_bad_flags(tmp_path: Path, data_dir: Path, golden_random: Path) -> None:
-    assert_one_line_error(mapgpt("score", str(golden_random), "--data-dir", str(data_dir), "--split", "val_nowhere"), "unknown split")
-    assert_one_line_error(mapgpt("score", str(golden_random), "--data-dir", str(tmp_path / "nodata")), "data folder", "does not exist")
-    assert_one_line_error(mapgpt("score", str(golden_random), "--data-dir", str(data_dir), "--format", "xml"), "--format")
-    assert_one_line_error(mapgpt("score", str(tmp_path / "nothing.json"), "--data-dir", str(data_dir)), "does not exist")
+    assert_one_line_error(
+        mapgpt("score", str(golden_random), "--data-dir", str(data_dir), "--split", "val_nowhere"), "unknown split"
+    )
+    assert_one_line_error(
+        mapgpt("score", str(golden_random), "--data-dir", str(tmp_path / "nodata")), "data folder", "does not exist"
+    )
+    assert_one_line_error(
+        mapgpt("score", str(golden_random), "--data-dir", str(data_dir), "--format", "xml"), "--format"
+    )
+    assert_one_line_error(
+        mapgpt("score", str(tmp_path / "nothing.json"), "--data-dir", str(data_dir)), "does not exist"
+    )
 
 
 def test_duplicate_ids_warn_but_score(tmp_path: Path, data_dir: Path, oracle_entries: list[dict]) -> None:
     doubled = write(tmp_path / "doubled.json", oracle_entries + [dict(oracle_entries[0], trajectory=[["zzz", 0, 0]])])
-    result = runner.invoke(app, ["score", str(doubled), "--data-dir", str(data_dir), "--allow-partial", "--format", "csv"])
+    result = runner.invoke(
+        app, ["score", str(doubled), "--data-dir", str(data_dir), "--allow-partial", "--format", "csv"]
+    )
     assert result.exit_code == 0, result.output
     assert "appear more than once" in result.stderr
     assert float(next(csv.DictReader(io.StringIO(result.stdout)))["sr"]) == 100.0
@@ -160,16 +201,34 @@ def test_duplicate_ids_warn_but_score(tmp_path: Path, data_dir: Path, oracle_ent
 
 def test_json_writes_an_unreachable_distance_as_null() -> None:
     lost = EpisodeMetrics(
-        instr_id="1_0", scan="s", dataset="r2r", nav_error=float("inf"), oracle_error=float("inf"), success=0,
-        oracle_success=0, spl=0.0, trajectory_length=0.0, shortest_path_length=float("inf"), steps=0, ndtw=0.0,
-        sdtw=0.0, cls=0.0, backtracked=False, backtrack_corrected=None, final_viewpoint="a",
+        instr_id="1_0",
+        scan="s",
+        dataset="r2r",
+        nav_error=float("inf"),
+        oracle_error=float("inf"),
+        success=0,
+        oracle_success=0,
+        spl=0.0,
+        trajectory_length=0.0,
+        shortest_path_length=float("inf"),
+        steps=0,
+        ndtw=0.0,
+        sdtw=0.0,
+        cls=0.0,
+        backtracked=False,
+        backtrack_corrected=None,
+        final_viewpoint="a",
     )
-    report = ScoreReport(name="x", dataset="r2r", split="val_unseen", reverie_spl="annotated", metrics=(lost,), summary=summarize([lost]))
+    report = ScoreReport(
+        name="x", dataset="r2r", split="val_unseen", reverie_spl="annotated", metrics=(lost,), summary=summarize([lost])
+    )
     data = json.loads(render_json([report]))
     assert data["episodes"][0]["nav_error"] is None and data["summary"]["ne"] is None
 
 
-def test_run_summary_renders_a_table_or_says_why_not(tmp_path: Path, data_dir: Path, oracle_entries: list[dict]) -> None:
+def test_run_summary_renders_a_table_or_says_why_not(
+    tmp_path: Path, data_dir: Path, oracle_entries: list[dict]
+) -> None:
     scored = tmp_path / "scored"
     scored.mkdir()
     write(scored / "manifest.json", {"config": {}, "dataset": "r2r", "split": "val_unseen", "data_dir": str(data_dir)})
@@ -182,7 +241,10 @@ def test_run_summary_renders_a_table_or_says_why_not(tmp_path: Path, data_dir: P
     blind.mkdir()
     write(blind / "manifest.json", {"config": {}, "dataset": "r2r", "split": "test", "data_dir": str(data_dir)})
     (blind / "episodes.jsonl").write_text(
-        "".join(json.dumps({"instr_id": ep.instr_id, "trajectory": [[ep.start_viewpoint, 0.0, 0.0]]}) + "\n" for ep in test_split)
+        "".join(
+            json.dumps({"instr_id": ep.instr_id, "trajectory": [[ep.start_viewpoint, 0.0, 0.0]]}) + "\n"
+            for ep in test_split
+        )
     )
     note = render_run_summary(blind)
     assert isinstance(note, Text) and "no ground-truth goals" in note.plain

@@ -30,9 +30,17 @@ def test_real_data_counts_and_integrity(data_dir: Path) -> None:
     v2 = report.split("reverie-v2", "val_unseen")
     assert (v2.paths, v2.instructions) == (1292, 3433)
     assert [(s.dataset, s.split) for s in report.splits] == [
-        ("r2r", "train"), ("r2r", "val_seen"), ("r2r", "val_unseen"), ("r2r", "test"),
-        ("reverie", "val_seen"), ("reverie", "val_unseen"), ("reverie", "test"),
-        ("reverie-v2", "train"), ("reverie-v2", "val_seen"), ("reverie-v2", "val_unseen"), ("reverie-v2", "test"),
+        ("r2r", "train"),
+        ("r2r", "val_seen"),
+        ("r2r", "val_unseen"),
+        ("r2r", "test"),
+        ("reverie", "val_seen"),
+        ("reverie", "val_unseen"),
+        ("reverie", "test"),
+        ("reverie-v2", "train"),
+        ("reverie-v2", "val_seen"),
+        ("reverie-v2", "val_unseen"),
+        ("reverie-v2", "test"),
     ]
     assert len(report.scans.listed) == len(report.scans.graphs) == len(report.scans.bbox) == 90
     assert report.scans.missing_graphs == report.scans.missing_bbox == ()
@@ -40,7 +48,13 @@ def test_real_data_counts_and_integrity(data_dir: Path) -> None:
 
 
 def _episode(scan: str, path_id: int, path: list[str], n_instructions: int, obj_id: int | None = None) -> dict:
-    record = {"scan": scan, "path_id": path_id, "path": path, "heading": 0.0, "instructions": [f"go {k}" for k in range(n_instructions)]}
+    record = {
+        "scan": scan,
+        "path_id": path_id,
+        "path": path,
+        "heading": 0.0,
+        "instructions": [f"go {k}" for k in range(n_instructions)],
+    }
     if obj_id is not None:
         record.update(id=f"{path_id}_{obj_id}", objId=obj_id)
     return record
@@ -55,7 +69,9 @@ def mini(data_dir: Path, tmp_path: Path) -> Path:
     (root / "REVERIE" / "bbox").mkdir(parents=True)
     viewpoints = {}
     for scan in (SCAN_A, SCAN_B):
-        shutil.copyfile(data_dir / "connectivity" / f"{scan}_connectivity.json", root / "connectivity" / f"{scan}_connectivity.json")
+        shutil.copyfile(
+            data_dir / "connectivity" / f"{scan}_connectivity.json", root / "connectivity" / f"{scan}_connectivity.json"
+        )
         shutil.copyfile(data_dir / "REVERIE" / "bbox" / f"{scan}.json", root / "REVERIE" / "bbox" / f"{scan}.json")
         viewpoints[scan] = sorted(json.loads((data_dir / "REVERIE" / "bbox" / f"{scan}.json").read_text()))
     (root / "connectivity" / "scans.txt").write_text(f"{SCAN_A}\n{SCAN_B}\n")
@@ -79,7 +95,11 @@ def test_a_consistent_subset_is_ok_and_absent_splits_are_only_listed(mini: Path)
     assert not report.split("r2r", "train").present
     assert report.scans.graphs == report.scans.bbox == tuple(sorted((SCAN_A, SCAN_B)))
     # The copied graphs and object files are the published ones; the hand-made files are not.
-    assert {w.path for w in report.warnings} == {"connectivity/scans.txt", "R2R/R2R_val_unseen.json", "REVERIE/REVERIE_val_seen.json"}
+    assert {w.path for w in report.warnings} == {
+        "connectivity/scans.txt",
+        "R2R/R2R_val_unseen.json",
+        "REVERIE/REVERIE_val_seen.json",
+    }
     strict = check_data(mini, strict=True)
     assert not strict.ok
     assert "R2R/R2R_train.json is missing; run `mapgpt data download` to fetch it" in _messages(strict)
@@ -92,7 +112,10 @@ def test_a_split_referencing_a_scan_without_graph_is_a_problem(mini: Path) -> No
     assert report.split("r2r", "val_unseen").missing_graphs == (SCAN_B,)
     assert report.split("reverie", "val_seen").missing_graphs == (SCAN_B,)
     assert report.scans.missing_graphs == (SCAN_B,)  # listed in scans.txt
-    assert any(m.startswith("R2R/R2R_val_unseen.json references 1 scan(s) without a readable connectivity graph: YmJkqBEsHnH") for m in _messages(report))
+    assert any(
+        m.startswith("R2R/R2R_val_unseen.json references 1 scan(s) without a readable connectivity graph: YmJkqBEsHnH")
+        for m in _messages(report)
+    )
 
 
 def test_reverie_needs_object_files_but_r2r_does_not(mini: Path) -> None:
@@ -100,7 +123,9 @@ def test_reverie_needs_object_files_but_r2r_does_not(mini: Path) -> None:
     report = check_data(mini)
     assert report.split("reverie", "val_seen").missing_bbox == (SCAN_B,)
     assert report.split("r2r", "val_unseen").missing_bbox == ()
-    assert _messages(report) == ["REVERIE/REVERIE_val_seen.json references 1 scan(s) without a readable object file in REVERIE/bbox/: YmJkqBEsHnH"]
+    assert _messages(report) == [
+        "REVERIE/REVERIE_val_seen.json references 1 scan(s) without a readable object file in REVERIE/bbox/: YmJkqBEsHnH"
+    ]
 
 
 def test_a_truncated_graph_is_named_and_its_scan_counts_as_missing(mini: Path) -> None:
@@ -111,7 +136,10 @@ def test_a_truncated_graph_is_named_and_its_scan_counts_as_missing(mini: Path) -
     assert messages[0].startswith(f"connectivity/{SCAN_A}_connectivity.json is not valid JSON (line 1, column 501")
     assert report.scans.graphs == (SCAN_B,)
     assert report.split("r2r", "val_unseen").missing_graphs == (SCAN_A,)
-    assert any(w.path == f"connectivity/{SCAN_A}_connectivity.json" and "differs from the published release" in w.message for w in report.warnings)
+    assert any(
+        w.path == f"connectivity/{SCAN_A}_connectivity.json" and "differs from the published release" in w.message
+        for w in report.warnings
+    )
 
 
 def test_a_graph_with_a_dangling_reference_is_a_problem(mini: Path) -> None:
@@ -120,7 +148,10 @@ def test_a_graph_with_a_dangling_reference_is_a_problem(mini: Path) -> None:
     records[0]["unobstructed"] = records[0]["unobstructed"][:-1]
     graph.write_text(json.dumps(records))
     report = check_data(mini)
-    assert any("'unobstructed' flags" in m and m.startswith(f"connectivity/{SCAN_A}_connectivity.json") for m in _messages(report))
+    assert any(
+        "'unobstructed' flags" in m and m.startswith(f"connectivity/{SCAN_A}_connectivity.json")
+        for m in _messages(report)
+    )
 
 
 def test_malformed_annotation_files_are_named(mini: Path) -> None:
@@ -158,4 +189,7 @@ def test_graphs_listed_in_scans_txt_but_used_by_no_split_are_only_a_warning(mini
     report = check_data(mini)
     assert report.ok
     assert len(report.scans.missing_graphs) == 88
-    assert any(w.path == "connectivity" and w.message.startswith("lacks the graphs of 88 scan(s) listed in scans.txt") for w in report.warnings)
+    assert any(
+        w.path == "connectivity" and w.message.startswith("lacks the graphs of 88 scan(s) listed in scans.txt")
+        for w in report.warnings
+    )

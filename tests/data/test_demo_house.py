@@ -89,6 +89,7 @@ def _z(scan: Scan, viewpoint: str) -> float:
 
 # -- layout ------------------------------------------------------------------------------
 
+
 def test_folder_is_laid_out_like_the_real_data_and_small():
     sizes = {rel: (DEMO / rel).stat().st_size for rel in DEMO_FILES}
     assert sum(sizes.values()) < 300_000
@@ -103,6 +104,7 @@ def test_load_scan_reads_the_demo_folder():
 
 
 # -- connectivity ------------------------------------------------------------------------
+
 
 def test_connectivity_records_have_the_matterport_format(connectivity):
     n = len(connectivity)
@@ -174,6 +176,7 @@ def test_two_floors_three_metres_apart_joined_by_rising_stairs(scan):
 
 # -- object annotations ----------------------------------------------------------------------
 
+
 def test_bbox_has_an_entry_for_exactly_the_included_viewpoints(bbox, scan):
     assert set(bbox) == set(scan.viewpoints)
 
@@ -194,7 +197,19 @@ def test_bbox_records_have_the_reverie_format(bbox):
                 assert x >= 0 and y >= 0 and w > 0 and h > 0 and x + w <= 640 and y + h <= 480
     assert all(len(n) == 1 for n in names.values())  # an id names one object throughout the scan
     all_names = {n for ns in names.values() for n in ns}
-    assert {"fridge", "stove", "kitchen#cabinet", "sink", "sofa", "tv", "coffee#table", "fireplace", "bed", "toilet", "desk"} <= all_names
+    assert {
+        "fridge",
+        "stove",
+        "kitchen#cabinet",
+        "sink",
+        "sofa",
+        "tv",
+        "coffee#table",
+        "fireplace",
+        "bed",
+        "toilet",
+        "desk",
+    } <= all_names
 
 
 def _wrap(angle_rad: float) -> float:
@@ -260,6 +275,7 @@ def test_boxes_shrink_with_distance(generator, house, bbox):
 
 # -- the projection itself, on hand-made boxes --------------------------------------------------
 
+
 def test_box_straight_ahead_is_centred_and_shrinks_with_distance(generator):
     camera = (0.0, 0.0, 1.5)
     near = generator.project_box(camera, (-0.25, 2.9, 1.25), (0.25, 3.1, 1.75), 0.0, 0.0)
@@ -293,8 +309,9 @@ def test_wall_passing_beside_the_camera_is_clipped_at_the_image_edge(generator):
 
 # -- episodes --------------------------------------------------------------------------------
 
+
 def _assert_shortest_walk(scan: Scan, path: list[str]) -> None:
-    assert all(scan.is_edge(a, b) for a, b in zip(path, path[1:]))
+    assert all(scan.is_edge(a, b) for a, b in zip(path, path[1:], strict=False))
     assert scan.path_length(path) == pytest.approx(scan.distance(path[0], path[-1]), abs=1e-9)
 
 
@@ -365,6 +382,7 @@ def test_load_episodes_reads_the_demo_split(r2r, reverie):
 
 # -- reproducibility -------------------------------------------------------------------------
 
+
 def _generate(out: Path, *seed: str) -> dict[str, bytes]:
     subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), *seed], check=True, capture_output=True)
     return {rel: (out / rel).read_bytes() for rel in DEMO_FILES}
@@ -379,7 +397,10 @@ def test_generator_is_deterministic_and_matches_the_package_data(tmp_path):
 
 def test_another_seed_gives_another_valid_house(tmp_path):
     files = _generate(tmp_path / "s", "--seed", "3")
-    assert files["connectivity/demo_house_connectivity.json"] != (DEMO / "connectivity" / "demo_house_connectivity.json").read_bytes()
+    assert (
+        files["connectivity/demo_house_connectivity.json"]
+        != (DEMO / "connectivity" / "demo_house_connectivity.json").read_bytes()
+    )
     other = parse_connectivity(SCAN_ID, json.loads(files["connectivity/demo_house_connectivity.json"]))
     for rec in json.loads(files["R2R/R2R_demo.json"]):
         _assert_shortest_walk(other, rec["path"])

@@ -44,13 +44,20 @@ R2R_VAL_SEEN = "/Matterport3DSimulator/tasks/R2R/data/R2R_val_seen.json"
 
 def _upstream_objects(objects: dict) -> dict:
     """Key order of the REVERIE per-viewpoint files (the merged reference files sort keys)."""
-    return {obj_id: {"name": o["name"], "visible_pos": o["visible_pos"], "bbox2d": o["bbox2d"]} for obj_id, o in objects.items()}
+    return {
+        obj_id: {"name": o["name"], "visible_pos": o["visible_pos"], "bbox2d": o["bbox2d"]}
+        for obj_id, o in objects.items()
+    }
 
 
 def build_mirror(data_dir: Path, root: Path, scans: tuple[str, ...]) -> Path:
     """A mirror folder: BASE/Matterport3DSimulator/... and BASE/REVERIE/... as upstream lays them out."""
     sim, reverie = root / "Matterport3DSimulator", root / "REVERIE"
-    for rel in ("connectivity/scans.txt", "connectivity/README.md", *(f"connectivity/{s}_connectivity.json" for s in scans)):
+    for rel in (
+        "connectivity/scans.txt",
+        "connectivity/README.md",
+        *(f"connectivity/{s}_connectivity.json" for s in scans),
+    ):
         (sim / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(data_dir / rel, sim / rel)
     for folder, pattern, target in (
@@ -180,7 +187,9 @@ def test_shipped_manifest_matches_the_reference_data(data_dir: Path, tmp_path: P
     out = tmp_path / "checksums.json"
     done = subprocess.run(
         [sys.executable, str(REPO / "scripts" / "make_checksums.py"), "--data-dir", str(data_dir), "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert done.returncode == 0, done.stderr
     regenerated = json.loads(out.read_text())["files"]
@@ -207,12 +216,19 @@ def test_merging_upstream_viewpoint_files_reproduces_every_reference_bbox_file(d
 def test_plan_selects_groups_with_what_they_need_and_rejects_unknown_names() -> None:
     manifest = load_manifest()
     assert [f.rel_path for f in plan_download(manifest, only=["r2r"])] == [
-        "R2R/R2R_test.json", "R2R/R2R_train.json", "R2R/R2R_val_seen.json", "R2R/R2R_val_unseen.json",
+        "R2R/R2R_test.json",
+        "R2R/R2R_train.json",
+        "R2R/R2R_val_seen.json",
+        "R2R/R2R_val_unseen.json",
     ]
     plan = plan_download(manifest, only=["reverie"], scans=["gZ6f7yhEvPG"])
     assert [f.rel_path for f in plan] == [
-        "connectivity/README.md", "connectivity/gZ6f7yhEvPG_connectivity.json", "connectivity/scans.txt",
-        "REVERIE/REVERIE_test.json", "REVERIE/REVERIE_val_seen.json", "REVERIE/REVERIE_val_unseen.json",
+        "connectivity/README.md",
+        "connectivity/gZ6f7yhEvPG_connectivity.json",
+        "connectivity/scans.txt",
+        "REVERIE/REVERIE_test.json",
+        "REVERIE/REVERIE_val_seen.json",
+        "REVERIE/REVERIE_val_unseen.json",
         "REVERIE/bbox/gZ6f7yhEvPG.json",
     ]
     assert len(plan_download(manifest)) == len(manifest)
@@ -250,9 +266,13 @@ def test_upstream_urls_and_mirror_layout(monkeypatch: pytest.MonkeyPatch) -> Non
 # -- downloads -----------------------------------------------------------------------
 
 
-def test_download_of_a_subset_reproduces_the_reference_files(server: MirrorServer, data_dir: Path, tmp_path: Path) -> None:
+def test_download_of_a_subset_reproduces_the_reference_files(
+    server: MirrorServer, data_dir: Path, tmp_path: Path
+) -> None:
     events: list[ProgressEvent] = []
-    report = download_data(tmp_path, only=["connectivity", "bbox", "r2r"], scans=SCANS, mirror=server.url, progress=events.append)
+    report = download_data(
+        tmp_path, only=["connectivity", "bbox", "r2r"], scans=SCANS, mirror=server.url, progress=events.append
+    )
     assert report.ok, report.failure_message()
     assert {o.status for o in report.outcomes} == {"downloaded"}
     expected = [f.rel_path for f in plan_download(load_manifest(), only=["connectivity", "bbox", "r2r"], scans=SCANS)]
@@ -262,7 +282,9 @@ def test_download_of_a_subset_reproduces_the_reference_files(server: MirrorServe
     assert _leftovers(tmp_path) == []
     finished = [e.rel_path for e in events if e.kind == "finish"]
     assert finished == expected
-    bbox_advances = [e.completed for e in events if e.rel_path == "REVERIE/bbox/gZ6f7yhEvPG.json" and e.kind == "advance"]
+    bbox_advances = [
+        e.completed for e in events if e.rel_path == "REVERIE/bbox/gZ6f7yhEvPG.json" and e.kind == "advance"
+    ]
     assert bbox_advances == list(range(1, 9))  # one per viewpoint of the 8-viewpoint scan
     assert report.bytes_fetched > sum((data_dir / rel).stat().st_size for rel in expected if rel.startswith("R2R/"))
 
@@ -275,12 +297,17 @@ def test_a_second_run_skips_verified_files_without_any_request(server: MirrorSer
     assert server.requests == []
 
 
-def test_an_interrupted_transfer_resumes_with_range_on_the_next_run(server: MirrorServer, data_dir: Path, tmp_path: Path) -> None:
+def test_an_interrupted_transfer_resumes_with_range_on_the_next_run(
+    server: MirrorServer, data_dir: Path, tmp_path: Path
+) -> None:
     server.drop_once[R2R_TRAIN] = 1_000_000
     first = download_data(tmp_path, only=["r2r"], mirror=server.url, retries=0)
     failed = {o.rel_path: o for o in first.failed}
     assert list(failed) == ["R2R/R2R_train.json"]
-    assert "broke off" in failed["R2R/R2R_train.json"].message and "partial file is kept" in failed["R2R/R2R_train.json"].message
+    assert (
+        "broke off" in failed["R2R/R2R_train.json"].message
+        and "partial file is kept" in failed["R2R/R2R_train.json"].message
+    )
     part = tmp_path / "R2R" / "R2R_train.json.part"
     kept = part.stat().st_size
     assert 0 < kept < (data_dir / "R2R" / "R2R_train.json").stat().st_size
@@ -303,7 +330,9 @@ def test_a_dropped_connection_is_resumed_within_the_same_run(server: MirrorServe
     assert _sha(tmp_path / "R2R" / "R2R_train.json") == load_manifest()["R2R/R2R_train.json"].sha256
 
 
-def test_redirects_are_followed_and_resumes_keep_their_range(server: MirrorServer, mirror_root: Path, tmp_path: Path) -> None:
+def test_redirects_are_followed_and_resumes_keep_their_range(
+    server: MirrorServer, mirror_root: Path, tmp_path: Path
+) -> None:
     # Dropbox share links (?dl=1) answer 302 with the address of the content.
     hidden = "/content/R2R_train.json"
     (mirror_root / "content").mkdir(exist_ok=True)
@@ -361,7 +390,9 @@ def test_a_local_file_with_the_wrong_content_is_replaced(server: MirrorServer, d
     assert target.read_bytes() == (data_dir / "R2R" / "R2R_val_seen.json").read_bytes()
 
 
-def test_bbox_merging_resumes_from_the_viewpoints_already_fetched(server: MirrorServer, data_dir: Path, tmp_path: Path) -> None:
+def test_bbox_merging_resumes_from_the_viewpoints_already_fetched(
+    server: MirrorServer, data_dir: Path, tmp_path: Path
+) -> None:
     scan = "YmJkqBEsHnH"
     viewpoints = sorted(json.loads((data_dir / "REVERIE" / "bbox" / f"{scan}.json").read_text()))
     cut = "/" + "REVERIE/" + bbox_viewpoint_location(scan, viewpoints[5])[1]
@@ -377,13 +408,17 @@ def test_bbox_merging_resumes_from_the_viewpoints_already_fetched(server: Mirror
     second = download_data(tmp_path, only=["bbox"], scans=[scan], mirror=server.url)
     assert second.ok and [o.status for o in second.outcomes][-1] == "resumed"
     bbox_requests = {p for p, _ in server.requests if "/BBox/" in p}
-    assert bbox_requests == {f"/REVERIE/tasks/REVERIE/data/BBox/{scan}_{vp}.json" for vp in viewpoints if vp not in fetched_before}
+    assert bbox_requests == {
+        f"/REVERIE/tasks/REVERIE/data/BBox/{scan}_{vp}.json" for vp in viewpoints if vp not in fetched_before
+    }
     rel = f"REVERIE/bbox/{scan}.json"
     assert (tmp_path / rel).read_bytes() == (data_dir / rel).read_bytes()
     assert not staging.exists()
 
 
-def test_a_corrupted_viewpoint_file_fails_the_scan_after_one_refetch(server: MirrorServer, data_dir: Path, tmp_path: Path) -> None:
+def test_a_corrupted_viewpoint_file_fails_the_scan_after_one_refetch(
+    server: MirrorServer, data_dir: Path, tmp_path: Path
+) -> None:
     scan = "gZ6f7yhEvPG"
     viewpoint = sorted(json.loads((data_dir / "REVERIE" / "bbox" / f"{scan}.json").read_text()))[2]
     path = f"/REVERIE/tasks/REVERIE/data/BBox/{scan}_{viewpoint}.json"
@@ -409,5 +444,10 @@ def test_an_unreachable_server_raises_a_data_error_naming_the_url(tmp_path: Path
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
-    with pytest.raises(DataError, match=rf"cannot connect for http://127.0.0.1:{port}/Matterport3DSimulator/connectivity/.*check the network"):
-        download_data(tmp_path, only=["connectivity"], scans=["gZ6f7yhEvPG"], mirror=f"http://127.0.0.1:{port}", timeout_s=5)
+    with pytest.raises(
+        DataError,
+        match=rf"cannot connect for http://127.0.0.1:{port}/Matterport3DSimulator/connectivity/.*check the network",
+    ):
+        download_data(
+            tmp_path, only=["connectivity"], scans=["gZ6f7yhEvPG"], mirror=f"http://127.0.0.1:{port}", timeout_s=5
+        )

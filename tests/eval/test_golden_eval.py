@@ -12,8 +12,13 @@ from mapgpt_cli.eval.submission import read_submission, score_trajectories
 AGENTS = ("stop", "shortest", "random_official")
 PER_EPISODE_KEYS = ("nav_error", "oracle_error", "trajectory_length", "shortest_path_length")
 # official summary key (a fraction) -> our summary key (metres, or percent)
-SUMMARY_KEYS = {"length": ("tl", 1.0), "nav_error": ("ne", 1.0), "oracle success_rate": ("osr", 100.0),
-                "success_rate": ("sr", 100.0), "spl": ("spl", 100.0)}
+SUMMARY_KEYS = {
+    "length": ("tl", 1.0),
+    "nav_error": ("ne", 1.0),
+    "oracle success_rate": ("osr", 100.0),
+    "success_rate": ("sr", 100.0),
+    "spl": ("spl", 100.0),
+}
 
 
 @pytest.fixture(scope="module", params=AGENTS)
@@ -50,7 +55,9 @@ def test_success_follows_the_official_rule_per_episode(scored) -> None:
         ref = official[m.instr_id]
         assert m.success == int(ref["nav_error"] < 3.0)
         assert m.oracle_success == int(ref["oracle_error"] < 3.0)
-        expected_spl = m.success * ref["shortest_path_length"] / max(ref["trajectory_length"], ref["shortest_path_length"])
+        expected_spl = (
+            m.success * ref["shortest_path_length"] / max(ref["trajectory_length"], ref["shortest_path_length"])
+        )
         assert m.spl == pytest.approx(expected_spl, abs=1e-9)
 
 

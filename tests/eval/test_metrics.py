@@ -32,7 +32,9 @@ def make_scan(positions: dict[str, tuple[float, float]], edges: list[tuple[str, 
     for name in names:
         x, y = positions[name]
         pose = [1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, y, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-        records.append({"image_id": name, "pose": pose, "included": True, "unobstructed": [(name, o) in linked for o in names]})
+        records.append(
+            {"image_id": name, "pose": pose, "included": True, "unobstructed": [(name, o) in linked for o in names]}
+        )
     return parse_connectivity(scan_id, records)
 
 
@@ -50,8 +52,14 @@ def vp(*cells: tuple[int, int]) -> list[str]:
 
 def r2r_episode(gt_path: list[str], instr_id: str = "1_0", scan: str = "grid") -> Episode:
     return Episode(
-        instr_id=instr_id, dataset="r2r", scan=scan, path_id="1", instruction="go",
-        start_viewpoint=gt_path[0], start_heading_rad=0.0, gt_path=tuple(gt_path),
+        instr_id=instr_id,
+        dataset="r2r",
+        scan=scan,
+        path_id="1",
+        instruction="go",
+        start_viewpoint=gt_path[0],
+        start_heading_rad=0.0,
+        gt_path=tuple(gt_path),
     )
 
 
@@ -153,7 +161,10 @@ def test_turning_in_place_changes_nothing_but_is_not_a_step() -> None:
     reference = vp((0, 0), (1, 0), (2, 0), (2, 1))
     walk = vp((0, 0), (1, 0), (1, 1))
     with_turns = vp((0, 0), (0, 0), (0, 0), (1, 0), (1, 0), (1, 1), (1, 1))
-    plain, turned = score_episode(scan, r2r_episode(reference), walk), score_episode(scan, r2r_episode(reference), with_turns)
+    plain, turned = (
+        score_episode(scan, r2r_episode(reference), walk),
+        score_episode(scan, r2r_episode(reference), with_turns),
+    )
     assert plain == turned
     assert turned.steps == 2
 
@@ -185,9 +196,16 @@ def test_backtracking_uses_the_best_distance_before_the_first_revisit() -> None:
 # -- REVERIE --------------------------------------------------------------------------------------
 def reverie_episode(gt_path: list[str], goals: list[str], scan: str = "line") -> Episode:
     return Episode(
-        instr_id="7_12_0", dataset="reverie", scan=scan, path_id="7", instruction="find it",
-        start_viewpoint=gt_path[0], start_heading_rad=0.0, gt_path=tuple(gt_path),
-        target_obj_id="12", goal_viewpoints=tuple(goals),
+        instr_id="7_12_0",
+        dataset="reverie",
+        scan=scan,
+        path_id="7",
+        instruction="find it",
+        start_viewpoint=gt_path[0],
+        start_heading_rad=0.0,
+        gt_path=tuple(gt_path),
+        target_obj_id="12",
+        goal_viewpoints=tuple(goals),
     )
 
 
@@ -207,7 +225,9 @@ def test_reverie_success_is_ending_where_the_object_is_visible() -> None:
     overshoot = score_episode(scan, episode, ["v0", "v1", "v2", "v3", "v4", "v5", "v4"])
     assert overshoot.success == 1 and overshoot.trajectory_length == pytest.approx(6.0)
     assert overshoot.spl == pytest.approx(4.0 / 6.0)
-    assert score_episode(scan, episode, ["v0", "v1", "v2", "v3", "v4", "v5", "v4"], reverie_spl="shortest").spl == pytest.approx(2.0 / 6.0)
+    assert score_episode(
+        scan, episode, ["v0", "v1", "v2", "v3", "v4", "v5", "v4"], reverie_spl="shortest"
+    ).spl == pytest.approx(2.0 / 6.0)
 
 
 def test_reverie_oracle_error_is_distance_to_the_nearest_goal() -> None:

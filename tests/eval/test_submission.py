@@ -39,11 +39,14 @@ def oracle_entries(data_dir: Path, episodes) -> list[dict]:
 
 # -- reading --------------------------------------------------------------------------------------
 def test_reads_viewpoints_and_keeps_the_first_entry_of_an_id(tmp_path: Path) -> None:
-    path = write(tmp_path / "sub.json", [
-        {"instr_id": "1_0", "trajectory": [["a", 0.0, 0.0], ["a", 0.5, 0.0], ["b", 0.5, 0.0]]},
-        {"instr_id": "1_1", "trajectory": [["c", 0.0, 0.0]]},
-        {"instr_id": "1_0", "trajectory": [["z", 0.0, 0.0]]},
-    ])
+    path = write(
+        tmp_path / "sub.json",
+        [
+            {"instr_id": "1_0", "trajectory": [["a", 0.0, 0.0], ["a", 0.5, 0.0], ["b", 0.5, 0.0]]},
+            {"instr_id": "1_1", "trajectory": [["c", 0.0, 0.0]]},
+            {"instr_id": "1_0", "trajectory": [["z", 0.0, 0.0]]},
+        ],
+    )
     with pytest.warns(DuplicateEntryWarning, match="1_0"):
         trajectories = read_submission(path)
     assert trajectories == {"1_0": ["a", "a", "b"], "1_1": ["c"]}
@@ -141,7 +144,14 @@ def test_reverie_scores_use_goal_viewpoints(data_dir: Path) -> None:
 
 def test_summarize_lines_reads_run_records(data_dir: Path, r2r_episodes) -> None:
     entries = oracle_entries(data_dir, r2r_episodes[:4])
-    report = score_trajectories(data_dir, "r2r", "val_unseen", {e["instr_id"]: [t[0] for t in e["trajectory"]] for e in entries},
-                                allow_partial=True)
-    lines = [{"instr_id": m.instr_id, "metrics": m.as_dict()} for m in report.metrics] + [{"instr_id": "t", "metrics": None}]
+    report = score_trajectories(
+        data_dir,
+        "r2r",
+        "val_unseen",
+        {e["instr_id"]: [t[0] for t in e["trajectory"]] for e in entries},
+        allow_partial=True,
+    )
+    lines = [{"instr_id": m.instr_id, "metrics": m.as_dict()} for m in report.metrics] + [
+        {"instr_id": "t", "metrics": None}
+    ]
     assert summarize_lines(lines) == report.summary

@@ -62,12 +62,22 @@ def cache_copy(tmp_path: Path) -> Path:
 
 
 @pytest.mark.parametrize("name", sorted(recorded_runs()))
-def test_replay_from_cache_reproduces_the_stored_run(name: str, cache_copy: Path, tmp_path: Path,
-                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+def test_replay_from_cache_reproduces_the_stored_run(
+    name: str, cache_copy: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     for key in ("MAPGPT_DATA", "OPENAI_BASE_URL", "OPENAI_API_KEY"):
         monkeypatch.delenv(key, raising=False)
     out = tmp_path / name
-    args = [*recorded_runs()[name], "--cache", "read-only", "--cache-dir", str(cache_copy), "--out", str(out), "--quiet"]
+    args = [
+        *recorded_runs()[name],
+        "--cache",
+        "read-only",
+        "--cache-dir",
+        str(cache_copy),
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     result = runner.invoke(app, args, catch_exceptions=False)
     assert result.exit_code == 0, result.output
 
@@ -92,7 +102,9 @@ def test_replay_from_cache_reproduces_the_stored_run(name: str, cache_copy: Path
     assert name in score.stdout and f"{stored_summary['sr']:.2f}" in score.stdout
 
 
-def test_stored_runs_score_where_their_data_path_does_not_exist(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_stored_runs_score_where_their_data_path_does_not_exist(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The manifests record the recorder's absolute demo path; a fresh clone lives elsewhere."""
     monkeypatch.delenv("MAPGPT_DATA", raising=False)
     for name in recorded_runs():
@@ -124,8 +136,21 @@ def _with_stop_from_start(args: list[str]) -> list[str]:
 def test_cache_miss_in_read_only_mode_fails_with_one_line(change, cache_copy: Path, tmp_path: Path) -> None:
     args = change(recorded_runs()["run-r2r"])
     result = subprocess.run(
-        [MAPGPT, *args, "--cache", "read-only", "--cache-dir", str(cache_copy), "--out", str(tmp_path / "miss"), "--quiet"],
-        capture_output=True, text=True, env=offline_env(), timeout=120,
+        [
+            MAPGPT,
+            *args,
+            "--cache",
+            "read-only",
+            "--cache-dir",
+            str(cache_copy),
+            "--out",
+            str(tmp_path / "miss"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        env=offline_env(),
+        timeout=120,
     )
     assert "Traceback" not in result.stdout + result.stderr
     assert result.returncode != 0, f"a read-only cache miss exited 0:\n{result.stdout}\n{result.stderr}"

@@ -189,8 +189,9 @@ def test_two_processes_write_concurrently_without_damage(tmp_path):
     path = tmp_path / "shared.sqlite"
     n = 1000
     writers = [
-        subprocess.Popen([sys.executable, "-c", _WRITER, str(path), tag, str(n)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        subprocess.Popen(
+            [sys.executable, "-c", _WRITER, str(path), tag, str(n)], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
         for tag in ("a", "b")
     ]
     deadline = time.monotonic() + 30

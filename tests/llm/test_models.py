@@ -15,7 +15,11 @@ from mapgpt_cli.llm.models import BUILTIN_MODELS, ModelSpec, load_prices, resolv
 def test_builtin_aliases():
     gpt4v, gpt4o, gpt4, gpt35 = (resolve_model(a) for a in ("gpt-4v", "gpt-4o", "gpt-4", "gpt-3.5"))
     assert (gpt4v.model, gpt4v.supports_images, gpt4v.output, gpt4v.observations) == (
-        "gpt-4-vision-preview", True, "text", "images")
+        "gpt-4-vision-preview",
+        True,
+        "text",
+        "images",
+    )
     assert (gpt4o.model, gpt4o.output, gpt4o.image_limit, gpt4o.observations) == ("gpt-4o", "json", 20, "images")
     assert (gpt4.supports_images, gpt4.observations, gpt4.two_stage) == (False, "text", True)
     assert (gpt35.model, gpt35.observations, gpt35.supports_images) == ("gpt-3.5-turbo", "text", False)
@@ -40,11 +44,15 @@ def test_unknown_alias_lists_the_known_ones():
 
 def test_price_overrides_by_model_name_or_alias(tmp_path):
     path = tmp_path / "prices.json"
-    path.write_text(json.dumps({
-        "gpt-4o": {"input_per_1m": 5, "output_per_1m": 15},
-        "my-local": {"input_per_1m": 0.1, "output_per_1m": 0.2},
-        "gpt-3.5": {"input_per_1m": 1, "output_per_1m": 2},
-    }))
+    path.write_text(
+        json.dumps(
+            {
+                "gpt-4o": {"input_per_1m": 5, "output_per_1m": 15},
+                "my-local": {"input_per_1m": 0.1, "output_per_1m": 0.2},
+                "gpt-3.5": {"input_per_1m": 1, "output_per_1m": 2},
+            }
+        )
+    )
     prices = load_prices(path)
     assert resolve_model("gpt-4o", prices).price == resolve_model("gpt-4o", json.loads(path.read_text())).price
     gpt4o = resolve_model("gpt-4o", prices)
@@ -55,12 +63,15 @@ def test_price_overrides_by_model_name_or_alias(tmp_path):
     assert resolve_model("gpt-4", prices) == BUILTIN_MODELS["gpt-4"]
 
 
-@pytest.mark.parametrize("content", [
-    '{"gpt-4o": {"input_per_1m": -1, "output_per_1m": 1}}',
-    '{"gpt-4o": {"input": 1, "output": 1}}',
-    '{"gpt-4o": {"input_per_1m": "cheap", "output_per_1m": 1}}',
-    '[1, 2]',
-])
+@pytest.mark.parametrize(
+    "content",
+    [
+        '{"gpt-4o": {"input_per_1m": -1, "output_per_1m": 1}}',
+        '{"gpt-4o": {"input": 1, "output": 1}}',
+        '{"gpt-4o": {"input_per_1m": "cheap", "output_per_1m": 1}}',
+        "[1, 2]",
+    ],
+)
 def test_bad_price_files_are_config_errors(tmp_path, content):
     path = tmp_path / "prices.json"
     path.write_text(content)
@@ -89,8 +100,16 @@ def test_response_cost_counts_cache_hits_only_on_request():
     spec = resolve_model("gpt-4v")
 
     def response(cache_hit: bool) -> ChatResponse:
-        return ChatResponse(text="Action: B", prompt_tokens=10_000, completion_tokens=100, cache_hit=cache_hit,
-                            latency_s=0.0, retries=0, response_format_used="text", raw={})
+        return ChatResponse(
+            text="Action: B",
+            prompt_tokens=10_000,
+            completion_tokens=100,
+            cache_hit=cache_hit,
+            latency_s=0.0,
+            retries=0,
+            response_format_used="text",
+            raw={},
+        )
 
     assert response_cost_usd(spec, response(False)) == pytest.approx((10_000 * 10 + 100 * 30) / 1e6)
     assert response_cost_usd(spec, response(True)) == 0.0
@@ -99,8 +118,24 @@ def test_response_cost_counts_cache_hits_only_on_request():
 
 def test_model_spec_rejects_inconsistent_entries():
     with pytest.raises(ValueError, match="image observations"):
-        ModelSpec(alias="x", model="x", supports_images=False, output="text", observations="images",
-                  image_limit=None, input_per_1m_usd=0, output_per_1m_usd=0)
+        ModelSpec(
+            alias="x",
+            model="x",
+            supports_images=False,
+            output="text",
+            observations="images",
+            image_limit=None,
+            input_per_1m_usd=0,
+            output_per_1m_usd=0,
+        )
     with pytest.raises(ValueError, match="output"):
-        ModelSpec(alias="x", model="x", supports_images=True, output="xml", observations="images",
-                  image_limit=None, input_per_1m_usd=0, output_per_1m_usd=0)
+        ModelSpec(
+            alias="x",
+            model="x",
+            supports_images=True,
+            output="xml",
+            observations="images",
+            image_limit=None,
+            input_per_1m_usd=0,
+            output_per_1m_usd=0,
+        )

@@ -19,8 +19,9 @@ from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer
 from tests.llm._support import fast_client, image_part, run, user_request
 
 
-@pytest.mark.parametrize("kwargs", [{"rpm": 0}, {"rpm": -5}, {"tpm": 0}, {"tpm": -1}, {"rpm": True},
-                                    {"rpm": 1.5}, {"max_concurrency": 0}])
+@pytest.mark.parametrize(
+    "kwargs", [{"rpm": 0}, {"rpm": -5}, {"tpm": 0}, {"tpm": -1}, {"rpm": True}, {"rpm": 1.5}, {"max_concurrency": 0}]
+)
 def test_non_positive_limits_are_config_errors(kwargs):
     with pytest.raises(ConfigError):
         RateLimiter(**kwargs)
@@ -29,8 +30,14 @@ def test_non_positive_limits_are_config_errors(kwargs):
 def test_estimate_counts_text_images_and_max_tokens():
     text_only = {"messages": [{"role": "user", "content": "x" * 400}], "max_tokens": 50}
     assert estimate_request_tokens(text_only) == 4 + 100 + 50
-    with_images = {"messages": [{"role": "user", "content": [
-        {"type": "text", "text": "y" * 40}, image_part(b"a"), image_part(b"b", detail="high")]}]}
+    with_images = {
+        "messages": [
+            {
+                "role": "user",
+                "content": [{"type": "text", "text": "y" * 40}, image_part(b"a"), image_part(b"b", detail="high")],
+            }
+        ]
+    }
     assert estimate_request_tokens(with_images) == (
         4 + 10 + IMAGE_TOKENS_LOW_DETAIL + IMAGE_TOKENS_HIGH_DETAIL + DEFAULT_COMPLETION_TOKENS
     )
@@ -119,7 +126,7 @@ def test_rate_limited_halves_concurrency_once_per_wave_and_recovers_gradually():
     assert at_floor == 1
     assert limits == sorted(limits) and limits[-1] == 8  # monotone recovery to the cap, never past it
     assert limits.index(8) > 20  # gradual: back to 8 only after many successes
-    assert all(b - a <= 1 for a, b in zip(limits, limits[1:]))
+    assert all(b - a <= 1 for a, b in zip(limits, limits[1:], strict=False))
 
 
 def test_a_reduced_limit_caps_requests_in_flight():

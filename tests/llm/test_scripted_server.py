@@ -57,8 +57,17 @@ def test_answers_a_chat_completion_with_usage_and_records_it():
 def test_usage_estimate_follows_text_length_and_images():
     short = {"messages": [{"role": "user", "content": "a" * 40}]}
     long = {"messages": [{"role": "user", "content": "a" * 400}]}
-    with_image = {"messages": [{"role": "user", "content": [
-        {"type": "text", "text": "a" * 40}, {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AA=="}}]}]}
+    with_image = {
+        "messages": [
+            {
+                "role": "user",
+                "content": [
+                    {"type": "text", "text": "a" * 40},
+                    {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AA=="}},
+                ],
+            }
+        ]
+    }
     assert estimate_usage(short, "b" * 8) == (4 + 10, 2)
     assert estimate_usage(long, "")[0] == 4 + 100
     assert estimate_usage(with_image, "x")[0] == 4 + 10 + 85
@@ -71,7 +80,9 @@ def test_parse_action_options():
         ("C", "go forward to Place 2: a kitchen with a table"),
     ]
     assert parse_action_options("Action options:\n\n(A) stop\nB) go up to Place 4\nThought: x\nC. not one") == [
-        ("A", "stop"), ("B", "go up to Place 4")]
+        ("A", "stop"),
+        ("B", "go up to Place 4"),
+    ]
     assert parse_action_options("A. stop\nB. go") == []  # no "Action options" line
     prose_first = "'Action options' are the moves you may take.\nRead them all.\n" + OPTIONS_PROMPT
     assert [label for label, _ in parse_action_options(prose_first)] == ["A", "B", "C"]
@@ -79,8 +90,10 @@ def test_parse_action_options():
 
 def test_first_move_responder_picks_the_first_non_stop_option():
     def request(*texts, response_format=None):
-        body = {"messages": [{"role": "system", "content": "Action options:\nA. go nowhere"}]
-                + [{"role": "user", "content": t} for t in texts]}
+        body = {
+            "messages": [{"role": "system", "content": "Action options:\nA. go nowhere"}]
+            + [{"role": "user", "content": t} for t in texts]
+        }
         if response_format:
             body["response_format"] = response_format
         return body
@@ -90,16 +103,29 @@ def test_first_move_responder_picks_the_first_non_stop_option():
     assert first_move_responder(request(only_stop)).endswith("Action: A")
     later = "Action options:\nA. stop\nB. stop here\nC. turn around to Place 7: a bedroom"
     assert first_move_responder(request(OPTIONS_PROMPT, later)).endswith("Action: C")  # the last user message wins
-    multimodal = [{"type": "text", "text": "Image 1:"}, {"type": "image_url", "image_url": {"url": "data:,"}},
-                  {"type": "text", "text": OPTIONS_PROMPT}]
+    multimodal = [
+        {"type": "text", "text": "Image 1:"},
+        {"type": "image_url", "image_url": {"url": "data:,"}},
+        {"type": "text", "text": OPTIONS_PROMPT},
+    ]
     assert first_move_responder(request(multimodal)).endswith("Action: B")
     assert first_move_responder(request("no options at all")).endswith("Action: A")  # falls back to the system text
-    assert json.loads(first_move_responder(request(OPTIONS_PROMPT, response_format={"type": "json_object"})))[
-        "action"] == "B"
-    schema = {"type": "object", "properties": {"Thought": {"type": "string"}, "Action": {"type": "string"},
-                                                "distance": {"type": "number"}}}
-    reply = json.loads(first_move_responder(request(OPTIONS_PROMPT, response_format={
-        "type": "json_schema", "json_schema": {"name": "reply", "schema": schema}})))
+    assert (
+        json.loads(first_move_responder(request(OPTIONS_PROMPT, response_format={"type": "json_object"})))["action"]
+        == "B"
+    )
+    schema = {
+        "type": "object",
+        "properties": {"Thought": {"type": "string"}, "Action": {"type": "string"}, "distance": {"type": "number"}},
+    }
+    reply = json.loads(
+        first_move_responder(
+            request(
+                OPTIONS_PROMPT,
+                response_format={"type": "json_schema", "json_schema": {"name": "reply", "schema": schema}},
+            )
+        )
+    )
     assert set(reply) == {"Thought", "Action", "distance"} and reply["Action"] == "B" and reply["distance"] == 0
 
 
@@ -161,7 +187,9 @@ def test_response_formats_can_be_rejected():
         accepted = _post(srv, {**CHAT, "response_format": {"type": "json_object"}})
         formats = [r.response_format for r in sorted(srv.requests, key=lambda r: r.index)]
     assert rejected.status_code == 400 and rejected.json()["error"]["param"] == "response_format"
-    assert accepted.status_code == 200 and json.loads(accepted.json()["choices"][0]["message"]["content"])["action"] == "B"
+    assert (
+        accepted.status_code == 200 and json.loads(accepted.json()["choices"][0]["message"]["content"])["action"] == "B"
+    )
     assert formats == ["json_schema", "json_object"]
 
 
@@ -194,8 +222,9 @@ def test_other_paths_are_not_chat_completions():
         root = f"http://127.0.0.1:{srv.port}"
         missing = httpx.post(f"{root}/chat/completions", json=CHAT)
         models = httpx.get(f"{srv.base_url}/models")
-        bad_json = httpx.post(f"{srv.base_url}/chat/completions", content=b"{not json",
-                              headers={"Content-Type": "application/json"})
+        bad_json = httpx.post(
+            f"{srv.base_url}/chat/completions", content=b"{not json", headers={"Content-Type": "application/json"}
+        )
     assert missing.status_code == 404 and missing.headers["content-type"].startswith("text/html")
     assert models.json()["data"][0]["id"] == "scripted"
     assert bad_json.status_code == 400 and "parse" in bad_json.json()["error"]["message"]
@@ -214,7 +243,9 @@ def test_responder_errors_become_500s():
 def test_runs_as_a_module_until_interrupted(signum):
     process = subprocess.Popen(
         [sys.executable, "-m", "mapgpt_cli.llm.scripted_server", "--port", "0", "--latency", "0.01"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         line = process.stdout.readline()
@@ -231,6 +262,9 @@ def test_runs_as_a_module_until_interrupted(signum):
 def test_module_rejects_bad_flags():
     result = subprocess.run(
         [sys.executable, "-m", "mapgpt_cli.llm.scripted_server", "--latency", "-1"],
-        capture_output=True, text=True, timeout=20, env={**os.environ},
+        capture_output=True,
+        text=True,
+        timeout=20,
+        env={**os.environ},
     )
     assert result.returncode == 2 and "Traceback" not in result.stderr and "--latency" in result.stderr

@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.llm.scripted_server import ScriptedHTTPError, parse_action_options
 from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.llm.scripted_server import ScriptedHTTPError, parse_action_options
 
 # `python -m mapgpt_cli` is the console script without depending on where pip put it.
 MAPGPT = (sys.executable, "-m", "mapgpt_cli")
@@ -85,13 +85,21 @@ def default_sigint() -> None:
 
 
 def start_cli(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([*MAPGPT, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=cwd, preexec_fn=default_sigint)
+    return subprocess.Popen(
+        [*MAPGPT, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=cwd,
+        preexec_fn=default_sigint,
+    )
 
 
 def run_cli(args: list[str], env: dict[str, str], cwd: Path, timeout_s: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([*MAPGPT, *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout_s,
-                          preexec_fn=default_sigint)
+    return subprocess.run(
+        [*MAPGPT, *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout_s, preexec_fn=default_sigint
+    )
 
 
 def stderr_lines(result: subprocess.CompletedProcess) -> list[str]:

@@ -50,62 +50,142 @@ def _model(*args: str) -> tuple[str, ...]:
 
 CASES = [
     # -- data folder, split, dataset, episodes
-    Case("missing data folder", _run_args("--split", "val_unseen", "--data-dir", "{work}/no/such/data"),
-         ("{work}/no/such/data", "does not exist", "mapgpt data download")),
-    Case("empty data folder", _run_args("--split", "val_unseen", "--data-dir", "{empty}"),
-         ("{empty}", "has no connectivity/ folder", "--data-dir")),
-    Case("unknown split", _run_args("--split", "val_unsen", "--data-dir", "{real}"),
-         ("unknown split 'val_unsen'", "choose one of", "val_unseen")),
+    Case(
+        "missing data folder",
+        _run_args("--split", "val_unseen", "--data-dir", "{work}/no/such/data"),
+        ("{work}/no/such/data", "does not exist", "mapgpt data download"),
+    ),
+    Case(
+        "empty data folder",
+        _run_args("--split", "val_unseen", "--data-dir", "{empty}"),
+        ("{empty}", "has no connectivity/ folder", "--data-dir"),
+    ),
+    Case(
+        "unknown split",
+        _run_args("--split", "val_unsen", "--data-dir", "{real}"),
+        ("unknown split 'val_unsen'", "choose one of", "val_unseen"),
+    ),
     Case("unknown dataset", _run_args("--dataset", "r3r"), ("unknown dataset 'r3r'", "choose one of", "reverie")),
-    Case("unknown scan", ("graph", "candidates", "nosuchscan", "x", "--data-dir", "{real}"),
-         ("scan nosuchscan is unknown", "nosuchscan_connectivity.json")),
-    Case("unknown viewpoint", ("graph", "candidates", REAL_SCAN, "nosuchviewpoint", "--data-dir", "{real}"),
-         ("viewpoint nosuchviewpoint", f"scan {REAL_SCAN}")),
+    Case(
+        "unknown scan",
+        ("graph", "candidates", "nosuchscan", "x", "--data-dir", "{real}"),
+        ("scan nosuchscan is unknown", "nosuchscan_connectivity.json"),
+    ),
+    Case(
+        "unknown viewpoint",
+        ("graph", "candidates", REAL_SCAN, "nosuchviewpoint", "--data-dir", "{real}"),
+        ("viewpoint nosuchviewpoint", f"scan {REAL_SCAN}"),
+    ),
     Case("unknown episode id", _run_args("--episodes", "9001_0,123_9"), ("unknown episode id(s) 123_9",)),
-    Case("corrupt annotation file", _run_args("--split", "val_unseen", "--data-dir", "{corrupt}"),
-         ("{corrupt}/R2R/R2R_val_unseen.json", "not valid JSON")),
-    Case("truncated annotation file", _run_args("--split", "val_unseen", "--data-dir", "{truncated}"),
-         ("{truncated}/R2R/R2R_val_unseen.json", "truncated or corrupt")),
-    Case("dangling viewpoint in a connectivity file", _run_args("--split", "val_unseen", "--data-dir", "{dangling}"),
-         ("tiny_connectivity.json", "dangling reference")),
-    Case("start viewpoint not in the graph",
-         _run_args("--split", "val_unseen", "--data-dir", "{stray}", "--out", "{work}/stray_run"),
-         ("episode 7_0", "start viewpoint nowhere", "tiny_connectivity.json", "do not match"),
-         leaves_no_run_dir="{work}/stray_run"),
+    Case(
+        "corrupt annotation file",
+        _run_args("--split", "val_unseen", "--data-dir", "{corrupt}"),
+        ("{corrupt}/R2R/R2R_val_unseen.json", "not valid JSON"),
+    ),
+    Case(
+        "truncated annotation file",
+        _run_args("--split", "val_unseen", "--data-dir", "{truncated}"),
+        ("{truncated}/R2R/R2R_val_unseen.json", "truncated or corrupt"),
+    ),
+    Case(
+        "dangling viewpoint in a connectivity file",
+        _run_args("--split", "val_unseen", "--data-dir", "{dangling}"),
+        ("tiny_connectivity.json", "dangling reference"),
+    ),
+    Case(
+        "start viewpoint not in the graph",
+        _run_args("--split", "val_unseen", "--data-dir", "{stray}", "--out", "{work}/stray_run"),
+        ("episode 7_0", "start viewpoint nowhere", "tiny_connectivity.json", "do not match"),
+        leaves_no_run_dir="{work}/stray_run",
+    ),
     # -- observations
-    Case("missing image under --images", _model("--observations", "images", "--llm", "gpt-4o", "--images", "{images}"),
-         ("image {images}/demo_house/", "is missing", "--images")),
+    Case(
+        "missing image under --images",
+        _model("--observations", "images", "--llm", "gpt-4o", "--images", "{images}"),
+        ("image {images}/demo_house/", "is missing", "--images"),
+    ),
     Case("corrupt captions file", _model("--captions", "{captions}"), ("captions file {captions}", "not valid JSON")),
     Case("corrupt price file", _model("--prices", "{prices}"), ("price file {prices}", "not valid JSON")),
     # -- run directories
-    Case("run directory of another configuration", _run_args("--llm", "random", "--limit", "3", "--out", "{stop_run}"),
-         ("{stop_run}", "different configuration", "llm", "--out")),
-    Case("--out is a folder that is not a run", _run_args("--llm", "stop", "--out", "{not_a_run}"),
-         ("{not_a_run}", "not a mapgpt run directory", "--out")),
-    Case("--retry-failed of a folder that is not a run", _run_args("--retry-failed", "{not_a_run}"),
-         ("--retry-failed {not_a_run}", "not a run directory")),
+    Case(
+        "run directory of another configuration",
+        _run_args("--llm", "random", "--limit", "3", "--out", "{stop_run}"),
+        ("{stop_run}", "different configuration", "llm", "--out"),
+    ),
+    Case(
+        "--out is a folder that is not a run",
+        _run_args("--llm", "stop", "--out", "{not_a_run}"),
+        ("{not_a_run}", "not a mapgpt run directory", "--out"),
+    ),
+    Case(
+        "--retry-failed of a folder that is not a run",
+        _run_args("--retry-failed", "{not_a_run}"),
+        ("--retry-failed {not_a_run}", "not a run directory"),
+    ),
     # -- the model server
-    Case("no API key for api.openai.com",
-         _run_args("--llm", "gpt-4o", "--observations", "text", "--out", "{work}/keyless"),
-         ("no API key", "$OPENAI_API_KEY"), within_s=10, leaves_no_run_dir="{work}/keyless"),
-    Case("connection refused", _run_args("--llm", "openai:any", "--base-url", "{closed}", "--cache", "off",
-                                         "--timeout", "1", "--limit", "3"),
-         ("{closed}", "connection failed", "--base-url", "server is running"), within_s=10),
-    Case("a server that answers with an HTML page", _model("--base-url", "{html}"),
-         ("not a Chat Completions API", "HTML page", "base URL")),
-    Case("a base URL without /v1", _model("--base-url", "{healthy_root}"),
-         ("not a Chat Completions API", "HTTP 404", "ends in /v1")),
-    Case("a refused API key", _model("--base-url", "{refusing}"), ("HTTP 401", "Incorrect API key", "API key"),
-         env={"OPENAI_API_KEY": KEY}),
-    Case("a base URL that is not a URL", _model("--base-url", "localhost:8000"),
-         ("localhost:8000", "http://host:port/v1")),
-    Case("read-only cache with an empty cache", _run_args("--llm", "openai:any", "--base-url", "{healthy}",
-                                                          "--cache", "read-only", "--cache-dir", "{empty_cache}", "--limit", "2"),
-         ("cache miss in read-only mode", "read-write")),
-    Case("read-only cache that does not exist", _run_args("--llm", "openai:any", "--base-url", "{healthy}",
-                                                          "--cache", "read-only", "--cache-dir", "{work}/no_cache"),
-         ("no response cache", "read-write")),
-    Case("bad MAPGPT_BACKOFF_BASE_S", _model(), ("$MAPGPT_BACKOFF_BASE_S", "'soon'"), env={"MAPGPT_BACKOFF_BASE_S": "soon"}),
+    Case(
+        "no API key for api.openai.com",
+        _run_args("--llm", "gpt-4o", "--observations", "text", "--out", "{work}/keyless"),
+        ("no API key", "$OPENAI_API_KEY"),
+        within_s=10,
+        leaves_no_run_dir="{work}/keyless",
+    ),
+    Case(
+        "connection refused",
+        _run_args("--llm", "openai:any", "--base-url", "{closed}", "--cache", "off", "--timeout", "1", "--limit", "3"),
+        ("{closed}", "connection failed", "--base-url", "server is running"),
+        within_s=10,
+    ),
+    Case(
+        "a server that answers with an HTML page",
+        _model("--base-url", "{html}"),
+        ("not a Chat Completions API", "HTML page", "base URL"),
+    ),
+    Case(
+        "a base URL without /v1",
+        _model("--base-url", "{healthy_root}"),
+        ("not a Chat Completions API", "HTTP 404", "ends in /v1"),
+    ),
+    Case(
+        "a refused API key",
+        _model("--base-url", "{refusing}"),
+        ("HTTP 401", "Incorrect API key", "API key"),
+        env={"OPENAI_API_KEY": KEY},
+    ),
+    Case(
+        "a base URL that is not a URL",
+        _model("--base-url", "localhost:8000"),
+        ("localhost:8000", "http://host:port/v1"),
+    ),
+    Case(
+        "read-only cache with an empty cache",
+        _run_args(
+            "--llm",
+            "openai:any",
+            "--base-url",
+            "{healthy}",
+            "--cache",
+            "read-only",
+            "--cache-dir",
+            "{empty_cache}",
+            "--limit",
+            "2",
+        ),
+        ("cache miss in read-only mode", "read-write"),
+    ),
+    Case(
+        "read-only cache that does not exist",
+        _run_args(
+            "--llm", "openai:any", "--base-url", "{healthy}", "--cache", "read-only", "--cache-dir", "{work}/no_cache"
+        ),
+        ("no response cache", "read-write"),
+    ),
+    Case(
+        "bad MAPGPT_BACKOFF_BASE_S",
+        _model(),
+        ("$MAPGPT_BACKOFF_BASE_S", "'soon'"),
+        env={"MAPGPT_BACKOFF_BASE_S": "soon"},
+    ),
     # -- flag values
     Case("negative --limit", _run_args("--limit", "-3"), ("--limit", "positive", "-3")),
     Case("zero --limit", _run_args("--limit", "0"), ("--limit", "positive")),
@@ -126,21 +206,42 @@ CASES = [
     Case("unknown --observations", _model("--observations", "video"), ("--observations", "'video'", "text")),
     Case("unknown --output", _model("--output", "yaml"), ("--output", "'yaml'", "json")),
     # -- scoring and replay
-    Case("submission with a non-adjacent move", ("score", "{jump_sub}", "--split", "demo", "--allow-partial"),
-         ("episode 9001_0", "jumps from", "not joined by a navigation-graph edge")),
-    Case("submission with an unknown viewpoint", ("score", "{unknown_vp_sub}", "--split", "demo", "--allow-partial"),
-         ("episode 9001_0", "nosuchviewpoint", "not included viewpoints")),
-    Case("truncated submission JSON", ("score", "{truncated_sub}", "--split", "demo"),
-         ("submission file {truncated_sub}", "truncated or corrupt")),
-    Case("score of a folder that is not a run", ("score", "{not_a_run}"), ("{not_a_run}", "not a run directory", "mapgpt run")),
-    Case("score of a file that does not exist", ("score", "{work}/nothing.json"), ("{work}/nothing.json", "does not exist")),
+    Case(
+        "submission with a non-adjacent move",
+        ("score", "{jump_sub}", "--split", "demo", "--allow-partial"),
+        ("episode 9001_0", "jumps from", "not joined by a navigation-graph edge"),
+    ),
+    Case(
+        "submission with an unknown viewpoint",
+        ("score", "{unknown_vp_sub}", "--split", "demo", "--allow-partial"),
+        ("episode 9001_0", "nosuchviewpoint", "not included viewpoints"),
+    ),
+    Case(
+        "truncated submission JSON",
+        ("score", "{truncated_sub}", "--split", "demo"),
+        ("submission file {truncated_sub}", "truncated or corrupt"),
+    ),
+    Case(
+        "score of a folder that is not a run",
+        ("score", "{not_a_run}"),
+        ("{not_a_run}", "not a run directory", "mapgpt run"),
+    ),
+    Case(
+        "score of a file that does not exist",
+        ("score", "{work}/nothing.json"),
+        ("{work}/nothing.json", "does not exist"),
+    ),
     Case("score with an unknown --format", ("score", "{stop_run}", "--format", "xml"), ("--format 'xml'", "markdown")),
-    Case("replay of an unknown episode id", ("replay", "999_9", "--run", "{stop_run}"),
-         ("episode 999_9", "{stop_run}", "9001_0")),
+    Case(
+        "replay of an unknown episode id",
+        ("replay", "999_9", "--run", "{stop_run}"),
+        ("episode 999_9", "{stop_run}", "9001_0"),
+    ),
 ]
 
 
 # -- the work folder the cases point at -----------------------------------------------------------------
+
 
 def _pose(x: float, y: float) -> list[float]:
     return [1, 0, 0, x, 0, 1, 0, y, 0, 0, 1, 1.5, 0, 0, 0, 1]
@@ -153,13 +254,27 @@ def _tiny_data(root: Path, *, dangling: bool = False, start: str = "a") -> Path:
     records = []
     for k, vp in enumerate(ids):
         flags = [other in links[vp] for other in ids]
-        records.append({"image_id": vp, "pose": _pose(2.0 * k, 0.0), "included": True, "visible": flags,
-                        "unobstructed": flags[:2] if dangling and vp == "c" else flags, "height": 1.5})
+        records.append(
+            {
+                "image_id": vp,
+                "pose": _pose(2.0 * k, 0.0),
+                "included": True,
+                "visible": flags,
+                "unobstructed": flags[:2] if dangling and vp == "c" else flags,
+                "height": 1.5,
+            }
+        )
     (root / "connectivity").mkdir(parents=True)
     (root / "connectivity" / "tiny_connectivity.json").write_text(json.dumps(records))
     (root / "connectivity" / "scans.txt").write_text("tiny\n")
-    episode = {"scan": "tiny", "path_id": 7, "path": [start, "b", "c"], "heading": 0.0, "distance": 4.0,
-               "instructions": ["Walk down the corridor and stop at its end."]}
+    episode = {
+        "scan": "tiny",
+        "path_id": 7,
+        "path": [start, "b", "c"],
+        "heading": 0.0,
+        "distance": 4.0,
+        "instructions": ["Walk down the corridor and stop at its end."],
+    }
     (root / "R2R").mkdir()
     (root / "R2R" / "R2R_val_unseen.json").write_text(json.dumps([episode]))
     return root
@@ -225,11 +340,17 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, data_dir: Path) -> dict[s
     assert made.returncode == 0, made.stderr
     paths["closed"] = _closed_port_url()
 
-    with ScriptedChatServer(HashedModel()) as healthy, \
-            ScriptedChatServer(faults=FaultPlan(rate=1.0, kinds=("html",))) as html, \
-            ScriptedChatServer(_refuse_key) as refusing:
-        paths.update(healthy=healthy.base_url, healthy_root=healthy.base_url[: -len("/v1")], html=html.base_url,
-                     refusing=refusing.base_url)
+    with (
+        ScriptedChatServer(HashedModel()) as healthy,
+        ScriptedChatServer(faults=FaultPlan(rate=1.0, kinds=("html",))) as html,
+        ScriptedChatServer(_refuse_key) as refusing,
+    ):
+        paths.update(
+            healthy=healthy.base_url,
+            healthy_root=healthy.base_url[: -len("/v1")],
+            html=html.base_url,
+            refusing=refusing.base_url,
+        )
 
         def attempt(case: Case) -> dict[str, Any]:
             args = [a.format(**paths) for a in case.args]
@@ -243,7 +364,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, data_dir: Path) -> dict[s
             return {"result": result, "elapsed_s": time.monotonic() - started, "paths": paths}
 
         with ThreadPoolExecutor(max_workers=4) as pool:
-            results = dict(zip((c.name for c in CASES), pool.map(attempt, CASES)))
+            results = dict(zip((c.name for c in CASES), pool.map(attempt, CASES), strict=False))
         results["_requests"] = {"refusing": refusing.requests}
     return results
 
@@ -291,8 +412,9 @@ def test_a_key_revoked_mid_run_stops_the_run_and_keeps_finished_episodes(tmp_pat
     assert stopped.returncode == 1 and "Traceback" not in stopped.stderr
     (line,) = stderr_lines(stopped)
     assert line.startswith("error: model server refused the request (HTTP 401): Your API key has been revoked.")
-    assert saved and line.endswith(f"(run stopped; {len(saved)} finished episodes are saved in {tmp_path / 'run'}; "
-                                   "the same command resumes)")
+    assert saved and line.endswith(
+        f"(run stopped; {len(saved)} finished episodes are saved in {tmp_path / 'run'}; the same command resumes)"
+    )
     assert all(json.loads(raw)["status"] == "ok" for raw in saved)  # the refused episodes were not recorded
     with ScriptedChatServer(model) as srv:
         resumed = run_cli([*command, "--base-url", srv.base_url], cli_env(), tmp_path)

@@ -23,7 +23,15 @@ from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.runs.execute import RunOptions, execute_run
 from tests.reliability._support import (
-    FAST_BACKOFF, HashedModel, behaviour, cli_env, lines_by_id, raw_lines, run_cli, start_cli, stderr_lines,
+    FAST_BACKOFF,
+    HashedModel,
+    behaviour,
+    cli_env,
+    lines_by_id,
+    raw_lines,
+    run_cli,
+    start_cli,
+    stderr_lines,
 )
 
 DEMO_EPISODES = 60
@@ -48,8 +56,17 @@ def reference(server: ScriptedChatServer, tmp_path_factory: pytest.TempPathFacto
 
 
 def _command(server: ScriptedChatServer, work: Path) -> list[str]:
-    return ["run", "--llm", "openai:any", "--base-url", server.base_url, "--cache-dir", str(work / "cache"),
-            "--out", str(work / "run")]
+    return [
+        "run",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        server.base_url,
+        "--cache-dir",
+        str(work / "cache"),
+        "--out",
+        str(work / "run"),
+    ]
 
 
 def _cache_ok(work: Path) -> bool:
@@ -94,8 +111,15 @@ def _interrupt_then_finish(signum: int, server, work: Path, rng: random.Random) 
         assert proc.poll() is None, "the run finished before it could be interrupted; raise the server latency"
         proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=30)
-        records.append({"returncode": proc.returncode, "stdout": stdout, "stderr": stderr,
-                        "lines": raw_lines(work / "run"), "cache_ok": _cache_ok(work)})
+        records.append(
+            {
+                "returncode": proc.returncode,
+                "stdout": stdout,
+                "stderr": stderr,
+                "lines": raw_lines(work / "run"),
+                "cache_ok": _cache_ok(work),
+            }
+        )
     final = run_cli(command, env, work)
     assert final.returncode == 0, final.stderr
     records.append({"returncode": 0, "stderr": final.stderr, "lines": raw_lines(work / "run")})

@@ -54,8 +54,12 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             faulty_requests = faulty_server.request_count
         injected = [PLAN.fault_for(i) for i in range(faulty_requests)]
     return {
-        "clean": clean, "faulty": faulty, "clean_dir": work / "clean", "faulty_dir": work / "faulty",
-        "clean_requests": clean_requests, "faulty_requests": faulty_requests,
+        "clean": clean,
+        "faulty": faulty,
+        "clean_dir": work / "clean",
+        "faulty_dir": work / "faulty",
+        "clean_requests": clean_requests,
+        "faulty_requests": faulty_requests,
         "injected": [f for f in injected if f is not None],
     }
 
@@ -91,8 +95,9 @@ def test_summary_counts_one_retry_per_injected_fault(runs):
 
 def test_replies_without_an_action_are_counted_and_take_the_papers_fallback(runs):
     lines = lines_by_id(runs["faulty_dir"])
-    fallback_steps = [(line, step) for line in lines.values() for step in line["steps"]
-                      if step["parse_status"] != PARSE_OK]
+    fallback_steps = [
+        (line, step) for line in lines.values() for step in line["steps"] if step["parse_status"] != PARSE_OK
+    ]
     assert fallback_steps
     assert runs["faulty"]["run"]["parse_fallbacks"] == runs["clean"]["run"]["parse_fallbacks"] == len(fallback_steps)
     fallback_episodes = {line["instr_id"] for line, _ in fallback_steps}

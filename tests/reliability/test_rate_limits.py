@@ -26,9 +26,23 @@ def _run(base_url: str, out: Path, *extra: str) -> dict:
     env = {"OPENAI_API_KEY": "", "OPENAI_BASE_URL": "", **FAST_BACKOFF}
     result = CliRunner().invoke(
         app,
-        ["run", "--llm", "openai:any", "--base-url", base_url, "--cache", "off", "--out", str(out),
-         "--max-connections", str(K), "--quiet", *extra],
-        env=env, catch_exceptions=False,
+        [
+            "run",
+            "--llm",
+            "openai:any",
+            "--base-url",
+            base_url,
+            "--cache",
+            "off",
+            "--out",
+            str(out),
+            "--max-connections",
+            str(K),
+            "--quiet",
+            *extra,
+        ],
+        env=env,
+        catch_exceptions=False,
     )
     assert result.exit_code == 0, result.output
     return json.loads((out / "summary.json").read_text())
@@ -60,8 +74,18 @@ def test_tpm_books_tokens_against_the_minute(tmp_path):
         per_request = srv.requests[0].prompt_tokens + srv.requests[0].completion_tokens
         tpm = per_request * 6 * 60
         before = srv.request_count
-        _run(srv.base_url, tmp_path / "run", "--tpm", str(tpm), "--max-tokens", "200", "--limit", str(K),
-             "--max-steps", "2")
+        _run(
+            srv.base_url,
+            tmp_path / "run",
+            "--tpm",
+            str(tpm),
+            "--max-tokens",
+            "200",
+            "--limit",
+            str(K),
+            "--max-steps",
+            "2",
+        )
         requests = _by_arrival(srv.requests[before:])
     assert len(requests) >= K + 2
     tokens = [r.prompt_tokens + r.completion_tokens for r in requests]
@@ -113,7 +137,7 @@ def test_429s_halve_concurrency_which_then_recovers(tmp_path, monkeypatch):
     low = trace.index(min(trace))
     assert min(trace) <= K // 2 and low >= first_429
     assert trace[-1] == K
-    climb = trace[low:trace.index(K, low)]
+    climb = trace[low : trace.index(K, low)]
     assert climb == sorted(climb) and len(set(climb)) >= 3
     # The server saw it: K requests at once before, at most K/2 right after, well above that
     # later (not always K: once episodes drift apart, prompt building between calls takes turns).
@@ -121,8 +145,8 @@ def test_429s_halve_concurrency_which_then_recovers(tmp_path, monkeypatch):
     position = {r.index: k for k, r in enumerate(requests)}
     last = position[limited[-1].index]
     assert max(in_flight[: position[limited[0].index]]) == K
-    assert max(in_flight[last + 1: last + 9]) <= K // 2
-    assert max(in_flight[last + 9:]) >= 3 * K // 4
+    assert max(in_flight[last + 1 : last + 9]) <= K // 2
+    assert max(in_flight[last + 9 :]) >= 3 * K // 4
     # Each 429 was retried (the same body again) no sooner than its Retry-After of 0.1 s.
     for r in limited:
         retry = next(o for o in requests if o.received_at > r.finished_at and o.body == r.body)

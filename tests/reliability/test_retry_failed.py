@@ -26,23 +26,52 @@ def story(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     work = tmp_path_factory.mktemp("retry_failed")
     episodes = load_episodes(DEMO_DATA_DIR, "r2r", "demo")[:LIMIT]
     rejected, mumbled = [episodes[1], episodes[7]], [episodes[4], episodes[10]]
-    model = HashedModel(fail_instructions={**{ep.instruction: "400" for ep in rejected},
-                                           **{ep.instruction: "no-action" for ep in mumbled}})
+    model = HashedModel(
+        fail_instructions={
+            **{ep.instruction: "400" for ep in rejected},
+            **{ep.instruction: "no-action" for ep in mumbled},
+        }
+    )
     env = cli_env(**FAST_BACKOFF)
     run_dir = work / "run"
     with ScriptedChatServer(model) as srv:
-        first = run_cli(["run", "--llm", "openai:any", "--base-url", srv.base_url, "--cache-dir", str(work / "cache"),
-                         "--limit", str(LIMIT), "--out", str(run_dir)], env, work)
+        first = run_cli(
+            [
+                "run",
+                "--llm",
+                "openai:any",
+                "--base-url",
+                srv.base_url,
+                "--cache-dir",
+                str(work / "cache"),
+                "--limit",
+                str(LIMIT),
+                "--out",
+                str(run_dir),
+            ],
+            env,
+            work,
+        )
         before = raw_lines(run_dir)
         first_summary = json.loads((run_dir / "summary.json").read_text())
         model.broken = False
         calls_before = srv.request_count
-        retry = run_cli(["run", "--retry-failed", str(run_dir), "--base-url", srv.base_url,
-                         "--cache-dir", str(work / "cache")], env, work)
+        retry = run_cli(
+            ["run", "--retry-failed", str(run_dir), "--base-url", srv.base_url, "--cache-dir", str(work / "cache")],
+            env,
+            work,
+        )
         retry_requests = srv.requests[calls_before:]
     return {
-        "first": first, "retry": retry, "before": before, "after": raw_lines(run_dir), "run_dir": run_dir,
-        "first_summary": first_summary, "rejected": rejected, "mumbled": mumbled, "retry_requests": retry_requests,
+        "first": first,
+        "retry": retry,
+        "before": before,
+        "after": raw_lines(run_dir),
+        "run_dir": run_dir,
+        "first_summary": first_summary,
+        "rejected": rejected,
+        "mumbled": mumbled,
+        "retry_requests": retry_requests,
     }
 
 
@@ -95,8 +124,9 @@ def test_untouched_lines_are_byte_identical(story):
 
 
 def test_a_second_retry_has_nothing_to_do(story, tmp_path):
-    again = run_cli(["run", "--retry-failed", str(story["run_dir"]), "--base-url", "http://127.0.0.1:9/v1"],
-                    cli_env(), tmp_path)
+    again = run_cli(
+        ["run", "--retry-failed", str(story["run_dir"]), "--base-url", "http://127.0.0.1:9/v1"], cli_env(), tmp_path
+    )
     assert again.returncode == 0, again.stderr
     assert "nothing to re-run" in again.stderr
     assert raw_lines(story["run_dir"]) == story["after"]
@@ -111,8 +141,11 @@ def test_an_interrupted_retry_is_finished_by_the_same_retry(story, tmp_path):
     (copy / "manifest.json").write_bytes((story["run_dir"] / "manifest.json").read_bytes())
     (copy / "episodes.jsonl").write_bytes(b"".join(kept))
     with ScriptedChatServer(HashedModel()) as srv:
-        again = run_cli(["run", "--retry-failed", str(copy), "--base-url", srv.base_url, "--cache", "off"],
-                        cli_env(**FAST_BACKOFF), tmp_path)
+        again = run_cli(
+            ["run", "--retry-failed", str(copy), "--base-url", srv.base_url, "--cache", "off"],
+            cli_env(**FAST_BACKOFF),
+            tmp_path,
+        )
     assert again.returncode == 0, again.stderr
     after = raw_lines(copy)
     assert after[: len(kept)] == kept and len(after) == LIMIT

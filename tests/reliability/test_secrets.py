@@ -19,7 +19,14 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer, ScriptedHTTPError
 from tests.reliability._support import (
-    FAST_BACKOFF, HashedModel, cli_env, raw_lines, run_cli, start_cli, stderr_lines, user_text,
+    FAST_BACKOFF,
+    HashedModel,
+    cli_env,
+    raw_lines,
+    run_cli,
+    start_cli,
+    stderr_lines,
+    user_text,
 )
 
 KEY = "sk-test-SECRET-9wQ2rT7yU4iO1pA6sD3fG8hJ"
@@ -41,8 +48,18 @@ def _leaks(texts: list[str], files: dict[str, bytes]) -> list[str]:
 
 
 def _command(base_url: str, work: Path, *extra: str) -> list[str]:
-    return ["run", "--llm", "openai:any", "--base-url", base_url, "--cache-dir", str(work / "cache"),
-            "--out", str(work / "run"), *extra]
+    return [
+        "run",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        base_url,
+        "--cache-dir",
+        str(work / "cache"),
+        "--out",
+        str(work / "run"),
+        *extra,
+    ]
 
 
 def test_the_key_reaches_the_server_and_no_file_or_output(tmp_path):
@@ -61,8 +78,12 @@ def test_the_key_reaches_the_server_and_no_file_or_output(tmp_path):
     assert finished.returncode == 0, finished.stderr
     assert headers and set(headers) == {f"Bearer {KEY}"}
     # The SIGKILL left the cache's write-ahead log behind: it is searched too.
-    assert {Path(p).name for p in after_kill} >= {"responses.sqlite-wal", "responses.sqlite-shm", "episodes.jsonl",
-                                                   "manifest.json"}
+    assert {Path(p).name for p in after_kill} >= {
+        "responses.sqlite-wal",
+        "responses.sqlite-shm",
+        "episodes.jsonl",
+        "manifest.json",
+    }
     after_run = _files_under(tmp_path / "run", tmp_path / "cache")
     assert {"summary.json", "responses.sqlite"} <= {Path(p).name for p in after_run}
     assert _leaks([killed_out, killed_err], after_kill) == []

@@ -59,7 +59,9 @@ class GreedyBackend:
         if step == self.garbled_step:
             reply = "Thought: I am not sure where to go.\nI will think about it."
         else:
-            reply = f"Thought: option {label} gets closer.\nNew Planning: head for the goal, step {step}.\nAction: {label}"
+            reply = (
+                f"Thought: option {label} gets closer.\nNew Planning: head for the goal, step {step}.\nAction: {label}"
+            )
         return ChatResponse(
             text=reply,
             prompt_tokens=len(text) // 4,

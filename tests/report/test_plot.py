@@ -21,9 +21,13 @@ REVERIE_EPISODE = "4634_215_0"  # three goal viewpoints
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory, data_dir):
     root = tmp_path_factory.mktemp("plot_runs")
-    r2r = write_run(root / "r2r", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt", garbled_step=1)
+    r2r = write_run(
+        root / "r2r", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt", garbled_step=1
+    )
     flat = write_run(root / "flat", data_dir, dataset="r2r", split="val_unseen", ids=[FLAT_EPISODE], agent="random")
-    reverie = write_run(root / "reverie", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="mapgpt")
+    reverie = write_run(
+        root / "reverie", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="mapgpt"
+    )
     return {
         "stairs": load_replay(STAIRS_EPISODE, r2r),
         "flat": load_replay(FLAT_EPISODE, flat),
@@ -79,11 +83,21 @@ def test_figure_shows_path_ground_truth_start_goal_and_title(inputs):
     inp = inputs["stairs"]
     fig = build_episode_figure(inp.scan, inp.episode, inp.line)
     labels = _labels(fig)
-    for expected in ("agent path (numbers: steps)", "ground-truth path", "start", "goal", "final position", "stood on", "seen as candidate"):
+    for expected in (
+        "agent path (numbers: steps)",
+        "ground-truth path",
+        "start",
+        "goal",
+        "final position",
+        "stood on",
+        "seen as candidate",
+    ):
         assert expected in labels
     title = fig.axes[0].get_title()
     metrics = inp.line["metrics"]
-    assert STAIRS_EPISODE in title and f"SR {metrics['success']}" in title and f"NE {metrics['nav_error']:.2f} m" in title
+    assert (
+        STAIRS_EPISODE in title and f"SR {metrics['success']}" in title and f"NE {metrics['nav_error']:.2f} m" in title
+    )
     assert _as_set(_points(fig, "start")) == _xy(inp.scan, [_walk(inp)[0]])
     assert _as_set(_points(fig, "goal")) == _xy(inp.scan, [inp.episode.goal_viewpoint])
     assert _as_set(_points(fig, "stood on")) == _xy(inp.scan, set(_walk(inp)))

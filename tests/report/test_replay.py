@@ -36,12 +36,41 @@ REVERIE_EPISODE = "3503_240_0"  # three goal viewpoints; the first listed is not
 def runs(tmp_path_factory, data_dir):
     root = tmp_path_factory.mktemp("runs")
     return {
-        "mapgpt": write_run(root / "mapgpt", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt", garbled_step=1),
-        "clean": write_run(root / "clean", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt"),
-        "nomap": write_run(root / "nomap", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt", map_mode="none"),
-        "oracle": write_run(root / "oracle", data_dir, dataset="r2r", split="val_unseen", ids=ORACLE_IDS, agent="oracle"),
-        "reverie": write_run(root / "reverie", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="random"),
-        "reverie_mapgpt": write_run(root / "reverie_mapgpt", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="mapgpt"),
+        "mapgpt": write_run(
+            root / "mapgpt",
+            data_dir,
+            dataset="r2r",
+            split="val_unseen",
+            ids=[STAIRS_EPISODE],
+            agent="mapgpt",
+            garbled_step=1,
+        ),
+        "clean": write_run(
+            root / "clean", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt"
+        ),
+        "nomap": write_run(
+            root / "nomap",
+            data_dir,
+            dataset="r2r",
+            split="val_unseen",
+            ids=[STAIRS_EPISODE],
+            agent="mapgpt",
+            map_mode="none",
+        ),
+        "oracle": write_run(
+            root / "oracle", data_dir, dataset="r2r", split="val_unseen", ids=ORACLE_IDS, agent="oracle"
+        ),
+        "reverie": write_run(
+            root / "reverie", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="random"
+        ),
+        "reverie_mapgpt": write_run(
+            root / "reverie_mapgpt",
+            data_dir,
+            dataset="reverie",
+            split="val_unseen",
+            ids=[REVERIE_EPISODE],
+            agent="mapgpt",
+        ),
     }
 
 
@@ -113,7 +142,7 @@ def test_terminal_view_shows_instruction_every_step_and_model_fields(runs):
     inputs, replay = _replay(runs["mapgpt"], STAIRS_EPISODE)
     flat = _flat(_text(render_replay(replay)))
     assert _flat(inputs.episode.instruction) in flat
-    for step, record in zip(replay.steps, inputs.line["steps"]):
+    for step, record in zip(replay.steps, inputs.line["steps"], strict=False):
         assert f"step {step.step} {step.distance_after_m:.2f} m to goal" in flat
         assert f"{step.viewpoint} (Place {step.place_id})" in flat
         assert f"> {record['action_label']}. " in flat  # the chosen option is marked
@@ -215,7 +244,9 @@ def test_an_api_error_step_is_shown_in_red_with_its_message(runs):
     inputs = load_replay(STAIRS_EPISODE, runs["mapgpt"])
     line = json.loads(json.dumps(inputs.line))
     here = line["steps"][2]["viewpoint"]
-    line["steps"] = line["steps"][:2] + [{"step": 2, "viewpoint": here, "action": "error", "error": "HTTP 500 after 5 retries"}]
+    line["steps"] = line["steps"][:2] + [
+        {"step": 2, "viewpoint": here, "action": "error", "error": "HTTP 500 after 5 retries"}
+    ]
     line["trajectory"] = line["trajectory"][:3]
     line["status"], line["error"] = "api_error", "HTTP 500 after 5 retries"
     replay = build_replay(inputs.scan, inputs.episode, line)

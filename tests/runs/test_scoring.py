@@ -50,7 +50,9 @@ def test_run_directory_takes_dataset_and_split_from_its_manifest(tmp_path: Path,
 
 def test_run_directory_with_reverie_manifest(tmp_path: Path, data_dir: Path) -> None:
     episodes = load_episodes(data_dir, "reverie", "val_seen")[:4]
-    entries = [{"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in ep.gt_path], "metrics": None} for ep in episodes]
+    entries = [
+        {"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in ep.gt_path], "metrics": None} for ep in episodes
+    ]
     run = write_run(tmp_path / "rev", entries, dataset="reverie", split="val_seen")
     report = score_path(run, allow_partial=True, data_dir=data_dir)
     assert (report.dataset, report.split, report.summary["sr"]) == ("reverie", "val_seen", 100.0)

@@ -24,7 +24,14 @@ from mapgpt_cli.sim.simulator import (
 
 def _record(image_id: str, xyz: tuple[float, float, float], unobstructed: list[bool]) -> dict:
     pose = [1, 0, 0, xyz[0], 0, 1, 0, xyz[1], 0, 0, 1, xyz[2], 0, 0, 0, 1]
-    return {"image_id": image_id, "pose": pose, "included": True, "visible": unobstructed, "unobstructed": unobstructed, "height": 1.5}
+    return {
+        "image_id": image_id,
+        "pose": pose,
+        "included": True,
+        "visible": unobstructed,
+        "unobstructed": unobstructed,
+        "height": 1.5,
+    }
 
 
 def _at(bearing_deg: float, distance_m: float, rise_m: float = 0.0) -> tuple[float, float, float]:
@@ -66,7 +73,9 @@ def test_candidates_come_in_sweep_order_with_the_closest_view() -> None:
 
 
 def test_lone_viewpoint_has_no_candidates() -> None:
-    scan = parse_connectivity("pair", [_record("a", (0, 0, 1.5), [False, False]), _record("b", (0, 2, 1.5), [False, False])])
+    scan = parse_connectivity(
+        "pair", [_record("a", (0, 0, 1.5), [False, False]), _record("b", (0, 2, 1.5), [False, False])]
+    )
     assert panorama_candidates(scan, "a") == []
     assert candidate_sets_for_scan(scan) == {"a": [], "b": []}
     assert [n.viewpoint for n in navigable_locations(scan, "a", 0.0, 0.0)] == ["a"]
@@ -184,8 +193,13 @@ def test_make_action_turns_in_place_and_moves(data_dir: Path) -> None:
 def test_candidate_rows_name_directions_relative_to_the_agent() -> None:
     scan = _star()
     ahead = {r.viewpoint: r.direction for r in candidate_rows(scan, "hub", 0.0)}
-    assert ahead == {"ahead_right": "go forward", "ahead_left": "turn left", "east": "turn right",
-                     "east_by_south": "turn right", "stairs_up": "go up"}
+    assert ahead == {
+        "ahead_right": "go forward",
+        "ahead_left": "turn left",
+        "east": "turn right",
+        "east_by_south": "turn right",
+        "stairs_up": "go up",
+    }
     behind = {r.viewpoint: r.direction for r in candidate_rows(scan, "hub", math.pi)}
     assert behind["ahead_right"] == "turn around" and behind["east"] == "turn left"
     assert all(r.objects == () for r in candidate_rows(scan, "hub", 0.0))  # no data folder, no objects

@@ -12,13 +12,13 @@ from mapgpt_cli.sim.geometry import (
     COS_HALF_HFOV,
     HEADING_INCREMENT_RAD,
     VIEW_COUNT,
+    camera_horizon_dirs,
     continuous_pose,
     direction_phrase,
     discretize_elevation,
     discretize_heading,
     discretized_pose,
     edge_geometry,
-    camera_horizon_dirs,
     lround,
     normalize_heading,
     relative_headings,
@@ -32,7 +32,17 @@ STEP = math.pi / 6
 
 @pytest.mark.parametrize(
     ("value", "expected"),
-    [(0.5, 1), (1.5, 2), (2.5, 3), (-0.5, -1), (-2.5, -3), (0.49999999999999994, 0), (2.4999999999999996, 2), (0.0, 0), (-0.0, 0)],
+    [
+        (0.5, 1),
+        (1.5, 2),
+        (2.5, 3),
+        (-0.5, -1),
+        (-2.5, -3),
+        (0.49999999999999994, 0),
+        (2.4999999999999996, 2),
+        (0.0, 0),
+        (-0.0, 0),
+    ],
 )
 def test_lround_rounds_halves_away_from_zero(value: float, expected: int) -> None:
     assert lround(value) == expected
@@ -60,9 +70,15 @@ def test_normalize_heading_follows_fmod_then_add_two_pi() -> None:
         (-math.pi, math.pi / 2, 6 * HEADING_INCREMENT_RAD, STEP, 30),
     ],
 )
-def test_discretized_pose(heading: float, elevation: float, expected_heading: float, expected_elevation: float, expected_view: int) -> None:
+def test_discretized_pose(
+    heading: float, elevation: float, expected_heading: float, expected_elevation: float, expected_view: int
+) -> None:
     pose = discretized_pose(heading, elevation)
-    assert (pose.heading_rad, pose.elevation_rad, pose.view_index) == (expected_heading, expected_elevation, expected_view)
+    assert (pose.heading_rad, pose.elevation_rad, pose.view_index) == (
+        expected_heading,
+        expected_elevation,
+        expected_view,
+    )
     assert discretize_heading(heading) == expected_heading
     assert discretize_elevation(elevation) == expected_elevation
 
@@ -154,7 +170,9 @@ def test_elevation_and_distance_use_the_camera_positions() -> None:
         (0.0, math.pi, -STEP, "go down to"),
     ],
 )
-def test_direction_phrase_follows_mapgpt(view_heading_rad: float, agent_heading_rad: float, elevation: float, phrase: str) -> None:
+def test_direction_phrase_follows_mapgpt(
+    view_heading_rad: float, agent_heading_rad: float, elevation: float, phrase: str
+) -> None:
     assert direction_phrase(view_heading_rad, agent_heading_rad, elevation) == phrase
 
 

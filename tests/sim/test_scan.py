@@ -16,7 +16,14 @@ from mapgpt_cli.sim.scan import load_scan, parse_connectivity
 
 def _record(image_id: str, xyz: tuple[float, float, float], unobstructed: list[bool], included: bool = True) -> dict:
     pose = [1, 0, 0, xyz[0], 0, 1, 0, xyz[1], 0, 0, 1, xyz[2], 0, 0, 0, 1]
-    return {"image_id": image_id, "pose": pose, "included": included, "visible": unobstructed, "unobstructed": unobstructed, "height": 1.5}
+    return {
+        "image_id": image_id,
+        "pose": pose,
+        "included": included,
+        "visible": unobstructed,
+        "unobstructed": unobstructed,
+        "height": 1.5,
+    }
 
 
 def _line_graph() -> list[dict]:
@@ -62,7 +69,7 @@ def test_unknown_scan(data_dir: Path) -> None:
 def test_distances_match_networkx_as_the_official_eval_builds_it(data_dir: Path, scan_id: str) -> None:
     records = json.loads((data_dir / "connectivity" / f"{scan_id}_connectivity.json").read_text())
     graph = nx.Graph()
-    for i, item in enumerate(records):
+    for _i, item in enumerate(records):
         if not item["included"]:
             continue
         for j, ok in enumerate(item["unobstructed"]):

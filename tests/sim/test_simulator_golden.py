@@ -39,10 +39,14 @@ def _navigable_mismatches(where: str, mine: list[NavigableLocation], gold: list[
     if ids != gold_ids:
         return [f"{where}: navigable {ids} != {gold_ids}"]
     problems = []
-    for m, g in zip(mine, gold):
+    for m, g in zip(mine, gold, strict=False):
         if abs(m.rel_heading_rad - g["rel_heading"]) > _ulp32(g["rel_heading"]):
             problems.append(f"{where} {m.viewpoint}: rel_heading {m.rel_heading_rad!r} != {g['rel_heading']!r}")
-        if (m.rel_elevation_rad, m.rel_distance, list(m.position)) != (g["rel_elevation"], g["rel_distance"], g["position"]):
+        if (m.rel_elevation_rad, m.rel_distance, list(m.position)) != (
+            g["rel_elevation"],
+            g["rel_distance"],
+            g["position"],
+        ):
             problems.append(f"{where} {m.viewpoint}: elevation/distance/position {m} != {g}")
     return problems
 
@@ -89,8 +93,14 @@ def test_make_action_sequences(data_dir: Path, navigable_lines: list[dict]) -> N
             where = f"line {rec['id']} step {t} {action}"
             state = sim.make_action(action["index"], action["heading"], action["elevation"])
             moves += action["index"] > 0
-            if state.viewpoint != want["viewpoint"] or state.viewpoint != action["target"] or not _same_state(sim, want):
-                problems.append(f"{where}: {state} != {want['viewpoint']} {want['heading']} {want['elevation']} {want['viewIndex']}")
+            if (
+                state.viewpoint != want["viewpoint"]
+                or state.viewpoint != action["target"]
+                or not _same_state(sim, want)
+            ):
+                problems.append(
+                    f"{where}: {state} != {want['viewpoint']} {want['heading']} {want['elevation']} {want['viewIndex']}"
+                )
             problems += _navigable_mismatches(where, sim.navigable, want["navigable"])
         assert len(sim.trajectory) == len(rec["steps"]) + 1
     assert not problems, f"{len(problems)} mismatches, first: " + "; ".join(problems[:5])
@@ -107,25 +117,38 @@ def test_panorama_candidates_match_mapgpt(data_dir: Path, candidate_lines: list[
         if [c.viewpoint for c in mine] != [g["viewpointId"] for g in gold]:
             problems.append(f"{where}: order {[c.viewpoint for c in mine]} != {[g['viewpointId'] for g in gold]}")
             continue
-        for c, g in zip(mine, gold):
+        for c, g in zip(mine, gold, strict=False):
             total += 1
             exact = (c.view_index, c.heading_rad, c.elevation_rad, c.rel_elevation_rad, list(c.position))
-            want = (g["pointId"], g["absolute_heading"], g["absolute_elevation"], g["normalized_elevation"], g["position"])
+            want = (
+                g["pointId"],
+                g["absolute_heading"],
+                g["absolute_elevation"],
+                g["normalized_elevation"],
+                g["position"],
+            )
             if exact != want:
                 problems.append(f"{where} {c.viewpoint}: {exact} != {want}")
             # rel heading is an atan2f result: allow one float32 ulp of the relative part.
             ulp = _ulp32(g["normalized_heading"] - g["absolute_heading"])
             if abs(c.rel_heading_rad - g["normalized_heading"]) > ulp + 1e-15:
-                problems.append(f"{where} {c.viewpoint}: normalized_heading {c.rel_heading_rad!r} != {g['normalized_heading']!r}")
+                problems.append(
+                    f"{where} {c.viewpoint}: normalized_heading {c.rel_heading_rad!r} != {g['normalized_heading']!r}"
+                )
             if abs(c.angular_distance_rad - g["distance"]) > ulp + 1e-15:
                 problems.append(f"{where} {c.viewpoint}: distance {c.angular_distance_rad!r} != {g['distance']!r}")
             # Relative to the agent's view 12, "heading" / "elevation" are the normalised values.
-            if abs(g["heading"] - g["normalized_heading"]) > 1e-12 or abs(g["elevation"] - g["normalized_elevation"]) > 1e-12:
+            if (
+                abs(g["heading"] - g["normalized_heading"]) > 1e-12
+                or abs(g["elevation"] - g["normalized_elevation"]) > 1e-12
+            ):
                 problems.append(f"{where}: golden heading/elevation are not relative to view 12")
             phrase = direction_phrase(c.heading_rad, 0.0, c.elevation_rad)
             if phrase != g["action_concept_prev_heading0"] + " to":
                 problems.append(f"{where} {c.viewpoint}: phrase {phrase!r} != {g['action_concept_prev_heading0']!r}")
-            if not math.isclose(c.distance_m, scan.edge_length(rec["viewpoint"], c.viewpoint), rel_tol=0, abs_tol=1e-12):
+            if not math.isclose(
+                c.distance_m, scan.edge_length(rec["viewpoint"], c.viewpoint), rel_tol=0, abs_tol=1e-12
+            ):
                 problems.append(f"{where} {c.viewpoint}: distance_m {c.distance_m} is not the edge length")
     assert not problems, f"{len(problems)} mismatches, first: " + "; ".join(problems[:5])
     assert total == sum(len(r["candidates"]) for r in candidate_lines) > 300
@@ -135,6 +158,6 @@ def test_candidate_view_lists_the_neighbour_at_the_golden_position(data_dir: Pat
     """`idx` is the neighbour's place in the chosen view's navigable list: our list agrees."""
     for rec in candidate_lines:
         scan = load_scan(data_dir, rec["scan"])
-        for c, g in zip(panorama_candidates(scan, rec["viewpoint"]), rec["candidates"]):
+        for c, g in zip(panorama_candidates(scan, rec["viewpoint"]), rec["candidates"], strict=False):
             in_view = Simulator(scan, rec["viewpoint"], c.heading_rad, c.elevation_rad).navigable
             assert in_view[g["idx"]].viewpoint == c.viewpoint, (rec["viewpoint"], c.viewpoint)
