@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.factory import AgentOptions
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.config import AgentConfig, CacheMode, ClientConfig, RunConfig
+from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.store import load_run
 
 MODEL = "openai:bench"
@@ -140,8 +140,9 @@ def bench_one(
 ) -> BenchRow:
     out = work / f"k{k}-lat{latency_s:g}"
     with ServerProcess(latency_s, nodelay) as server:
-        options = RunOptions(
-            agent=AgentOptions(llm=MODEL, base_url=server.base_url, cache_mode="off"),
+        options = RunConfig(
+            agent=AgentConfig(llm=MODEL),
+            client=ClientConfig(base_url=server.base_url, cache_mode=CacheMode.OFF),
             dataset="r2r",
             split=split,
             data_dir=data_dir,

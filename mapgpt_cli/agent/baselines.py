@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
-from mapgpt_cli.agent.base import Decision, StepRecord
+from mapgpt_cli.agent.base import Agent, Decision, StepRecord
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.sim.geometry import HEADING_INCREMENT_RAD, discretize_heading
 from mapgpt_cli.sim.scan import Scan
@@ -114,4 +114,5 @@ class RandomAgent:
         )
 
 
-BASELINES = {"oracle": OracleAgent, "stop": StopAgent, "random": RandomAgent}
+# Keyed by mapgpt_cli.config.BASELINE_LLMS (a test keeps the two in step).
+BASELINES: dict[str, type[Agent]] = {"oracle": OracleAgent, "stop": StopAgent, "random": RandomAgent}

@@ -6,19 +6,18 @@ import math
 import os
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.config import CacheMode, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
 from mapgpt_cli.llm.models import load_prices, resolve_model
 from mapgpt_cli.llm.ratelimit import RateLimiter
 
-if TYPE_CHECKING:
-    from mapgpt_cli.agent.factory import AgentHandle, AgentOptions
-
 CACHE_FILE = "responses.sqlite"
+_SAME_NAMED = ("cache_mode", "timeout_s", "max_attempts", "max_retry_time_s", "refresh_cache")
 # Seconds of the first retry's backoff (doubling after each failure). Tests and local servers
 # set it small; the default suits a hosted API.
 BACKOFF_ENV = "MAPGPT_BACKOFF_BASE_S"
@@ -44,58 +43,21 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / CACHE_FILE if cache_dir else default_cache_path()
 
 
-def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int) -> AgentHandle:
-    """MapGPT on the model `options.llm` names, or on the no-model heuristic backend."""
-    from mapgpt_cli.agent.factory import AgentHandle
+def build_model_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
+    """MapGPT on the model `config.agent.llm` names, or on the no-model heuristic backend."""
+    agent = config.agent
+    if agent.llm == "heuristic":
+        from mapgpt_cli.agent.heuristic import heuristic_agent  # its tables load only for this agent
 
-    if options.llm == "heuristic":
-        from mapgpt_cli.agent.heuristic import heuristic_agent
+        # The heuristic reads text and writes text; of the prompt flags it follows these.
+        followed = ("map_mode", "planning", "stop_after", "output", "captions")
+        overrides = {k: v for k, v in MapGPTConfig.overrides_from(agent).items() if k in followed}
+        return AgentHandle(agent=heuristic_agent(data_dir, config.dataset.value, **overrides))
 
-        overrides = {
-            "map_mode": options.map_mode,
-            "planning": options.planning,
-            "stop_after": options.stop_after,
-            "output": options.output,
-            "captions": options.captions_file,
-        }
-        return AgentHandle(agent=heuristic_agent(data_dir, dataset, **overrides))
-
-    prices = load_prices(options.prices_file) if options.prices_file else None
-    spec = resolve_model(options.llm, prices)
-    config = MapGPTConfig.for_model(
-        spec,
-        data_dir,
-        dataset=dataset,
-        observations=options.observations,
-        output=options.output,
-        map_mode=options.map_mode,
-        planning=options.planning,
-        stop_after=options.stop_after,
-        max_tokens=options.max_tokens,
-        images_dir=options.images_dir,
-        captions=options.captions_file,
-        image_limit=options.image_limit,
-    )
-    base_url = resolve_base_url(options.base_url)
-    api_key = resolve_api_key(options.api_key_env, base_url=base_url)
-    backoff_s = backoff_base_s()
-    cache = None
-    if options.cache_mode != "off":
-        cache = ResponseCache(cache_path(options.cache_dir), create=options.cache_mode != "read-only")
-    limiter = RateLimiter(rpm=options.rpm, tpm=options.tpm, max_concurrency=max_concurrency)
-    client = ChatClient(
-        base_url,
-        api_key,
-        cache=cache,
-        cache_mode=options.cache_mode,
-        timeout_s=options.timeout_s,
-        max_attempts=options.max_attempts,
-        max_retry_time_s=options.max_retry_time_s,
-        max_connections=max_concurrency,
-        rate_limiter=limiter,
-        backoff_base_s=backoff_s,
-        refresh_cache=options.cache_refresh,
-    )
+    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
+    spec = resolve_model(agent.llm, prices)
+    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **MapGPTConfig.overrides_from(agent))
+    client, cache = _chat_client(config.client, max_concurrency=config.max_concurrency)
 
     async def aclose() -> None:
         await client.aclose()
@@ -103,5 +65,28 @@ def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, ma
             cache.close()
 
     return AgentHandle(
-        agent=MapGPTAgent(config, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
+        agent=MapGPTAgent(mapgpt, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
     )
+
+
+def _chat_client(options: ClientConfig, *, max_concurrency: int) -> tuple[ChatClient, ResponseCache | None]:
+    """The Chat Completions client `options` describe, and the response cache it writes (to close after it)."""
+    base_url = resolve_base_url(options.base_url)
+    api_key = resolve_api_key(options.api_key_env, base_url=base_url)
+    backoff_s = backoff_base_s()
+    cache = None
+    if options.cache_mode is not CacheMode.OFF:
+        cache = ResponseCache(cache_path(options.cache_dir), create=options.cache_mode is not CacheMode.READ_ONLY)
+    limiter = RateLimiter(rpm=options.rpm, tpm=options.tpm, max_concurrency=max_concurrency)
+    # The cache mode and the retry budget are spelled the same in ClientConfig and ChatClient.
+    same = {name: getattr(options, name) for name in _SAME_NAMED}
+    client = ChatClient(
+        base_url,
+        api_key,
+        cache=cache,
+        max_connections=max_concurrency,
+        rate_limiter=limiter,
+        backoff_base_s=backoff_s,
+        **same,
+    )
+    return client, cache

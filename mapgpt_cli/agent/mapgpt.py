@@ -16,6 +16,7 @@ from mapgpt_cli.agent.observations import ObservationSource, load_captions
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
+from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.client import ChatRequest, ChatResponse
@@ -81,17 +82,21 @@ class MapGPTConfig:
             raise ConfigError(f"model {spec.alias} cannot read images; use --observations text")
         return cls(**values)
 
+    @classmethod
+    def overrides_from(cls, agent: AgentConfig) -> dict[str, Any]:
+        """The prompt and request settings `agent` makes (None = the model's default), under this class's names."""
+        own = {f.name for f in fields(cls)}
+        named = {_RENAMED.get(f.name, f.name): getattr(agent, f.name) for f in fields(agent)}
+        return {name: value for name, value in named.items() if name in own and value is not None}
+
     def prompt_config(self) -> PromptConfig:
-        dataset = "reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset
-        return PromptConfig(
-            dataset=dataset,
-            observations=self.observations,
-            output=self.output,
-            map_mode=self.map_mode,
-            planning=self.planning,
-            stop_after=self.stop_after,
-            image_limit=self.image_limit,
-        )
+        # Both REVERIE releases use the REVERIE prompt; every other prompt field is this config's own.
+        same = {f.name: getattr(self, f.name) for f in fields(PromptConfig) if f.name != "dataset"}
+        return PromptConfig(dataset="reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset, **same)
+
+
+# AgentConfig fields whose MapGPTConfig counterpart has another name.
+_RENAMED = {"captions_file": "captions"}
 
 
 class MapGPTAgent:

@@ -21,13 +21,14 @@ from mapgpt_cli.agent.observations import (
     load_image,
 )
 from mapgpt_cli.agent.topo_map import TopologicalMap
+from mapgpt_cli.config import MapMode, Observations, Output, Planning
 from mapgpt_cli.errors import ConfigError
 
 DATASETS = ("r2r", "reverie")
-OBSERVATION_MODES = ("images", "text")
-OUTPUT_MODES = ("text", "json")
-MAP_MODES = ("none", "coordinate", "topological")
-PLANNING_MODES = ("none", "action", "adaptive")
+OBSERVATION_MODES = Observations.values()
+OUTPUT_MODES = Output.values()
+MAP_MODES = MapMode.values()
+PLANNING_MODES = Planning.values()
 
 INITIAL_HISTORY = "The navigation has just begun, with no history."
 INITIAL_PLANNING = "Navigation has just started, with no planning yet."

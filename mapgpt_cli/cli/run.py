@@ -9,12 +9,11 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
 from mapgpt_cli.cli.score import render_run_summary
-from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
+from mapgpt_cli.config import RunConfig
+from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
-from mapgpt_cli.runs.store import read_manifest
 
 
 def _stats_text(p: RunProgress) -> str:
@@ -24,41 +23,20 @@ def _stats_text(p: RunProgress) -> str:
     return text
 
 
-def _options_from_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """The agent options, run options and episode selection a run directory was made with."""
-    manifest = read_manifest(run_dir)
-    config = manifest.get("config") or {}
-    agent_keys = {"observations", "output", "stop_after", "max_tokens", "image_limit", "seed", "llm"}
-    agent = {k: v for k, v in config.items() if k in agent_keys}
-    if "map" in config:
-        agent["map_mode"] = config["map"]
-    if "planning" in config:
-        agent["planning"] = config["planning"]
-    for key in ("images_dir", "captions_file"):
-        if config.get(key):
-            agent[key] = Path(config[key])
-    top = {k: config[k] for k in ("dataset", "split", "subset_seed", "max_steps") if k in config}
-    selection = manifest.get("selection") or {}
-    return agent, top, selection
-
-
 def run_command(
-    split: str = typer.Option(
-        "demo", "--split", help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo."
-    ),
-    dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
+    ctx: typer.Context,
+    split: str = SplitOption,
+    dataset: str = DatasetOption,
     llm: str = typer.Option(
         "heuristic", "--llm", help="oracle, stop, random, heuristic, gpt-4v, gpt-4o, gpt-4, gpt-3.5 or openai:<model>."
     ),
     limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
-    episodes: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
-    max_connections: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
+    episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
+    max_concurrency: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
     out: Path | None = typer.Option(
         None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>)."
     ),
-    data_dir: Path | None = typer.Option(
-        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."
-    ),
+    data_dir: Path | None = DataDirOption,
     base_url: str | None = typer.Option(
         None,
         "--base-url",
@@ -78,23 +56,23 @@ def run_command(
     ),
     stop_after: int = typer.Option(3, "--stop-after", help="Offer the stop option only from this step on."),
     max_steps: int = typer.Option(15, "--max-steps", help="Decisions per episode before it ends."),
-    images: Path | None = typer.Option(
+    images_dir: Path | None = typer.Option(
         None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."
     ),
-    captions: Path | None = typer.Option(
+    captions_file: Path | None = typer.Option(
         None, "--captions", help="Scene captions JSON for text observations (see README)."
     ),
     image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
-    cache: str = typer.Option(
+    cache_mode: str = typer.Option(
         "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
     ),
     cache_dir: Path | None = typer.Option(
         None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."
     ),
-    cost_limit: float | None = typer.Option(
+    cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
     ),
-    prices: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
+    prices_file: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
     rpm: int | None = typer.Option(None, "--rpm", help="Requests per minute limit shared by all episodes."),
     tpm: int | None = typer.Option(None, "--tpm", help="Tokens per minute limit shared by all episodes."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
@@ -102,13 +80,13 @@ def run_command(
     reverie_spl: str = typer.Option(
         "annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."
     ),
-    timeout: float = typer.Option(
+    timeout_s: float = typer.Option(
         60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."
     ),
     max_attempts: int = typer.Option(
         6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."
     ),
-    max_retry_time: float = typer.Option(
+    max_retry_time_s: float = typer.Option(
         300.0,
         "--max-retry-time",
         help="Seconds one request may spend retrying before the episode records an API error.",
@@ -119,64 +97,17 @@ def run_command(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
-    agent_kwargs: dict[str, Any] = dict(
-        llm=llm,
-        observations=observations,
-        output=output,
-        map_mode=map_mode,
-        planning=planning,
-        stop_after=stop_after,
-        max_tokens=max_tokens,
-        images_dir=images,
-        captions_file=captions,
-        image_limit=image_limit,
-        seed=seed,
-        base_url=base_url,
-        api_key_env=api_key_env,
-        cache_mode=cache,
-        cache_dir=cache_dir,
-        rpm=rpm,
-        tpm=tpm,
-        prices_file=prices,
-        reverie_spl=reverie_spl,
-        timeout_s=timeout,
-        max_attempts=max_attempts,
-        max_retry_time_s=max_retry_time,
-    )
-    top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
+    # Each parameter is named after its config field; the config converts and checks the values.
+    flags = {name: value for name, value in ctx.params.items() if name not in ("retry_failed", "quiet")}
+    config = RunConfig.from_flags(flags)
     if retry_failed is not None:
-        if not (retry_failed / "manifest.json").exists():
-            raise ConfigError(
-                f"--retry-failed {retry_failed}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
-            )
-        if out is not None and out.resolve() != retry_failed.resolve():
-            raise ConfigError("--retry-failed rewrites the run it names; drop --out")
-        stored_agent, stored_top, selection = _options_from_run(retry_failed)
-        agent_kwargs.update(stored_agent)
-        top.update(stored_top)
-        # The same episodes as the original run, unless narrowed here.
-        if limit is None and isinstance(selection.get("limit"), int):
-            limit = selection["limit"]
-        if episodes is None and selection.get("episodes"):
-            episodes = ",".join(str(e) for e in selection["episodes"])
-        out = retry_failed
-    options = RunOptions(
-        agent=AgentOptions(**agent_kwargs),
-        limit=limit,
-        episode_ids=tuple(e.strip() for e in episodes.split(",") if e.strip()) if episodes else (),
-        out=out,
-        data_dir=data_dir,
-        max_concurrency=max_connections,
-        cost_limit_usd=cost_limit,
-        retry_failed=retry_failed is not None,
-        **top,
-    )
+        config = retry_config(config, retry_failed)
     console = Console(stderr=True)
     try:
-        result = _execute_with_progress(options, console, quiet)
+        result = _execute_with_progress(config, console, quiet)
     except KeyboardInterrupt:
         # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
-        run_dir = options.out or default_run_dir(options, run_config(options))
+        run_dir = run_dir_of(config)
         typer.secho(
             f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
             err=True,
@@ -184,13 +115,13 @@ def run_command(
         )
         raise typer.Exit(130) from None
     Console(highlight=False, width=None if console.is_terminal else 200).print(
-        render_run_summary(result.run, reverie_spl=reverie_spl)
+        render_run_summary(result.run, reverie_spl=config.reverie_spl.value)
     )
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
-    if options.retry_failed:
+    if config.retry_failed:
         notes.append(
             f"re-ran {result.retried} failed episodes"
             if result.retried
@@ -216,10 +147,10 @@ def run_command(
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 
 
-def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -> RunResult:
+def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> RunResult:
     # A bar is for a person watching; in a pipe or a log it would only be a stale last frame.
     if quiet or not console.is_terminal:
-        return execute_run(options)
+        return execute_run(config)
     progress = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -230,18 +161,18 @@ def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -
         console=console,
         transient=False,
     )
-    task_id = None
+    # Shown from the start; its total is known once the episodes are selected.
+    task_id = progress.add_task(config.agent.llm, total=None, stats="")
 
     def on_start(p: RunProgress, run_dir: Path) -> None:
-        nonlocal task_id
-        task_id = progress.add_task(options.agent.llm, total=p.total, stats="")
+        progress.update(task_id, total=p.total)
 
     def on_episode(line: dict[str, Any], p: RunProgress) -> None:
         progress.update(task_id, completed=p.done, stats=_stats_text(p))
 
     with progress:
         try:
-            result = execute_run(options, on_episode=on_episode, on_start=on_start)
+            result = execute_run(config, on_episode=on_episode, on_start=on_start)
         except BaseException:
             # The one-line error (or "interrupted") says what happened; a stale bar above it is noise.
             progress.live.transient = True

@@ -13,11 +13,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from mapgpt_cli.config import Dataset
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import bbox_file
 from mapgpt_cli.errors import DataError
 
-DATASETS = ("r2r", "reverie", "reverie-v2")
+DATASETS = Dataset.values()
 BASE_SPLITS = ("train", "val_seen", "val_unseen", "test", "demo")
 SUBSETS = {"r2r": ("72scenes",), "reverie": ("val_unseen_500",), "reverie-v2": ("val_unseen_500",)}
 DEFAULT_SUBSET_SEED = 0

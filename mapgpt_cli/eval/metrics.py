@@ -38,12 +38,13 @@ from typing import Any
 
 import numpy as np
 
+from mapgpt_cli.config import ReverieSpl
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError, DataError, TrajectoryError
 from mapgpt_cli.sim.scan import Scan
 
 SUCCESS_DISTANCE_M = 3.0  # R2R success radius and the nDTW / CLS threshold d_th
-REVERIE_SPL_MODES = ("annotated", "shortest")
+REVERIE_SPL_MODES = ReverieSpl.values()
 _MAX_NAMED = 5  # viewpoints quoted in one error message
 
 

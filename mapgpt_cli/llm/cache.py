@@ -22,12 +22,13 @@ from typing import TYPE_CHECKING, Any
 
 import platformdirs
 
+from mapgpt_cli.config import CacheMode
 from mapgpt_cli.errors import DataError
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.client import ChatRequest
 
-CACHE_MODES = ("read-write", "read-only", "off")
+CACHE_MODES = CacheMode.values()
 SCHEMA_VERSION = 1
 _DATA_URI_MARK = ";base64,"
 

@@ -5,17 +5,19 @@ from __future__ import annotations
 import asyncio
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.factory import AgentHandle, AgentOptions, build_agent
-from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes, select_episodes
+from mapgpt_cli.agent.factory import build_agent
+from mapgpt_cli.agent.handle import AgentHandle
+from mapgpt_cli.config import RunConfig
+from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
-from mapgpt_cli.runs.runner import RunProgress, run_episodes
+from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
 from mapgpt_cli.sim.scan import load_scan
 
@@ -23,24 +25,6 @@ SUBSET_SOURCES = {"72scenes": ["train", "val_unseen"], "val_unseen_500": ["val_u
 
 
 @dataclass(frozen=True)
-class RunOptions:
-    """Everything `mapgpt run` takes. `agent` holds what defines the agent's behaviour."""
-
-    agent: AgentOptions = field(default_factory=AgentOptions)
-    dataset: str = "r2r"
-    split: str = "demo"
-    data_dir: Path | None = None
-    subset_seed: int = DEFAULT_SUBSET_SEED
-    limit: int | None = None
-    episode_ids: tuple[str, ...] = ()
-    out: Path | None = None
-    max_concurrency: int = 8
-    max_steps: int = 15
-    cost_limit_usd: float | None = None
-    retry_failed: bool = False
-
-
-@dataclass
 class RunResult:
     run_dir: Path
     progress: RunProgress
@@ -49,32 +33,25 @@ class RunResult:
     retried: int = 0
 
 
-def run_config(options: RunOptions) -> dict[str, Any]:
-    """The part of the options a resumed run must repeat exactly (never a key, never a selection)."""
-    return {
-        "dataset": options.dataset,
-        "split": options.split,
-        "subset_seed": options.subset_seed,
-        "max_steps": options.max_steps,
-        **options.agent.identity(),
-    }
+def default_run_dir(config: RunConfig) -> Path:
+    """runs/<dataset>-<split>-<llm>-<hash of the identity>: the same configuration finds the same folder."""
+    agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
+    return Path("runs") / f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
 
 
-def default_run_dir(options: RunOptions, config: dict[str, Any]) -> Path:
-    agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", options.agent.llm)
-    return Path("runs") / f"{options.dataset}-{options.split}-{agent}-{config_digest(config)}"
+def run_dir_of(config: RunConfig) -> Path:
+    return config.out or default_run_dir(config)
 
 
-def _validate(options: RunOptions) -> None:
-    options.agent.validate()
-    if options.limit is not None and options.limit <= 0:
-        raise ConfigError(f"--limit must be a positive number of episodes, got {options.limit}")
-    if options.max_concurrency <= 0:
-        raise ConfigError(f"--max-connections must be at least 1, got {options.max_concurrency}")
-    if options.max_steps <= 0:
-        raise ConfigError(f"--max-steps must be at least 1, got {options.max_steps}")
-    if options.cost_limit_usd is not None and options.cost_limit_usd <= 0:
-        raise ConfigError(f"--cost-limit must be a positive number of US dollars, got {options.cost_limit_usd}")
+def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
+    """The configuration that re-runs the failed episodes of `run_dir`: its recorded one, the client from `config`."""
+    if not (run_dir / "manifest.json").exists():
+        raise ConfigError(
+            f"--retry-failed {run_dir}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
+        )
+    if config.out is not None and config.out.resolve() != run_dir.resolve():
+        raise ConfigError("--retry-failed rewrites the run it names; drop --out")
+    return replace(RunConfig.from_json(read_manifest(run_dir), base=config), out=run_dir, retry_failed=True)
 
 
 FAILED_STATUSES = ("api_error", "parse_fallback")
@@ -105,7 +82,7 @@ def _counters(lines: list[dict[str, Any]]) -> RunProgress:
 
 
 def execute_run(
-    options: RunOptions,
+    config: RunConfig,
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     on_start: Callable[[RunProgress, Path], None] | None = None,
 ) -> RunResult:
@@ -115,25 +92,23 @@ def execute_run(
     and run again, asking the model afresh (as are any the run has not finished yet); every other
     line stays as it is.
     """
-    _validate(options)
-    data_dir = resolve_data_dir(options.data_dir, split=options.split)
-    episodes = load_episodes(data_dir, options.dataset, options.split, seed=options.subset_seed)
-    episodes = select_episodes(episodes, list(options.episode_ids) or None, options.limit)
+    data_dir = resolve_data_dir(config.data_dir, split=config.split)
+    episodes = load_episodes(data_dir, config.dataset.value, config.split, seed=config.subset_seed)
+    episodes = select_episodes(episodes, list(config.episode_ids) or None, config.limit)
     check_episodes_in_graphs(data_dir, episodes)
-    config = run_config(options)
-    run_dir = options.out or default_run_dir(options, config)
-    splits = SUBSET_SOURCES.get(options.split, [options.split])
+    run_dir = run_dir_of(config)
+    splits = SUBSET_SOURCES.get(config.split, [config.split])
+    recorded = config.to_json()
     manifest = build_manifest(
-        config,
-        selection={"limit": options.limit, "episodes": list(options.episode_ids), "count": len(episodes)},
+        recorded["config"],
+        selection={**recorded["selection"], "count": len(episodes)},
         data_dir=data_dir,
-        data_files=data_checksums(data_dir, options.dataset, splits, episodes),
+        data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
-    agent_options = replace(options.agent, cache_refresh=True) if options.retry_failed else options.agent
+    if config.retry_failed:
+        config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
-    handle = build_agent(
-        agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency
-    )
+    handle = build_agent(config, data_dir=data_dir)
     try:
         store = RunStore.open(run_dir, manifest)
     except BaseException:
@@ -143,7 +118,7 @@ def execute_run(
     # The store holds the run directory's lock until the summary is written.
     try:
         retried = 0
-        if options.retry_failed:
+        if config.retry_failed:
             failed = {iid for iid, line in store.finished.items() if line.get("status") in FAILED_STATUSES}
             # Dropped lines are unfinished episodes now, so an interrupted retry resumes like any run.
             store.rewrite_without(failed)
@@ -151,7 +126,7 @@ def execute_run(
         try:
             if on_start is not None:
                 on_start(RunProgress(total=len(episodes)), run_dir)
-            outcome = asyncio.run(_run(handle, episodes, store, data_dir, options, on_episode))
+            outcome = asyncio.run(_run(handle, episodes, store, data_dir, config, on_episode))
         except FatalLLMError as exc:
             saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
             if not saved:
@@ -183,24 +158,26 @@ def execute_run(
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
 
 
-async def _run(handle: AgentHandle, episodes, store, data_dir, options: RunOptions, on_episode):
+async def _run(
+    handle: AgentHandle,
+    episodes: list[Episode],
+    store: RunStore,
+    data_dir: Path,
+    config: RunConfig,
+    on_episode: Callable[[dict[str, Any], RunProgress], None] | None,
+) -> RunOutcome:
     try:
         return await run_episodes(
             handle.agent,
             episodes,
             store,
             data_dir=data_dir,
-            max_concurrency=options.max_concurrency,
-            max_steps=options.max_steps,
-            cost_limit_usd=options.cost_limit_usd,
-            reverie_spl=options.agent.reverie_spl,
+            max_concurrency=config.max_concurrency,
+            max_steps=config.max_steps,
+            cost_limit_usd=config.cost_limit_usd,
+            reverie_spl=config.reverie_spl.value,
             on_episode=on_episode,
         )
     finally:
         if handle.aclose is not None:
             await handle.aclose()
-
-
-def read_run_options(run_dir: Path) -> dict[str, Any]:
-    """The configuration stored in a run directory (for `--retry-failed RUN`)."""
-    return read_manifest(run_dir).get("config", {})

@@ -19,9 +19,9 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.execute import execute_run
 from tests.reliability._support import (
     FAST_BACKOFF,
     HashedModel,
@@ -48,8 +48,8 @@ def server():
 def reference(server: ScriptedChatServer, tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
     """The uninterrupted run, made in-process with the same options."""
     out = tmp_path_factory.mktemp("reference") / "run"
-    agent = AgentOptions(llm="openai:any", base_url=server.base_url, cache_mode="off")
-    execute_run(RunOptions(agent=agent, split="demo", out=out))
+    client = ClientConfig(base_url=server.base_url, cache_mode="off")
+    execute_run(RunConfig(agent=AgentConfig(llm="openai:any"), client=client, split="demo", out=out))
     lines = lines_by_id(out)
     assert len(lines) == DEMO_EPISODES
     return lines

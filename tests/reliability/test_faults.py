@@ -15,9 +15,9 @@ from typing import Any
 import pytest
 
 from mapgpt_cli.agent.base import PARSE_OK
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.llm.scripted_server import FAULT_KINDS, FaultPlan, ScriptedChatServer, parse_action_options
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.execute import execute_run
 from tests.reliability._support import FAST_BACKOFF, HashedModel, behaviour, lines_by_id
 
 FAULT_RATE = 0.10
@@ -28,10 +28,11 @@ PLAN = FaultPlan(rate=FAULT_RATE, kinds=FAULT_KINDS, seed=11, script=(None,) * C
 
 
 def _run(base_url: str, out: Path) -> dict[str, Any]:
-    options = RunOptions(
+    options = RunConfig(
         # A timeout fault costs 1 s; a shorter limit could time out a normal answer on a busy machine,
         # and one spurious retry would spoil the exact counts checked below.
-        agent=AgentOptions(llm="openai:any", base_url=base_url, cache_mode="off", timeout_s=1.0),
+        agent=AgentConfig(llm="openai:any"),
+        client=ClientConfig(base_url=base_url, cache_mode="off", timeout_s=1.0),
         split="demo",
         out=out,
         max_concurrency=8,

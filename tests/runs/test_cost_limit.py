@@ -5,14 +5,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer, first_move_responder
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.execute import execute_run
 
 
-def _options(base_url: str, out: Path, prices: Path, limit_usd: float) -> RunOptions:
-    agent = AgentOptions(llm="openai:priced", base_url=base_url, cache_mode="off", prices_file=prices)
-    return RunOptions(agent=agent, split="demo", limit=12, out=out, max_concurrency=1, cost_limit_usd=limit_usd)
+def _options(base_url: str, out: Path, prices: Path, limit_usd: float) -> RunConfig:
+    client = ClientConfig(base_url=base_url, cache_mode="off", prices_file=prices)
+    agent = AgentConfig(llm="openai:priced")
+    return RunConfig(
+        agent=agent, client=client, split="demo", limit=12, out=out, max_concurrency=1, cost_limit_usd=limit_usd
+    )
 
 
 def test_cost_limit_stops_new_episodes_and_a_higher_limit_resumes(tmp_path: Path) -> None:

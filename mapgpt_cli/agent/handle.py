@@ -1,0 +1,26 @@
+"""What building an agent hands the run: the agent, how to release what it holds, and its counters.
+
+A module of its own so that factory.py (which picks the agent) and llm_setup.py (which wires a
+model agent) both depend on it and not on each other.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass, field
+from typing import Any
+
+from mapgpt_cli.agent.base import Agent
+
+
+def _no_stats() -> dict[str, Any]:
+    return {}
+
+
+@dataclass(frozen=True)
+class AgentHandle:
+    """An agent, how to release what it holds (an HTTP client, a cache), and its counters."""
+
+    agent: Agent
+    aclose: Callable[[], Coroutine[Any, Any, None]] | None = None
+    stats: Callable[[], dict[str, Any]] = field(default=_no_stats)

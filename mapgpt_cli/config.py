@@ -1,0 +1,346 @@
+"""The one configuration of `mapgpt run`: frozen, typed, validated once, serialised into the manifest.
+
+A `RunConfig` holds what selects and paces the run, an `AgentConfig` (what defines the agent's
+behaviour) and a `ClientConfig` (how the model server is reached). The CLI builds it once from
+the flags; every layer receives it or the part it needs. This is a leaf module like errors.py:
+it imports nothing of the package but errors, so every layer may import it.
+
+Each field carries its flag in its metadata (`_flag`): the flag name for error messages, an
+optional check of its value, and `key`, the name under which it enters the run's identity (the
+manifest's `config`, which a resumed run must repeat exactly and whose hash names the default run
+directory). A field without `key` may change between a run and its resume (keys, pacing, paths).
+
+How to add a run flag:
+1. A choice flag gets an enum here: `class Objects(Choice, flag="--objects")` with one member per
+   value (the value is what the user types and what the manifest stores).
+2. Add one field to the part it belongs to, e.g. in `AgentConfig`
+   `objects: Objects = _flag(Objects.CAPTIONS, "--objects", key="objects", new=True)`;
+   `check=` validates a number (see POSITIVE), `key=` makes it part of the run's identity, and
+   `new=True` leaves it out of the identity while it has its default, so recorded runs (and their
+   default directory names) made before the flag existed keep matching.
+3. Add one Typer option to `run_command` in cli/run.py whose parameter has the field's name
+   (`objects: str = typer.Option("captions", "--objects", help=...)`): `RunConfig.from_flags` hands
+   it to the part with that field, which converts and checks it. Then use `config.agent.objects`
+   where it takes effect. tests/test_config.py checks that the option's default is the field's.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from functools import cache
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from mapgpt_cli.errors import ConfigError
+
+C = TypeVar("C", bound="Choice")
+
+
+class Choice(str, Enum):
+    """A flag with a fixed set of values; `parse` turns what the user typed into a member or a ConfigError."""
+
+    flag_name: ClassVar[str]
+    unknown_message: ClassVar[str]
+
+    def __init_subclass__(cls, flag: str = "", unknown: str = "", **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.flag_name = flag
+        cls.unknown_message = unknown
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+    def __format__(self, spec: str) -> str:
+        return format(str(self.value), spec)
+
+    @classmethod
+    def values(cls) -> tuple[str, ...]:
+        return tuple(str(member.value) for member in cls)
+
+    @classmethod
+    def parse(cls: type[C], value: str) -> C:
+        """The member spelled `value`; a one-line ConfigError naming the flag and its choices otherwise."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            pass
+        allowed = cls.values()
+        if cls.unknown_message:
+            raise ConfigError(cls.unknown_message.format(value=value, choices=", ".join(allowed))) from None
+        choices = " or ".join(allowed) if len(allowed) == 2 else f"one of {', '.join(allowed)}"
+        raise ConfigError(f"{cls.flag_name} must be {choices}, got {value!r}") from None
+
+
+class Dataset(Choice, flag="--dataset", unknown="unknown dataset {value!r}; choose one of {choices}"):
+    R2R = "r2r"
+    REVERIE = "reverie"  # the original release
+    REVERIE_V2 = "reverie-v2"
+
+    @property
+    def is_reverie(self) -> bool:
+        return self is not Dataset.R2R
+
+
+class Observations(Choice, flag="--observations"):
+    IMAGES = "images"  # one-stage: the model reads the views
+    TEXT = "text"  # two-stage: captions of the views
+
+
+class Output(Choice, flag="--output"):
+    TEXT = "text"  # "Thought: ... Action: B"
+    JSON = "json"
+
+
+class MapMode(Choice, flag="--map"):
+    NONE = "none"
+    COORDINATE = "coordinate"
+    TOPOLOGICAL = "topological"
+
+
+class Planning(Choice, flag="--planning"):
+    NONE = "none"
+    ACTION = "action"  # unexplored places join the actions
+    ADAPTIVE = "adaptive"  # text plans carried from step to step
+
+
+class CacheMode(Choice, flag="--cache"):
+    READ_WRITE = "read-write"
+    READ_ONLY = "read-only"  # a miss fails the run
+    OFF = "off"
+
+
+class ReverieSpl(Choice, flag="--reverie-spl"):
+    ANNOTATED = "annotated"  # against the annotated path's length (DUET)
+    SHORTEST = "shortest"  # against the shortest distance to a goal (the official REVERIE script)
+
+
+# `--llm` names that are calibration baselines, not models (agent/baselines.py implements them).
+BASELINE_LLMS = ("oracle", "stop", "random")
+
+
+@dataclass(frozen=True)
+class Check:
+    """A condition on a number flag, with the one-line message when it fails."""
+
+    holds: Callable[[Any], bool]
+    message: str  # formatted with flag= and value=
+
+
+POSITIVE = Check(lambda v: v > 0, "{flag} must be a positive number, got {value}")
+AT_LEAST_ONE = Check(lambda v: v >= 1, "{flag} must be at least 1, got {value}")
+ZERO_OR_MORE = Check(lambda v: v >= 0, "{flag} must be 0 or more, got {value}")
+
+
+def _flag(default: Any, flag: str, *, key: str = "", check: Check | None = None, new: bool = False) -> Any:
+    """A config field bound to its command-line flag (see the module docstring)."""
+    return field(default=default, metadata={"flag": flag, "key": key, "check": check, "new": new})
+
+
+@cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _kinds(cls: type, name: str) -> tuple[type, ...]:
+    """The non-None types a field's annotation allows (`Path | None` -> (Path,), `tuple[str, ...]` -> (tuple,))."""
+    hint = _hints(cls)[name]
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        members = typing.get_args(hint)
+    else:
+        members = (hint,)
+    return tuple(typing.get_origin(m) or m for m in members if m is not type(None))
+
+
+def _normalise(part: Any) -> None:
+    """Turn raw values (strings from a manifest, a script or a test) into the field's type, then check them."""
+    cls = type(part)
+    for f in fields(part):
+        value = getattr(part, f.name)
+        if value is None:
+            continue
+        kinds = _kinds(cls, f.name)
+        choice = next((k for k in kinds if isinstance(k, type) and issubclass(k, Choice)), None)
+        if choice is not None and not isinstance(value, choice):
+            value = choice.parse(value)
+        elif Path in kinds and isinstance(value, str):
+            value = Path(value)
+        elif tuple in kinds and isinstance(value, str):  # --episodes a,b,c
+            value = tuple(item.strip() for item in value.split(",") if item.strip())
+        object.__setattr__(part, f.name, value)
+        check: Check | None = f.metadata.get("check")
+        if check is not None and not check.holds(value):
+            raise ConfigError(check.message.format(flag=f.metadata["flag"], value=value))
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, Choice):
+        return value.value
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _identity(part: Any) -> dict[str, Any]:
+    """The identity-keyed fields of one part, as JSON values; `new` fields only when not at their default."""
+    out: dict[str, Any] = {}
+    for f in fields(part):
+        key, value = f.metadata.get("key"), getattr(part, f.name)
+        if not key or (f.metadata.get("new") and value == f.default):
+            continue
+        # An empty path is no path: the manifest has always stored null for it.
+        out[key] = None if isinstance(value, Path) and not str(value) else _json_value(value)
+    return out
+
+
+def _from_identity(part: Any, stored: Mapping[str, Any]) -> Any:
+    """`part` with every identity field `stored` records (the rest kept); values are checked as flags are."""
+    by_key = {f.metadata["key"]: f.name for f in fields(part) if f.metadata.get("key")}
+    return replace(part, **{by_key[k]: v for k, v in stored.items() if k in by_key})
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """What defines the agent's behaviour; `None` for observations, output and image limit = the model's default."""
+
+    llm: str = _flag("heuristic", "--llm", key="llm")
+    observations: Observations | None = _flag(None, "--observations", key="observations")
+    output: Output | None = _flag(None, "--output", key="output")
+    map_mode: MapMode = _flag(MapMode.TOPOLOGICAL, "--map", key="map")
+    planning: Planning = _flag(Planning.ADAPTIVE, "--planning", key="planning")
+    stop_after: int = _flag(3, "--stop-after", key="stop_after", check=ZERO_OR_MORE)
+    max_tokens: int | None = _flag(1000, "--max-tokens", key="max_tokens", check=POSITIVE)
+    images_dir: Path | None = _flag(None, "--images", key="images_dir")
+    captions_file: Path | None = _flag(None, "--captions", key="captions_file")
+    image_limit: int | None = _flag(None, "--image-limit", key="image_limit", check=POSITIVE)
+    seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
+
+    def __post_init__(self) -> None:
+        _normalise(self)
+
+    @property
+    def is_baseline(self) -> bool:
+        return self.llm in BASELINE_LLMS
+
+    def identity(self) -> dict[str, Any]:
+        """What defines the agent's behaviour, for the run directory's configuration check."""
+        if self.is_baseline:
+            return {"llm": self.llm, **({"seed": self.seed} if self.llm == "random" else {})}
+        return {k: v for k, v in _identity(self).items() if k != "seed"}
+
+
+@dataclass(frozen=True)
+class ClientConfig:
+    """How the model server is reached: address, key variable, response cache, limits and retry budget."""
+
+    base_url: str | None = _flag(None, "--base-url")  # None: $OPENAI_BASE_URL, else OpenAI
+    api_key_env: str = _flag("OPENAI_API_KEY", "--api-key-env")
+    cache_mode: CacheMode = _flag(CacheMode.READ_WRITE, "--cache")
+    cache_dir: Path | None = _flag(None, "--cache-dir")
+    rpm: int | None = _flag(None, "--rpm", check=POSITIVE)
+    tpm: int | None = _flag(None, "--tpm", check=POSITIVE)
+    prices_file: Path | None = _flag(None, "--prices")
+    timeout_s: float = _flag(
+        60.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    )
+    max_attempts: int = _flag(6, "--max-attempts", check=AT_LEAST_ONE)  # per request, the first try included
+    max_retry_time_s: float = _flag(  # per request, across its retries
+        300.0, "--max-retry-time", check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}")
+    )
+    refresh_cache: bool = False  # ask the model even when a reply is cached (--retry-failed does)
+
+    def __post_init__(self) -> None:
+        _normalise(self)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything `mapgpt run` takes: the episode selection, pacing and limits, the agent and its client."""
+
+    dataset: Dataset = _flag(Dataset.R2R, "--dataset", key="dataset")
+    split: str = _flag("demo", "--split", key="split")  # its choices depend on the dataset (data/episodes.py)
+    data_dir: Path | None = _flag(None, "--data-dir")
+    subset_seed: int = _flag(0, "--subset-seed", key="subset_seed")
+    limit: int | None = _flag(
+        None, "--limit", check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}")
+    )
+    episode_ids: tuple[str, ...] = _flag((), "--episodes")
+    out: Path | None = _flag(None, "--out")
+    max_concurrency: int = _flag(8, "--max-connections", check=AT_LEAST_ONE)
+    max_steps: int = _flag(15, "--max-steps", key="max_steps", check=AT_LEAST_ONE)
+    cost_limit_usd: float | None = _flag(
+        None,
+        "--cost-limit",
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of US dollars, got {value}"),
+    )
+    reverie_spl: ReverieSpl = _flag(ReverieSpl.ANNOTATED, "--reverie-spl")  # scoring only: never part of the identity
+    retry_failed: bool = _flag(False, "--retry-failed")  # re-run the episodes `out` holds as failed
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    client: ClientConfig = field(default_factory=ClientConfig)
+
+    def __post_init__(self) -> None:
+        _normalise(self)
+
+    @classmethod
+    def from_flags(cls, flags: Mapping[str, Any]) -> RunConfig:
+        """The configuration of command-line values named after their fields (None = the field's default).
+
+        Each name goes to the part that has a field of that name: AgentConfig, ClientConfig or this one.
+        """
+        given = {name: value for name, value in flags.items() if value is not None}
+        agent_names, client_names = ({f.name for f in fields(part)} for part in (AgentConfig, ClientConfig))
+        return cls(
+            agent=AgentConfig(**{k: v for k, v in given.items() if k in agent_names}),
+            client=ClientConfig(**{k: v for k, v in given.items() if k in client_names}),
+            **{k: v for k, v in given.items() if k not in agent_names | client_names},
+        )
+
+    def identity(self) -> dict[str, Any]:
+        """The part a resumed run must repeat exactly (never a key, never a selection): the manifest's `config`."""
+        return {**_identity(self), **self.agent.identity()}
+
+    def selection(self) -> dict[str, Any]:
+        """Which episodes of the split were asked for (the manifest's `selection`, without its count)."""
+        return {"limit": self.limit, "episodes": list(self.episode_ids)}
+
+    def to_json(self) -> dict[str, Any]:
+        """What a run directory's manifest records of this configuration."""
+        return {"config": self.identity(), "selection": self.selection()}
+
+    @classmethod
+    def from_json(cls, manifest: Mapping[str, Any], *, base: RunConfig) -> RunConfig:
+        """The configuration a manifest records; what it does not record (client, pacing, paths) comes from `base`.
+
+        The selection is the recorded one unless `base` narrows it (a limit or episode ids of its own).
+        """
+        stored = manifest.get("config") or {}
+        selection = manifest.get("selection") or {}
+        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, stored)), stored)
+        if base.limit is None and isinstance(selection.get("limit"), int):
+            config = replace(config, limit=selection["limit"])
+        if not base.episode_ids and selection.get("episodes"):
+            config = replace(config, episode_ids=tuple(str(e) for e in selection["episodes"]))
+        return config
+
+
+__all__ = [
+    "BASELINE_LLMS",
+    "AgentConfig",
+    "CacheMode",
+    "Choice",
+    "ClientConfig",
+    "Dataset",
+    "MapMode",
+    "Observations",
+    "Output",
+    "Planning",
+    "ReverieSpl",
+    "RunConfig",
+]
