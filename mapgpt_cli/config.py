@@ -174,8 +174,16 @@ def _normalise(part: Any) -> None:
             value = tuple(item.strip() for item in value.split(",") if item.strip())
         object.__setattr__(part, f.name, value)
         check: Check | None = f.metadata.get("check")
-        if check is not None and not check.holds(value):
+        if check is not None and not _holds(check, value):
             raise ConfigError(check.message.format(flag=f.metadata["flag"], value=value))
+
+
+def _holds(check: Check, value: Any) -> bool:
+    # A value read from a manifest may not even be a number; that fails the check, never the comparison.
+    try:
+        return bool(check.holds(value))
+    except TypeError:
+        return False
 
 
 def _json_value(value: Any) -> Any:
@@ -195,8 +203,7 @@ def _identity(part: Any) -> dict[str, Any]:
         key, value = f.metadata.get("key"), getattr(part, f.name)
         if not key or (f.metadata.get("new") and value == f.default):
             continue
-        # An empty path is no path: the manifest has always stored null for it.
-        out[key] = None if isinstance(value, Path) and not str(value) else _json_value(value)
+        out[key] = _json_value(value)
     return out
 
 

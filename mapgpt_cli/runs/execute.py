@@ -40,6 +40,7 @@ def default_run_dir(config: RunConfig) -> Path:
 
 
 def run_dir_of(config: RunConfig) -> Path:
+    """Where the run is written: --out, else the default run directory."""
     return config.out or default_run_dir(config)
 
 
@@ -51,7 +52,11 @@ def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
         )
     if config.out is not None and config.out.resolve() != run_dir.resolve():
         raise ConfigError("--retry-failed rewrites the run it names; drop --out")
-    return replace(RunConfig.from_json(read_manifest(run_dir), base=config), out=run_dir, retry_failed=True)
+    try:
+        recorded = RunConfig.from_json(read_manifest(run_dir), base=config)
+    except ConfigError as exc:
+        raise ConfigError(f"{run_dir / 'manifest.json'} records a setting this toolkit refuses: {exc}") from None
+    return replace(recorded, out=run_dir, retry_failed=True)
 
 
 FAILED_STATUSES = ("api_error", "parse_fallback")

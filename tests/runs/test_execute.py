@@ -52,3 +52,14 @@ def test_a_baseline_run_never_loads_the_model_stack(tmp_path: Path) -> None:
     )
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert loaded.stdout.strip() == "[]", loaded.stdout
+
+
+def test_retry_config_names_the_manifest_of_a_refused_setting(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    execute_run(RunConfig(agent=AgentConfig(llm="stop"), limit=1, out=out))
+    manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    manifest["config"]["max_steps"] = 0
+    (out / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+    with pytest.raises(ConfigError) as raised:
+        retry_config(RunConfig(), out)
+    assert str(out / "manifest.json") in str(raised.value) and "--max-steps must be at least 1" in str(raised.value)
