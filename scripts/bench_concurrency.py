@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.config import AgentConfig, CacheMode, ClientConfig, RunConfig
+from mapgpt_cli.config import AgentConfig, CacheMode, ClientConfig, Dataset, RunConfig
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.store import load_run
 
@@ -143,7 +143,7 @@ def bench_one(
         options = RunConfig(
             agent=AgentConfig(llm=MODEL),
             client=ClientConfig(base_url=server.base_url, cache_mode=CacheMode.OFF),
-            dataset="r2r",
+            dataset=Dataset.R2R,
             split=split,
             data_dir=data_dir,
             limit=episodes,
