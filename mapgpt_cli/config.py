@@ -82,10 +82,6 @@ class Dataset(Choice, flag="--dataset", unknown="unknown dataset {value!r}; choo
     REVERIE = "reverie"  # the original release
     REVERIE_V2 = "reverie-v2"
 
-    @property
-    def is_reverie(self) -> bool:
-        return self is not Dataset.R2R
-
 
 class Observations(Choice, flag="--observations"):
     IMAGES = "images"  # one-stage: the model reads the views
@@ -191,8 +187,6 @@ def _json_value(value: Any) -> Any:
         return value.value
     if isinstance(value, Path):
         return str(value)
-    if isinstance(value, tuple):
-        return list(value)
     return value
 
 
