@@ -14,6 +14,7 @@ from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
+from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.scoring import score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 
@@ -72,6 +73,9 @@ def register(app: typer.Typer) -> None:
             "--reverie-spl",
             help="REVERIE SPL reference: annotated path length (DUET) or shortest distance to a goal viewpoint.",
         ),
+        merge: bool = typer.Option(
+            False, "--merge", help="Score the run directories as one run (the shards of a --shard run)."
+        ),
     ) -> None:
         """Score trajectories with the official R2R / REVERIE metrics (NE, OSR, SR, SPL, nDTW, sDTW, CLS) and backtracking."""
         if fmt not in FORMATS:
@@ -82,6 +86,20 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
+        if merge:
+            merged = merge_runs(load_shard_runs(paths), allow_partial=allow_partial)
+            report = score_run(
+                merged,
+                dataset=dataset,
+                split=split,
+                data_dir=data_dir,
+                allow_partial=allow_partial,
+                reverie_spl=reverie_spl,
+                name=f"{_names(paths)[0]} (+{len(paths) - 1} shards)",
+            )
+            _warn(err, report)
+            reports.append(report)
+            paths = []
         for path, name in zip(paths, _names(paths), strict=False):
             report = score_path(
                 path,
