@@ -26,6 +26,7 @@ How to add a run flag:
 
 from __future__ import annotations
 
+import re
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -273,6 +274,14 @@ class RunConfig:
         None, "--limit", check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}")
     )
     episode_ids: tuple[str, ...] = _flag((), "--episodes")
+    shard: str | None = _flag(
+        None,
+        "--shard",
+        check=Check(
+            lambda v: re.fullmatch(r"\s*\d+\s*/\s*\d+\s*", v) is not None,
+            "{flag} must look like I/N (e.g. 2/8), got {value!r}",
+        ),
+    )
     out: Path | None = _flag(None, "--out")
     max_concurrency: int = _flag(8, "--max-connections", check=AT_LEAST_ONE)
     max_steps: int = _flag(15, "--max-steps", key="max_steps", check=AT_LEAST_ONE)
@@ -309,7 +318,10 @@ class RunConfig:
 
     def selection(self) -> dict[str, Any]:
         """Which episodes of the split were asked for (the manifest's `selection`, without its count)."""
-        return {"limit": self.limit, "episodes": list(self.episode_ids)}
+        selection: dict[str, Any] = {"limit": self.limit, "episodes": list(self.episode_ids)}
+        if self.shard is not None:
+            selection["shard"] = self.shard.replace(" ", "")
+        return selection
 
     def to_json(self) -> dict[str, Any]:
         """What a run directory's manifest records of this configuration."""
@@ -328,6 +340,8 @@ class RunConfig:
             config = replace(config, limit=selection["limit"])
         if not base.episode_ids and selection.get("episodes"):
             config = replace(config, episode_ids=tuple(str(e) for e in selection["episodes"]))
+        if base.shard is None and selection.get("shard"):
+            config = replace(config, shard=str(selection["shard"]))
         return config
 
 

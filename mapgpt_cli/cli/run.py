@@ -32,9 +32,15 @@ def run_command(
     ),
     limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
     episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
+    shard: str | None = typer.Option(
+        None,
+        "--shard",
+        metavar="I/N",
+        help="Run part I of N of the selected episodes (disjoint, balanced; combine with `mapgpt score --merge`).",
+    ),
     max_concurrency: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
     out: Path | None = typer.Option(
-        None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>)."
+        None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>[-<selection>])."
     ),
     data_dir: Path | None = DataDirOption,
     base_url: str | None = typer.Option(

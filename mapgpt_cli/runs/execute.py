@@ -18,6 +18,7 @@ from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
+from mapgpt_cli.runs.shards import parse_shard
 from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
 from mapgpt_cli.sim.scan import load_scan
 
@@ -34,9 +35,21 @@ class RunResult:
 
 
 def default_run_dir(config: RunConfig) -> Path:
-    """runs/<dataset>-<split>-<llm>-<hash of the identity>: the same configuration finds the same folder."""
+    """runs/<dataset>-<split>-<llm>-<hash of the identity>[-<selection>]: one folder per configuration and selection.
+
+    The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
+    `run` and `score` always agree on what a folder holds).
+    """
     agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
-    return Path("runs") / f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
+    name = f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
+    if config.limit is not None:
+        name += f"-limit{config.limit}"
+    if config.episode_ids:
+        name += f"-episodes{config_digest({'episodes': list(config.episode_ids)})[:6]}"
+    if config.shard is not None:
+        shard = parse_shard(config.shard)
+        name += f"-shard{shard.index}of{shard.count}"
+    return Path("runs") / name
 
 
 def run_dir_of(config: RunConfig) -> Path:
@@ -100,6 +113,8 @@ def execute_run(
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes = load_episodes(data_dir, config.dataset.value, config.split, seed=config.subset_seed)
     episodes = select_episodes(episodes, list(config.episode_ids) or None, config.limit)
+    if config.shard is not None:
+        episodes = parse_shard(config.shard).select(episodes)
     check_episodes_in_graphs(data_dir, episodes)
     run_dir = run_dir_of(config)
     splits = SUBSET_SOURCES.get(config.split, [config.split])
@@ -115,7 +130,9 @@ def execute_run(
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(config, data_dir=data_dir)
     try:
-        store = RunStore.open(run_dir, manifest)
+        store = RunStore.open(
+            run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
+        )
     except BaseException:
         if handle.aclose is not None:
             asyncio.run(handle.aclose())
@@ -157,6 +174,12 @@ def execute_run(
             **handle.stats(),
         }
         store.finish(summary, now_iso())
+    except BaseException:
+        # A run that fails before its first episode (a missing image, a refused key) leaves no
+        # manifest-only folder behind for the user to wonder about.
+        store.close()
+        store.discard_if_new_and_empty()
+        raise
     finally:
         store.close()
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)

@@ -11,7 +11,7 @@ import json
 import os
 import threading
 import warnings
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -133,18 +133,32 @@ class RunStore:
     finished: dict[str, dict[str, Any]] = field(default_factory=dict)
     _handle: Any = field(default=None, repr=False)
     _lock: Any = field(default=None, repr=False)
+    created: bool = False  # this open made the directory's manifest
+    previous_selection: dict[str, Any] | None = None  # what the manifest selected before this open
 
     @classmethod
-    def open(cls, run_dir: Path | str, manifest: dict[str, Any]) -> RunStore:
-        """Create a run directory, or reopen one made with the same configuration to resume it."""
+    def open(
+        cls, run_dir: Path | str, manifest: dict[str, Any], *, selected_ids: Collection[str] | None = None
+    ) -> RunStore:
+        """Create a run directory, or reopen one made with the same configuration to resume it.
+
+        With `selected_ids`, a directory holding finished episodes outside them is refused: its
+        scores and this run's would disagree. A wider selection extends the run.
+        """
         path = Path(run_dir)
+        if path.exists() and not path.is_dir():
+            raise ConfigError(f"--out {path} is a file, not a folder; give the path of a run directory")
         manifest_path = path / MANIFEST
         if not manifest_path.exists() and path.exists() and any(not _is_leftover(p.name) for p in path.iterdir()):
             raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
         path.mkdir(parents=True, exist_ok=True)
         lock = _lock_run_dir(path)
         try:
-            return cls._open_locked(path, manifest, lock)
+            store = cls._open_locked(path, manifest, lock)
+            if selected_ids is not None:
+                store._check_selection(selected_ids)
+            atomic_write_json(path / MANIFEST, store.manifest)
+            return store
         except BaseException:
             lock.close()
             raise
@@ -173,12 +187,43 @@ class RunStore:
             merged["selection"] = manifest.get("selection", existing.get("selection"))
             merged.pop("finished_at", None)
             manifest = merged
+        created = not manifest_path.exists()
+        previous_selection = None if created else existing.get("selection")
         episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
         store = cls(
-            path=path, manifest=manifest, finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)}, _lock=lock
+            path=path,
+            manifest=manifest,
+            finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)},
+            _lock=lock,
+            created=created,
+            previous_selection=previous_selection,
         )
-        atomic_write_json(manifest_path, manifest)
         return store
+
+    def _check_selection(self, selected_ids: Collection[str]) -> None:
+        outside = [iid for iid in self.finished if iid not in selected_ids]
+        if outside:
+            raise ConfigError(
+                f"{self.path} already holds {len(outside)} finished episodes this selection leaves out "
+                f"(e.g. {outside[0]}; the run was made with {_describe(self.previous_selection)}); "
+                "use another --out, or a selection that includes them"
+            )
+
+    def discard_if_new_and_empty(self) -> None:
+        """Remove a run directory this run created and never finished an episode in."""
+        if (
+            not self.created
+            or self.finished
+            or (self.path / EPISODES).exists()
+            and (self.path / EPISODES).stat().st_size
+        ):
+            return
+        for name in (MANIFEST, EPISODES, SUMMARY, LOCK):
+            (self.path / name).unlink(missing_ok=True)
+        try:
+            self.path.rmdir()
+        except OSError:
+            pass  # something else was put there meanwhile: leave it
 
     def append(self, episode: dict[str, Any]) -> None:
         """Durably append one finished episode (one write of one line, then fsync)."""
@@ -222,6 +267,18 @@ class RunStore:
         if self._lock is not None:
             self._lock.close()  # closing the descriptor releases the flock
             self._lock = None
+
+
+def _describe(selection: dict[str, Any] | None) -> str:
+    selection = selection or {}
+    parts = []
+    if selection.get("limit") is not None:
+        parts.append(f"--limit {selection['limit']}")
+    if selection.get("episodes"):
+        parts.append(f"--episodes ({len(selection['episodes'])} ids)")
+    if selection.get("shard"):
+        parts.append(f"--shard {selection['shard']}")
+    return " ".join(parts) or "the whole split"
 
 
 def _is_leftover(name: str) -> bool:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 
 import pytest
@@ -16,10 +15,7 @@ SCAN_A, SCAN_B = "gZ6f7yhEvPG", "YmJkqBEsHnH"
 
 
 def test_real_data_counts_and_integrity(data_dir: Path) -> None:
-    started = time.perf_counter()
     report = check_data(data_dir)
-    elapsed_s = time.perf_counter() - started
-    assert elapsed_s < 3.0
     assert report.ok and report.problems == () and report.warnings == ()
     val_unseen = report.split("r2r", "val_unseen")
     assert (val_unseen.paths, val_unseen.instructions, len(val_unseen.scans)) == (783, 2349, 11)

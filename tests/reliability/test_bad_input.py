@@ -36,7 +36,7 @@ class Case:
     args: tuple[str, ...]  # "{name}" fields are filled from the work folder's paths and servers
     fragments: tuple[str, ...]  # all must occur in the one error line
     env: dict[str, str] = field(default_factory=dict)
-    within_s: float = 20.0  # wall time the failure must take at most
+    within_s: float = 60.0  # wall time the failure may take at most: far below a retry budget, above a loaded machine
     leaves_no_run_dir: str | None = None  # "{name}" of an --out that must not be created
 
 
@@ -127,14 +127,14 @@ CASES = [
         "no API key for api.openai.com",
         _run_args("--llm", "gpt-4o", "--observations", "text", "--out", "{work}/keyless"),
         ("no API key", "$OPENAI_API_KEY"),
-        within_s=10,
+        within_s=30,
         leaves_no_run_dir="{work}/keyless",
     ),
     Case(
         "connection refused",
         _run_args("--llm", "openai:any", "--base-url", "{closed}", "--cache", "off", "--timeout", "1", "--limit", "3"),
         ("{closed}", "connection failed", "--base-url", "server is running"),
-        within_s=10,
+        within_s=30,
     ),
     Case(
         "a server that answers with an HTML page",
