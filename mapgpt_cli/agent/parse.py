@@ -17,11 +17,15 @@ PARSE_OK = "ok"
 
 
 class _Option(Protocol):
-    label: str
-    text: str
-    action: str
-    place_id: int | None
-
+    # Read-only members, so frozen dataclasses (prompts.ActionOption) satisfy the protocol.
+    @property
+    def label(self) -> str: ...
+    @property
+    def text(self) -> str: ...
+    @property
+    def action(self) -> str: ...
+    @property
+    def place_id(self) -> int | None: ...
     @property
     def is_stop(self) -> bool: ...
 
