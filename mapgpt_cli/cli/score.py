@@ -11,16 +11,18 @@ from rich.text import Text
 from mapgpt_cli.cli.options import DataDirOption, FormatOption
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
-from mapgpt_cli.report.tables import FORMATS, render, render_table
+from mapgpt_cli.report.tables import FORMATS, IntervalSettings, render, render_table
 from mapgpt_cli.runs.scoring import score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 
 _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
+_CI_TABLE_WIDTH = 260  # the same with "47.7 [41.2, 54.2]" cells
 
 
-def _names(paths: list[Path]) -> list[str]:
+def display_names(paths: list[Path]) -> list[str]:
     """Display names: the file or folder name, the full path where two names would clash."""
     short = [p.resolve().name or str(p) for p in paths]
     return [s if short.count(s) == 1 else str(p) for s, p in zip(short, paths, strict=False)]
@@ -72,6 +74,11 @@ def register(app: typer.Typer) -> None:
             "--reverie-spl",
             help="REVERIE SPL reference: annotated path length (DUET) or shortest distance to a goal viewpoint.",
         ),
+        ci: bool = typer.Option(
+            False, "--ci", help="Add 95 % percentile bootstrap intervals (resampling episodes) to every metric."
+        ),
+        resamples: int = typer.Option(DEFAULT_RESAMPLES, "--resamples", help="Bootstrap resamples for --ci."),
+        seed: int = typer.Option(DEFAULT_SEED, "--seed", help="Random seed of the bootstrap for --ci."),
     ) -> None:
         """Score trajectories with the official R2R / REVERIE metrics (NE, OSR, SR, SPL, nDTW, sDTW, CLS) and backtracking."""
         if fmt not in FORMATS:
@@ -80,9 +87,11 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"unknown --by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
         if reverie_spl not in REVERIE_SPL_MODES:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
+        if resamples < 1:
+            raise ConfigError(f"--resamples must be at least 1, got {resamples}")
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
-        for path, name in zip(paths, _names(paths), strict=False):
+        for path, name in zip(paths, display_names(paths), strict=False):
             report = score_path(
                 path,
                 dataset=dataset,
@@ -94,11 +103,11 @@ def register(app: typer.Typer) -> None:
             )
             _warn(err, report)
             reports.append(report)
-        output = render(reports, fmt, by)
+        output = render(reports, fmt, by, IntervalSettings(resamples, seed) if ci else None)
         if isinstance(output, str):
             typer.echo(output, nl=False)
             return
         out = Console(highlight=False)
         if not out.is_terminal:
-            out = Console(highlight=False, width=_TABLE_WIDTH)
+            out = Console(highlight=False, width=_CI_TABLE_WIDTH if ci else _TABLE_WIDTH)
         out.print(output)

@@ -7,7 +7,6 @@ share of the backtracking episodes that corrected, None when no episode backtrac
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any
@@ -36,8 +35,8 @@ PERCENT_KEYS = ("osr", "sr", "spl", "ndtw", "sdtw", "cls", "backtrack_ratio", "b
 SUMMARY_UNITS = {key: "%" for key in PERCENT_KEYS} | {"episodes": "count", "ne": "m", "tl": "m", "steps": "moves"}
 GROUP_KEYS = ("scan",)
 
-# summary key -> EpisodeMetrics field averaged (percent keys are scaled by 100)
-_MEANS = {
+# summary key -> the EpisodeMetrics field it averages (percent keys are scaled by 100)
+MEAN_FIELDS = {
     "ne": "nav_error",
     "osr": "oracle_success",
     "sr": "success",
@@ -60,7 +59,7 @@ def episodes_frame(metrics: Sequence[EpisodeMetrics]) -> pd.DataFrame:
 def summarize(metrics: Sequence[EpisodeMetrics]) -> dict[str, float | int | None]:
     """The benchmark summary of a set of episodes; see the module docstring for units."""
     summary: dict[str, float | int | None] = {"episodes": len(metrics)}
-    for key, field_name in _MEANS.items():
+    for key, field_name in MEAN_FIELDS.items():
         if not metrics:
             summary[key] = None
             continue
@@ -84,12 +83,15 @@ def summarize_lines(lines: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def summarize_by(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> dict[str, dict[str, float | int | None]]:
     """Summaries per group (sorted by group name); `by` is an EpisodeMetrics field such as "scan"."""
+    return {name: summarize(items) for name, items in group_metrics(metrics, by).items()}
+
+
+def group_metrics(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> dict[str, list[EpisodeMetrics]]:
+    """Episodes per group, sorted by group name, in their original order within a group."""
     if by not in GROUP_KEYS:
         raise ConfigError(f"cannot break down by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
-    groups: dict[str, list[EpisodeMetrics]] = defaultdict(list)
-    for m in metrics:
-        groups[str(getattr(m, by))].append(m)
-    return {name: summarize(groups[name]) for name in sorted(groups)}
+    keys = pd.Series([str(getattr(m, by)) for m in metrics], dtype=object)
+    return {str(name): [metrics[int(i)] for i in rows] for name, rows in sorted(keys.groupby(keys).indices.items())}
 
 
 def summary_frame(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> pd.DataFrame:

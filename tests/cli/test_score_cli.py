@@ -248,3 +248,46 @@ def test_run_summary_renders_a_table_or_says_why_not(
     )
     note = render_run_summary(blind)
     assert isinstance(note, Text) and "no ground-truth goals" in note.plain
+
+
+# -- intervals (--ci) -------------------------------------------------------------------------------
+def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, golden_random: Path) -> None:
+    args = ["score", str(golden_random), "--data-dir", str(data_dir), "--ci", "--resamples", "2000", "--seed", "3"]
+    data = json.loads(runner.invoke(app, [*args, "--format", "json"]).stdout)
+    summary = data["summary"]
+    for key in ("sr", "osr", "spl", "ne", "ndtw", "sdtw", "cls", "tl"):
+        lo, hi = summary[f"{key}_ci"]
+        assert lo < summary[key] < hi, key
+    assert summary["sr_ci"] == pytest.approx([14.5, 17.5], abs=0.5)  # +-1.5 points at SR 16 % on 2349 episodes
+    assert data["ci"]["resamples"] == 2000 and data["ci"]["seed"] == 3
+    assert "steps_ci" not in summary
+
+    rows = list(csv.DictReader(io.StringIO(runner.invoke(app, [*args, "--format", "csv", "--by", "scan"]).stdout)))
+    assert len(rows) == 12
+    assert float(rows[0]["sr_ci_lo"]) == pytest.approx(summary["sr_ci"][0])
+    assert all(float(r["sr_ci_lo"]) <= float(r["sr"]) <= float(r["sr_ci_hi"]) for r in rows)
+
+    md = runner.invoke(app, [*args, "--format", "markdown"]).stdout.splitlines()
+    lo, hi = summary["sr_ci"]
+    assert f"| {summary['sr']:.1f} [{lo:.1f}, {hi:.1f}] |" in md[2]
+    table = runner.invoke(app, args)
+    assert f"{summary['sr']:.1f} [{lo:.1f}, {hi:.1f}]" in table.stdout and "bootstrap" in table.stdout
+
+
+def test_ci_by_scan_in_json_and_side_by_side(data_dir: Path, golden_dir: Path) -> None:
+    stop = golden_dir / "eval_reference" / "stop.json"
+    shortest = golden_dir / "eval_reference" / "shortest.json"
+    result = runner.invoke(
+        app,
+        ["score", str(stop), str(shortest), "--data-dir", str(data_dir), "--ci", "--by", "scan", "--format", "json"],
+    )
+    assert result.exit_code == 0, result.output
+    stop_data, shortest_data = json.loads(result.stdout)
+    assert shortest_data["summary"]["sr_ci"] == [100.0, 100.0] and stop_data["summary"]["sr_ci"] == [0.0, 0.0]
+    for scan, group in stop_data["by_scan"].items():
+        lo, hi = group["ne_ci"]
+        assert lo <= group["ne"] <= hi, scan
+
+
+def test_ci_rejects_zero_resamples(golden_random: Path) -> None:
+    assert_one_line_error(mapgpt("score", str(golden_random), "--ci", "--resamples", "0"), "--resamples")
