@@ -85,6 +85,11 @@ def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> lis
     return [_cell(summary[key], digits, intervals.get(key)) for key, _, digits in COLUMNS]
 
 
+def score_cells(reports: Sequence[ScoreReport], ci: IntervalSettings | None = None) -> list[tuple[str, list[str]]]:
+    """(run name, the COLUMNS cells as text) per report, as the table and markdown show them."""
+    return [(report.name, _cells(summary, intervals)) for report, _, summary, intervals in _rows(reports, None, ci)]
+
+
 def render_table(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> Table:
     """A rich table: one row per report (and per group), the benchmark columns."""
     table = Table(title=_title(reports, ci), title_justify="left")

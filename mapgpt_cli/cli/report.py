@@ -1,0 +1,46 @@
+"""`mapgpt report RUN...`: write one self-contained HTML page with the scores, the comparison and every episode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from mapgpt_cli.cli.options import DataDirOption
+from mapgpt_cli.cli.score import display_names
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.report.html import write_report
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("report")
+    def report(
+        runs: list[Path] = typer.Argument(
+            ..., metavar="RUN...", help="Run directories; the first one's episodes are listed."
+        ),
+        out: Path = typer.Option(Path("report.html"), "--out", help="The HTML file to write."),
+        data_dir: Path | None = DataDirOption,
+        embed_images: bool = typer.Option(
+            False, "--embed-images", help="Inline thumbnails of the step images (default: links relative to the page)."
+        ),
+        resamples: int = typer.Option(DEFAULT_RESAMPLES, "--resamples", help="Bootstrap resamples of the intervals."),
+        seed: int = typer.Option(DEFAULT_SEED, "--seed", help="Random seed of the bootstrap."),
+    ) -> None:
+        """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
+        if resamples < 1:
+            raise ConfigError(f"--resamples must be at least 1, got {resamples}")
+        result = write_report(
+            runs,
+            out,
+            data_dir=data_dir,
+            embed_images=embed_images,
+            resamples=resamples,
+            seed=seed,
+            names=display_names(runs),
+        )
+        for note in result.notes:
+            typer.secho(f"warning: {note}", err=True, fg="yellow")
+        typer.echo(
+            f"wrote {result.path} ({result.size_bytes / 1e6:.1f} MB, {result.episodes} episodes, {result.runs} runs)"
+        )

@@ -1,0 +1,227 @@
+"""`mapgpt report`: one self-contained HTML file (inline CSS, JS and SVG; no network) for one or more runs.
+
+The page holds the score table with bootstrap intervals, the paired comparison when there are
+several runs, and a sortable, filterable episode table of the first run. Per-episode details live
+in a `<script type="application/json">` block and are rendered by the page's script on click, so a
+full val_unseen run opens quickly. Templates are package data under `report/templates/`.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
+
+from mapgpt_cli import __version__
+from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.objects import sightings_at
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.eval.submission import ScoreReport
+from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
+from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
+from mapgpt_cli.report.replay import run_data_dir
+from mapgpt_cli.report.tables import COLUMNS, IntervalSettings, score_cells
+from mapgpt_cli.runs.scoring import score_run
+from mapgpt_cli.runs.store import LoadedRun, load_run
+from mapgpt_cli.sim.scan import Scan, load_scan
+
+TEMPLATE = "report.html.j2"
+
+
+@dataclass(frozen=True)
+class BuiltReport:
+    """The page's HTML, how many episodes it lists, and warnings met while reading the runs."""
+
+    html: str
+    episodes: int
+    notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What was written: the file, its size, and how many episodes and runs it shows."""
+
+    path: Path
+    size_bytes: int
+    episodes: int
+    runs: int
+    notes: tuple[str, ...] = ()
+
+
+def _environment() -> Environment:
+    return Environment(
+        loader=PackageLoader("mapgpt_cli.report", "templates"),
+        autoescape=select_autoescape(["html", "j2"]),
+        undefined=StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+
+
+def script_json(payload: Any) -> str:
+    """JSON safe inside a <script> element: no `<`, `>` or `&` can end the element or open a comment."""
+    text = json.dumps(payload, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def _load(path: Path) -> tuple[LoadedRun, tuple[str, ...]]:
+    if not path.is_dir():
+        raise ConfigError(f"{path} is not a run directory; `mapgpt report` reads run directories made by `mapgpt run`")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run = load_run(path)
+    if not run.episodes:
+        raise DataError(f"run {path} has no finished episode yet; nothing to report")
+    return run, tuple(str(w.message) for w in caught)
+
+
+def _score(run: LoadedRun, name: str, data_dir: Path | None) -> ScoreReport | None:
+    try:
+        return score_run(run, data_dir=data_dir, allow_partial=True, name=name)
+    except DataError:
+        return None  # a test split has no ground truth: the page shows the episodes without scores
+
+
+def _target_name(data_dir: Path, episode: Episode) -> str | None:
+    if not episode.target_obj_id:
+        return None
+    for viewpoint in episode.goal_viewpoints:
+        for sighting in sightings_at(data_dir, episode.scan, viewpoint):
+            if sighting.obj_id == episode.target_obj_id:
+                return f"{sighting.name} (object {episode.target_obj_id})"
+    return f"object {episode.target_obj_id}"
+
+
+def _episodes(run: LoadedRun, data_dir: Path | None) -> tuple[Path, dict[str, Episode]]:
+    manifest = run.manifest
+    dataset, split = manifest.get("dataset"), manifest.get("split")
+    if not dataset or not split:
+        raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
+    folder = run_data_dir(manifest, run.path, data_dir)
+    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
+    return folder, {ep.instr_id: ep for ep in load_episodes(folder, dataset, split, seed=seed)}
+
+
+def _comparison_view(c: NamedComparison) -> dict[str, Any]:
+    r = c.result
+    return {
+        "run": c.run,
+        "baseline": c.baseline,
+        "episodes": r.episodes,
+        "baseline_only": len(r.baseline_only_ids),
+        "run_only": len(r.run_only_ids),
+        "rows": [
+            {
+                "label": LABELS.get(key, key),
+                "baseline": f"{d.baseline:.2f}",
+                "run": f"{d.run:.2f}",
+                "delta": f"{d.delta:+.2f}",
+                "ci": f"[{d.ci[0]:+.2f}, {d.ci[1]:+.2f}]",
+                "clear": d.ci[0] > 0 or d.ci[1] < 0,
+            }
+            for key, d in r.metrics.items()
+        ],
+        "success": r.success,
+        "p": format_p(r.success.mcnemar_p),
+    }
+
+
+def build_report(
+    run_paths: Sequence[Path],
+    out: Path,
+    *,
+    data_dir: Path | None = None,
+    embed_images: bool = False,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = DEFAULT_SEED,
+    names: Sequence[str] | None = None,
+) -> BuiltReport:
+    """The report page for runs (the first one's episodes are listed); `out` places the image links."""
+    if not run_paths:
+        raise ConfigError("give at least one run directory")
+    names = list(names) if names else [Path(p).resolve().name for p in run_paths]
+    loaded = [_load(Path(p)) for p in run_paths]
+    runs = [run for run, _ in loaded]
+    reports = [_score(run, name, data_dir) for run, name in zip(runs, names, strict=True)]
+    scored = [r for r in reports if r is not None]
+    ci = IntervalSettings(resamples, seed)
+    comparisons: list[NamedComparison] = []
+    if len(scored) > 1 and scored[0] is reports[0]:
+        comparisons = compare_reports(scored[0], scored[1:], resamples=resamples, seed=seed)
+
+    first = runs[0]
+    folder, episodes = _episodes(first, data_dir)
+    images = ImageTable(report_dir=Path(out).parent, embed=embed_images)
+    others = [{str(line.get("instr_id")): line for line in run.episodes} for run in runs[1:]]
+    scans: dict[str, Scan] = {}
+    rows: list[dict[str, Any]] = []
+    details: list[dict[str, Any]] = []
+    for line in first.episodes:
+        instr_id = str(line.get("instr_id"))
+        episode = episodes.get(instr_id)
+        if episode is None:
+            raise DataError(
+                f"episode {instr_id} of run {first.path} is not in its split under {folder}; pass --data-dir"
+            )
+        if episode.scan not in scans:
+            scans[episode.scan] = load_scan(folder, episode.scan)
+        details.append(episode_record(scans[episode.scan], episode, line, images, _target_name(folder, episode)))
+        rows.append({"id": instr_id, "scan": episode.scan, **outcome(line), "others": other_outcomes(instr_id, others)})
+
+    manifest = first.manifest
+    payload = {"episodes": details, "images": images.sources, "runs": names}
+    html = (
+        _environment()
+        .get_template(TEMPLATE)
+        .render(
+            title=f"mapgpt report: {', '.join(names)}",
+            names=names,
+            dataset=manifest.get("dataset", "?"),
+            split=manifest.get("split", "?"),
+            agents=[str((run.manifest.get("config") or {}).get("llm", "?")) for run in runs],
+            headers=[header for _, header, _ in COLUMNS],
+            score_rows=score_cells(scored, ci) if scored else [],
+            unscored=[name for name, r in zip(names, reports, strict=True) if r is None],
+            ci=ci,
+            comparisons=[_comparison_view(c) for c in comparisons],
+            rows=rows,
+            scans=sorted({row["scan"] for row in rows}),
+            payload=script_json(payload),
+            version=__version__,
+            generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        )
+    )
+    return BuiltReport(html=html, episodes=len(rows), notes=tuple(note for _, notes in loaded for note in notes))
+
+
+def write_report(
+    run_paths: Sequence[Path],
+    out: Path,
+    *,
+    data_dir: Path | None = None,
+    embed_images: bool = False,
+    resamples: int = DEFAULT_RESAMPLES,
+    seed: int = DEFAULT_SEED,
+    names: Sequence[str] | None = None,
+) -> ReportResult:
+    """Build the report and write it to `out` (its folder must exist)."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise ConfigError(f"cannot write {out}: folder {out.parent} does not exist")
+    built = build_report(
+        run_paths, out, data_dir=data_dir, embed_images=embed_images, resamples=resamples, seed=seed, names=names
+    )
+    try:
+        out.write_text(built.html, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write {out} ({exc.strerror or exc})") from None
+    return ReportResult(
+        path=out, size_bytes=out.stat().st_size, episodes=built.episodes, runs=len(run_paths), notes=built.notes
+    )
