@@ -95,7 +95,9 @@ def episode_map(scan: Scan, episode: Episode, replay: EpisodeReplay) -> dict[str
     nodes = list(dict.fromkeys([*graph.stood, *graph.candidates, *gt, *goals]))
     index = {vp: k for k, vp in enumerate(nodes)}
     xyz = scan.positions
-    walk = [index[a] for a, b in zip(trajectory, [None, *trajectory]) if a != b]  # turns in place collapsed
+    walk = [
+        index[a] for a, b in zip(trajectory, [None, *trajectory], strict=False) if a != b
+    ]  # turns in place collapsed
     labels: dict[int, list[int]] = {}
     for step in replay.steps:
         if step.viewpoint in index:
