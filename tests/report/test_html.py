@@ -12,9 +12,10 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
+from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, first_move_responder, message_text
+from mapgpt_cli.llm.scripted_server import ScriptedChatServer, ScriptedHTTPError, first_move_responder, message_text
 from mapgpt_cli.report.html import build_report, script_json, write_report
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
@@ -25,12 +26,19 @@ LIMIT = 8
 runner = CliRunner()
 
 
-def garbling_responder(request_json: dict[str, Any]) -> str:
-    """The scripted first-move model, except that some step-2 prompts get a reply with no action."""
-    text = " ".join(message_text(m.get("content")) for m in request_json.get("messages", []))
-    if "Action options (step 2)" in text and len(text) % 3 == 0:
-        return "Thought: I am not sure where I am.\nI will think again."
-    return first_move_responder(request_json)
+def garbling_responder(api_error: str, garbled: set[str]):
+    """The scripted first-move model, except: one episode's step-1 request is refused (an API error), and
+    some episodes' step-2 replies carry no action (a parse fallback). Episodes are told apart by instruction."""
+
+    def respond(request_json: dict[str, Any]) -> str:
+        text = " ".join(message_text(m.get("content")) for m in request_json.get("messages", []))
+        if "Action options (step 1)" in text and api_error in text:
+            raise ScriptedHTTPError(400, "This model's maximum context length is 128000 tokens.")
+        if "Action options (step 2)" in text and any(instruction in text for instruction in garbled):
+            return "Thought: I am not sure where I am.\nI will think again."
+        return first_move_responder(request_json)
+
+    return respond
 
 
 def _invoke(*args: str) -> None:
@@ -61,7 +69,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         str(root / "heuristic"),
         "--quiet",
     )
-    with ScriptedChatServer(garbling_responder) as server:
+    demo = load_episodes(resolve_data_dir(None, split="demo"), "r2r", "demo")[:LIMIT]
+    responder = garbling_responder(demo[0].instruction, {demo[2].instruction, demo[5].instruction})
+    with ScriptedChatServer(responder) as server:
         _invoke(
             "run", "--split", "demo", "--llm", "openai:scripted-vision", "--observations", "images",
             "--images", str(images), "--base-url", server.base_url, "--cache", "off", "--max-steps", "6",
@@ -202,9 +212,18 @@ def test_browser_fallback_filter_and_images(browser, runs: dict[str, Path], page
         line["instr_id"] for line in lines if any(s["parse_status"].startswith("fallback") for s in line["steps"])
     ]
     assert 0 < len(fallback) < len(lines)
+    api_errors = [line["instr_id"] for line in lines if line["status"] == "api_error"]
+    assert len(api_errors) == 1
     page, problems, requests = _open(browser, pages["embedded"])
     page.select_option("#filter-outcome", "parse_fallback")
     assert [r.get_attribute("data-instr-id") for r in page.locator("table#episodes tbody tr:visible").all()] == fallback
+    page.select_option("#filter-outcome", "api_error")
+    assert [
+        r.get_attribute("data-instr-id") for r in page.locator("table#episodes tbody tr:visible").all()
+    ] == api_errors
+    page.click(f'tr[data-instr-id="{api_errors[0]}"]')
+    assert "maximum context length" in page.locator(f'section[data-episode="{api_errors[0]}"]').text_content()
+    page.select_option("#filter-outcome", "parse_fallback")
     page.click(f'tr[data-instr-id="{fallback[0]}"]')
     section = page.locator(f'section[data-episode="{fallback[0]}"]')
     assert section.locator("img").count() > 0 and "fallback" in section.text_content()
