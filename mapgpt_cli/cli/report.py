@@ -10,7 +10,6 @@ from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.cli.score import display_names
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
-from mapgpt_cli.report.html import write_report
 
 
 def register(app: typer.Typer) -> None:
@@ -30,6 +29,8 @@ def register(app: typer.Typer) -> None:
         """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
         if resamples < 1:
             raise ConfigError(f"--resamples must be at least 1, got {resamples}")
+        from mapgpt_cli.report.html import write_report  # jinja2 and the page builder only when asked
+
         result = write_report(
             runs,
             out,

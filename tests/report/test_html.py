@@ -20,6 +20,7 @@ from mapgpt_cli.report.html import build_report, script_json, write_report
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator
+from tests.report._support import write_run
 
 CHROMIUM = Path("/usr/bin/chromium")
 LIMIT = 8
@@ -144,6 +145,18 @@ def test_bad_inputs(tmp_path: Path, runs: dict[str, Path]) -> None:
         build_report([tmp_path / "nope"], tmp_path / "r.html")
     with pytest.raises(ConfigError, match="does not exist"):
         write_report([runs["heuristic"]], tmp_path / "missing" / "r.html")
+
+
+def test_reverie_episode_names_its_target_and_every_goal(tmp_path: Path, data_dir: Path) -> None:
+    instr_id = "4634_215_0"  # three goal viewpoints
+    run = write_run(tmp_path / "rv", data_dir, dataset="reverie", split="val_unseen", ids=[instr_id], agent="mapgpt")
+    built = build_report([run], tmp_path / "rv.html")
+    (record,) = _payload(built.html)["episodes"]
+    episode = next(ep for ep in load_episodes(data_dir, "reverie", "val_unseen") if ep.instr_id == instr_id)
+    # The annotated name, then the id (this target's annotation names it "objects").
+    assert record["target"] == f"objects (object {episode.target_obj_id})"
+    assert len(record["map"]["goals"]) == len(episode.goal_viewpoints) == 3
+    assert record["steps"][-1]["d"] == 0.0  # the greedy stand-in model stops on a goal viewpoint
 
 
 # -- the page in a browser ----------------------------------------------------------------------
