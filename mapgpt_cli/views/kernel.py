@@ -2,9 +2,9 @@
 
 One output pixel: camera ray -> skybox direction -> OpenGL face selection -> plain bilinear
 filtering on that face with edge clamp (no mipmaps, no seamless filtering), as llvmpipe does
-for the simulator's GL_LINEAR cube map. Exact float64 weights: llvmpipe's own fixed-point
-weights differ from these by at most one level. The function releases the GIL, so threads
-render views in parallel.
+for the simulator's GL_LINEAR cube map. Directions are float64; filter weights are rounded to
+1/256 like llvmpipe's 8-bit filtering (0.8 % of golden pixels off by one, against 1.5 % with
+exact float weights). The function releases the GIL, so threads render views in parallel.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ def _render_into(
     width = out.shape[1]
     n = strip.shape[0]
     last = n - 1
+    half_n = 0.5 * n
+    centre = half_n - 0.5
     for i in range(height):
         b = (1.0 - 2.0 * (i + 0.5) / height) * tan_half_y
         bx = forward[0] + b * up[0]
@@ -81,31 +83,29 @@ def _render_into(
                 else:
                     slot = SLOT_NEG_Z
                     sc = -vx
-            x = (sc / ma + 1.0) * 0.5 * n - 0.5
-            y = (tc / ma + 1.0) * 0.5 * n - 0.5
-            x0f = np.floor(x)
-            y0f = np.floor(y)
-            fx = x - x0f
-            fy = y - y0f
-            x0 = int(x0f)
-            y0 = int(y0f)
-            x1 = min(max(x0 + 1, 0), last)
-            y1 = min(max(y0 + 1, 0), last)
-            x0 = min(max(x0, 0), last)
-            y0 = min(max(y0, 0), last)
-            offset = slot * n
-            w00 = (1.0 - fx) * (1.0 - fy)
-            w01 = fx * (1.0 - fy)
-            w10 = (1.0 - fx) * fy
-            w11 = fx * fy
+            # s = (sc/ma + 1)/2, sampled at column s*N - 0.5 (and the same for t and rows).
+            scale = half_n / ma
+            x = sc * scale + centre
+            y = tc * scale + centre
+            # x, y >= -0.5, so int(x + 1) - 1 is floor(x) without a libm call.
+            x0 = int(x + 1.0) - 1
+            y0 = int(y + 1.0) - 1
+            # Weights in 1/256 steps, as llvmpipe's 8-bit texture filtering: integer arithmetic is
+            # twice as fast here as float, and its rounding is the one the golden images show.
+            wx = int((x - x0) * 256.0 + 0.5)
+            wy = int((y - y0) * 256.0 + 0.5)
+            x1 = min(x0 + 1, last)
+            y1 = min(y0 + 1, last)
+            x0 = max(x0, 0)
+            y0 = max(y0, 0)
+            left = slot * n + x0
+            right_ = slot * n + x1
+            vx_ = 256 - wx
+            vy_ = 256 - wy
             for c in range(3):
-                value = (
-                    w00 * strip[y0, offset + x0, c]
-                    + w01 * strip[y0, offset + x1, c]
-                    + w10 * strip[y1, offset + x0, c]
-                    + w11 * strip[y1, offset + x1, c]
-                )
-                out[i, j, c] = np.uint8(value + 0.5)
+                top = vx_ * np.int32(strip[y0, left, c]) + wx * np.int32(strip[y0, right_, c])
+                bottom = vx_ * np.int32(strip[y1, left, c]) + wx * np.int32(strip[y1, right_, c])
+                out[i, j, c] = np.uint8((vy_ * top + wy * bottom + 32768) >> 16)
 
 
 # cache=True: compiled once per machine, later processes load it in a fraction of a second.
