@@ -93,10 +93,14 @@ def render_view(
 
 
 def render_discretized(
-    cube: np.ndarray, pose_rotation: np.ndarray, view_index: int, camera: Camera = Camera()
+    cube: np.ndarray,
+    pose_rotation: np.ndarray,
+    view_index: int,
+    camera: Camera = Camera(),
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """View `view_index` (0..35) of the simulator's discretised sweep."""
     heading, elevation = view_angles(view_index)
     return render_view(
-        cube, pose_rotation, heading, elevation, camera.width_px, camera.height_px, camera.vfov_rad
+        cube, pose_rotation, heading, elevation, camera.width_px, camera.height_px, camera.vfov_rad, out=out
     )

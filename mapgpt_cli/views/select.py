@@ -89,3 +89,14 @@ def select_views(
             f"is not an included viewpoint of scan(s) {', '.join(scans)}"
         )
     return result
+
+
+def resolve_scans(data_dir: Path, dataset: str, split: str | None, scans: Sequence[str] | None) -> list[str]:
+    """The scans to render: those named (--scans), else those of a split's episodes (--dataset/--split)."""
+    if scans and split:
+        raise ConfigError("give either --scans or --split, not both")
+    if scans:
+        return list(dict.fromkeys(scans))
+    if not split:
+        raise ConfigError("choose the scans: --split S (with --dataset) or --scans A,B")
+    return scans_of_split(data_dir, dataset, split)

@@ -18,6 +18,7 @@ from pathlib import Path, PurePosixPath
 import cv2
 import numpy as np
 
+from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.errors import DataError
 from mapgpt_cli.views.render import FACE_COUNT, check_strip
 
@@ -54,7 +55,10 @@ def find_source(skybox_dir: Path, scan: str) -> SkyboxSource:
     if folder.is_dir():
         has_strip = next(folder.glob(f"*{STRIP_SUFFIX}"), None) is not None
         return SkyboxSource(scan, KIND_STRIP if has_strip else KIND_FACES, folder)
-    for archive in (skybox_dir / scan / f"{SKYBOX_FOLDER}.zip", skybox_dir / "v1" / "scans" / scan / f"{SKYBOX_FOLDER}.zip"):
+    for archive in (
+        skybox_dir / scan / f"{SKYBOX_FOLDER}.zip",
+        skybox_dir / "v1" / "scans" / scan / f"{SKYBOX_FOLDER}.zip",
+    ):
         if archive.is_file():
             return SkyboxSource(scan, KIND_ZIP, archive)
     raise DataError(
@@ -138,3 +142,8 @@ def load_strip(source: SkyboxSource, viewpoint: str) -> np.ndarray:
         blobs = [_read_file(source.path / name) for name in names]
     faces = [decode_image(data, label) for data, label in zip(blobs, labels, strict=True)]
     return strip_from_faces(faces, f"skyboxes of viewpoint {viewpoint} in {source.path}")
+
+
+def demo_skybox_dir() -> Path:
+    """The procedural skyboxes shipped for the package's demo house (scripts/make_demo_skyboxes.py)."""
+    return DEMO_DATA_DIR / "skybox"
