@@ -58,11 +58,11 @@ def render_command(
     data_dir: Path | None = DataDirOption,
 ) -> None:
     """Render each viewpoint's views as the Matterport3D Simulator does; a rerun resumes."""
-    root = resolve_data_dir(data_dir, split=split)
     if skybox_dir is None:
         if split != DEMO_SPLIT:
             raise typer.BadParameter("--skybox-dir is required (only --split demo has packaged skyboxes)")
         skybox_dir = demo_skybox_dir()
+    root = resolve_data_dir(data_dir, split=split)
     settings = ViewSettings(width, height, vfov, image_format, quality if image_format == "jpg" else None)
     if jobs is not None and jobs < 1:
         raise typer.BadParameter(f"--jobs must be at least 1, got {jobs}")
