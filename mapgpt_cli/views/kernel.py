@@ -109,4 +109,5 @@ def _render_into(
 
 
 # cache=True: compiled once per machine, later processes load it in a fraction of a second.
-render_into = cast(Any, numba.njit(cache=True, nogil=True, boundscheck=False)(_render_into))
+# error_model="numpy": no zero-division check per pixel (ma > 0 for any ray).
+render_into = cast(Any, numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")(_render_into))
