@@ -45,7 +45,7 @@ class SkyboxSource:
     """Where one scan's skyboxes are: a folder (strips or six faces per viewpoint) or the download's zip."""
 
     scan: str
-    kind: str  # KIND_STRIP / KIND_FACES (a folder) or KIND_ZIP
+    kind: str  # KIND_STRIP / KIND_FACES (a folder, by what it holds; each viewpoint may use either) or KIND_ZIP
     path: Path  # the folder or the zip file
 
 
@@ -128,16 +128,21 @@ def _read_zip_members(path: Path, basenames: list[str]) -> list[bytes]:
 
 def load_strip(source: SkyboxSource, viewpoint: str) -> np.ndarray:
     """The (N, 6N, 3) BGR strip of one viewpoint from its scan's source; any problem raises DataError naming the file."""
-    if source.kind == KIND_STRIP:
-        path = source.path / strip_name(viewpoint)
-        strip = decode_image(_read_file(path), str(path))
-        check_strip(strip, f"skybox strip {path}")
-        return strip
     names = [face_name(viewpoint, slot) for slot in range(FACE_COUNT)]
     if source.kind == KIND_ZIP:
         blobs = _read_zip_members(source.path, names)
         labels = [f"{source.path}:{name}" for name in names]
     else:
+        strip_path = source.path / strip_name(viewpoint)
+        # A folder may mix layouts: the strip when it is there, else the download's six faces.
+        if strip_path.exists() or not (source.path / names[0]).exists():
+            if not strip_path.exists():
+                raise DataError(
+                    f"skybox image {strip_path} is missing (nor is there {names[0]} beside it); check --skybox-dir"
+                )
+            strip = decode_image(_read_file(strip_path), str(strip_path))
+            check_strip(strip, f"skybox strip {strip_path}")
+            return strip
         labels = [str(source.path / name) for name in names]
         blobs = [_read_file(source.path / name) for name in names]
     faces = [decode_image(data, label) for data, label in zip(blobs, labels, strict=True)]

@@ -164,3 +164,14 @@ def test_strip_of_the_wrong_shape_is_one_line(
     code, _, err = run_cli(_render_args(tmp_path / "sky", tmp_path / "out", data_dir), monkeypatch, capsys)
     line = _one_error_line(code, err)
     assert "is 2560x512; a skybox strip holds six square faces side by side" in line
+
+
+def test_a_folder_may_mix_strips_and_faces(tmp_path: Path, golden_dir: Path, golden_strip: np.ndarray) -> None:
+    skybox = copy_golden_inputs(golden_dir, tmp_path)
+    other = "9d70475d142140da899ba96edd92d654"
+    folder = skybox / GOLDEN_SCAN / "matterport_skybox_images"
+    for slot, face in enumerate(_faces_upscaled(golden_strip)):
+        cv2.imwrite(str(folder / face_name(other, slot)), face, [cv2.IMWRITE_JPEG_QUALITY, 100])
+    source = find_source(skybox, GOLDEN_SCAN)
+    np.testing.assert_array_equal(load_strip(source, GOLDEN_VP), golden_strip)
+    assert load_strip(source, other).shape == golden_strip.shape
