@@ -37,12 +37,14 @@ SCAN = "17DRP5sb8fy"
 W, H, VFOV = 640, 480, math.radians(60)
 
 
-def remap_view(strip: np.ndarray, rotation: np.ndarray, heading: float, elevation: float) -> np.ndarray:
+def remap_view(
+    strip: np.ndarray, rotation: np.ndarray, heading: float, elevation: float, width: int = W, height: int = H
+) -> np.ndarray:
     """The straightforward renderer: numpy per-pixel mapping, then one cv2.remap over the strip."""
     n = strip.shape[0]
     tan_y = math.tan(VFOV / 2)
-    a = (2 * (np.arange(W) + 0.5) / W - 1) * tan_y * W / H
-    b = (1 - 2 * (np.arange(H) + 0.5) / H) * tan_y
+    a = (2 * (np.arange(width) + 0.5) / width - 1) * tan_y * width / height
+    b = (1 - 2 * (np.arange(height) + 0.5) / height) * tan_y
     f, r, u = camera_axes(heading, elevation)
     ray = f + a[None, :, None] * r + b[:, None, None] * u
     v = -(ray @ rotation)
@@ -61,27 +63,27 @@ def remap_view(strip: np.ndarray, rotation: np.ndarray, heading: float, elevatio
     )
 
 
-def golden_error(render: str) -> tuple[float, int]:
-    """(worst PSNR dB, most pixels off by more than one level in one image) over the 42 golden renders."""
+def golden_error(render: str) -> tuple[float, int, int, int]:
+    """(worst PSNR dB, pixels off by more than one level, pixels off at all, pixels) over the 42 golden renders."""
     root = SHARED / "golden" / "render"
     index = json.loads((root / "index.json").read_text())
     poses = json.loads((root / "poses.json").read_text())
     strip = cv2.imread(str(next((root / "inputs").rglob("*.jpg"))), cv2.IMREAD_COLOR)
-    worst_psnr, worst_off = math.inf, 0
+    worst_psnr, off_total, differ, pixels = math.inf, 0, 0, 0
     for rec in index:
-        if rec["width"] != W:
-            continue
         rot = np.array(poses[rec["scan"]][rec["viewpoint"]]["rotation_rows"])
         if render == "ours":
-            img = render_view(strip, rot, rec["heading"], rec["elevation"], W, H, VFOV)
+            img = render_view(strip, rot, rec["heading"], rec["elevation"], rec["width"], rec["height"], VFOV)
         else:
-            img = remap_view(strip, rot, rec["heading"], rec["elevation"])
+            img = remap_view(strip, rot, rec["heading"], rec["elevation"], rec["width"], rec["height"])
         ref = cv2.imread(str(root / rec["file"]), cv2.IMREAD_COLOR)
         diff = np.abs(img.astype(np.int16) - ref.astype(np.int16))
         mse = float((diff.astype(np.float64) ** 2).mean())
         worst_psnr = min(worst_psnr, 10 * math.log10(255**2 / mse) if mse else math.inf)
-        worst_off = max(worst_off, int((diff.max(axis=2) > 1).sum()))
-    return worst_psnr, worst_off
+        off_total += int((diff.max(axis=2) > 1).sum())
+        differ += int((diff.max(axis=2) > 0).sum())
+        pixels += rec["width"] * rec["height"]
+    return worst_psnr, off_total, differ, pixels
 
 
 def make_inputs(dest: Path, viewpoints: list[str]) -> None:
@@ -134,8 +136,10 @@ def main() -> int:
     for label, ms in timings.items():
         print(f"  {label:32s} {ms:6.2f} ms/view   {base / ms:5.2f}x the numpy + cv2.remap renderer")
     for render in ("ours", "remap"):
-        psnr, off = golden_error(render)
-        print(f"  golden 640x480, {render:5s}: worst {psnr:.1f} dB, at most {off} pixels off by more than one level")
+        psnr, off, pixels = golden_error(render)
+        print(
+            f"  golden (42 images), {render:5s}: worst {psnr:.1f} dB, {off} of {pixels} pixels off by more than one level"
+        )
     return 0
 
 
