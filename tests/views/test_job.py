@@ -124,3 +124,15 @@ def test_png_format_and_bad_flags(
         assert code != 0 and message in err and "Traceback" not in err, (bad, err)
     code, _, err = run_cli(["views", "render", "--out", str(out), "--scans", "demo_house"], monkeypatch, capsys)
     assert code != 0 and "--skybox-dir is required" in err
+
+
+def test_bytes_do_not_depend_on_the_thread_count(tmp_path: Path) -> None:
+    settings = ViewSettings(width_px=96, height_px=72)
+    selection = select_views(DEMO_DATA_DIR, ["demo_house"], "needed")[:6]
+    folders = []
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        prepare_out_dir(out, settings)
+        run_render(plan_render(selection, out, settings), demo_skybox_dir(), out, settings, jobs=jobs)
+        folders.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*.jpg")})
+    assert folders[0] == folders[1] and len(folders[0]) == sum(len(v.view_indices) for v in selection)
