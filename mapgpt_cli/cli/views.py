@@ -11,16 +11,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from mapgpt_cli.cli.options import DataDirOption, DatasetOption
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
-from mapgpt_cli.views import (
-    ViewSettings,
-    default_jobs,
-    demo_skybox_dir,
-    plan_render,
-    prepare_out_dir,
-    resolve_scans,
-    run_render,
-    select_views,
-)
 
 views_app = typer.Typer(
     help="Render the discretised views an agent sees, from Matterport3D skyboxes.", no_args_is_help=True
@@ -58,6 +48,18 @@ def render_command(
     data_dir: Path | None = DataDirOption,
 ) -> None:
     """Render each viewpoint's views as the Matterport3D Simulator does; a rerun resumes."""
+    # Imported here: numba and OpenCV take about a second to load, which no other command should pay.
+    from mapgpt_cli.views import (
+        ViewSettings,
+        default_jobs,
+        demo_skybox_dir,
+        plan_render,
+        prepare_out_dir,
+        resolve_scans,
+        run_render,
+        select_views,
+    )
+
     if skybox_dir is None:
         if split != DEMO_SPLIT:
             raise typer.BadParameter("--skybox-dir is required (only --split demo has packaged skyboxes)")

@@ -18,7 +18,6 @@ from mapgpt_cli.errors import DataError
 from mapgpt_cli.sim.geometry import CAMERA_HEIGHT_PX, CAMERA_VFOV_RAD, CAMERA_WIDTH_PX, VIEW_COUNT
 from mapgpt_cli.sim.geometry import view_elevation as sim_view_elevation
 from mapgpt_cli.sim.geometry import view_heading as sim_view_heading
-from mapgpt_cli.views.kernel import render_into
 
 FACE_COUNT = 6
 
@@ -88,6 +87,8 @@ def render_view(
     tan_half_y = math.tan(camera.vfov_rad / 2.0)
     tan_half_x = tan_half_y * camera.width_px / camera.height_px
     strip = np.ascontiguousarray(cube)
+    from mapgpt_cli.views.kernel import render_into  # numba loads on the first render, not on import
+
     render_into(strip, axes_sky[0].copy(), axes_sky[1].copy(), axes_sky[2].copy(), tan_half_x, tan_half_y, out)
     return out
 
