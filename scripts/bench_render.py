@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import shutil
 import tempfile
 import time
@@ -86,6 +87,11 @@ def golden_error(render: str) -> tuple[float, int, int, int]:
     return worst_psnr, off_total, differ, pixels
 
 
+def _cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def make_inputs(dest: Path, viewpoints: list[str]) -> None:
     golden = cv2.imread(str(next((SHARED / "golden" / "render" / "inputs").rglob("*.jpg"))), cv2.IMREAD_COLOR)
     folder = dest / SCAN / "matterport_skybox_images"
@@ -113,11 +119,11 @@ def main() -> int:
         for label, jobs in (("ours, 1 thread", 1), (f"ours, {args.jobs} threads", args.jobs)):
             out = work / f"out{jobs}"
             prepare_out_dir(out, settings)
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), _cpu_s()
             written = run_render(plan_render(selection, out, settings), work / "sky", out, settings, jobs=jobs)
-            timings[label] = (time.perf_counter() - start) * 1000 / written
+            timings[label] = ((time.perf_counter() - start) * 1000 / written, (_cpu_s() - cpu) * 1000 / written)
         out = work / "remap"
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu_s()
         for vp in selection:
             strip = cv2.imread(
                 str(work / "sky" / SCAN / "matterport_skybox_images" / f"{vp.viewpoint}_skybox_small.jpg")
@@ -126,19 +132,25 @@ def main() -> int:
             for ix in range(VIEW_COUNT):
                 image = remap_view(strip, vp.rotation_matrix(), *view_angles(ix))
                 write_atomic(view_path(out, SCAN, vp.viewpoint, ix), encode_view(image, settings))
-        timings["numpy + cv2.remap, 1 thread"] = (time.perf_counter() - start) * 1000 / views
+        timings["numpy + cv2.remap, 1 thread"] = (
+            (time.perf_counter() - start) * 1000 / views,
+            (_cpu_s() - cpu) * 1000 / views,
+        )
     finally:
         shutil.rmtree(work)
-    base = timings["numpy + cv2.remap, 1 thread"]
+    base = timings["numpy + cv2.remap, 1 thread"][0]
     print(
         f"{views} views of {len(selection)} viewpoints, 640x480, JPEG q95, strips read from JPEG; load {os.getloadavg()[0]:.1f}"
     )
-    for label, ms in timings.items():
-        print(f"  {label:32s} {ms:6.2f} ms/view   {base / ms:5.2f}x the numpy + cv2.remap renderer")
-    for render in ("ours", "remap"):
-        psnr, off, pixels = golden_error(render)
+    for label, (ms, cpu_ms) in timings.items():
         print(
-            f"  golden (42 images), {render:5s}: worst {psnr:.1f} dB, {off} of {pixels} pixels off by more than one level"
+            f"  {label:30s} {ms:6.2f} ms/view ({cpu_ms:5.2f} ms CPU)  {base / ms:5.2f}x the numpy + cv2.remap renderer"
+        )
+    for render in ("ours", "remap"):
+        psnr, off, differ, pixels = golden_error(render)
+        print(
+            f"  golden (42 images), {render:5s}: worst {psnr:.1f} dB, {100 * differ / pixels:.2f} % of pixels differ, "
+            f"{off} of {pixels} by more than one level"
         )
     return 0
 
