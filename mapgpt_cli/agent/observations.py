@@ -4,11 +4,13 @@ A place is observed the way MapGPT observes a candidate: through the view (one o
 discretised views of the panorama the agent stands in) that looks most directly at it. So its
 image, caption and objects belong to the *observing* viewpoint's view `view_index`.
 
-Captions file (optional, `--captions`): one JSON object mapping a key to a scene caption.
+Captions file (optional, `--captions`, format in data/captions.py): one JSON object mapping a
+key to a scene string or `{"scene": ..., "objects": [...]}` (what `mapgpt views caption` writes).
 `<scan>_<viewpoint>_<view_index>` captions that view of that viewpoint's panorama;
 `<scan>_<viewpoint>` captions a place as a whole and is used, when no per-view caption exists,
 for every sighting of that place. E.g.
-`{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`.
+`{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`. A caption's
+objects come first in the text, then the REVERIE annotations of that view not already named.
 
 Images folder (optional, `--images`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
 per discretised view of each viewpoint (as the official code reads them), sent to the model
@@ -17,16 +19,16 @@ as base64 data URIs with detail "low".
 
 from __future__ import annotations
 
-import base64
 import hashlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from mapgpt_cli.data.jsonio import read_json
+from mapgpt_cli.data.captions import SceneCaption, as_caption, place_key, read_captions, view_key
 from mapgpt_cli.data.objects import objects_at, objects_in_view
 from mapgpt_cli.errors import DataError
+from mapgpt_cli.llm.messages import image_data_uri
 
 MAX_OBJECTS_PER_VIEW = 8
 NO_DESCRIPTION = "no description available"
@@ -77,19 +79,12 @@ def _unique(names: Iterable[str]) -> list[str]:
 
 
 @lru_cache(maxsize=8)
-def _load_captions_cached(path: str) -> Mapping[str, str]:
-    captions = read_json(Path(path), "captions file")
-    if not isinstance(captions, dict) or not all(
-        isinstance(k, str) and isinstance(v, str) for k, v in captions.items()
-    ):
-        raise DataError(
-            f"captions file {path} must be one JSON object mapping '<scan>_<viewpoint>[_<view_index>]' to a caption string"
-        )
-    return captions
+def _load_captions_cached(path: str) -> Mapping[str, SceneCaption]:
+    return read_captions(path)
 
 
-def load_captions(path: Path | str) -> Mapping[str, str]:
-    """Read (once per process) a captions file; a malformed one raises DataError naming it."""
+def load_captions(path: Path | str) -> Mapping[str, SceneCaption]:
+    """Read (once per process) a captions file; a malformed one raises DataError naming it and the first bad key."""
     return _load_captions_cached(str(path))
 
 
@@ -107,7 +102,7 @@ def _read_image(path: str) -> tuple[str, str]:
         ) from None
     except OSError as exc:
         raise DataError(f"image {path} cannot be read: {exc}") from None
-    return hashlib.sha256(data).hexdigest(), "data:image/jpeg;base64," + base64.b64encode(data).decode("ascii")
+    return hashlib.sha256(data).hexdigest(), image_data_uri(data)
 
 
 def load_image(place_id: int, path: Path) -> ImageRef:
@@ -124,7 +119,7 @@ class ObservationSource:
         data_dir: Path,
         scan: str,
         *,
-        captions: Mapping[str, str] | None = None,
+        captions: Mapping[str, SceneCaption | str] | None = None,
         images_dir: Path | None = None,
         max_objects: int = MAX_OBJECTS_PER_VIEW,
     ) -> None:
@@ -134,19 +129,27 @@ class ObservationSource:
         self.images_dir = Path(images_dir) if images_dir is not None else None
         self.max_objects = max_objects
 
-    def caption(self, seen_from: str, view_index: int, place: str) -> str | None:
+    def caption(self, seen_from: str, view_index: int, place: str) -> SceneCaption | None:
         """The per-view caption of seen_from's view, else the place's own caption."""
-        return self.captions.get(f"{self.scan}_{seen_from}_{view_index}") or self.captions.get(f"{self.scan}_{place}")
+        value = self.captions.get(view_key(self.scan, seen_from, view_index)) or self.captions.get(
+            place_key(self.scan, place)
+        )
+        # Plain strings are accepted from callers that build the mapping themselves.
+        return as_caption(value) if value is not None else None
 
     def observe(self, seen_from: str, view_index: int, place: str) -> PlaceObservation:
         """The place `place` as it appears in view `view_index` of the panorama at `seen_from`."""
-        objects = _unique(objects_in_view(self.data_dir, self.scan, seen_from, view_index))[: self.max_objects]
+        caption = self.caption(seen_from, view_index, place)
+        annotated = objects_in_view(self.data_dir, self.scan, seen_from, view_index)
+        # The caption's own objects (what the captioning model saw) first, then the annotations.
+        named = [*caption.objects, *annotated] if caption is not None else annotated
+        objects = _unique(named)[: self.max_objects]
         image = image_file(self.images_dir, self.scan, seen_from, view_index) if self.images_dir is not None else None
         return PlaceObservation(
             viewpoint=place,
             seen_from=seen_from,
             view_index=view_index,
-            text=text_observation(self.caption(seen_from, view_index, place), objects),
+            text=text_observation(caption.scene if caption is not None else None, objects),
             image_path=image,
         )
 

@@ -22,6 +22,7 @@ from mapgpt_cli.agent.observations import (
 )
 from mapgpt_cli.agent.topo_map import TopologicalMap
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.messages import image_part
 
 DATASETS = ("r2r", "reverie")
 OBSERVATION_MODES = ("images", "text")
@@ -443,6 +444,6 @@ def _user_content(text: str, images: Sequence[ImageRef]) -> str | list[dict[str,
     parts: list[dict[str, Any]] = []
     for img in images:
         parts.append({"type": "text", "text": f"Image {img.place_id}:"})
-        parts.append({"type": "image_url", "image_url": {"url": img.data_uri, "detail": "low"}})
+        parts.append(image_part(img.data_uri, "low"))
     parts.append({"type": "text", "text": text})
     return parts
