@@ -22,7 +22,7 @@ app = typer.Typer(
 )
 
 # Each module defines register(app); adding a command is adding a name here.
-COMMAND_MODULES = ("run", "score", "replay", "data", "graph")
+COMMAND_MODULES = ("run", "score", "replay", "data", "graph", "views")
 
 
 def _register_all() -> None:

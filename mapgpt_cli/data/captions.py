@@ -100,13 +100,16 @@ def read_captions(path: Path | str) -> dict[str, SceneCaption]:
 def write_captions(path: Path | str, captions: Mapping[str, SceneCaption]) -> None:
     """Write every caption (keys sorted, dict values) to a temp file, fsync it and rename it into place."""
     target = Path(path)
-    payload = {key: captions[key].to_json() for key in sorted(captions)}
+    # One entry per line: readable, and a rerun's additions show up as whole lines in a diff.
+    lines = [
+        f" {json.dumps(key)}: {json.dumps(captions[key].to_json(), ensure_ascii=False)}" for key in sorted(captions)
+    ]
+    text = "{\n" + ",\n".join(lines) + ("\n}\n" if lines else "}\n")
     # One temp name per writer, so two processes never write into the same temp file.
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as handle:
-            json.dump(payload, handle, ensure_ascii=False, indent=1)
-            handle.write("\n")
+            handle.write(text)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, target)

@@ -1,0 +1,133 @@
+"""`mapgpt views caption`: a scene and the objects in view for every view image, from a vision model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from mapgpt_cli.views.caption import CaptionProgress
+from mapgpt_cli.views.caption_run import CaptionOptions, CaptionPlan, plan_captions, run_captions
+
+
+def summary_line(p: CaptionProgress, out: Path) -> str:
+    """One closing line: views captioned (from the cache), already there, failed, tokens and cost."""
+    parts = [f"captioned {p.captioned} views ({p.cached} from the cache)"]
+    if p.already:
+        parts.append(f"{p.already} already in the file")
+    parts.append(f"{p.failed} failed")
+    tokens = p.prompt_tokens + p.completion_tokens
+    return f"{', '.join(parts)}; {tokens:,} tokens, ${p.cost_usd:.4f}; {out}"
+
+
+def _notes(p: CaptionProgress, out: Path) -> list[str]:
+    notes = []
+    if p.first_failure:
+        notes.append(f"first failure: {p.first_failure}; run the same command to retry the failed views")
+    if p.stopped_by_cost_limit:
+        notes.append(
+            f"stopped sending requests at the cost limit (${p.cost_usd:.4f} spent), {p.left} views left; "
+            "the same command with a higher --cost-limit continues"
+        )
+    return notes
+
+
+def _run(options: CaptionOptions, plan: CaptionPlan, console: Console, quiet: bool) -> CaptionProgress:
+    if quiet or not console.is_terminal:
+        return run_captions(options, plan=plan)
+    progress = Progress(
+        TextColumn("[bold]caption"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[stats]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+    )
+    task_id = progress.add_task("caption", total=len(plan.jobs), completed=len(plan.jobs) - len(plan.todo), stats="")
+
+    def on_view(p: CaptionProgress) -> None:
+        stats = f"cached {p.cached}  failed {p.failed}  ${p.cost_usd:.4f}"
+        progress.update(task_id, completed=p.done, stats=stats)
+
+    with progress:
+        try:
+            return run_captions(options, plan=plan, on_view=on_view)
+        except BaseException:
+            progress.live.transient = True  # the one-line error says what happened
+            raise
+
+
+def caption_command(
+    images: Path = typer.Option(..., "--images", help="View images DIR/<scan>/<viewpoint>/<view index>.jpg."),
+    llm: str = typer.Option(..., "--llm", help="A vision model: gpt-4o, gpt-4v or openai:<model>."),
+    out: Path = typer.Option(..., "--out", help="Captions JSON to write (merged with what it already holds)."),
+    dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
+    split: str | None = typer.Option(None, "--split", help="Caption the scans of this split's episodes."),
+    scans: str | None = typer.Option(None, "--scans", help="Or caption these scans (comma-separated)."),
+    views: str = typer.Option("needed", "--views", help="needed (the views an agent is shown) or all 36."),
+    data_dir: Path | None = typer.Option(
+        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."
+    ),
+    base_url: str | None = typer.Option(
+        None, "--base-url", help="OpenAI-compatible server (default: $OPENAI_BASE_URL, else OpenAI)."
+    ),
+    api_key_env: str = typer.Option(
+        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."
+    ),
+    max_connections: int = typer.Option(8, "--max-connections", help="Requests in flight at once."),
+    max_tokens: int = typer.Option(300, "--max-tokens", help="Completion token limit per view."),
+    timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out."),
+    max_attempts: int = typer.Option(6, "--max-attempts", help="Tries per request on transient failures."),
+    cache: str = typer.Option(
+        "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
+    ),
+    cache_dir: Path | None = typer.Option(
+        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."
+    ),
+    cost_limit: float | None = typer.Option(
+        None, "--cost-limit", help="Stop sending new requests once this many USD are spent."
+    ),
+    prices: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
+    rpm: int | None = typer.Option(None, "--rpm", help="Requests per minute limit."),
+    tpm: int | None = typer.Option(None, "--tpm", help="Tokens per minute limit."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Caption view images with a vision model: {"<scan>_<viewpoint>_<ix>": {"scene", "objects"}}."""
+    options = CaptionOptions(
+        images_dir=images,
+        llm=llm,
+        out=out,
+        dataset=dataset,
+        split=split,
+        scans=tuple(s.strip() for s in scans.split(",") if s.strip()) if scans else (),
+        views=views,
+        data_dir=data_dir,
+        base_url=base_url,
+        api_key_env=api_key_env,
+        max_connections=max_connections,
+        max_tokens=max_tokens,
+        timeout_s=timeout,
+        max_attempts=max_attempts,
+        cache_mode=cache,
+        cache_dir=cache_dir,
+        cost_limit_usd=cost_limit,
+        prices_file=prices,
+        rpm=rpm,
+        tpm=tpm,
+    )
+    console = Console(stderr=True)
+    plan = plan_captions(options)
+    try:
+        result = _run(options, plan, console, quiet)
+    except KeyboardInterrupt:
+        typer.secho(
+            f"interrupted: the captions received so far are saved in {out}; run the same command to resume",
+            err=True,
+            fg="yellow",
+        )
+        raise typer.Exit(130) from None
+    for line in [summary_line(result, out), *_notes(result, out)]:
+        console.print(line, soft_wrap=True, markup=False, highlight=False)

@@ -1,0 +1,1 @@
+"""Views of the panoramas: which ones an agent is shown (select) and their captions (caption)."""
