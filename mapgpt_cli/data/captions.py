@@ -20,8 +20,10 @@ from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.errors import DataError
 
 VIEW_COUNT = 36  # views per panorama (12 headings x 3 elevations), as sim/geometry numbers them
-_VIEW_KEY = re.compile(r"^(?P<scan>[^\s_][^\s]*)_(?P<viewpoint>[^\s_]+)_(?P<view>\d{1,2})$")
-_PLACE_KEY = re.compile(r"^(?P<scan>[^\s_][^\s]*)_(?P<viewpoint>[^\s_]+)$")
+# Scan ids are letters and digits (the demo house's has an underscore, other datasets' a hyphen);
+# viewpoint ids are letters and digits (hex in Matterport3D).
+_VIEW_KEY = re.compile(r"^(?P<scan>[A-Za-z0-9][\w-]*)_(?P<viewpoint>[A-Za-z0-9]+)_(?P<view>\d{1,2})$")
+_PLACE_KEY = re.compile(r"^(?P<scan>[A-Za-z0-9][\w-]*)_(?P<viewpoint>[A-Za-z0-9]+)$")
 _FORMAT_HINT = (
     "a JSON object mapping '<scan>_<viewpoint>_<view_index>' (or '<scan>_<viewpoint>') "
     'to a scene string or {"scene": "...", "objects": ["...", ...]}'

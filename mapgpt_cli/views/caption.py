@@ -14,7 +14,7 @@ import asyncio
 import json
 import re
 import time
-from collections.abc import Callable, Iterable, Mapping, MutableMapping
+from collections.abc import Callable, Iterable, MutableMapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -136,7 +136,7 @@ def _clean_objects(raw: object) -> tuple[str, ...]:
     return tuple(seen)[:MAX_OBJECTS]
 
 
-def _from_json(body: str) -> SceneCaption | None:
+def _json_object(body: str) -> dict[str, Any] | None:
     start, end = body.find("{"), body.rfind("}")
     if start < 0 or end <= start:
         return None
@@ -144,13 +144,14 @@ def _from_json(body: str) -> SceneCaption | None:
         data = json.loads(body[start : end + 1])
     except json.JSONDecodeError:
         return None
-    if not isinstance(data, dict):
-        return None
+    return data if isinstance(data, dict) else None
+
+
+def _from_fields(data: dict[str, Any]) -> SceneCaption:
     fields = {re.sub(r"[^a-z]", "", str(k).lower()): v for k, v in data.items()}
     scene = next((fields[k] for k in _SCENE_KEYS if isinstance(fields.get(k), str)), "")
     objects: object = next((fields[k] for k in _OBJECT_KEYS if k in fields), [])
-    caption = SceneCaption(_clean_scene(str(scene)), _clean_objects(objects))
-    return caption if caption.scene or caption.objects else None
+    return SceneCaption(_clean_scene(str(scene)), _clean_objects(objects))
 
 
 def parse_caption_reply(text: str | None) -> SceneCaption | None:
@@ -158,19 +159,18 @@ def parse_caption_reply(text: str | None) -> SceneCaption | None:
     if text is None or not text.strip():
         return None
     body = _FENCE.sub("", text).strip()
-    found = _from_json(body)
-    if found is not None:
-        return found
+    data = _json_object(body)
     sections: dict[str, str] = {}
     for match in _LINE.finditer(body):
         name = "objects" if match.group(1).lower().startswith("object") else "scene"
         sections.setdefault(name, match.group(2))
-    if sections:
+    if data is not None:
+        caption = _from_fields(data)
+    elif sections:
         caption = SceneCaption(_clean_scene(sections.get("scene", "")), _clean_objects(sections.get("objects", "")))
-        return caption if caption.scene or caption.objects else None
-    # Prose without structure: its first line is the scene.
-    scene = _clean_scene(body.splitlines()[0])
-    return SceneCaption(scene) if scene else None
+    else:
+        caption = SceneCaption(_clean_scene(body.splitlines()[0]))  # prose without structure: its first line
+    return caption if caption.scene or caption.objects else None
 
 
 # -- running --------------------------------------------------------------------------------
@@ -254,14 +254,22 @@ async def caption_views(
                 on_view(progress)
 
     workers = [asyncio.create_task(worker()) for _ in range(max(1, max_concurrency))]
+    stopped: FatalLLMError | None = None
     try:
         await asyncio.gather(*workers)
+    except FatalLLMError as exc:
+        stopped = exc
     finally:
         for task in workers:
             task.cancel()
         await asyncio.gather(*workers, return_exceptions=True)
         if unsaved or not out_path.exists():
             save()  # also on Ctrl-C and on a fatal model error: what was captioned is kept
+    if stopped is not None:
+        raise FatalLLMError(
+            f"{stopped} (captioning stopped; {progress.captioned} new captions are saved in {out_path}; "
+            "the same command resumes)"
+        ) from None
     return progress
 
 
@@ -274,8 +282,3 @@ def check_images(jobs: list[CaptionJob], images_dir: Path) -> None:
             f"image {missing[0]} is missing{more}; --images {images_dir} must hold <scan>/<viewpoint>/<view_index>.jpg "
             "for every view (`mapgpt views render` writes them)"
         )
-
-
-def captions_in(captions: Mapping[str, SceneCaption], jobs: Iterable[CaptionJob]) -> int:
-    """How many of these jobs already have a caption."""
-    return sum(1 for job in jobs if job.key in captions)
