@@ -111,6 +111,7 @@ _SCENE_KEYS = ("scene", "description", "caption", "scenedescription", "room")
 _OBJECT_KEYS = ("objects", "objectsinview", "items", "object")
 _LINE = re.compile(r"^[\s>#*_\-\"']*(scene|description|caption|objects?)[\s*_\"']*[:：][\s*_]*(.*)$", re.I | re.M)
 _NOTHING = {"", "none", "n/a", "nothing", "no objects"}
+_REFUSAL = re.compile(r"^\W*(i['’]?m sorry|sorry|i (cannot|can['’]?t|am unable|am not able)|unable to)\b", re.I)
 
 
 def _clean_scene(text: str) -> str:
@@ -168,6 +169,8 @@ def parse_caption_reply(text: str | None) -> SceneCaption | None:
         caption = _from_fields(data)
     elif sections:
         caption = SceneCaption(_clean_scene(sections.get("scene", "")), _clean_objects(sections.get("objects", "")))
+    elif _REFUSAL.match(body):
+        return None  # "I'm sorry, I can't ..." is no description of a room
     else:
         caption = SceneCaption(_clean_scene(body.splitlines()[0]))  # prose without structure: its first line
     return caption if caption.scene or caption.objects else None
@@ -263,13 +266,13 @@ async def caption_views(
         for task in workers:
             task.cancel()
         await asyncio.gather(*workers, return_exceptions=True)
-        if unsaved or not out_path.exists():
+        if unsaved:
             save()  # also on Ctrl-C and on a fatal model error: what was captioned is kept
     if stopped is not None:
-        raise FatalLLMError(
-            f"{stopped} (captioning stopped; {progress.captioned} new captions are saved in {out_path}; "
-            "the same command resumes)"
-        ) from None
+        kept = (
+            f"{progress.captioned} new captions are saved in {out_path}" if progress.captioned else "nothing was saved"
+        )
+        raise FatalLLMError(f"{stopped} (captioning stopped; {kept}; the same command resumes)") from None
     return progress
 
 

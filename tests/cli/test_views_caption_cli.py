@@ -29,12 +29,12 @@ from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.llm.cache import ResponseCache
 from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.scripted_captions import caption_for_digest, caption_responder, image_digest
-from mapgpt_cli.llm.scripted_server import FaultPlan, RecordedRequest, ScriptedChatServer
+from mapgpt_cli.llm.scripted_server import FaultPlan, RecordedRequest, ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import panorama_candidates
 from mapgpt_cli.views.select import needed_views
-from tests.reliability._support import MAPGPT, cli_env, stderr_lines
+from tests.reliability._support import MAPGPT, cli_env, default_sigint, stderr_lines
 
 SCAN = "demo_house"
 MODEL = "openai:scripted-vision"
@@ -177,7 +177,9 @@ def test_an_interrupted_run_keeps_what_it_received_and_the_rerun_asks_for_the_re
     args += ["--out", str(out), "--max-connections", "2", "--cache-dir", str(cache_dir)]
     with ScriptedChatServer(caption_responder, latency_s=0.05) as srv:
         command = [*args, "--base-url", srv.base_url]
-        proc = subprocess.Popen(command, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            command, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+        )
         deadline = time.monotonic() + 60
         while srv.request_count < 40 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.02)
@@ -231,3 +233,32 @@ def test_mapgpt_run_with_the_captions_shows_scene_and_objects(images, server, tm
             assert any(text in prompt for prompt in prompts), text
     steps = [step for line in load_run(tmp_path / "run").episodes for step in line["steps"]]
     assert steps and all("which also includes" in json.dumps(step["prompt"]) for step in steps)
+
+
+def test_failed_views_are_counted_left_out_and_asked_again_by_the_rerun(images, tmp_path):
+    out = tmp_path / "captions.json"
+    broken = {"on": True}
+
+    def flaky(request: dict[str, Any]) -> str:
+        digest = image_digest(
+            image_parts(RecordedRequest(0, "POST", "", {}, request, 0, 0, 200, None))[0]["image_url"]["url"]
+        )
+        if broken["on"] and digest[-1] in "01":
+            return "I cannot help with that." if digest[-1] == "0" else ""
+        if broken["on"] and digest[-1] == "2":
+            raise ScriptedHTTPError(400, "This image was rejected by the scripted moderation filter.")
+        return caption_responder(request)
+
+    bad = {k for k, d in images["digests"].items() if d[-1] in "012"}
+    assert {d[-1] for k, d in images["digests"].items() if k in bad} == set("012")
+    with ScriptedChatServer(flaky) as srv:
+        result = caption(images, srv, out, "--cache", "off")
+        failed = len(bad)
+        assert f"{failed} failed" in result.output and "first failure: demo_house_" in result.output
+        written = read_captions(out)
+        assert not set(written) & bad and len(written) == 114 - failed
+        broken["on"] = False
+        asked = len(srv.requests)
+        caption(images, srv, out, "--cache", "off")
+        assert len(srv.requests) - asked == failed
+    assert len(read_captions(out)) == 114
