@@ -81,6 +81,9 @@ def caption_command(
     max_tokens: int = typer.Option(300, "--max-tokens", help="Completion token limit per view."),
     timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out."),
     max_attempts: int = typer.Option(6, "--max-attempts", help="Tries per request on transient failures."),
+    max_retry_time: float = typer.Option(
+        300.0, "--max-retry-time", help="Seconds one request may spend retrying before the view counts as failed."
+    ),
     cache: str = typer.Option(
         "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
     ),
@@ -111,6 +114,7 @@ def caption_command(
         max_tokens=max_tokens,
         timeout_s=timeout,
         max_attempts=max_attempts,
+        max_retry_time_s=max_retry_time,
         cache_mode=cache,
         cache_dir=cache_dir,
         cost_limit_usd=cost_limit,
