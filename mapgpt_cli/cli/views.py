@@ -1,4 +1,4 @@
-"""`mapgpt views ...`: make the images the one-stage agent is shown, from Matterport3D skyboxes."""
+"""`mapgpt views ...`: render the images the one-stage agent is shown from Matterport3D skyboxes, and caption them."""
 
 from __future__ import annotations
 
@@ -10,10 +10,12 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from mapgpt_cli.cli.options import DataDirOption, DatasetOption
+from mapgpt_cli.cli.views_caption import caption_command
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 
 views_app = typer.Typer(
-    help="Render the discretised views an agent sees, from Matterport3D skyboxes.", no_args_is_help=True
+    help="Render the discretised views an agent sees from Matterport3D skyboxes; caption them with a vision model.",
+    no_args_is_help=True,
 )
 
 
@@ -112,6 +114,9 @@ def render_command(
     elapsed = time.perf_counter() - started
     per_view = f", {1000 * elapsed / written:.1f} ms per view" if written else ""
     typer.echo(f"wrote {written} views to {out} in {elapsed:.1f} s{per_view}")
+
+
+views_app.command("caption")(caption_command)
 
 
 def register(app: typer.Typer) -> None:
