@@ -67,12 +67,23 @@ def available_splits(dataset: str) -> tuple[str, ...]:
 
 @lru_cache(maxsize=256)
 def _target_viewpoints(data_dir: str, scan: str) -> dict[str, tuple[str, ...]]:
-    """objId -> viewpoints whose annotation holds that object, for one scan."""
-    annotations = read_json(bbox_file(Path(data_dir), scan), "object annotation file")
+    """objId -> viewpoints from which that object is visible, for one scan.
+
+    The official rule (REVERIE's `eval_release.py`, MapGPT's `load_obj2vps`): a viewpoint counts
+    only when the object's entry there has a non-empty `visible_pos`; about a quarter of the
+    entries of the real annotations are empty and do not make a goal.
+    """
+    path = bbox_file(Path(data_dir), scan)
+    annotations = read_json(path, "object annotation file")
+    if not isinstance(annotations, dict):
+        raise DataError(f"object annotation file {path} must hold a JSON object keyed by viewpoint")
     seen: dict[str, list[str]] = defaultdict(list)
     for viewpoint, objects in annotations.items():
-        for obj_id in objects:
-            seen[str(obj_id)].append(viewpoint)
+        if not isinstance(objects, dict):
+            raise DataError(f"object annotation file {path}: entry of viewpoint {viewpoint} is not an object map")
+        for obj_id, record in objects.items():
+            if isinstance(record, dict) and record.get("visible_pos"):
+                seen[str(obj_id)].append(viewpoint)
     return {obj: tuple(vps) for obj, vps in seen.items()}
 
 

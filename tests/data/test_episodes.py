@@ -35,10 +35,42 @@ def test_reverie_goal_viewpoints_come_from_the_object_annotations(data_dir: Path
     ep = episodes[0]
     assert ep.instr_id == "4634_215_0" and ep.target_obj_id == "215"
     bbox = json.loads((data_dir / "REVERIE" / "bbox" / f"{ep.scan}.json").read_text())
-    expected = {vp for vp, objects in bbox.items() if "215" in objects}
+    # The official rule: an entry counts only with a non-empty visible_pos.
+    expected = {vp for vp, objects in bbox.items() if objects.get("215", {}).get("visible_pos")}
     assert set(ep.goal_viewpoints) == expected
+    # 272 of the 3521 targets also have empty entries somewhere: those viewpoints are no goals.
+    boxes = {
+        scan: json.loads((data_dir / "REVERIE" / "bbox" / f"{scan}.json").read_text())
+        for scan in {e.scan for e in episodes}
+    }
+    fewer = [e for e in episodes if len(e.goal_viewpoints) < sum(e.target_obj_id in o for o in boxes[e.scan].values())]
+    assert len(fewer) == 272
     # In the original release every val path ends where the target is visible.
     assert all(e.gt_path[-1] in e.goal_viewpoints for e in episodes)
+
+
+def _write_reverie(root: Path, annotations: dict) -> None:
+    (root / "REVERIE" / "bbox").mkdir(parents=True)
+    (root / "REVERIE" / "bbox" / "toy.json").write_text(json.dumps(annotations))
+    record = {"id": "7_3", "path_id": 7, "scan": "toy", "objId": 3, "heading": 0.5, "path": ["a", "b"]}
+    (root / "REVERIE" / "REVERIE_val_unseen.json").write_text(json.dumps([record | {"instructions": ["go"]}]))
+
+
+def _entry(views: list[int]) -> dict:
+    return {"name": "sofa", "visible_pos": views, "bbox2d": [[0, 0, 5, 5] for _ in views]}
+
+
+def test_reverie_goals_leave_out_entries_with_an_empty_visible_pos(tmp_path: Path) -> None:
+    # Official eval_release.py / MapGPT load_obj2vps: an entry without visible views is no goal.
+    _write_reverie(tmp_path, {"a": {"3": _entry([])}, "b": {"3": _entry([4, 16])}, "c": {"3": _entry([])}, "d": {}})
+    (episode,) = load_episodes(tmp_path, "reverie", "val_unseen")
+    assert episode.goal_viewpoints == ("b",)
+
+
+def test_reverie_target_with_only_empty_entries_is_visible_from_nowhere(tmp_path: Path) -> None:
+    _write_reverie(tmp_path, {"a": {"3": _entry([])}, "b": {"3": _entry([]), "4": _entry([1])}})
+    with pytest.raises(DataError, match="target object 3 of episode 7_3 is visible from no viewpoint"):
+        load_episodes(tmp_path, "reverie", "val_unseen")
 
 
 def test_72scenes_subset_is_216_episodes_three_per_scene_and_stable(data_dir: Path) -> None:

@@ -333,3 +333,29 @@ def test_reverie_val_unseen_nearest_goal_oracle_scores_100(data_dir: Path, rever
     # The original release's val paths all end at a goal viewpoint, so the nearest goal is never
     # farther than the annotated path: SPL is 1 against either reference length.
     assert min(spls) == 1.0
+
+
+def test_reverie_viewpoint_with_an_empty_visible_pos_entry_is_no_success(data_dir: Path) -> None:
+    # The official eval_release.py counts a viewpoint only when the target's entry there lists
+    # views; walking to one whose entry is empty fails (SR, OSR 0) and is still metres away.
+    checked = 0
+    for ep in load_episodes(data_dir, "reverie", "val_unseen"):
+        bbox = json.loads((data_dir / "REVERIE" / "bbox" / f"{ep.scan}.json").read_text())
+        empty = sorted(
+            vp
+            for vp, objects in bbox.items()
+            if objects.get(ep.target_obj_id, {"visible_pos": [1]})["visible_pos"] == []
+        )
+        scan = load_scan(data_dir, ep.scan)
+        reachable = [vp for vp in empty if vp in scan and vp != ep.start_viewpoint]
+        route = [scan.shortest_path(ep.start_viewpoint, vp) for vp in reachable]
+        clean = [r for r in route if not set(r) & set(ep.goal_viewpoints)]
+        if not clean:
+            continue
+        m = score_episode(scan, ep, clean[0])
+        assert (m.success, m.oracle_success, m.spl) == (0, 0, 0.0)
+        assert m.nav_error > 0.0 and clean[0][-1] not in ep.goal_viewpoints
+        checked += 1
+        if checked == 20:
+            break
+    assert checked == 20
