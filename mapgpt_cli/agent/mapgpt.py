@@ -46,8 +46,8 @@ class MapGPTConfig:
     images_dir: Path | None = None
     captions: Path | None = None
     image_limit: int | None = None
-    # The official code measures step-0 directions from heading 0 rather than the episode's
-    # start heading; True reproduces that, False (default) uses the heading the agent faces.
+    # The current official code measures step-0 directions from the episode's start heading, as
+    # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
     start_heading_zero: bool = False
 
     def __post_init__(self) -> None:

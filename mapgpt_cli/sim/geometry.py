@@ -35,7 +35,7 @@ COS_HALF_HFOV = math.cos(CAMERA_VFOV_RAD * CAMERA_WIDTH_PX / CAMERA_HEIGHT_PX / 
 MIN_ELEVATION_RAD = -0.94
 MAX_ELEVATION_RAD = 0.94
 
-# Comparisons of headings built from float sums tolerate this much noise.
+# A tolerance for comparing headings built from float sums (direction_phrase's geometric reading).
 ANGLE_TOLERANCE_RAD = 1e-6
 
 
@@ -193,16 +193,25 @@ def angular_distance(rel_heading_rad: np.ndarray | float, rel_elevation_rad: np.
     return np.sqrt(rel_heading_rad * rel_heading_rad + rel_elevation_rad * rel_elevation_rad)
 
 
-def direction_phrase(view_heading_rad: float, agent_heading_rad: float, view_elevation_rad: float) -> str:
-    """MapGPT's action concept for a view, e.g. 'turn left to' (with the trailing ' to')."""
-    tol = ANGLE_TOLERANCE_RAD
+def direction_phrase(
+    view_heading_rad: float, agent_heading_rad: float, view_elevation_rad: float, *, tolerance_rad: float = 0.0
+) -> str:
+    """MapGPT's action concept for a view, e.g. 'turn left to' (with the trailing ' to').
+
+    By default bit for bit MapGPT's `get_action_concept`: the unwrapped difference of the
+    simulator's doubles against +-pi/2 and +-3pi/2 with no tolerance, so a few exact 90-degree
+    turns (agent at heading step 1, view at step 10, or the reverse) read 'turn around', because
+    10 * pi/6 - pi/6 is one ulp below 3pi/2. `tolerance_rad` > 0 (e.g. ANGLE_TOLERANCE_RAD) widens
+    every boundary by that much instead: the geometric reading, which differs from the paper's prompts.
+    """
+    tol = tolerance_rad
     if view_elevation_rad > tol:
         concept = "go up"
     elif view_elevation_rad < -tol:
         concept = "go down"
     else:
         rel = view_heading_rad - agent_heading_rad  # unwrapped, in (-2pi, 2pi), as MapGPT compares it
-        half, three_halves = math.pi / 2.0, math.pi * 3.0 / 2.0
+        half, three_halves = math.pi / 2, math.pi * 3 / 2  # spelled as MapGPT computes them
         if abs(rel) <= tol:
             concept = "go forward"
         elif rel > 0:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mapgpt_cli.sim.geometry import (
+    ANGLE_TOLERANCE_RAD,
     COS_HALF_HFOV,
     HEADING_INCREMENT_RAD,
     VIEW_COUNT,
@@ -183,11 +184,27 @@ def _turned_right(times: int) -> float:
     return heading
 
 
-def test_direction_phrase_tolerates_float_noise() -> None:
+def test_direction_phrase_compares_without_tolerance_as_mapgpt() -> None:
+    # get_action_concept takes the raw difference: 10*pi/6 - pi/6 lies one ulp below 3pi/2, so
+    # this exact 90-degree turn reads "turn around" in the paper's prompts, and so it does here.
+    step1, step10 = 1 * HEADING_INCREMENT_RAD, 10 * HEADING_INCREMENT_RAD
+    assert 0 < 3 * math.pi / 2 - (step10 - step1) < 1e-15
+    assert direction_phrase(step10, step1, 0.0) == "turn around to"
+    assert direction_phrase(step1, step10, 0.0) == "turn around to"
+    assert direction_phrase(_turned_right(15), 0.0, 0.0) == "turn around to"  # noise is not forgiven
+    assert direction_phrase(0.0, _turned_right(12), 0.0) == "turn left to"  # -tiny is a left turn
+    assert direction_phrase(0.0, 0.0, 1e-12) == "go up to"
+
+
+def test_direction_phrase_with_a_tolerance_reads_geometrically() -> None:
+    tol = ANGLE_TOLERANCE_RAD
+    step1, step10 = 1 * HEADING_INCREMENT_RAD, 10 * HEADING_INCREMENT_RAD
+    assert direction_phrase(step10, step1, 0.0, tolerance_rad=tol) == "turn left to"
+    assert direction_phrase(step1, step10, 0.0, tolerance_rad=tol) == "turn right to"
     noisy_right, noisy_zero = _turned_right(15), _turned_right(12)
     assert noisy_right != math.pi / 2 and noisy_zero != 0.0
-    assert direction_phrase(noisy_right, 0.0, 0.0) == "turn right to"  # not "turn around"
-    assert direction_phrase(0.0, noisy_zero, 0.0) == "go forward to"  # not a turn
-    assert direction_phrase(_turned_right(6), 0.0, 0.0) == "turn around to"
-    assert direction_phrase(9 * HEADING_INCREMENT_RAD + 1e-12, 0.0, 0.0) == "turn left to"
-    assert direction_phrase(0.0, 9 * HEADING_INCREMENT_RAD + 1e-12, 0.0) == "turn right to"
+    assert direction_phrase(noisy_right, 0.0, 0.0, tolerance_rad=tol) == "turn right to"
+    assert direction_phrase(0.0, noisy_zero, 0.0, tolerance_rad=tol) == "go forward to"
+    assert direction_phrase(_turned_right(6), 0.0, 0.0, tolerance_rad=tol) == "turn around to"
+    assert direction_phrase(9 * HEADING_INCREMENT_RAD + 1e-12, 0.0, 0.0, tolerance_rad=tol) == "turn left to"
+    assert direction_phrase(0.0, 9 * HEADING_INCREMENT_RAD + 1e-12, 0.0, tolerance_rad=tol) == "turn right to"

@@ -161,3 +161,56 @@ def test_candidate_view_lists_the_neighbour_at_the_golden_position(data_dir: Pat
         for c, g in zip(panorama_candidates(scan, rec["viewpoint"]), rec["candidates"], strict=False):
             in_view = Simulator(scan, rec["viewpoint"], c.heading_rad, c.elevation_rad).navigable
             assert in_view[g["idx"]].viewpoint == c.viewpoint, (rec["viewpoint"], c.viewpoint)
+
+
+def _official_concept(rel_heading: float, rel_elevation: float) -> str:
+    """MapGPT's get_action_concept, comparisons as the official code writes them (no tolerance)."""
+    if rel_elevation != 0:
+        return "go up" if rel_elevation > 0 else "go down"
+    if rel_heading == 0:
+        return "go forward"
+    half, three_halves = math.pi / 2, math.pi * 3 / 2
+    if rel_heading > 0:
+        return "turn right" if rel_heading <= half else "turn around" if rel_heading < three_halves else "turn left"
+    return "turn left" if rel_heading >= -half else "turn around" if rel_heading > -three_halves else "turn right"
+
+
+def _simulator_heading_doubles(navigable_lines: list[dict]) -> dict[int, float]:
+    """Heading step -> the double the simulator reports in discretised mode (newEpisode and makeAction)."""
+    seen: dict[int, set[float]] = {}
+    for rec in navigable_lines:
+        if not rec["discretized"]:
+            continue
+        states = [rec["state"]] if rec["kind"] == "state" else [rec["initial"]] + [s["state"] for s in rec["steps"]]
+        for state in states:
+            seen.setdefault(state["viewIndex"] % 12, set()).add(state["heading"])
+    assert sorted(seen) == list(range(12)) and all(len(values) == 1 for values in seen.values())
+    return {step: values.pop() for step, values in seen.items()}
+
+
+def test_direction_phrases_match_the_official_formula_at_all_12_agent_headings(
+    data_dir: Path, navigable_lines: list[dict], candidate_lines: list[dict]
+) -> None:
+    """The official phrase from the golden view headings and the simulator's own heading doubles."""
+    headings = _simulator_heading_doubles(navigable_lines)
+    problems, quirks, total = [], 0, 0
+    for rec in candidate_lines:
+        scan = load_scan(data_dir, rec["scan"])
+        for step, agent_heading in headings.items():
+            sim = Simulator(scan, rec["viewpoint"], agent_heading)
+            assert sim.state.heading_rad == agent_heading  # mapgpt's agent holds the simulator's double
+            mine = {c.viewpoint: c for c in sim.candidates()}
+            for g in rec["candidates"]:
+                total += 1
+                want = _official_concept(g["absolute_heading"] - agent_heading, g["absolute_elevation"] - 0) + " to"
+                if step == 0 and want != g["action_concept_prev_heading0"] + " to":
+                    problems.append(f"{rec['viewpoint']}: the formula gives {want!r} at heading 0, golden differs")
+                c = mine[g["viewpointId"]]
+                got = direction_phrase(c.heading_rad, sim.state.heading_rad, c.elevation_rad)
+                if got != want:
+                    problems.append(f"{rec['viewpoint']} step {step} -> {g['viewpointId']}: {got!r} != {want!r}")
+                exact_quarter = abs(abs(g["absolute_heading"] - agent_heading) - 3 * math.pi / 2) < 1e-9
+                quirks += int(exact_quarter and want == "turn around to" and g["absolute_elevation"] == 0)
+    assert not problems, f"{len(problems)} of {total} phrases differ, first: " + "; ".join(problems[:5])
+    assert total == 12 * sum(len(r["candidates"]) for r in candidate_lines)
+    assert quirks > 0  # the sample holds the float quirk: exact 90-degree turns read "turn around"
