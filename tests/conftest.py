@@ -1,4 +1,8 @@
-"""Shared fixtures: the real data folder and the golden references beside the repo."""
+"""Shared fixtures: the real data folder and the golden references beside the repo.
+
+Without them (a fresh clone outside the project folder) every test that needs them is skipped
+with one reason; CI sets MAPGPT_REQUIRE_DATA=1 so that a missing folder fails instead.
+"""
 
 from __future__ import annotations
 
@@ -8,23 +12,33 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+REQUIRE_DATA_ENV = "MAPGPT_REQUIRE_DATA"
+MISSING_REASON = (
+    "needs the real data and golden references (../shared beside the repo, or MAPGPT_DATA and "
+    "MAPGPT_SHARED; `mapgpt data download` fetches the data)"
+)
 
 
 def _shared() -> Path:
     return Path(os.environ.get("MAPGPT_SHARED", REPO.parent / "shared"))
 
 
+def require_shared(path: Path, present: bool) -> Path:
+    """The path when present; else skip (or fail where MAPGPT_REQUIRE_DATA=1) with one reason."""
+    if present:
+        return path
+    if os.environ.get(REQUIRE_DATA_ENV, "") not in ("", "0"):
+        pytest.fail(f"{path} is missing and {REQUIRE_DATA_ENV} is set: {MISSING_REASON}")
+    pytest.skip(MISSING_REASON)
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    path = Path(os.environ.get("MAPGPT_DATA", _shared() / "data"))
-    if not (path / "connectivity").is_dir():
-        pytest.fail(f"real data not found at {path}; set MAPGPT_DATA")
-    return path
+    path = Path(os.environ.get("MAPGPT_DATA") or _shared() / "data")
+    return require_shared(path, (path / "connectivity").is_dir())
 
 
 @pytest.fixture(scope="session")
 def golden_dir() -> Path:
     path = _shared() / "golden"
-    if not path.is_dir():
-        pytest.fail(f"golden references not found at {path}; set MAPGPT_SHARED")
-    return path
+    return require_shared(path, path.is_dir())
