@@ -2,6 +2,8 @@
 
 Several reports go side by side, one row each (and one row per group with `by="scan"`).
 Summary values keep the units of `mapgpt_cli.eval.summary`: NE and TL in metres, rates in percent.
+The rich table never cuts a number: on a narrow terminal the metric columns fold into further
+tables below the first (each repeating the run column) and long run names wrap.
 """
 
 from __future__ import annotations
@@ -10,9 +12,11 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
+from rich.cells import cell_len
+from rich.console import Console, ConsoleOptions, RenderResult
 from rich.table import Table
 from rich.text import Text
 
@@ -55,21 +59,79 @@ def _cell(value: Any, digits: int) -> str:
     return f"{value:.{digits}f}" if digits else str(int(value))
 
 
-def render_table(reports: Sequence[ScoreReport], by: str | None = None) -> Table:
-    """A rich table: one row per report (and per group), the benchmark columns."""
-    table = Table(title=_title(reports), title_justify="left")
-    table.add_column("run")
-    if by:
-        table.add_column(by)
-    for _, header, _ in COLUMNS:
-        table.add_column(header, justify="right")
-    for report, group, summary in _rows(reports, by):
-        # Text, not str: a run name such as "run[2]" must not be read as rich markup.
-        lead = [Text(report.name)] + ([Text(group or "all")] if by else [])
-        table.add_row(
-            *lead, *(_cell(summary[key], digits) for key, _, digits in COLUMNS), end_section=bool(by) and group is None
-        )
-    return table
+# Rich's default box with (0, 1) padding: each column costs its content plus 3 cells, the table 1 more.
+_COLUMN_OVERHEAD = 3
+_RUN_MIN_WIDTH = 10  # a run name wraps rather than pushing metrics off screen
+
+
+class ScoreTable:
+    """The score rows as one rich table, folded into several when the console is too narrow."""
+
+    def __init__(self, reports: Sequence[ScoreReport], by: str | None = None) -> None:
+        self.title = _title(reports)
+        self.by = by
+        rows = _rows(reports, by)
+        self.lead = [[report.name] + ([group or "all"] if by else []) for report, group, _ in rows]
+        self.cells = [[_cell(summary[key], digits) for key, _, digits in COLUMNS] for _, _, summary in rows]
+        self.sections = [bool(by) and group is None for _, group, _ in rows]
+
+    @property
+    def row_count(self) -> int:
+        return len(self.cells)
+
+    def _width(self, column: int) -> int:
+        header = COLUMNS[column][1]
+        return max([cell_len(header)] + [cell_len(row[column]) for row in self.cells])
+
+    def tables(self, max_width: int) -> list[Table]:
+        """Tables that together hold every column, each at most `max_width` cells wide where possible."""
+        group_width = cell_len(self.by) if self.by else 0
+        if self.by:
+            group_width = max([group_width] + [cell_len(lead[1]) for lead in self.lead]) + _COLUMN_OVERHEAD
+        longest_name = max([3] + [cell_len(lead[0]) for lead in self.lead])
+        run_width = min(longest_name, max(_RUN_MIN_WIDTH, max_width // 4))
+        room = max_width - 1 - group_width - (run_width + _COLUMN_OVERHEAD)
+        widths = [self._width(column) + _COLUMN_OVERHEAD for column in range(len(COLUMNS))]
+        chunks = _pack(widths, room)
+        # As many tables, but as even as they can be: no lone column in the last one.
+        even = max(max(widths), -(-sum(widths) // len(chunks)))
+        while even < room and len(_pack(widths, even)) > len(chunks):
+            even += 1
+        chunks = _pack(widths, min(even, max(room, 1)))
+        return [self._table(chunk, run_width, first=k == 0) for k, chunk in enumerate(chunks)]
+
+    def _table(self, columns: list[int], run_width: int, *, first: bool) -> Table:
+        table = Table(title=self.title if first else None, title_justify="left")
+        table.add_column("run", overflow="fold", max_width=run_width)
+        if self.by:
+            table.add_column(self.by, no_wrap=True)
+        for column in columns:
+            table.add_column(COLUMNS[column][1], justify="right", no_wrap=True, min_width=self._width(column))
+        for lead, cells, section in zip(self.lead, self.cells, self.sections, strict=True):
+            # Text, not str: a run name such as "run[2]" must not be read as rich markup.
+            table.add_row(*(Text(v) for v in lead), *(cells[c] for c in columns), end_section=section)
+        return table
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        yield from self.tables(options.max_width)
+
+
+def _pack(widths: list[int], room: int) -> list[list[int]]:
+    """Column indices in order, cut into runs whose widths add up to at most `room` (at least one each)."""
+    chunks: list[list[int]] = [[]]
+    used = 0
+    for column, need in enumerate(widths):
+        if chunks[-1] and used + need > room:
+            chunks.append([])
+            used = 0
+        chunks[-1].append(column)
+        used += need
+    return chunks
+
+
+def render_table(reports: Sequence[ScoreReport], by: str | None = None) -> ScoreTable:
+    """A rich renderable: one row per report (and per group), the benchmark columns, folded to fit the width."""
+    return ScoreTable(reports, by)
 
 
 def _title(reports: Sequence[ScoreReport]) -> str:
@@ -137,11 +199,16 @@ def render_json(reports: Sequence[ScoreReport], by: str | None = None) -> str:
     return json.dumps(objects[0] if len(objects) == 1 else objects, indent=2, allow_nan=False) + "\n"
 
 
-def render(reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None) -> Table | str:
+def render(reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None) -> ScoreTable | str:
     """Dispatch on the --format value."""
     if not reports:
         raise ConfigError("nothing to render: no score report was given")
-    renderers = {"table": render_table, "json": render_json, "csv": render_csv, "markdown": render_markdown}
+    renderers: dict[str, Callable[[Sequence[ScoreReport], str | None], ScoreTable | str]] = {
+        "table": render_table,
+        "json": render_json,
+        "csv": render_csv,
+        "markdown": render_markdown,
+    }
     if fmt not in renderers:
         raise ConfigError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     return renderers[fmt](reports, by)

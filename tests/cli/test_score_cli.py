@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from rich.table import Table
 from rich.text import Text
 from typer.testing import CliRunner
 
@@ -21,7 +20,7 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import EpisodeMetrics
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import summarize
-from mapgpt_cli.report.tables import render_json
+from mapgpt_cli.report.tables import ScoreTable, render_json
 from mapgpt_cli.sim.scan import load_scan
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
@@ -234,7 +233,7 @@ def test_run_summary_renders_a_table_or_says_why_not(
     write(scored / "manifest.json", {"config": {}, "dataset": "r2r", "split": "val_unseen", "data_dir": str(data_dir)})
     (scored / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in oracle_entries))
     table = render_run_summary(scored)
-    assert isinstance(table, Table) and table.row_count == 1
+    assert isinstance(table, ScoreTable) and table.row_count == 1
 
     test_split = load_episodes(data_dir, "r2r", "test")[:2]
     blind = tmp_path / "blind"
