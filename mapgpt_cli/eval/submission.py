@@ -7,12 +7,12 @@ As the official evaluation does, only the first entry of an instruction id count
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.data.episodes import Episode, load_episodes
+from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
@@ -49,7 +49,7 @@ class ScoreReport:
     missing_ids: tuple[str, ...] = ()  # in the split, absent from the trajectories
     unknown_ids: tuple[str, ...] = ()  # in the trajectories, not in the split
     duplicate_ids: tuple[str, ...] = ()
-    split_size: int = 0  # episodes in the split, scored or not
+    split_size: int = 0  # episodes expected (the split, or the run's selection), scored or not
     notes: tuple[str, ...] = ()  # warnings raised while reading the input (e.g. a torn last line)
 
     def by(self, key: str = "scan") -> dict[str, dict[str, float | int | None]]:
@@ -126,11 +126,14 @@ def score_trajectories(
     allow_partial: bool = False,
     reverie_spl: str = "annotated",
     name: str = "",
+    selected_ids: Sequence[str] | None = None,
+    limit: int | None = None,
 ) -> ScoreReport:
     """Score trajectories (instr_id -> viewpoints) against every episode of a split.
 
     Ids absent from the split, or episodes of the split without a trajectory, raise DataError
     unless `allow_partial`, which scores the episodes that have one and reports both id lists.
+    `selected_ids` / `limit` (a run's --episodes / --limit) narrow the episodes expected to those.
     """
     if reverie_spl not in REVERIE_SPL_MODES:
         raise ConfigError(
@@ -144,8 +147,11 @@ def score_trajectories(
         )
     by_id: dict[str, Episode] = {ep.instr_id: ep for ep in episodes}
     unknown = [i for i in trajectories if i not in by_id]
-    missing = [ep.instr_id for ep in episodes if ep.instr_id not in trajectories]
+    narrowed = bool(selected_ids) or limit is not None
+    expected = select_episodes(episodes, list(selected_ids or ()) or None, limit) if narrowed else episodes
+    missing = [ep.instr_id for ep in expected if ep.instr_id not in trajectories]
     label = name or "the trajectories"
+    of_what = f"{len(expected)} selected episodes" if narrowed else f"{len(episodes)} episodes"
     if not allow_partial:
         if unknown:
             raise DataError(
@@ -154,7 +160,7 @@ def score_trajectories(
             )
         if missing:
             raise DataError(
-                f"{label}: {len(missing)} of the {len(episodes)} episodes of {dataset} {split} have no trajectory: "
+                f"{label}: {len(missing)} of the {of_what} of {dataset} {split} have no trajectory: "
                 f"{_listed(missing)}; pass --allow-partial to score the ones present"
             )
     scored = [ep for ep in episodes if ep.instr_id in trajectories]
@@ -173,5 +179,5 @@ def score_trajectories(
         summary=summarize(metrics),
         missing_ids=tuple(missing),
         unknown_ids=tuple(unknown),
-        split_size=len(episodes),
+        split_size=len(expected),
     )

@@ -92,10 +92,8 @@ def score_run(
                 f"run {run.path} was made on {key} {recorded}, but {flag} {given} was given; drop {flag} to use the run's"
             )
     submission = trajectories_from_records(run.episodes, f"run {run.path}")
-    # A finished run over --limit / --episodes is complete for what it selected.
+    # A run over --limit / --episodes is expected to hold what it selected, not the whole split.
     selection = manifest.get("selection") or {}
-    if (selection.get("limit") or selection.get("episodes")) and len(run.episodes) >= selection.get("count", 0) > 0:
-        allow_partial = True
     report = score_trajectories(
         _run_data_dir(data_dir, manifest),
         dataset or manifest.get("dataset") or "r2r",
@@ -104,5 +102,7 @@ def score_run(
         allow_partial=allow_partial,
         reverie_spl=reverie_spl,
         name=name or run.path.resolve().name,
+        selected_ids=list(selection.get("episodes") or ()),
+        limit=selection.get("limit"),
     )
     return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)

@@ -64,3 +64,23 @@ def test_folder_without_manifest_is_not_a_run(tmp_path: Path, data_dir: Path) ->
         score_path(tmp_path / "empty", data_dir=data_dir)
     with pytest.raises(DataError, match="does not exist"):
         score_path(tmp_path / "nothing.json", data_dir=data_dir)
+
+
+def test_limited_run_expects_only_what_it_selected(tmp_path: Path, data_dir: Path, r2r_episodes) -> None:
+    entries = oracle_entries(data_dir, r2r_episodes[:5])
+    selection = {"limit": 5, "episodes": [], "count": 5}
+    finished = score_path(write_run(tmp_path / "done", entries, selection=selection), data_dir=data_dir)
+    assert (finished.split_size, finished.missing_ids, finished.summary["episodes"]) == (5, (), 5)
+    unfinished = write_run(tmp_path / "cut", entries[:3], selection=selection)
+    with pytest.raises(DataError, match="2 of the 5 selected episodes of r2r val_unseen have no trajectory"):
+        score_path(unfinished, data_dir=data_dir)
+    partial = score_path(unfinished, data_dir=data_dir, allow_partial=True)
+    assert partial.missing_ids == tuple(e["instr_id"] for e in entries[3:]) and partial.split_size == 5
+
+
+def test_run_over_chosen_ids_expects_those_ids(tmp_path: Path, data_dir: Path, r2r_episodes) -> None:
+    chosen = [r2r_episodes[9], r2r_episodes[2], r2r_episodes[40]]
+    selection = {"limit": None, "episodes": [e.instr_id for e in chosen], "count": 3}
+    run = write_run(tmp_path / "ids", oracle_entries(data_dir, chosen[:2]), selection=selection)
+    report = score_path(run, data_dir=data_dir, allow_partial=True)
+    assert (report.missing_ids, report.split_size) == ((chosen[2].instr_id,), 3)
