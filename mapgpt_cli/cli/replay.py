@@ -32,7 +32,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Replay one episode of a run: prompts, replies, actions and the distance to the goal after each step."""
         inputs = load_replay(episode_id, run_dir=run, data_dir=data_dir)
-        err = Console(stderr=True, highlight=False)
+        err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+        if run is None:  # picked for the user: say which run, so that a stale one is noticed
+            err.print(f"reading run {inputs.run_dir} (the newest holding {episode_id}; --run picks another)")
         for note in inputs.notes:
             err.print(f"warning: {note}")
         view = build_replay(inputs.scan, inputs.episode, inputs.line)

@@ -79,6 +79,10 @@ def test_default_run_is_the_newest_under_runs(runs, tmp_path):
     proc = _cli("replay", "9002_0", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "demo_house" in proc.stdout and "Traceback" not in proc.stderr
+    # The run was picked for the user: one stderr line says which.
+    said = [line for line in proc.stderr.splitlines() if line.startswith("reading run ")]
+    assert len(said) == 1 and said[0].startswith("reading run runs/demo (the newest holding 9002_0")
+    assert "reading run" not in _cli("replay", "9002_0", "--run", str(runs["demo"]), cwd=tmp_path).stderr
     error = _one_line_error(_cli("replay", "7_0", cwd=tmp_path))
     assert "none of the 2 run directories under runs holds episode 7_0" in error
 
