@@ -70,8 +70,8 @@ def rows_as_table(rows: list[CandidateRow], title: str) -> Table:
 
 @graph_app.command("candidates")
 def candidates_command(
-    scan: str = typer.Argument(..., help="Scan id, e.g. zsNo4HB9uLZ."),
-    viewpoint: str = typer.Argument(..., help="Viewpoint id (an included viewpoint of the scan)."),
+    scan: str = typer.Argument(..., metavar="SCAN", help="Scan id, e.g. zsNo4HB9uLZ (demo_house: the bundled demo)."),
+    viewpoint: str = typer.Argument(..., metavar="VIEWPOINT", help="Viewpoint id (an included viewpoint of the scan)."),
     heading: float = typer.Option(
         0.0, "--heading", help="Agent heading in radians (snapped to 30° steps as the simulator does)."
     ),
@@ -83,7 +83,7 @@ def candidates_command(
         raise ConfigError(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if not math.isfinite(heading):
         raise ConfigError(f"--heading must be a finite number of radians, got {heading}")
-    root = resolve_data_dir(data_dir)
+    root = resolve_data_dir(data_dir, scan=scan)
     rows = candidate_rows(load_scan(root, scan), viewpoint, heading, root)
     if fmt == "json":
         typer.echo(rows_as_json(rows))

@@ -13,6 +13,7 @@ ENV_VAR = "MAPGPT_DATA"
 # The embedded demo house ships inside the package, laid out like a real data folder.
 DEMO_DATA_DIR = Path(__file__).resolve().parent / "demo"
 DEMO_SPLIT = "demo"
+DEMO_SCAN = "demo_house"  # the demo house's one scan: naming it finds the demo data like --split demo
 
 
 def default_data_dir() -> Path:
@@ -20,9 +21,11 @@ def default_data_dir() -> Path:
     return Path(platformdirs.user_data_dir("mapgpt", appauthor=False))
 
 
-def resolve_data_dir(data_dir: Path | str | None = None, *, split: str | None = None, must_exist: bool = True) -> Path:
-    """Pick the data folder: the demo house for `--split demo`, else the flag, the environment or the user default."""
-    if split == DEMO_SPLIT and data_dir is None:
+def resolve_data_dir(
+    data_dir: Path | str | None = None, *, split: str | None = None, scan: str | None = None, must_exist: bool = True
+) -> Path:
+    """Pick the data folder: the demo house for `--split demo` or scan demo_house, else the flag, the environment or the user default."""
+    if (split == DEMO_SPLIT or scan == DEMO_SCAN) and data_dir is None:
         return DEMO_DATA_DIR
     if data_dir is not None:
         path, source = Path(data_dir), "--data-dir"

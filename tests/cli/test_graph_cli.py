@@ -93,3 +93,18 @@ def test_unknown_scan_or_viewpoint_is_a_one_line_error(data_dir: Path, args: lis
 def test_bad_flags_raise_config_errors(data_dir: Path, flags: list[str], message: str) -> None:
     result = runner.invoke(app, ["graph", "candidates", SCAN, VIEWPOINT, "--data-dir", str(data_dir), *flags])
     assert isinstance(result.exception, ConfigError) and message in str(result.exception)
+
+
+def test_demo_house_needs_no_data_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    # Like --split demo: naming the demo scan finds the bundled data, whatever $MAPGPT_DATA says.
+    from mapgpt_cli.data.paths import DEMO_DATA_DIR, DEMO_SCAN
+
+    monkeypatch.setenv("MAPGPT_DATA", str(tmp_path / "absent"))
+    viewpoint = load_scan(DEMO_DATA_DIR, DEMO_SCAN).viewpoints[0]
+    result = runner.invoke(app, ["graph", "candidates", DEMO_SCAN, viewpoint, "--format", "json"])
+    assert result.exit_code == 0, result.output
+    shown = json.loads(result.stdout)
+    assert [c["viewpoint"] for c in shown] == [
+        c.viewpoint for c in panorama_candidates(load_scan(DEMO_DATA_DIR, DEMO_SCAN), viewpoint)
+    ]
+    assert shown  # the demo house's first viewpoint has neighbours
