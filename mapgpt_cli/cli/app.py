@@ -11,6 +11,8 @@ from typing import Any
 
 import typer
 
+from mapgpt_cli import __version__
+from mapgpt_cli.cli.help_format import TidyHelpGroup
 from mapgpt_cli.errors import MapgptError
 
 app = typer.Typer(
@@ -19,7 +21,29 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=TidyHelpGroup,
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"mapgpt {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _global_options(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+    ),
+    debug: bool = typer.Option(
+        False, "--debug", help="Show the full traceback of an error (also MAPGPT_DEBUG=1); works after any command."
+    ),
+) -> None:
+    """Evaluate zero-shot LLM agents (MapGPT and baselines) for vision-and-language navigation."""
+    # --debug is read by main() before parsing (it may follow a sub-command); it is declared
+    # here so that --help documents it.
+
 
 # Each module defines register(app); adding a command is adding a name here.
 COMMAND_MODULES = ("run", "score", "replay", "data", "graph")

@@ -1,0 +1,68 @@
+"""`--help` of every command: flags shown as flags, upper-case placeholders; --version and --debug."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from mapgpt_cli import __version__
+from mapgpt_cli.cli.app import app
+
+MAPGPT = Path(sys.executable).with_name("mapgpt")
+COMMANDS = [[], ["run"], ["score"], ["replay"], ["data"], ["data", "check"], ["data", "download"], ["graph"]]
+COMMANDS += [["graph", "candidates"]]
+runner = CliRunner()
+
+
+def _help(args: list[str]) -> str:
+    result = runner.invoke(app, [*args, "--help"], env={"COLUMNS": "140"})
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+@pytest.mark.parametrize("args", COMMANDS, ids=lambda a: " ".join(a) or "mapgpt")
+def test_help_shows_flags_as_flags_and_placeholders_in_upper_case(args: list[str]) -> None:
+    text = _help(args)
+    assert "<bool>" not in text and "BOOLEAN" not in text
+    assert not re.search(r"<(str|int|float|path|Path|list\[\w+\])>", text), text  # no "<str>", "<list[Path]>"
+    assert not re.search(r"\{[a-z_]+\}", text)  # argument names in the usage line are upper case
+
+
+def test_value_options_name_their_kind() -> None:
+    text = _help(["run"])
+    for option, placeholder in (
+        ("--limit", "INTEGER"),
+        ("--split", "TEXT"),
+        ("--out", "PATH"),
+        ("--cost-limit", "FLOAT"),
+    ):
+        assert re.search(rf"{re.escape(option)}\s+{placeholder}\b", text), option
+    assert re.search(r"--quiet\s+No progress bar", text)
+    usage = _help(["graph", "candidates"])
+    assert "SCAN" in usage and "VIEWPOINT" in usage
+
+
+def test_version_and_debug_are_global_options() -> None:
+    text = _help([])
+    assert "--version" in text and "--debug" in text
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.output.strip() == f"mapgpt {__version__}"
+
+
+def test_entry_point_prints_the_version_and_debug_shows_tracebacks(tmp_path: Path) -> None:
+    # The installed entry point: --version, and --debug read after a sub-command by main().
+    proc = subprocess.run([str(MAPGPT), "--version"], capture_output=True, text=True, timeout=60, check=False)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"mapgpt {__version__}"
+    plain = subprocess.run(
+        [str(MAPGPT), "score", str(tmp_path / "absent.json"), "--debug"], capture_output=True, text=True, timeout=60
+    )
+    assert plain.returncode == 1 and "Traceback" in plain.stderr  # --debug re-raises even a one-line error
+    quiet = subprocess.run(
+        [str(MAPGPT), "score", str(tmp_path / "absent.json")], capture_output=True, text=True, timeout=60
+    )
+    assert quiet.returncode == 1 and quiet.stderr.startswith("error: ") and "Traceback" not in quiet.stderr
