@@ -61,7 +61,7 @@ def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, ma
         return AgentHandle(agent=heuristic_agent(data_dir, dataset, **overrides))
 
     prices = load_prices(options.prices_file) if options.prices_file else None
-    spec = resolve_model(options.llm, prices)
+    spec = resolve_model(options.llm, prices, agents=("oracle", "stop", "random", "heuristic"))
     config = MapGPTConfig.for_model(
         spec,
         data_dir,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import bbox_file
-from mapgpt_cli.errors import DataError
+from mapgpt_cli.errors import DataError, did_you_mean
 
 DATASETS = ("r2r", "reverie", "reverie-v2")
 BASE_SPLITS = ("train", "val_seen", "val_unseen", "test", "demo")
@@ -56,12 +56,16 @@ def split_file(data_dir: Path, dataset: str, split: str) -> Path:
         return data_dir / "REVERIE" / f"REVERIE_{split}.json"
     if dataset == "reverie-v2":
         return data_dir / "REVERIE" / "v2" / f"REVERIE_{split}.json"
-    raise DataError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+    raise DataError(
+        f"unknown dataset {dataset!r}{did_you_mean(dataset, DATASETS)}; choose one of {', '.join(DATASETS)}"
+    )
 
 
 def available_splits(dataset: str) -> tuple[str, ...]:
     if dataset not in DATASETS:
-        raise DataError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+        raise DataError(
+            f"unknown dataset {dataset!r}{did_you_mean(dataset, DATASETS)}; choose one of {', '.join(DATASETS)}"
+        )
     return BASE_SPLITS + SUBSETS[dataset]
 
 
@@ -173,7 +177,9 @@ def load_episodes(
     """All episodes of a split (or of a seeded evaluation subset), one per instruction."""
     splits = available_splits(dataset)
     if split not in splits:
-        raise DataError(f"unknown split {split!r} for {dataset}; choose one of {', '.join(splits)}")
+        raise DataError(
+            f"unknown split {split!r} for {dataset}{did_you_mean(split, splits)}; choose one of {', '.join(splits)}"
+        )
     if split == "72scenes":
         return _sample_72scenes(data_dir, seed)
     if split == "val_unseen_500":

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.data.jsonio import read_json
-from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.errors import ConfigError, did_you_mean
 
 OUTPUTS = ("text", "json")
 OBSERVATIONS = ("images", "text")
@@ -135,8 +135,14 @@ def load_prices(path: Path) -> dict[str, ModelPrice]:
     return parse_prices(read_json(Path(path), what="price file"), source=f"price file {path}")
 
 
-def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -> ModelSpec:
-    """Look up a `--llm` value; `price_overrides` (raw JSON or parsed) replaces list prices."""
+def resolve_model(
+    name: str, price_overrides: Mapping[str, Any] | None = None, *, agents: Sequence[str] = ()
+) -> ModelSpec:
+    """Look up a `--llm` value; `price_overrides` (raw JSON or parsed) replaces list prices.
+
+    `agents`: the other `--llm` values the caller accepts (agents without a model), listed and
+    suggested beside the model aliases when the name is unknown.
+    """
     prices = parse_prices(price_overrides) if price_overrides else {}
     key = name.strip()
     if key in BUILTIN_MODELS:
@@ -161,7 +167,9 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
     elif key == "heuristic":
         raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")
     else:
-        raise ConfigError(f"unknown model {name!r}; use one of: {', '.join(known_aliases())}")
+        choices = (*agents, *known_aliases())
+        hint = did_you_mean(key, (*agents, *BUILTIN_MODELS))
+        raise ConfigError(f"unknown --llm {name!r}{hint}; use one of: {', '.join(choices)}")
     override = prices.get(spec.model) or prices.get(spec.alias)
     if override is not None:
         spec = replace(

@@ -135,3 +135,15 @@ def test_data_dir_resolution(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     (tmp_path / "connectivity").mkdir()
     assert resolve_data_dir() == tmp_path
     assert resolve_data_dir(tmp_path / "x", must_exist=False) == tmp_path / "x"
+
+
+def test_misspelled_split_or_dataset_suggests_the_closest(tmp_path: Path) -> None:
+    with pytest.raises(
+        DataError, match=r"unknown split 'val_unsen' for r2r \(did you mean val_unseen\?\); choose one of"
+    ):
+        load_episodes(tmp_path, "r2r", "val_unsen")
+    with pytest.raises(DataError, match=r"unknown dataset 'revere' \(did you mean reverie\?\); choose one of r2r"):
+        load_episodes(tmp_path, "revere", "val_unseen")
+    with pytest.raises(DataError) as far:
+        load_episodes(tmp_path, "r2r", "everything")
+    assert "did you mean" not in str(far.value)

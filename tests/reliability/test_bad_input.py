@@ -199,7 +199,7 @@ CASES = [
     Case("--max-attempts 0", _model("--max-attempts", "0"), ("--max-attempts", "at least 1")),
     Case("--max-retry-time -1", _model("--max-retry-time", "-1"), ("--max-retry-time", "0 or more")),
     Case("--stop-after -1", _model("--stop-after", "-1"), ("--stop-after", "0 or more")),
-    Case("unknown --llm", _run_args("--llm", "gpt-5-ultra"), ("unknown model 'gpt-5-ultra'", "openai:<model>")),
+    Case("unknown --llm", _run_args("--llm", "gpt-5-ultra"), ("unknown --llm 'gpt-5-ultra'", "openai:<model>")),
     Case("unknown --map", _model("--map", "metric"), ("--map", "'metric'", "topological")),
     Case("unknown --planning", _model("--planning", "greedy"), ("--planning", "'greedy'", "adaptive")),
     Case("unknown --cache", _model("--cache", "sometimes"), ("--cache", "'sometimes'", "read-only")),
