@@ -37,7 +37,7 @@ def register(app: typer.Typer) -> None:
             err.print(f"reading run {inputs.run_dir} (the newest holding {episode_id}; --run picks another)")
         for note in inputs.notes:
             err.print(f"warning: {note}")
-        view = build_replay(inputs.scan, inputs.episode, inputs.line)
+        view = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
         out = Console(highlight=False)
         if not out.is_terminal:
             out = Console(highlight=False, width=_PIPE_WIDTH)
@@ -45,7 +45,7 @@ def register(app: typer.Typer) -> None:
             from mapgpt_cli.report.plot import draw_episode_png  # pulls in matplotlib only when asked
 
             # Drawn first, so that an unwritable path fails before the long terminal view.
-            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png)
+            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png, target=view.target)
         out.print(render_replay(view, full=full))
         if png is not None:
             err.print(f"wrote {png}")

@@ -103,3 +103,12 @@ def objects_at(data_dir: Path | str, scan: str, viewpoint: str) -> list[str]:
     Objects annotated at the viewpoint but inside none of its 36 views are left out.
     """
     return _ranked_names([(s.name, s.max_area) for s in sightings_at(data_dir, scan, viewpoint) if s.area_by_view])
+
+
+def object_name(data_dir: Path | str, scan: str, obj_id: str, viewpoints: tuple[str, ...] | list[str]) -> str | None:
+    """Readable name of an annotated object, from the first of `viewpoints` that lists it (None: none does)."""
+    for viewpoint in viewpoints:
+        for sighting in sightings_at(data_dir, scan, viewpoint):
+            if sighting.obj_id == obj_id:
+                return sighting.name
+    return None

@@ -9,6 +9,7 @@ backend or pyplot state is touched.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -71,15 +72,60 @@ def step_labels(line: dict[str, Any]) -> dict[str, list[int]]:
     return dict(labels)
 
 
-def _title(episode: Episode, line: dict[str, Any]) -> str:
+# Where a place's step label may sit, in points from the place, tried in this order.
+_LABEL_OFFSETS_PT = ((7, 7), (7, -16), (-24, 7), (-24, -16), (-8, 12), (-8, -21), (14, -4), (-32, -4))
+
+
+def _place_step_labels(fig: Figure, ax: Any, scan: Scan, labels: dict[str, list[int]]) -> None:
+    """One label per place listing all its steps, each moved to the first offset that overlaps no label placed before.
+
+    Longer labels (places visited more often) are placed first, so they get the default spot.
+    """
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    placed: list[Any] = []
+    order = sorted((vp for vp in labels if vp in scan), key=lambda vp: (-len(labels[vp]), labels[vp][0]))
+    for viewpoint in order:
+        text = ax.annotate(
+            ",".join(str(n) for n in labels[viewpoint]),
+            xy=scan.position(viewpoint)[:2],
+            xytext=_LABEL_OFFSETS_PT[0],
+            textcoords="offset points",
+            fontsize=9,
+            color=AGENT_COLOUR,
+            fontweight="bold",
+            zorder=8,
+            bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor=AGENT_COLOUR, linewidth=0.6, alpha=0.85),
+        )
+        best, best_overlap = _LABEL_OFFSETS_PT[0], math.inf
+        for offset in _LABEL_OFFSETS_PT:
+            text.set_position(offset)
+            box = text.get_window_extent(renderer).expanded(1.1, 1.15)
+            overlap = sum(_overlap_area(box, other) for other in placed)
+            if overlap < best_overlap:
+                best, best_overlap = offset, overlap
+            if overlap == 0:
+                break
+        text.set_position(best)
+        placed.append(text.get_window_extent(renderer).expanded(1.1, 1.15))
+
+
+def _overlap_area(a: Any, b: Any) -> float:
+    width = min(a.x1, b.x1) - max(a.x0, b.x0)
+    height = min(a.y1, b.y1) - max(a.y0, b.y0)
+    return float(max(width, 0.0) * max(height, 0.0))
+
+
+def _title(episode: Episode, line: dict[str, Any], target: str | None = None) -> str:
     metrics = line.get("metrics") or {}
     head = f"{line.get('instr_id', episode.instr_id)}   ({episode.scan}, agent {line.get('agent', '?')})"
+    if target:
+        head += f"\ntarget: {target}"
     if "success" in metrics and "nav_error" in metrics:
         return f"{head}\nSR {int(metrics['success'])}   NE {float(metrics['nav_error']):.2f} m"
     return f"{head}\nnot scored (no ground truth)"
 
 
-def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> Figure:
+def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, target: str | None = None) -> Figure:
     """The top-down figure of one episode (not saved); see draw_episode_png."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
@@ -171,29 +217,14 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
                 zorder=6,
                 arrowprops=dict(arrowstyle="-|>", color=AGENT_COLOUR, lw=2.2, shrinkA=5, shrinkB=5, mutation_scale=16),
             )
-    for viewpoint, numbers in step_labels(line).items():
-        if viewpoint in scan:
-            ax.annotate(
-                ",".join(str(n) for n in numbers),
-                xy=scan.position(viewpoint)[:2],
-                xytext=(7, 7),
-                textcoords="offset points",
-                fontsize=9,
-                color=AGENT_COLOUR,
-                fontweight="bold",
-                zorder=8,
-                bbox=dict(
-                    boxstyle="round,pad=0.15", facecolor="white", edgecolor=AGENT_COLOUR, linewidth=0.6, alpha=0.85
-                ),
-            )
-
     start = scan.position(trajectory[0])
     ax.scatter(
         [start[0]], [start[1]], s=300, facecolors="none", edgecolors="black", linewidths=2.5, zorder=7, label="start"
     )
     if goals:
         pts = xy(goals)
-        goal_label = "goal viewpoints (target visible)" if episode.goal_viewpoints else "goal"
+        seen = (target or "target").split(" (object ")[0]
+        goal_label = f"goal viewpoints ({seen} visible)" if episode.goal_viewpoints else "goal"
         ax.scatter(
             pts[:, 0],
             pts[:, 1],
@@ -243,7 +274,10 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, color="#eeeeee", linewidth=0.5, zorder=0)
-    ax.set_title(_title(episode, line), fontsize=11)
+    ax.set_title(_title(episode, line, target), fontsize=11)
+    # Placed last: label boxes are measured on screen, so limits, aspect and colour bar must be final.
+    ax.apply_aspect()
+    _place_step_labels(fig, ax, scan, step_labels(line))
     return fig
 
 
@@ -253,12 +287,17 @@ def _colours(cmap: str, norm: Any, values: np.ndarray) -> np.ndarray:
     return colormaps[cmap](norm(values))
 
 
-def draw_episode_png(scan: Scan, episode: Episode, line: dict[str, Any], path: Path) -> None:
-    """Write a top-down PNG of one episode: explored graph, agent path with step numbers, ground truth, goals."""
+def draw_episode_png(
+    scan: Scan, episode: Episode, line: dict[str, Any], path: Path, *, target: str | None = None
+) -> None:
+    """Write a top-down PNG of one episode: explored graph, agent path with step numbers, ground truth, goals.
+
+    `target`: the REVERIE target as the title and legend name it (e.g. replay's target_label).
+    """
     path = Path(path)
     if not path.parent.is_dir():
         raise ConfigError(f"cannot write {path}: folder {path.parent} does not exist")
-    fig = build_episode_figure(scan, episode, line)
+    fig = build_episode_figure(scan, episode, line, target=target)
     try:
         fig.savefig(path, format="png", bbox_inches="tight")
     except OSError as exc:

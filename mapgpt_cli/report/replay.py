@@ -23,6 +23,7 @@ from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.objects import object_name
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, TornLineWarning, load_run
@@ -125,6 +126,7 @@ class EpisodeReplay:
     cost_usd: float = 0.0
     retries: int = 0
     duration_s: float = 0.0
+    target: str | None = None  # REVERIE: the target object's name and id, e.g. "dining table (object 215)"
 
     @property
     def is_reverie(self) -> bool:
@@ -190,8 +192,16 @@ def _require(line: dict[str, Any], key: str) -> Any:
         ) from None
 
 
-def build_replay(scan: Scan, episode: Episode, line: dict[str, Any]) -> EpisodeReplay:
-    """Join an episode line from episodes.jsonl with its episode and scan, step by step."""
+def target_label(data_dir: Path | None, episode: Episode) -> str | None:
+    """REVERIE: the target's readable name and id from the annotations ("object 215" without them)."""
+    if episode.target_obj_id is None:
+        return None
+    name = object_name(data_dir, episode.scan, episode.target_obj_id, episode.goal_viewpoints) if data_dir else None
+    return f"{name} (object {episode.target_obj_id})" if name else f"object {episode.target_obj_id}"
+
+
+def build_replay(scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None) -> EpisodeReplay:
+    """Join an episode line from episodes.jsonl with its episode and scan, step by step (data_dir: to name a REVERIE target)."""
     records = _require(line, "steps")
     trajectory = tuple(entry[0] for entry in line.get("trajectory") or ())
     start = trajectory[0] if trajectory else episode.start_viewpoint
@@ -253,6 +263,7 @@ def build_replay(scan: Scan, episode: Episode, line: dict[str, Any]) -> EpisodeR
         cost_usd=float(line.get("cost_usd") or 0.0),
         retries=int(line.get("retries") or 0),
         duration_s=float(line.get("duration_s") or 0.0),
+        target=target_label(data_dir, episode),
     )
 
 
@@ -380,6 +391,8 @@ def _header(replay: EpisodeReplay) -> Panel:
     grid.add_row("scan", Text(f"{replay.scan}  ({replay.dataset})"))
     grid.add_row("agent", Text.assemble(replay.agent, "  status ", (replay.status, status_style)))
     grid.add_row("start", Text(replay.start_viewpoint))
+    if replay.target:
+        grid.add_row("target", Text(replay.target))
     if not replay.goal_viewpoints:
         grid.add_row("goal", "none (this split has no ground truth)")
     elif replay.is_reverie:
@@ -462,13 +475,14 @@ def _step_panel(step: StepView, replay: EpisodeReplay, full: bool) -> Panel:
     if step.error:
         grid.add_row("Error", Text(step.error, style="red"))
     if replay.goal_viewpoints:
+        # After the move, as the calibration table says: the panel shows where the step was decided.
         grid.add_row(
-            f"to {_goal_label(replay)}",
+            f"to {_goal_label(replay)} after",
             _metres(step.distance_after_m) + _delta(step.distance_before_m, step.distance_after_m),
         )
     title = f"[bold]step {step.step}[/bold]"
     if step.distance_after_m is not None:
-        title += f"  {_metres(step.distance_after_m)} to {_goal_label(replay)}"
+        title += f"  {_metres(step.distance_after_m)} to {_goal_label(replay)} after the move"
     return Panel(grid, title=title, title_align="left", border_style="red" if step.error else "blue")
 
 

@@ -153,3 +153,44 @@ def test_png_into_a_missing_folder_is_a_config_error(inputs, tmp_path):
     inp = inputs["flat"]
     with pytest.raises(ConfigError, match="does not exist"):
         draw_episode_png(inp.scan, inp.episode, inp.line, tmp_path / "missing" / "x.png")
+
+
+# A heuristic walk of 4634_215_0 that comes back three times to one place, next to another.
+REVISITING_WALK = [
+    "11bdfcf0a0984901a1d6f60fdd8ee4a6", "0cf178fb23754cc0ac3b93398b112ddc", "e1f88263b98d46909c3e00e9250b6a4b",
+    "b8c7c025564d4c8391833236f4f782c0", "ead481533f834704bd489d3d44b6a03a", "997b813443c64de5b38312642e937223",
+    "c74a7da1a0e04e7b8b14e1cdab613653", "997b813443c64de5b38312642e937223", "b8c7c025564d4c8391833236f4f782c0",
+    "e6ba61dd42c64410877149cc11766a8b", "4c78adff490c4973aa3e09bfe14217aa", "b8c7c025564d4c8391833236f4f782c0",
+    "e1f88263b98d46909c3e00e9250b6a4b",
+]  # fmt: skip
+
+
+def _step_texts(fig) -> list:
+    return [t for t in fig.axes[0].texts if t.get_text()[:1].isdigit()]
+
+
+def test_step_labels_of_revisited_places_overlap_no_other_label(inputs):
+    inp = inputs["reverie"]
+    line = {
+        "instr_id": inp.episode.instr_id,
+        "agent": "heuristic",
+        "trajectory": [[vp, 0.0, 0.0] for vp in REVISITING_WALK],
+        "steps": [{"step": k, "viewpoint": vp} for k, vp in enumerate(REVISITING_WALK)],
+    }
+    fig = build_episode_figure(inp.scan, inp.episode, line)
+    texts = _step_texts(fig)
+    # One label per place, listing every step decided there.
+    assert sorted(t.get_text() for t in texts) == sorted(",".join(map(str, n)) for n in step_labels(line).values())
+    assert "3,8,11" in {t.get_text() for t in texts}
+    renderer = fig.canvas.get_renderer()
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            assert not a.overlaps(b), f"labels overlap: {a} / {b}"
+
+
+def test_reverie_png_names_the_target_object(inputs):
+    inp = inputs["reverie"]
+    fig = build_episode_figure(inp.scan, inp.episode, inp.line, target="objects (object 215)")
+    assert "target: objects (object 215)" in fig.axes[0].get_title()
+    assert "goal viewpoints (objects visible)" in _labels(fig)

@@ -164,6 +164,26 @@ def test_reverie_view_names_the_goals_and_surroundings(runs):
     flat = _flat(_text(render_replay(replay)))
     assert f"{len(replay.goal_viewpoints)} viewpoints see the target" in flat
     assert "Surroundings" in flat and "to nearest goal" in flat
+    assert replay.target == f"object {replay.instr_id.split('_')[1]}"  # without the data folder: the id only
+
+
+def test_reverie_view_names_the_target_object(runs):
+    inputs = load_replay(REVERIE_EPISODE, runs["reverie_mapgpt"])
+    replay = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
+    episode = inputs.episode
+    bbox = json.loads((inputs.data_dir / "REVERIE" / "bbox" / f"{episode.scan}.json").read_text())
+    raw = bbox[episode.goal_viewpoints[0]][episode.target_obj_id]["name"]
+    expected = f"{raw.replace('#', ' ')} (object {episode.target_obj_id})"
+    assert replay.target == expected
+    assert f"target {expected}" in _flat(_text(render_replay(replay)))
+
+
+def test_step_panel_distance_is_labelled_as_after_the_move(runs):
+    _, replay = _replay(runs["reverie_mapgpt"], REVERIE_EPISODE)
+    text = _text(render_replay(replay))
+    first = replay.steps[0]
+    assert f"step 0  {first.distance_after_m:.2f} m to nearest goal after the move" in text
+    assert f"to nearest goal after {first.distance_after_m:.2f} m" in _flat(text)
 
 
 def test_calibration_agents_get_a_step_table(runs):
