@@ -32,10 +32,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Replay one episode of a run: prompts, replies, actions and the distance to the goal after each step."""
         inputs = load_replay(episode_id, run_dir=run, data_dir=data_dir)
-        err = Console(stderr=True, highlight=False)
+        err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+        if run is None:  # picked for the user: say which run, so that a stale one is noticed
+            err.print(f"reading run {inputs.run_dir} (the newest holding {episode_id}; --run picks another)")
         for note in inputs.notes:
             err.print(f"warning: {note}")
-        view = build_replay(inputs.scan, inputs.episode, inputs.line)
+        view = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
         out = Console(highlight=False)
         if not out.is_terminal:
             out = Console(highlight=False, width=_PIPE_WIDTH)
@@ -43,7 +45,7 @@ def register(app: typer.Typer) -> None:
             from mapgpt_cli.report.plot import draw_episode_png  # pulls in matplotlib only when asked
 
             # Drawn first, so that an unwritable path fails before the long terminal view.
-            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png)
+            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png, target=view.target)
         out.print(render_replay(view, full=full))
         if png is not None:
             err.print(f"wrote {png}")

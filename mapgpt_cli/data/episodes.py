@@ -16,7 +16,7 @@ from pathlib import Path
 from mapgpt_cli.config import Dataset
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import bbox_file
-from mapgpt_cli.errors import DataError
+from mapgpt_cli.errors import DataError, did_you_mean
 
 DATASETS = Dataset.values()
 BASE_SPLITS = ("train", "val_seen", "val_unseen", "test", "demo")
@@ -57,23 +57,38 @@ def split_file(data_dir: Path, dataset: str, split: str) -> Path:
         return data_dir / "REVERIE" / f"REVERIE_{split}.json"
     if dataset == "reverie-v2":
         return data_dir / "REVERIE" / "v2" / f"REVERIE_{split}.json"
-    raise DataError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+    raise DataError(
+        f"unknown dataset {dataset!r}{did_you_mean(dataset, DATASETS)}; choose one of {', '.join(DATASETS)}"
+    )
 
 
 def available_splits(dataset: str) -> tuple[str, ...]:
     if dataset not in DATASETS:
-        raise DataError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+        raise DataError(
+            f"unknown dataset {dataset!r}{did_you_mean(dataset, DATASETS)}; choose one of {', '.join(DATASETS)}"
+        )
     return BASE_SPLITS + SUBSETS[dataset]
 
 
 @lru_cache(maxsize=256)
 def _target_viewpoints(data_dir: str, scan: str) -> dict[str, tuple[str, ...]]:
-    """objId -> viewpoints whose annotation holds that object, for one scan."""
-    annotations = read_json(bbox_file(Path(data_dir), scan), "object annotation file")
+    """objId -> viewpoints from which that object is visible, for one scan.
+
+    The official rule (REVERIE's `eval_release.py`, MapGPT's `load_obj2vps`): a viewpoint counts
+    only when the object's entry there has a non-empty `visible_pos`; about a quarter of the
+    entries of the real annotations are empty and do not make a goal.
+    """
+    path = bbox_file(Path(data_dir), scan)
+    annotations = read_json(path, "object annotation file")
+    if not isinstance(annotations, dict):
+        raise DataError(f"object annotation file {path} must hold a JSON object keyed by viewpoint")
     seen: dict[str, list[str]] = defaultdict(list)
     for viewpoint, objects in annotations.items():
-        for obj_id in objects:
-            seen[str(obj_id)].append(viewpoint)
+        if not isinstance(objects, dict):
+            raise DataError(f"object annotation file {path}: entry of viewpoint {viewpoint} is not an object map")
+        for obj_id, record in objects.items():
+            if isinstance(record, dict) and record.get("visible_pos"):
+                seen[str(obj_id)].append(viewpoint)
     return {obj: tuple(vps) for obj, vps in seen.items()}
 
 
@@ -163,7 +178,9 @@ def load_episodes(
     """All episodes of a split (or of a seeded evaluation subset), one per instruction."""
     splits = available_splits(dataset)
     if split not in splits:
-        raise DataError(f"unknown split {split!r} for {dataset}; choose one of {', '.join(splits)}")
+        raise DataError(
+            f"unknown split {split!r} for {dataset}{did_you_mean(split, splits)}; choose one of {', '.join(splits)}"
+        )
     if split == "72scenes":
         return _sample_72scenes(data_dir, seed)
     if split == "val_unseen_500":
