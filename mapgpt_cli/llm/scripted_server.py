@@ -28,6 +28,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from types import TracebackType
 from typing import Any
 
+from mapgpt_cli.agent.action_options import parse_action_options
 from mapgpt_cli.llm.messages import message_text
 
 LOOPBACK = "127.0.0.1"
@@ -132,27 +133,6 @@ def estimate_usage(request_json: Mapping[str, Any], reply: str) -> tuple[int, in
         if isinstance(content, list):
             prompt += TOKENS_PER_IMAGE * sum(1 for p in content if isinstance(p, dict) and p.get("type") == "image_url")
     return prompt, max(1, math.ceil(len(reply) / CHARS_PER_TOKEN))
-
-
-_OPTIONS_HEADER = re.compile(r"action options", re.IGNORECASE)
-_OPTION_LINE = re.compile(r"^\s*\(?([A-Z])[.)]\s*(.*?)\s*$")
-
-
-def parse_action_options(text: str) -> list[tuple[str, str]]:
-    """The "<letter>. <text>" lines that follow an "Action options" line, in order."""
-    lines = text.splitlines()
-    # The phrase may also occur in prose (a task description); the list follows the header line.
-    for start in (i for i, line in enumerate(lines) if _OPTIONS_HEADER.search(line)):
-        options: list[tuple[str, str]] = []
-        for line in lines[start + 1 :]:
-            match = _OPTION_LINE.match(line)
-            if match:
-                options.append((match.group(1), match.group(2)))
-            elif options or line.strip():
-                break
-        if options:
-            return options
-    return []
 
 
 def _fill_schema(schema: Mapping[str, Any], action: str, thought: str) -> dict[str, Any]:
