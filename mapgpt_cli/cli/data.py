@@ -12,18 +12,10 @@ from rich.table import Table
 
 from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.data.check import DataReport, SplitReport, check_data
-from mapgpt_cli.data.download import (
-    GROUPS,
-    MIRROR_ENV,
-    DownloadReport,
-    ProgressEvent,
-    download_data,
-    load_manifest,
-    parse_selection,
-    plan_download,
-    resolve_mirror,
-)
+from mapgpt_cli.data.download import DownloadReport, ProgressEvent, download_data
+from mapgpt_cli.data.manifest import load_manifest
 from mapgpt_cli.data.paths import resolve_data_dir
+from mapgpt_cli.data.sources import GROUPS, MIRROR_ENV, parse_selection, plan_download, resolve_mirror
 from mapgpt_cli.errors import ConfigError, DataError
 
 data_app = typer.Typer(

@@ -1,13 +1,9 @@
 """Fetch the public connectivity graphs and R2R / REVERIE annotations into a data folder.
 
-Every file is checked against the sha256 manifest shipped in the package (checksums.json).
+Every file is checked against the sha256 manifest shipped in the package (data/manifest.py).
 Transfers stream into `<file>.part` and continue with an HTTP Range request after an
 interruption; verified files are renamed into place atomically and skipped on the next run.
-
-Upstream sources (default) and the layout a mirror must have (`--mirror BASE` or
-$MAPGPT_DOWNLOAD_BASE): a mirror holds the two upstream repositories side by side,
-`BASE/Matterport3DSimulator/<path>` and `BASE/REVERIE/<path>`, where R2R's files sit in
-`Matterport3DSimulator/tasks/R2R/data/` as that repository's download script leaves them.
+Where the files come from is data/sources.py.
 """
 
 from __future__ import annotations
@@ -17,206 +13,31 @@ import json
 import os
 import re
 import shutil
-import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TypeVar
 
 import httpx
+from tenacity import RetryCallState, Retrying, retry_if_exception_type, stop_after_attempt
 
 from mapgpt_cli import __version__
-from mapgpt_cli.errors import ConfigError, DataError
-
-MIRROR_ENV = "MAPGPT_DOWNLOAD_BASE"
-MANIFEST_NAME = "checksums.json"
-
-MATTERPORT_REPO = "Matterport3DSimulator"
-REVERIE_REPO = "REVERIE"
-UPSTREAM_BASES = {
-    MATTERPORT_REPO: "https://raw.githubusercontent.com/peteanderson80/Matterport3DSimulator/master",
-    REVERIE_REPO: "https://raw.githubusercontent.com/YuankaiQi/REVERIE/master",
-}
-# The R2R release is not in the repository: its download script fetches these links.
-R2R_RELEASE_URLS = {
-    "R2R_train.json": "https://www.dropbox.com/s/hh5qec8o5urcztn/R2R_train.json?dl=1",
-    "R2R_val_seen.json": "https://www.dropbox.com/s/8ye4gqce7v8yzdm/R2R_val_seen.json?dl=1",
-    "R2R_val_unseen.json": "https://www.dropbox.com/s/p6hlckr70a07wka/R2R_val_unseen.json?dl=1",
-    "R2R_test.json": "https://www.dropbox.com/s/w4pnbwqamwzdwd1/R2R_test.json?dl=1",
-}
-R2R_UPSTREAM_DIR = "tasks/R2R/data"
-REVERIE_UPSTREAM_DIR = "tasks/REVERIE/data"
-REVERIE_V2_UPSTREAM_DIR = "tasks/REVERIE/data_v2"
-BBOX_UPSTREAM_DIR = "tasks/REVERIE/data/BBox"
-
-GROUPS = ("connectivity", "r2r", "reverie", "reverie-v2", "bbox")
-# Selecting a group also fetches what it cannot be used without: REVERIE scoring needs the
-# object annotations, and merging those per scan needs the scan's viewpoints from its graph.
-GROUP_NEEDS = {
-    "connectivity": ("connectivity",),
-    "r2r": ("r2r",),
-    "reverie": ("reverie", "bbox", "connectivity"),
-    "reverie-v2": ("reverie-v2", "bbox", "connectivity"),
-    "bbox": ("bbox", "connectivity"),
-}
-PART_SUFFIX = ".part"
-
-_SCAN_GRAPH = re.compile(r"^connectivity/(?P<scan>[A-Za-z0-9]+)_connectivity\.json$")
-_BBOX = re.compile(r"^REVERIE/bbox/(?P<scan>[A-Za-z0-9]+)\.json$")
-_R2R = re.compile(r"^R2R/(?P<name>R2R_[a-z_]+\.json)$")
-_REVERIE = re.compile(r"^REVERIE/(?P<name>REVERIE_[a-z_]+\.json)$")
-_REVERIE_V2 = re.compile(r"^REVERIE/v2/(?P<name>REVERIE_[a-z_]+\.json)$")
-_CONNECTIVITY_EXTRAS = ("connectivity/scans.txt", "connectivity/README.md")
-
-
-# -- manifest ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FileChecksum:
-    """Expected content of one data file."""
-
-    sha256: str
-    size_bytes: int
-
-
-def load_manifest(path: Path | None = None) -> dict[str, FileChecksum]:
-    """Relative path -> expected checksum, from the packaged checksums.json (or `path`)."""
-    try:
-        if path is None:
-            text = resources.files("mapgpt_cli.data").joinpath(MANIFEST_NAME).read_text(encoding="utf-8")
-        else:
-            text = Path(path).read_text(encoding="utf-8")
-        files = json.loads(text)["files"]
-        return {rel: FileChecksum(str(e["sha256"]), int(e["size"])) for rel, e in files.items()}
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        where = path or f"mapgpt_cli/data/{MANIFEST_NAME}"
-        raise DataError(
-            f"checksum manifest {where} cannot be read ({type(exc).__name__}: {exc}); reinstall mapgpt-cli"
-        ) from None
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def file_matches(path: Path, expected: FileChecksum) -> bool:
-    """True when the file exists with the expected size and sha256."""
-    try:
-        if not path.is_file() or path.stat().st_size != expected.size_bytes:
-            return False
-        return sha256_file(path) == expected.sha256
-    except OSError:
-        return False
-
-
-# -- where each file comes from ------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class DataFile:
-    """One file of the data folder: its group, its scan (if per scan) and its checksum."""
-
-    rel_path: str
-    group: str
-    scan: str | None
-    expected: FileChecksum
-
-
-def classify(rel_path: str) -> tuple[str, str | None]:
-    """(group, scan) of a relative path of the data layout; DataError if no source provides it."""
-    if rel_path in _CONNECTIVITY_EXTRAS:
-        return "connectivity", None
-    for pattern, group in ((_SCAN_GRAPH, "connectivity"), (_BBOX, "bbox")):
-        match = pattern.match(rel_path)
-        if match:
-            return group, match["scan"]
-    for pattern, group in ((_R2R, "r2r"), (_REVERIE, "reverie"), (_REVERIE_V2, "reverie-v2")):
-        if pattern.match(rel_path):
-            return group, None
-    raise DataError(f"{rel_path} is not a file of the R2R / REVERIE data layout; no download source is known for it")
-
-
-def upstream_location(rel_path: str) -> tuple[str, str]:
-    """(repository, path in it) of a downloaded file; merged bbox files have none."""
-    group, _ = classify(rel_path)
-    name = rel_path.rsplit("/", 1)[-1]
-    if group == "connectivity":
-        return MATTERPORT_REPO, rel_path
-    if group == "r2r":
-        return MATTERPORT_REPO, f"{R2R_UPSTREAM_DIR}/{name}"
-    if group == "reverie":
-        return REVERIE_REPO, f"{REVERIE_UPSTREAM_DIR}/{name}"
-    if group == "reverie-v2":
-        return REVERIE_REPO, f"{REVERIE_V2_UPSTREAM_DIR}/{name}"
-    raise DataError(f"{rel_path} is merged from per-viewpoint files, not downloaded as one file")
-
-
-def source_url(repo: str, path: str, mirror: str | None = None) -> str:
-    """URL of a file of an upstream repository, at the mirror when one is given."""
-    if mirror:
-        return f"{mirror.rstrip('/')}/{repo}/{path}"
-    if repo == MATTERPORT_REPO and path.startswith(R2R_UPSTREAM_DIR + "/"):
-        return R2R_RELEASE_URLS[path.rsplit("/", 1)[-1]]
-    return f"{UPSTREAM_BASES[repo]}/{path}"
-
-
-def bbox_viewpoint_location(scan: str, viewpoint: str) -> tuple[str, str]:
-    """Where REVERIE publishes the objects seen from one viewpoint."""
-    return REVERIE_REPO, f"{BBOX_UPSTREAM_DIR}/{scan}_{viewpoint}.json"
-
-
-def resolve_mirror(mirror: str | None) -> str | None:
-    """The mirror base URL from the flag, else $MAPGPT_DOWNLOAD_BASE, else None (upstream)."""
-    value = mirror if mirror is not None else os.environ.get(MIRROR_ENV) or None
-    if value is None:
-        return None
-    if not re.match(r"^https?://[^/]+", value):
-        source = "--mirror" if mirror is not None else f"${MIRROR_ENV}"
-        raise ConfigError(f"{source} must be an http:// or https:// base URL, got {value!r}")
-    return value.rstrip("/")
-
-
-def parse_selection(text: str | None) -> tuple[str, ...] | None:
-    """Split a comma-separated flag value; None or empty means no restriction."""
-    if text is None:
-        return None
-    items = tuple(part.strip() for part in text.split(",") if part.strip())
-    return items or None
-
-
-def plan_download(
-    manifest: Mapping[str, FileChecksum],
-    only: Iterable[str] | None = None,
-    scans: Iterable[str] | None = None,
-) -> list[DataFile]:
-    """The files to fetch for the selected groups and scans, graphs first (bbox merging reads them)."""
-    selected: set[str] = set(GROUPS)
-    if only is not None:
-        only = tuple(only)
-        unknown = [g for g in only if g not in GROUP_NEEDS]
-        if unknown:
-            raise ConfigError(f"unknown --only entry {unknown[0]!r}; choose from {', '.join(GROUPS)}")
-        selected = {need for g in only for need in GROUP_NEEDS[g]}
-    files = [DataFile(rel, *classify(rel), expected) for rel, expected in manifest.items()]
-    if scans is not None:
-        wanted = set(scans)
-        known = {f.scan for f in files if f.scan}
-        unknown_scans = sorted(wanted - known)
-        if unknown_scans:
-            raise ConfigError(
-                f"unknown scan {unknown_scans[0]!r} in --scans; connectivity/scans.txt lists the 90 scans"
-            )
-        files = [f for f in files if f.scan is None or f.scan in wanted]
-    order = {g: i for i, g in enumerate(GROUPS)}
-    return sorted((f for f in files if f.group in selected), key=lambda f: (order[f.group], f.rel_path))
-
+from mapgpt_cli.data.manifest import PART_SUFFIX, FileChecksum, file_matches, load_manifest, sha256_file
+from mapgpt_cli.data.sources import (
+    MATTERPORT_REPO,
+    MIRROR_ENV,
+    REVERIE_REPO,
+    DataFile,
+    bbox_viewpoint_location,
+    plan_download,
+    resolve_mirror,
+    source_url,
+    upstream_location,
+)
+from mapgpt_cli.errors import DataError
+from mapgpt_cli.http_headers import retry_after_from
 
 # -- progress and results ------------------------------------------------------------
 
@@ -286,6 +107,8 @@ class _Interrupted(_FileFailure):
 # -- transfer ------------------------------------------------------------------------
 
 _RETRY_STATUS = {408, 425, 429, 500, 502, 503, 504}
+MAX_RETRY_AFTER_S = 30.0  # a longer Retry-After is cut short: the next try simply gets refused again
+_T = TypeVar("_T")
 
 
 def _network_error(url: str, exc: Exception) -> DataError:
@@ -305,10 +128,26 @@ def _http_failure(url: str, response: httpx.Response) -> _FileFailure:
     return _FileFailure(f"{url} answered HTTP {response.status_code} {response.reason_phrase}; {hint}")
 
 
-def _pause_before_retry(response: httpx.Response, attempt: int) -> None:
-    """Honour a numeric Retry-After (capped), else wait a little longer after each refusal."""
-    retry_after = response.headers.get("retry-after", "")
-    time.sleep(min(float(retry_after), 30.0) if retry_after.isdigit() else min(attempt, 5))
+class _RetryableStatus(Exception):
+    """A refusal worth another try (429, 503, ...); `wait_s` is the server's Retry-After, if any."""
+
+    def __init__(self, response: httpx.Response) -> None:
+        super().__init__(f"HTTP {response.status_code}")
+        self.response = response
+        self.wait_s = retry_after_from(response.headers)
+
+
+def _wait_before_retry(state: RetryCallState) -> float:
+    """Honour Retry-After (seconds or an HTTP date, capped), else wait a little longer after each refusal.
+
+    A broken-off transfer is tried again at once: it resumes where it stopped.
+    """
+    exc = state.outcome.exception() if state.outcome is not None else None
+    if isinstance(exc, _RetryableStatus):
+        if exc.wait_s is not None:
+            return min(exc.wait_s, MAX_RETRY_AFTER_S)
+        return float(min(state.attempt_number, 5))
+    return 0.0
 
 
 def _content_range_start(response: httpx.Response) -> int | None:
@@ -324,72 +163,107 @@ class _Transfer:
         self.emit = emit
         self.retries = retries
 
+    def _retrying(self, url: str, attempt: Callable[[], _T], interrupted: Callable[[httpx.TransportError], str]) -> _T:
+        """`attempt()` with up to `retries` more tries on a retryable status or a broken transfer."""
+        retrying = Retrying(
+            stop=stop_after_attempt(self.retries + 1),
+            wait=_wait_before_retry,
+            retry=retry_if_exception_type((_RetryableStatus, _BrokenOff)),
+            reraise=True,
+        )
+        try:
+            return retrying(attempt)
+        except _RetryableStatus as exc:
+            raise _http_failure(url, exc.response) from None
+        except _BrokenOff as exc:
+            raise _Interrupted(interrupted(exc.cause)) from None
+
     def fetch(self, url: str, part: Path, rel_path: str, size_bytes: int) -> tuple[int, bool]:
         """Complete `part` from `url`; returns (bytes received, whether it continued a partial file)."""
-        received, resumed, attempts = 0, False, 0
-        while True:
-            offset = part.stat().st_size if part.is_file() else 0
-            if offset > size_bytes:  # longer than the published file: it cannot be a prefix of it
-                part.unlink()
+        totals = _FetchTotals()
+
+        def interrupted(exc: httpx.TransportError) -> str:
+            have = part.stat().st_size if part.is_file() else 0
+            return (
+                f"transfer from {url} broke off after {have} of {size_bytes} bytes "
+                f"({type(exc).__name__}: {exc}); the partial file is kept: run the same command again to resume"
+            )
+
+        self._retrying(url, lambda: self._fetch_once(url, part, rel_path, size_bytes, totals), interrupted)
+        return totals.received, totals.resumed
+
+    def _fetch_once(self, url: str, part: Path, rel_path: str, size_bytes: int, totals: _FetchTotals) -> None:
+        offset = part.stat().st_size if part.is_file() else 0
+        if offset > size_bytes:  # longer than the published file: it cannot be a prefix of it
+            part.unlink()
+            offset = 0
+        if offset == size_bytes and size_bytes > 0:
+            return  # complete already; the checksum decides
+        headers = {"Range": f"bytes={offset}-"} if offset else {}
+        with _transport_errors(url), self.client.stream("GET", url, headers=headers) as response:
+            if response.status_code == 416 and offset:
+                part.unlink()  # the server disowns our prefix: start over (without a Range, no 416 again)
+                self.emit(ProgressEvent(rel_path, "restart", 0, size_bytes, "B"))
+                response.close()
+                self._fetch_once(url, part, rel_path, size_bytes, totals)
+                return
+            if response.status_code in _RETRY_STATUS:
+                raise _RetryableStatus(response)
+            if response.status_code >= 400:
+                raise _http_failure(url, response)
+            appending = offset > 0 and response.status_code == 206 and _content_range_start(response) == offset
+            if offset and not appending:
+                # The server ignored the Range request: the body is the whole file again.
                 offset = 0
-            if offset == size_bytes and size_bytes > 0:
-                return received, resumed  # complete already; the checksum decides
-            headers = {"Range": f"bytes={offset}-"} if offset else {}
-            try:
-                with self.client.stream("GET", url, headers=headers) as response:
-                    if response.status_code == 416 and offset:
-                        part.unlink()  # the server disowns our prefix: start over
-                        self.emit(ProgressEvent(rel_path, "restart", 0, size_bytes, "B"))
-                        continue
-                    if response.status_code in _RETRY_STATUS and attempts < self.retries:
-                        attempts += 1
-                        _pause_before_retry(response, attempts)
-                        continue
-                    if response.status_code >= 400:
-                        raise _http_failure(url, response)
-                    appending = offset > 0 and response.status_code == 206 and _content_range_start(response) == offset
-                    if offset and not appending:
-                        # The server ignored the Range request: the body is the whole file again.
-                        offset = 0
-                        self.emit(ProgressEvent(rel_path, "restart", 0, size_bytes, "B"))
-                    resumed = resumed or appending
-                    with open(part, "ab" if appending else "wb") as handle:
-                        for chunk in response.iter_bytes():  # unchunked: every received byte reaches the file
-                            handle.write(chunk)
-                            received += len(chunk)
-                            offset += len(chunk)
-                            self.emit(ProgressEvent(rel_path, "advance", offset, size_bytes, "B"))
-                return received, resumed
-            except (httpx.ConnectError, httpx.ConnectTimeout, httpx.UnsupportedProtocol) as exc:
-                raise _network_error(url, exc) from None
-            except httpx.TransportError as exc:
-                attempts += 1
-                if attempts > self.retries:
-                    have = part.stat().st_size if part.is_file() else 0
-                    raise _Interrupted(
-                        f"transfer from {url} broke off after {have} of {size_bytes} bytes "
-                        f"({type(exc).__name__}: {exc}); the partial file is kept: run the same command again to resume"
-                    ) from None
+                self.emit(ProgressEvent(rel_path, "restart", 0, size_bytes, "B"))
+            totals.resumed = totals.resumed or appending
+            with open(part, "ab" if appending else "wb") as handle:
+                for chunk in response.iter_bytes():  # unchunked: every received byte reaches the file
+                    handle.write(chunk)
+                    totals.received += len(chunk)
+                    offset += len(chunk)
+                    self.emit(ProgressEvent(rel_path, "advance", offset, size_bytes, "B"))
 
     def get_bytes(self, url: str) -> bytes:
         """A small file in one piece, retrying transient failures."""
-        attempts = 0
-        while True:
-            try:
+
+        def once() -> bytes:
+            with _transport_errors(url):
                 response = self.client.get(url)
-                if response.status_code in _RETRY_STATUS and attempts < self.retries:
-                    attempts += 1
-                    _pause_before_retry(response, attempts)
-                    continue
-                if response.status_code >= 400:
-                    raise _http_failure(url, response)
-                return response.content
-            except (httpx.ConnectError, httpx.ConnectTimeout, httpx.UnsupportedProtocol) as exc:
-                raise _network_error(url, exc) from None
-            except httpx.TransportError as exc:
-                attempts += 1
-                if attempts > self.retries:
-                    raise _Interrupted(f"transfer from {url} failed ({type(exc).__name__}: {exc})") from None
+            if response.status_code in _RETRY_STATUS:
+                raise _RetryableStatus(response)
+            if response.status_code >= 400:
+                raise _http_failure(url, response)
+            return response.content
+
+        return self._retrying(url, once, lambda exc: f"transfer from {url} failed ({type(exc).__name__}: {exc})")
+
+
+@dataclass
+class _FetchTotals:
+    """What one file's transfer has received over its attempts."""
+
+    received: int = 0
+    resumed: bool = False
+
+
+class _BrokenOff(Exception):
+    """A transfer that broke off (reset, timeout, truncated body): worth another try."""
+
+    def __init__(self, cause: httpx.TransportError) -> None:
+        super().__init__(str(cause))
+        self.cause = cause
+
+
+@contextmanager
+def _transport_errors(url: str) -> Iterator[None]:
+    """No route to the server is final (a DataError); any other transport failure may be retried."""
+    try:
+        yield
+    except (httpx.ConnectError, httpx.ConnectTimeout, httpx.UnsupportedProtocol) as exc:
+        raise _network_error(url, exc) from None
+    except httpx.TransportError as exc:
+        raise _BrokenOff(exc) from None
 
 
 # -- per-file jobs -------------------------------------------------------------------

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import os
 import random
 import re
 import time
 from dataclasses import dataclass
-from email.utils import parsedate_to_datetime
 from types import TracebackType
 from typing import Any
 from urllib.parse import urlsplit
@@ -29,6 +27,7 @@ import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
+from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
@@ -121,37 +120,6 @@ def resolve_api_key(env_name: str | None = None, *, base_url: str = DEFAULT_BASE
     if key is None and requires_api_key(base_url):
         raise ConfigError(f"no API key: set ${name} (the key is read from the environment, never from a flag)")
     return key
-
-
-def parse_retry_after(value: str | None, *, now_epoch_s: float | None = None) -> float | None:
-    """Seconds to wait from a Retry-After header: delta-seconds or an HTTP date; None if absent or unreadable."""
-    if value is None or not value.strip():
-        return None
-    text = value.strip()
-    try:
-        seconds = float(text)
-    except ValueError:
-        try:
-            when = parsedate_to_datetime(text)
-        except (TypeError, ValueError, IndexError):
-            return None
-        if when is None:
-            return None
-        now = time.time() if now_epoch_s is None else now_epoch_s
-        seconds = when.timestamp() - now
-    if not math.isfinite(seconds):
-        return None
-    return max(0.0, seconds)
-
-
-def _retry_after_from(headers: httpx.Headers) -> float | None:
-    millis = headers.get("retry-after-ms")
-    if millis is not None:
-        try:
-            return max(0.0, float(millis) / 1000.0)
-        except ValueError:
-            pass
-    return parse_retry_after(headers.get("retry-after"))
 
 
 class _Transient(Exception):
@@ -497,13 +465,13 @@ class ChatClient:
         message, param = _error_message(response)
         shown = _one_line(self._redact(message)) if message else None
         if status == 429:
-            retry_after = _retry_after_from(response.headers)
+            retry_after = retry_after_from(response.headers)
             self.stats.rate_limited += 1
             permit.record_rate_limited(retry_after)
             raise _Transient(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
         if status >= 500:
             raise _Transient(
-                f"{status} server error{': ' + shown if shown else ''}", _retry_after_from(response.headers)
+                f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
             )
         if status in (400, 422) and level != "text" and _is_format_complaint(message, param):
             raise _FormatRejected(shown or f"{status} about response_format")

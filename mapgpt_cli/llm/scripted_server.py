@@ -15,7 +15,6 @@ import argparse
 import json
 import math
 import random
-import re
 import signal
 import socket
 import sys

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -193,3 +195,10 @@ def test_graphs_listed_in_scans_txt_but_used_by_no_split_are_only_a_warning(mini
         w.path == "connectivity" and w.message.startswith("lacks the graphs of 88 scan(s) listed in scans.txt")
         for w in report.warnings
     )
+
+
+def test_checking_the_data_folder_does_not_import_the_http_client():
+    # `mapgpt data check` must work (and start fast) without the downloader's HTTP stack.
+    code = "import sys, mapgpt_cli.data.check, mapgpt_cli.data; print('httpx' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

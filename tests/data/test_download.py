@@ -9,26 +9,27 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import shutil
 import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
+from email.utils import formatdate
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import unquote
 
 import pytest
 
-from mapgpt_cli.data.download import (
+from mapgpt_cli.data.download import ProgressEvent, download_data, merge_bbox
+from mapgpt_cli.data.manifest import load_manifest
+from mapgpt_cli.data.sources import (
     MIRROR_ENV,
-    ProgressEvent,
     bbox_viewpoint_location,
     classify,
-    download_data,
-    load_manifest,
-    merge_bbox,
     plan_download,
     resolve_mirror,
     source_url,
@@ -88,7 +89,8 @@ class MirrorServer:
         self.corrupt: set[str] = set()
         self.missing: set[str] = set()
         self.redirects: dict[str, str] = {}  # path -> path it answers 302 Found with
-        self.busy_once: set[str] = set()  # paths answered 503 (Retry-After: 0) the first time
+        self.busy_once: set[str] = set()  # paths answered 503 (with `busy_retry_after`) the first time
+        self.busy_retry_after: Callable[[], str] = lambda: "0"
         self.ignore_range = False
         self.lock = threading.Lock()
         server = self
@@ -109,7 +111,7 @@ class MirrorServer:
                     busy = path in server.busy_once
                     server.busy_once.discard(path)
                 if busy:
-                    self._send(503, b"busy", {"Retry-After": "0"})
+                    self._send(503, b"busy", {"Retry-After": server.busy_retry_after()})
                     return
                 if path in server.redirects:
                     self._send(302, b"", {"Location": server.redirects[path]})
@@ -367,6 +369,16 @@ def test_a_busy_server_is_asked_again(server: MirrorServer, data_dir: Path, tmp_
     server.busy_once.add(R2R_VAL_SEEN)
     failed = download_data(tmp_path / "no-retries", only=["r2r"], mirror=server.url, retries=0).failed
     assert [o.rel_path for o in failed] == ["R2R/R2R_val_seen.json"] and "HTTP 503" in failed[0].message
+
+
+def test_retry_after_as_an_http_date_is_honoured(server: MirrorServer, tmp_path: Path) -> None:
+    # Unread, the date would mean the fallback pause of 1 s; read, it means about 3 s.
+    server.busy_retry_after = lambda: formatdate(math.ceil(time.time()) + 3, usegmt=True)
+    server.busy_once.add(R2R_VAL_SEEN)
+    started = time.monotonic()
+    report = download_data(tmp_path, only=["r2r"], mirror=server.url)
+    assert report.ok and len(server.requests_for(R2R_VAL_SEEN)) == 2
+    assert time.monotonic() - started >= 2.0
 
 
 def test_a_corrupted_file_is_fetched_once_more_then_reported_and_not_kept(server: MirrorServer, tmp_path: Path) -> None:

@@ -7,7 +7,6 @@ import json
 import logging
 import socket
 import time
-from email.utils import formatdate
 
 import pytest
 
@@ -15,7 +14,6 @@ from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.llm.client import (
     ChatClient,
     ChatRequest,
-    parse_retry_after,
     resolve_api_key,
     resolve_base_url,
 )
@@ -143,18 +141,6 @@ def test_retry_after_http_date_is_honoured():
         run(_one(srv.base_url))
         first, second = sorted(srv.requests, key=lambda r: r.index)
     assert 0.9 <= second.received_at - first.finished_at < 2.5
-
-
-def test_parse_retry_after_forms():
-    now = 1_700_000_000.0
-    assert parse_retry_after("3") == 3.0
-    assert parse_retry_after(" 1.5 ") == 1.5
-    assert parse_retry_after("-2") == 0.0
-    assert parse_retry_after(formatdate(now + 7, usegmt=True), now_epoch_s=now) == pytest.approx(7.0)
-    assert parse_retry_after(formatdate(now - 7, usegmt=True), now_epoch_s=now) == 0.0
-    assert parse_retry_after("soon") is None
-    assert parse_retry_after(None) is None
-    assert parse_retry_after("nan") is None
 
 
 @pytest.mark.parametrize("status", [400, 401, 403, 404, 422])
