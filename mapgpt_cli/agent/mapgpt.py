@@ -18,9 +18,9 @@ from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry,
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Candidate, Simulator, direction_phrase, panorama_candidates
 

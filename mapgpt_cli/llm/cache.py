@@ -18,14 +18,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import platformdirs
 
 from mapgpt_cli.errors import DataError
-
-if TYPE_CHECKING:
-    from mapgpt_cli.llm.client import ChatRequest
+from mapgpt_cli.llm.types import ChatRequest
 
 CACHE_MODES = ("read-write", "read-only", "off")
 SCHEMA_VERSION = 1

@@ -16,9 +16,7 @@ import asyncio
 import logging
 import os
 import random
-import re
 import time
-from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 from urllib.parse import urlsplit
@@ -31,6 +29,8 @@ from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
+from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
+from mapgpt_cli.llm.wire import error_message, is_format_complaint, one_line, response_format_body, usage_counts
 
 log = logging.getLogger("mapgpt.llm")
 
@@ -38,59 +38,7 @@ DEFAULT_BASE_URL = "https://api.openai.com/v1"
 BASE_URL_ENV = "OPENAI_BASE_URL"
 API_KEY_ENV = "OPENAI_API_KEY"
 OPENAI_HOST = "api.openai.com"
-# Most to least structured; a rejected level falls back to the next one.
-RESPONSE_FORMATS = ("json_schema", "json_object", "text")
-_MAX_MESSAGE_CHARS = 300
 _USER_AGENT = "mapgpt-cli"
-
-
-@dataclass(frozen=True)
-class ChatRequest:
-    """One Chat Completions call; `messages` are OpenAI message dicts (images as data-URI parts)."""
-
-    model: str
-    messages: tuple
-    temperature: float = 0.0
-    max_tokens: int | None = None
-    response_format: str = "text"  # "text" | "json_schema" | "json_object"
-    json_schema: dict | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.messages, tuple):
-            object.__setattr__(self, "messages", tuple(self.messages))
-        if self.response_format not in RESPONSE_FORMATS:
-            raise ValueError(f"response_format must be one of {RESPONSE_FORMATS}, not {self.response_format!r}")
-        if self.response_format == "json_schema" and not self.json_schema:
-            raise ValueError("response_format json_schema needs a json_schema")
-        if self.max_tokens is not None and self.max_tokens <= 0:
-            raise ValueError("max_tokens must be positive")
-
-
-@dataclass(frozen=True)
-class ChatResponse:
-    text: str
-    prompt_tokens: int | None
-    completion_tokens: int | None
-    cache_hit: bool
-    latency_s: float  # wall time of complete(), retries and backoff included
-    retries: int  # HTTP attempts beyond the first (format fallbacks not counted)
-    response_format_used: str
-    raw: dict
-    finish_reason: str | None = None
-
-
-@dataclass
-class ClientStats:
-    """Counters over a client's lifetime."""
-
-    http_calls: int = 0
-    cache_hits: int = 0
-    retries: int = 0
-    fallbacks_response_format: int = 0
-    errors: int = 0  # complete() calls that raised
-    rate_limited: int = 0  # 429 answers
-    prompt_tokens: int = 0  # as reported by the server, cache hits excluded
-    completion_tokens: int = 0
 
 
 def resolve_base_url(flag: str | None = None) -> str:
@@ -134,61 +82,6 @@ class _Transient(Exception):
 
 class _FormatRejected(Exception):
     """The server refused the response_format level tried."""
-
-
-def _one_line(text: str) -> str:
-    line = re.sub(r"\s+", " ", text).strip()
-    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
-
-
-def _error_message(response: httpx.Response) -> tuple[str | None, str | None]:
-    """(message, param) from an OpenAI-style error body, or (None, None) when it is not one."""
-    try:
-        body = response.json()
-    except ValueError:
-        return None, None
-    if not isinstance(body, dict):
-        return None, None
-    error = body.get("error", body.get("detail"))
-    if isinstance(error, dict):
-        message = error.get("message")
-        return (str(message) if message is not None else None), (
-            str(error.get("param")) if error.get("param") else None
-        )
-    if isinstance(error, str):
-        return error, None
-    if isinstance(body.get("message"), str):
-        return body["message"], None
-    return None, None
-
-
-def _is_format_complaint(message: str | None, param: str | None) -> bool:
-    if param == "response_format":
-        return True
-    text = (message or "").lower()
-    return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
-
-
-def _usage(raw: dict) -> tuple[int | None, int | None]:
-    usage = raw.get("usage")
-    if not isinstance(usage, dict):
-        return None, None
-
-    def count(name: str) -> int | None:
-        value = usage.get(name)
-        return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
-
-    return count("prompt_tokens"), count("completion_tokens")
-
-
-def _response_format_body(request: ChatRequest, level: str) -> dict | None:
-    if level == "text":
-        return None
-    if level == "json_object":
-        return {"type": "json_object"}
-    schema = request.json_schema or {}
-    wrapped = schema if "schema" in schema and "name" in schema else {"name": "reply", "schema": schema}
-    return {"type": "json_schema", "json_schema": wrapped}
 
 
 class ChatClient:
@@ -339,7 +232,7 @@ class ChatClient:
     def _response(self, raw: dict, *, cache_hit: bool, started: float, retries: int, level: str) -> ChatResponse:
         choice = raw["choices"][0]
         message = choice.get("message") or {}
-        prompt_tokens, completion_tokens = _usage(raw)
+        prompt_tokens, completion_tokens = usage_counts(raw)
         return ChatResponse(
             text=message_text(message.get("content"), sep=""),
             prompt_tokens=prompt_tokens,
@@ -360,7 +253,7 @@ class ChatClient:
         }
         if request.max_tokens is not None:
             body["max_tokens"] = request.max_tokens
-        response_format = _response_format_body(request, level)
+        response_format = response_format_body(request, level)
         if response_format is not None:
             body["response_format"] = response_format
         return body
@@ -441,11 +334,11 @@ class ChatClient:
             except (asyncio.TimeoutError, httpx.TimeoutException):
                 raise _Transient(f"no answer within {self.timeout_s:g} s") from None
             except httpx.TransportError as exc:
-                detail = _one_line(self._redact(str(exc))) or type(exc).__name__
+                detail = one_line(self._redact(str(exc))) or type(exc).__name__
                 raise _Transient(f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)) from None
             raw = self._check(response, level, permit)
             self._answered = True
-            prompt_tokens, completion_tokens = _usage(raw)
+            prompt_tokens, completion_tokens = usage_counts(raw)
             if prompt_tokens is not None or completion_tokens is not None:
                 permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
                 self.stats.prompt_tokens += prompt_tokens or 0
@@ -462,8 +355,8 @@ class ChatClient:
     def _check(self, response: httpx.Response, level: str, permit: Any) -> dict:
         """The parsed body of a usable answer; raises _Transient, _FormatRejected or LLMError otherwise."""
         status = response.status_code
-        message, param = _error_message(response)
-        shown = _one_line(self._redact(message)) if message else None
+        message, param = error_message(response)
+        shown = one_line(self._redact(message)) if message else None
         if status == 429:
             retry_after = retry_after_from(response.headers)
             self.stats.rate_limited += 1
@@ -473,7 +366,7 @@ class ChatClient:
             raise _Transient(
                 f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
             )
-        if status in (400, 422) and level != "text" and _is_format_complaint(message, param):
+        if status in (400, 422) and level != "text" and is_format_complaint(message, param):
             raise _FormatRejected(shown or f"{status} about response_format")
         if status in (404, 405) and message is None:
             raise self._not_chat_completions(f"HTTP {status} on POST")
@@ -488,13 +381,13 @@ class ChatClient:
             )
             raise FatalLLMError(
                 self._redact(
-                    f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}; {hint}"
+                    f"model server refused the request (HTTP {status}): {shown or one_line(response.text) or 'no message'}; {hint}"
                 )
             )
         if status >= 400:
             raise LLMError(
                 self._redact(
-                    f"model server refused the request (HTTP {status}): {shown or _one_line(response.text) or 'no message'}"
+                    f"model server refused the request (HTTP {status}): {shown or one_line(response.text) or 'no message'}"
                 )
             )
         content_type = response.headers.get("content-type", "").lower()

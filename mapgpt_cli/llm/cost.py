@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from mapgpt_cli.llm.models import ModelSpec
-
-if TYPE_CHECKING:
-    from mapgpt_cli.llm.client import ChatResponse
+from mapgpt_cli.llm.types import ChatResponse
 
 TOKENS_PER_PRICE_UNIT = 1_000_000
 

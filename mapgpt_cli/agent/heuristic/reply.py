@@ -12,7 +12,7 @@ from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy
 from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 
 # -- the reply ------------------------------------------------------------------------
 

@@ -1,0 +1,61 @@
+"""The records of one Chat Completions call: the request, the response, a client's counters.
+
+Shared by the client, the cache, cost accounting and every chat backend (the heuristic agent's
+included); importing them costs no HTTP stack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Most to least structured; a rejected level falls back to the next one.
+RESPONSE_FORMATS = ("json_schema", "json_object", "text")
+
+
+@dataclass(frozen=True)
+class ChatRequest:
+    """One Chat Completions call; `messages` are OpenAI message dicts (images as data-URI parts)."""
+
+    model: str
+    messages: tuple
+    temperature: float = 0.0
+    max_tokens: int | None = None
+    response_format: str = "text"  # "text" | "json_schema" | "json_object"
+    json_schema: dict | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.messages, tuple):
+            object.__setattr__(self, "messages", tuple(self.messages))
+        if self.response_format not in RESPONSE_FORMATS:
+            raise ValueError(f"response_format must be one of {RESPONSE_FORMATS}, not {self.response_format!r}")
+        if self.response_format == "json_schema" and not self.json_schema:
+            raise ValueError("response_format json_schema needs a json_schema")
+        if self.max_tokens is not None and self.max_tokens <= 0:
+            raise ValueError("max_tokens must be positive")
+
+
+@dataclass(frozen=True)
+class ChatResponse:
+    text: str
+    prompt_tokens: int | None
+    completion_tokens: int | None
+    cache_hit: bool
+    latency_s: float  # wall time of complete(), retries and backoff included
+    retries: int  # HTTP attempts beyond the first (format fallbacks not counted)
+    response_format_used: str
+    raw: dict
+    finish_reason: str | None = None
+
+
+@dataclass
+class ClientStats:
+    """Counters over a client's lifetime."""
+
+    http_calls: int = 0
+    cache_hits: int = 0
+    retries: int = 0
+    fallbacks_response_format: int = 0
+    errors: int = 0  # complete() calls that raised
+    rate_limited: int = 0  # 429 answers
+    prompt_tokens: int = 0  # as reported by the server, cache hits excluded
+    completion_tokens: int = 0

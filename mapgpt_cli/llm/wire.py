@@ -1,0 +1,66 @@
+"""The Chat Completions wire format outside the client: request bodies, error bodies, usage counts."""
+
+from __future__ import annotations
+
+import re
+
+import httpx
+
+from mapgpt_cli.llm.types import ChatRequest
+
+_MAX_MESSAGE_CHARS = 300
+
+
+def one_line(text: str) -> str:
+    line = re.sub(r"\s+", " ", text).strip()
+    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
+
+
+def error_message(response: httpx.Response) -> tuple[str | None, str | None]:
+    """(message, param) from an OpenAI-style error body, or (None, None) when it is not one."""
+    try:
+        body = response.json()
+    except ValueError:
+        return None, None
+    if not isinstance(body, dict):
+        return None, None
+    error = body.get("error", body.get("detail"))
+    if isinstance(error, dict):
+        message = error.get("message")
+        return (str(message) if message is not None else None), (
+            str(error.get("param")) if error.get("param") else None
+        )
+    if isinstance(error, str):
+        return error, None
+    if isinstance(body.get("message"), str):
+        return body["message"], None
+    return None, None
+
+
+def is_format_complaint(message: str | None, param: str | None) -> bool:
+    if param == "response_format":
+        return True
+    text = (message or "").lower()
+    return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
+
+
+def usage_counts(raw: dict) -> tuple[int | None, int | None]:
+    usage = raw.get("usage")
+    if not isinstance(usage, dict):
+        return None, None
+
+    def count(name: str) -> int | None:
+        value = usage.get(name)
+        return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+    return count("prompt_tokens"), count("completion_tokens")
+
+
+def response_format_body(request: ChatRequest, level: str) -> dict | None:
+    if level == "text":
+        return None
+    if level == "json_object":
+        return {"type": "json_object"}
+    schema = request.json_schema or {}
+    wrapped = schema if "schema" in schema and "name" in schema else {"name": "reply", "schema": schema}
+    return {"type": "json_schema", "json_schema": wrapped}
