@@ -39,7 +39,7 @@ SERVER_READY = "serving "
 
 def hashed_choice_responder(request: dict[str, Any]) -> str:
     """Pick an action option by the sha256 of the prompt; GPT-style text reply."""
-    from mapgpt_cli.llm.scripted_server import parse_action_options
+    from mapgpt_cli.testing import parse_action_options
 
     def text(content: Any) -> str:
         if isinstance(content, str):
@@ -55,12 +55,12 @@ def hashed_choice_responder(request: dict[str, Any]) -> str:
 
 def serve(latency_s: float, nodelay: bool) -> int:
     """Serve until stdin closes; answer a 'stats' line with the request count and peak in-flight."""
-    from mapgpt_cli.llm import scripted_server
+    from mapgpt_cli.testing import http_server, scripted_server
 
     if nodelay:
         # The stdlib handler writes headers and body in two sends; with Nagle on, the body waits
         # for the client's delayed ACK (about 40 ms on Linux) on every keep-alive request.
-        scripted_server._Handler.disable_nagle_algorithm = True
+        http_server._Handler.disable_nagle_algorithm = True
     server = scripted_server.ScriptedChatServer(hashed_choice_responder, latency_s=latency_s).start()
     print(f"{SERVER_READY}{server.base_url}", flush=True)
     try:

@@ -24,7 +24,7 @@ from typing import Any
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.errors import MapgptError
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, parse_action_options
+from mapgpt_cli.testing import ScriptedChatServer, parse_action_options
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO / "examples" / "scripted-gpt"

@@ -15,9 +15,9 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, LLMError
 from mapgpt_cli.llm.client import ChatClient, ChatResponse
 from mapgpt_cli.llm.models import resolve_model
-from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase
+from mapgpt_cli.testing import FaultPlan, ScriptedChatServer
 
 OPTION = re.compile(r"^([A-Z]+)\. (.*)$", re.M)
 

@@ -23,8 +23,8 @@ from typer.testing import CliRunner
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.llm.messages import message_text
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, parse_action_options
 from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.testing import ScriptedChatServer, parse_action_options
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 K = 8

@@ -17,7 +17,7 @@ from mapgpt_cli.llm.client import (
     resolve_api_key,
     resolve_base_url,
 )
-from mapgpt_cli.llm.scripted_server import TRANSIENT_FAULTS, FaultPlan, ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing import TRANSIENT_FAULTS, FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from tests.llm._support import API_KEY, fast_client, run, user_request
 
 REPLY_SCHEMA = {

@@ -15,7 +15,7 @@ from mapgpt_cli.llm.ratelimit import (
     RateLimiter,
     estimate_request_tokens,
 )
-from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer
+from mapgpt_cli.testing import FaultPlan, ScriptedChatServer
 from tests.llm._support import fast_client, image_part, run, user_request
 
 

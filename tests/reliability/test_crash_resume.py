@@ -20,8 +20,8 @@ from typing import Any
 import pytest
 
 from mapgpt_cli.agent.factory import AgentOptions
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import (
     FAST_BACKOFF,
     HashedModel,

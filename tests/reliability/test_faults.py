@@ -16,8 +16,8 @@ import pytest
 
 from mapgpt_cli.agent.base import PARSE_OK
 from mapgpt_cli.agent.factory import AgentOptions
-from mapgpt_cli.llm.scripted_server import FAULT_KINDS, FaultPlan, ScriptedChatServer, parse_action_options
 from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.testing import FAULT_KINDS, FaultPlan, ScriptedChatServer, parse_action_options
 from tests.reliability._support import FAST_BACKOFF, HashedModel, behaviour, lines_by_id
 
 FAULT_RATE = 0.10

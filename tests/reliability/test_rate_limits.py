@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from mapgpt_cli.agent import llm_setup
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.llm.ratelimit import RateLimiter
-from mapgpt_cli.llm.scripted_server import FaultPlan, RecordedRequest, ScriptedChatServer
+from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel
 
 # Arrival times carry loopback and scheduling jitter the limiter cannot see.

@@ -15,7 +15,7 @@ import pytest
 
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
+from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel, cli_env, raw_lines, run_cli, user_text
 
 LIMIT = 12

@@ -17,7 +17,7 @@ from typing import Any
 
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing import ScriptedChatServer, ScriptedHTTPError
 from tests.reliability._support import (
     FAST_BACKOFF,
     HashedModel,

@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 from mapgpt_cli.agent.factory import AgentOptions
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, first_move_responder
 from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.testing import ScriptedChatServer, first_move_responder
 
 
 def _options(base_url: str, out: Path, prices: Path, limit_usd: float) -> RunOptions:

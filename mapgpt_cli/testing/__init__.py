@@ -1,0 +1,30 @@
+"""Loopback servers for tests, benchmarks and recorded examples; shipped, never imported by the product.
+
+`http_server` is the reusable HTTP layer (a thread on 127.0.0.1, a request log), `faults` the
+seeded fault plans, `responders` what a scripted server answers, `scripted_server` the
+Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`).
+"""
+
+from mapgpt_cli.agent.action_options import parse_action_options
+from mapgpt_cli.testing.faults import FAULT_KINDS, TRANSIENT_FAULTS, FaultPlan
+from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer, RecordedRequest
+from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+from mapgpt_cli.testing.scripted_server import CHAT_PATH, MODELS_PATH, ScriptedChatServer
+
+__all__ = [
+    "CHAT_PATH",
+    "FAULT_KINDS",
+    "LOOPBACK",
+    "MODELS_PATH",
+    "TRANSIENT_FAULTS",
+    "Exchange",
+    "FaultPlan",
+    "LoopbackServer",
+    "RecordedRequest",
+    "Responder",
+    "ScriptedChatServer",
+    "ScriptedHTTPError",
+    "estimate_usage",
+    "first_move_responder",
+    "parse_action_options",
+]

@@ -1,0 +1,92 @@
+"""What a scripted Chat Completions server answers: responders and the usage it reports.
+
+A responder maps the request's JSON body to the reply text; `first_move_responder` is a
+GPT-style policy that picks the first way forward among the prompt's action options.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from mapgpt_cli.agent.action_options import parse_action_options
+from mapgpt_cli.llm.messages import message_text
+
+CHARS_PER_TOKEN = 4
+TOKENS_PER_MESSAGE = 4
+TOKENS_PER_IMAGE = 85
+
+Responder = Callable[[dict[str, Any]], str]
+
+
+class ScriptedHTTPError(Exception):
+    """Raise from a responder to answer with an OpenAI-style error body."""
+
+    def __init__(
+        self, status: int, message: str, *, param: str | None = None, headers: Mapping[str, str] | None = None
+    ) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+        self.param = param
+        self.headers = dict(headers or {})
+
+
+def estimate_usage(request_json: Mapping[str, Any], reply: str) -> tuple[int, int]:
+    """(prompt_tokens, completion_tokens) estimated from text length, a flat count per image."""
+    prompt = 0
+    for message in request_json.get("messages", []) or []:
+        if not isinstance(message, dict):
+            continue
+        prompt += TOKENS_PER_MESSAGE + math.ceil(len(message_text(message.get("content"))) / CHARS_PER_TOKEN)
+        content = message.get("content")
+        if isinstance(content, list):
+            prompt += TOKENS_PER_IMAGE * sum(1 for p in content if isinstance(p, dict) and p.get("type") == "image_url")
+    return prompt, max(1, math.ceil(len(reply) / CHARS_PER_TOKEN))
+
+
+def _fill_schema(schema: Mapping[str, Any], action: str, thought: str) -> dict[str, Any]:
+    reply: dict[str, Any] = {}
+    for name, prop in (schema.get("properties") or {}).items():
+        kind = prop.get("type") if isinstance(prop, dict) else None
+        lowered = name.lower()
+        if "action" in lowered:
+            reply[name] = action
+        elif kind in ("number", "integer"):
+            reply[name] = 0
+        elif kind == "boolean":
+            reply[name] = False
+        elif "plan" in lowered:
+            reply[name] = "Explore the nearest unvisited place."
+        else:
+            reply[name] = thought
+    return reply
+
+
+def first_move_responder(request_json: dict[str, Any]) -> str:
+    """Pick the first non-stop action option of the prompt (stop when it is the only one)."""
+    messages = [m for m in request_json.get("messages", []) if isinstance(m, dict)]
+    user_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") == "user"]
+    other_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") != "user"]
+    options: list[tuple[str, str]] = []
+    for text in user_texts + other_texts:  # the last user message first
+        options = parse_action_options(text)
+        if options:
+            break
+    moves = [o for o in options if not o[1].lower().startswith("stop")]
+    chosen = moves[0] if moves else (options[0] if options else None)
+    action = chosen[0] if chosen else "stop"
+    thought = f"Scripted reply: option {action} is the first way forward." if moves else "Scripted reply: stopping."
+    fmt = request_json.get("response_format")
+    fmt_type = fmt.get("type") if isinstance(fmt, dict) else None
+    if fmt_type == "json_schema":
+        wrapper = fmt.get("json_schema") or {}
+        schema = wrapper.get("schema", wrapper) if isinstance(wrapper, dict) else {}
+        return json.dumps(_fill_schema(schema, action, thought))
+    if fmt_type == "json_object":
+        return json.dumps(
+            {"thought": thought, "new_planning": "Explore the nearest unvisited place.", "action": action}
+        )
+    return f"Thought: {thought}\nNew Planning: Explore the nearest unvisited place.\nAction: {action}"

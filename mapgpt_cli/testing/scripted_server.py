@@ -1,0 +1,204 @@
+"""A real OpenAI Chat Completions server on 127.0.0.1 for tests, benchmarks and offline recording.
+
+`responder(request_json) -> str` writes each reply; the server wraps it in a chat.completion
+body with estimated `usage`, records every request (timestamps, in-flight maximum), can add a
+fixed latency, can refuse response formats with 400, and injects faults from a seeded plan:
+429 with Retry-After, 500/502/503, dropped connections, timeouts, truncated or non-JSON bodies,
+missing or empty `choices`, an HTML page.
+
+Run standalone: `python -m mapgpt_cli.testing.scripted_server --port 8000 --latency 0.1`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import signal
+import sys
+import time
+from email.utils import formatdate
+from typing import Any
+
+from mapgpt_cli.testing.faults import FaultPlan
+from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer
+from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+
+CHAT_PATH = "/v1/chat/completions"
+MODELS_PATH = "/v1/models"
+
+
+class ScriptedChatServer(LoopbackServer):
+    """`with ScriptedChatServer(responder) as srv:` serves Chat Completions at `srv.base_url`."""
+
+    thread_name = "scripted-chat-server"
+
+    def __init__(
+        self,
+        responder: Responder | None = None,
+        *,
+        latency_s: float = 0.0,
+        faults: FaultPlan | None = None,
+        port: int = 0,
+        include_usage: bool = True,
+    ) -> None:
+        if latency_s < 0:
+            raise ValueError("latency_s cannot be negative")
+        super().__init__(port=port)
+        self.responder: Responder = responder or first_move_responder
+        self.latency_s = float(latency_s)
+        self.faults = faults or FaultPlan()
+        self.include_usage = include_usage
+
+    @property
+    def base_url(self) -> str:
+        return f"{self.origin}/v1"
+
+    def respond(self, exchange: Exchange) -> None:
+        if exchange.method != "POST" or exchange.route != CHAT_PATH:
+            self._answer_other(exchange)
+            return
+        try:
+            parsed = json.loads(exchange.raw_body or b"null")
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            exchange.send_error(400, "We could not parse the JSON body of your request.")
+            return
+        if not isinstance(parsed, dict):
+            exchange.send_error(400, "The request body must be a JSON object.")
+            return
+        exchange.body = body = parsed
+        if self.latency_s:
+            self.stopping.wait(self.latency_s)
+        fault = self.faults.fault_for(exchange.index)
+        if fault is not None:
+            exchange.fault = fault
+            self._inject(exchange, fault, body)
+            return
+        self._answer(exchange, body)
+
+    def _answer(self, exchange: Exchange, body: dict[str, Any]) -> None:
+        fmt = body.get("response_format")
+        fmt_type = fmt.get("type") if isinstance(fmt, dict) else None
+        if (fmt_type == "json_schema" and self.faults.reject_json_schema) or (
+            fmt_type == "json_object" and self.faults.reject_json_object
+        ):
+            exchange.send_error(
+                400,
+                f"Invalid parameter: 'response_format' of type '{fmt_type}' is not supported with this model.",
+                param="response_format",
+            )
+            return
+        try:
+            reply = self.responder(body)
+        except ScriptedHTTPError as exc:
+            exchange.send_error(exc.status, exc.message, param=exc.param, headers=exc.headers)
+            return
+        except Exception as exc:  # a responder bug shows up as a 500 the test can see
+            exchange.send_error(500, f"responder failed: {type(exc).__name__}: {exc}")
+            return
+        exchange.send_json(200, self._completion(exchange, body=body, reply=reply))
+
+    def _completion(self, exchange: Exchange | None, *, body: dict[str, Any], reply: str) -> dict[str, Any]:
+        prompt_tokens, completion_tokens = estimate_usage(body, reply)
+        if exchange is not None:
+            exchange.usage = (prompt_tokens, completion_tokens)
+        completion: dict[str, Any] = {
+            "id": f"chatcmpl-scripted-{random.getrandbits(48):012x}",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": str(body.get("model", "scripted")),
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": reply}, "finish_reason": "stop"}],
+        }
+        if self.include_usage:
+            completion["usage"] = {
+                "prompt_tokens": prompt_tokens,
+                "completion_tokens": completion_tokens,
+                "total_tokens": prompt_tokens + completion_tokens,
+            }
+        return completion
+
+    def _retry_after_header(self) -> dict[str, str]:
+        seconds = self.faults.retry_after_s
+        if seconds is None:
+            return {}
+        if self.faults.retry_after_as_date:
+            return {"Retry-After": formatdate(math.ceil(time.time() + seconds), usegmt=True)}
+        return {"Retry-After": f"{seconds:g}"}
+
+    def _inject(self, exchange: Exchange, fault: str, body: dict[str, Any]) -> None:
+        if fault == "429":
+            exchange.send_error(
+                429,
+                "Rate limit reached for requests (scripted).",
+                headers=self._retry_after_header(),
+                code="rate_limit_exceeded",
+            )
+        elif fault in ("500", "502", "503"):
+            headers = self._retry_after_header() if fault == "503" else {}
+            exchange.send_error(int(fault), f"The server had an error (scripted {fault}).", headers=headers)
+        elif fault == "drop":
+            exchange.hang_up()
+        elif fault == "timeout":
+            self.stopping.wait(self.faults.timeout_sleep_s)
+            exchange.hang_up()
+        elif fault == "truncated":
+            full = json.dumps(self._completion(None, body=body, reply=self.responder(body))).encode()
+            exchange.send_bytes(200, full[: len(full) // 2], "application/json")
+        elif fault == "not_json":
+            exchange.send_bytes(200, b"upstream said: everything is fine", "application/json")
+        elif fault == "no_choices":
+            exchange.send_json(200, {"id": "chatcmpl-scripted", "object": "chat.completion"})
+        elif fault == "empty_choices":
+            exchange.send_json(200, {"id": "chatcmpl-scripted", "object": "chat.completion", "choices": []})
+        elif fault == "html":
+            exchange.send_bytes(200, b"<!doctype html><html><body>Welcome</body></html>", "text/html; charset=utf-8")
+
+    def _answer_other(self, exchange: Exchange) -> None:
+        if exchange.method == "GET" and exchange.route == MODELS_PATH:
+            exchange.send_json(200, {"object": "list", "data": [{"id": "scripted", "object": "model"}]})
+            return
+        exchange.send_bytes(404, b"<html><body><h1>404 Not Found</h1></body></html>", "text/html; charset=utf-8")
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve the built-in first-move responder until interrupted."""
+    parser = argparse.ArgumentParser(
+        prog="python -m mapgpt_cli.testing.scripted_server",
+        description="A loopback Chat Completions server that answers with the first non-stop action option.",
+    )
+    parser.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (0 picks a free one)")
+    parser.add_argument("--latency", type=float, default=0.0, help="seconds to wait before each answer")
+    parser.add_argument("--fault-rate", type=float, default=0.0, help="share of requests that get a transient fault")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault draw")
+    args = parser.parse_args(argv)
+    if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
+        parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
+    server = ScriptedChatServer(
+        latency_s=args.latency, port=args.port, faults=FaultPlan(rate=args.fault_rate, seed=args.seed)
+    )
+    try:
+        server.start()
+    except OSError as exc:
+        print(f"error: cannot listen on {LOOPBACK}:{args.port}: {exc.strerror}", file=sys.stderr)
+        return 1
+    print(f"serving Chat Completions on {server.base_url} (Ctrl-C to stop)", flush=True)
+    # Started in the background SIGINT may be ignored; stop cleanly on SIGINT and SIGTERM alike.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
