@@ -8,7 +8,9 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.cli.options import DataDirOption
-from mapgpt_cli.report.replay import DEFAULT_RUNS_ROOT, build_replay, load_replay, render_replay
+from mapgpt_cli.report.replay import build_replay, load_replay
+from mapgpt_cli.report.replay_render import render_replay
+from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
 

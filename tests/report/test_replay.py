@@ -13,16 +13,9 @@ from rich.console import Console
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.report.replay import (
-    build_replay,
-    distance_to_goal_m,
-    episode_line,
-    find_run_with_episode,
-    goal_viewpoints,
-    load_replay,
-    render_replay,
-    run_data_dir,
-)
+from mapgpt_cli.report.replay import build_replay, distance_to_goal_m, goal_viewpoints, load_replay
+from mapgpt_cli.report.replay_render import render_replay
+from mapgpt_cli.runs.lookup import episode_line, find_run_with_episode, run_data_dir
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from tests.report._support import write_run
