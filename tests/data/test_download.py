@@ -24,7 +24,7 @@ from urllib.parse import unquote
 
 import pytest
 
-from mapgpt_cli.data.download import ProgressEvent, download_data, merge_bbox
+from mapgpt_cli.data.download import download_data, merge_bbox
 from mapgpt_cli.data.manifest import load_manifest
 from mapgpt_cli.data.sources import (
     MIRROR_ENV,
@@ -35,6 +35,7 @@ from mapgpt_cli.data.sources import (
     source_url,
     upstream_location,
 )
+from mapgpt_cli.data.transfer import ProgressEvent
 from mapgpt_cli.errors import ConfigError, DataError
 
 REPO = Path(__file__).resolve().parents[2]
