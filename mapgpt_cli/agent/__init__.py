@@ -1,0 +1,84 @@
+"""The agents: MapGPT, the heuristic and the baselines, one episode's loop, prompts and reply parsing.
+
+What other layers and users may import from `mapgpt_cli.agent`; names load on first use, so
+importing the package stays light.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mapgpt_cli._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from mapgpt_cli.agent.action_options import parse_action_options as parse_action_options
+    from mapgpt_cli.agent.base import Agent as Agent
+    from mapgpt_cli.agent.base import Decision as Decision
+    from mapgpt_cli.agent.base import StepRecord as StepRecord
+    from mapgpt_cli.agent.baselines import OracleAgent as OracleAgent
+    from mapgpt_cli.agent.baselines import RandomAgent as RandomAgent
+    from mapgpt_cli.agent.baselines import StopAgent as StopAgent
+    from mapgpt_cli.agent.factory import AgentHandle as AgentHandle
+    from mapgpt_cli.agent.factory import build_agent as build_agent
+    from mapgpt_cli.agent.heuristic.reply import heuristic_agent as heuristic_agent
+    from mapgpt_cli.agent.loop import STATUS_API_ERROR as STATUS_API_ERROR
+    from mapgpt_cli.agent.loop import STATUS_OK as STATUS_OK
+    from mapgpt_cli.agent.loop import STATUS_PARSE_FALLBACK as STATUS_PARSE_FALLBACK
+    from mapgpt_cli.agent.loop import EpisodeRun as EpisodeRun
+    from mapgpt_cli.agent.loop import run_episode as run_episode
+    from mapgpt_cli.agent.mapgpt import MapGPTAgent as MapGPTAgent
+    from mapgpt_cli.agent.mapgpt import MapGPTConfig as MapGPTConfig
+    from mapgpt_cli.agent.parse import parse_reply as parse_reply
+    from mapgpt_cli.agent.prompts import PromptConfig as PromptConfig
+    from mapgpt_cli.agent.prompts import build_prompt as build_prompt
+    from mapgpt_cli.agent.topo_map import TopologicalMap as TopologicalMap
+
+_EXPORTS = {
+    "Agent": "mapgpt_cli.agent.base",
+    "AgentHandle": "mapgpt_cli.agent.factory",
+    "Decision": "mapgpt_cli.agent.base",
+    "EpisodeRun": "mapgpt_cli.agent.loop",
+    "MapGPTAgent": "mapgpt_cli.agent.mapgpt",
+    "MapGPTConfig": "mapgpt_cli.agent.mapgpt",
+    "OracleAgent": "mapgpt_cli.agent.baselines",
+    "PromptConfig": "mapgpt_cli.agent.prompts",
+    "RandomAgent": "mapgpt_cli.agent.baselines",
+    "STATUS_API_ERROR": "mapgpt_cli.agent.loop",
+    "STATUS_OK": "mapgpt_cli.agent.loop",
+    "STATUS_PARSE_FALLBACK": "mapgpt_cli.agent.loop",
+    "StepRecord": "mapgpt_cli.agent.base",
+    "StopAgent": "mapgpt_cli.agent.baselines",
+    "TopologicalMap": "mapgpt_cli.agent.topo_map",
+    "build_agent": "mapgpt_cli.agent.factory",
+    "build_prompt": "mapgpt_cli.agent.prompts",
+    "heuristic_agent": "mapgpt_cli.agent.heuristic.reply",
+    "parse_action_options": "mapgpt_cli.agent.action_options",
+    "parse_reply": "mapgpt_cli.agent.parse",
+    "run_episode": "mapgpt_cli.agent.loop",
+}
+
+__all__ = [
+    "Agent",
+    "AgentHandle",
+    "Decision",
+    "EpisodeRun",
+    "MapGPTAgent",
+    "MapGPTConfig",
+    "OracleAgent",
+    "PromptConfig",
+    "RandomAgent",
+    "STATUS_API_ERROR",
+    "STATUS_OK",
+    "STATUS_PARSE_FALLBACK",
+    "StepRecord",
+    "StopAgent",
+    "TopologicalMap",
+    "build_agent",
+    "build_prompt",
+    "heuristic_agent",
+    "parse_action_options",
+    "parse_reply",
+    "run_episode",
+]
+
+__getattr__ = lazy_exports(__name__, _EXPORTS)

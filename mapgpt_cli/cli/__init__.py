@@ -1,0 +1,27 @@
+"""The command line: one module per command; `main` is the `mapgpt` entry point.
+
+What other layers and users may import from `mapgpt_cli.cli`; names load on first use, so
+importing the package stays light.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mapgpt_cli._lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from mapgpt_cli.cli.app import app as app
+    from mapgpt_cli.cli.app import main as main
+
+_EXPORTS = {
+    "app": "mapgpt_cli.cli.app",
+    "main": "mapgpt_cli.cli.app",
+}
+
+__all__ = [
+    "app",
+    "main",
+]
+
+__getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -28,7 +28,7 @@ from mapgpt_cli.agent.prompts import PromptConfig, render_user_text, task_descri
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import score_episode
 from mapgpt_cli.eval.summary import summarize
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator
 

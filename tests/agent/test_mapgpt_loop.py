@@ -13,8 +13,7 @@ from mapgpt_cli.agent.loop import STATUS_API_ERROR, STATUS_OK, STATUS_PARSE_FALL
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, LLMError
-from mapgpt_cli.llm.client import ChatClient, ChatResponse
-from mapgpt_cli.llm.models import resolve_model
+from mapgpt_cli.llm import ChatClient, ChatResponse, resolve_model
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase
 from mapgpt_cli.testing import FaultPlan, ScriptedChatServer

@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.data.episodes import load_episodes
-from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.llm import message_text
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.testing import ScriptedChatServer, parse_action_options
 

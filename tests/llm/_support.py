@@ -7,7 +7,7 @@ import base64
 from collections.abc import Awaitable
 from typing import Any, TypeVar
 
-from mapgpt_cli.llm.client import ChatClient, ChatRequest
+from mapgpt_cli.llm import ChatClient, ChatRequest
 
 T = TypeVar("T")
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from mapgpt_cli.errors import DataError, LLMError
+from mapgpt_cli.llm import ChatRequest
 from mapgpt_cli.llm.cache import ResponseCache, canonical_request_json, default_cache_path, request_key
-from mapgpt_cli.llm.client import ChatRequest
 from mapgpt_cli.testing import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from tests.llm._support import API_KEY, fast_client, image_part, run, user_request
 

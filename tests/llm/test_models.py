@@ -7,7 +7,7 @@ import json
 import pytest
 
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.llm.client import ChatResponse
+from mapgpt_cli.llm import ChatResponse
 from mapgpt_cli.llm.cost import cost_usd, response_cost_usd
 from mapgpt_cli.llm.models import BUILTIN_MODELS, ModelSpec, load_prices, resolve_model
 

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.llm import message_text
 from mapgpt_cli.testing import ScriptedHTTPError, parse_action_options
 
 # `python -m mapgpt_cli` is the console script without depending on where pip put it.

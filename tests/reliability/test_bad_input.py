@@ -21,7 +21,7 @@ import pytest
 
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
-from mapgpt_cli.llm.cache import ResponseCache
+from mapgpt_cli.llm import ResponseCache
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.testing import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from tests.reliability._support import HashedModel, cli_env, raw_lines, run_cli, stderr_lines

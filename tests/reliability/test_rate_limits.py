@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from mapgpt_cli.agent import llm_setup
 from mapgpt_cli.cli.app import app
-from mapgpt_cli.llm.ratelimit import RateLimiter
+from mapgpt_cli.llm import RateLimiter
 from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel
 

@@ -10,7 +10,7 @@ from typing import Any
 from mapgpt_cli.agent.baselines import OracleAgent, RandomAgent
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm import ChatRequest, ChatResponse
 from mapgpt_cli.runs.manifest import build_manifest
 from mapgpt_cli.runs.runner import run_episodes
 from mapgpt_cli.runs.store import RunStore

@@ -1,0 +1,113 @@
+"""Each subpackage's face: the names it exports are pinned, resolve, and load without heavy imports."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
+
+EXPORTED = {
+    "mapgpt_cli.agent": [
+        "Agent", "AgentHandle", "Decision", "EpisodeRun", "MapGPTAgent", "MapGPTConfig", "OracleAgent",
+        "PromptConfig", "RandomAgent", "STATUS_API_ERROR", "STATUS_OK", "STATUS_PARSE_FALLBACK", "StepRecord",
+        "StopAgent", "TopologicalMap", "build_agent", "build_prompt", "heuristic_agent", "parse_action_options",
+        "parse_reply", "run_episode",
+    ],
+    "mapgpt_cli.agent.heuristic": [
+        "Choice", "Clause", "HeuristicBackend", "HeuristicPolicy", "HeuristicState", "InstructionPlan", "MODEL_NAME",
+        "ObjectName", "PastStep", "PromptOption", "PromptView", "analyse_instruction", "content_stems",
+        "direction_cue", "heuristic_agent", "object_names", "read_prompt", "reply_for", "scene_stems",
+        "split_clauses", "stem", "target_stems",
+    ],
+    "mapgpt_cli.cli": ["app", "main"],
+    "mapgpt_cli.data": [
+        "DEFAULT_SUBSET_SEED", "DEMO_DATA_DIR", "DEMO_SPLIT", "DataReport", "DownloadReport", "Episode",
+        "FileChecksum", "GROUPS", "ProgressEvent", "SplitReport", "available_splits", "check_data", "download_data",
+        "load_episodes", "load_manifest", "objects_at", "plan_download", "read_json", "readable_name",
+        "resolve_data_dir", "select_episodes",
+    ],
+    "mapgpt_cli.eval": [
+        "EpisodeMetrics", "REVERIE_SPL_MODES", "ScoreReport", "episodes_frame", "parse_submission",
+        "read_submission", "score_episode", "score_trajectories", "summarize", "summarize_lines", "summary_frame",
+    ],
+    "mapgpt_cli.llm": [
+        "BUILTIN_MODELS", "CACHE_MODES", "ChatClient", "ChatRequest", "ChatResponse", "ClientStats", "ModelSpec",
+        "RESPONSE_FORMATS", "RateLimiter", "ResponseCache", "cost_usd", "default_cache_path", "message_text",
+        "resolve_api_key", "resolve_base_url", "resolve_model",
+    ],
+    "mapgpt_cli.report": [
+        "FORMATS", "build_replay", "draw_episode_png", "load_replay", "render", "render_json", "render_replay",
+        "render_table",
+    ],
+    "mapgpt_cli.runs": [
+        "DEFAULT_RUNS_ROOT", "LoadedRun", "RunProgress", "RunResult", "RunStore", "TornLineWarning", "execute_run",
+        "find_run_with_episode", "load_run", "read_manifest", "run_episodes", "score_path", "score_run",
+    ],
+    "mapgpt_cli.sim": ["Candidate", "NavigableLocation", "Scan", "Simulator", "VIEW_COUNT", "load_scan"],
+    "mapgpt_cli.testing": [
+        "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
+        "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "TRANSIENT_FAULTS",
+        "estimate_usage", "first_move_responder", "parse_action_options",
+    ],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("package", sorted(EXPORTED))
+def test_exported_names_are_pinned_and_resolve(package: str) -> None:
+    module = importlib.import_module(package)
+    assert sorted(module.__all__) == sorted(EXPORTED[package])
+    for name in module.__all__:
+        value = getattr(module, name)
+        origin = getattr(value, "__module__", None)
+        if origin is not None and isinstance(value, type | type(test_exported_names_are_pinned_and_resolve)):
+            assert origin.startswith("mapgpt_cli."), f"{package}.{name} comes from {origin}"
+
+
+def test_every_subpackage_has_a_face() -> None:
+    packages = {
+        ".".join(p.parent.relative_to(PACKAGE_DIR.parent).parts)
+        for p in PACKAGE_DIR.rglob("__init__.py")
+        if p.parent != PACKAGE_DIR
+    }
+    assert packages == set(EXPORTED)
+
+
+@pytest.mark.parametrize(
+    "package", sorted(p for p in EXPORTED if p not in ("mapgpt_cli.testing", "mapgpt_cli.agent.heuristic"))
+)
+def test_type_checkers_see_what_runs_resolve(package: str) -> None:
+    # The TYPE_CHECKING imports (for mypy and editors) and the lazy table (at run time) name the same things.
+    path = PACKAGE_DIR.parent / Path(*package.split(".")) / "__init__.py"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    typed: dict[str, str] = {}
+    lazy: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            for imp in node.body:
+                assert isinstance(imp, ast.ImportFrom) and imp.module
+                typed.update({a.asname or a.name: imp.module for a in imp.names})
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", None) == "_EXPORTS":
+            lazy = ast.literal_eval(node.value)
+    assert typed == lazy
+
+
+def test_importing_the_faces_pulls_no_heavy_dependency() -> None:
+    code = (
+        "import sys\n"
+        "import mapgpt_cli.agent, mapgpt_cli.data, mapgpt_cli.eval, mapgpt_cli.llm, mapgpt_cli.report\n"
+        "import mapgpt_cli.runs, mapgpt_cli.sim\n"
+        "heavy = ('httpx', 'numpy', 'pandas', 'scipy', 'matplotlib', 'rich', 'typer', 'tenacity')\n"
+        "print(','.join(m for m in heavy if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_the_package_ships_py_typed() -> None:
+    assert (PACKAGE_DIR / "py.typed").is_file()
