@@ -53,7 +53,9 @@ def _show_warning(
 
 # Typer vendors click in recent releases and depends on it in older ones; its exception base
 # class is reachable from typer's public BadParameter either way.
-_ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+_ClickException: type[Any] = next(
+    c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException" and issubclass(c, Exception)
+)
 
 
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:

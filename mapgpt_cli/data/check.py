@@ -225,7 +225,8 @@ def _check_split(
 def _manifest_findings(
     reader: _Reader, data_dir: Path, manifest: dict[str, FileChecksum], strict: bool
 ) -> tuple[list[Finding], list[Finding]]:
-    problems, warnings = [], []
+    problems: list[Finding] = []
+    warnings: list[Finding] = []
     for rel, expected in sorted(manifest.items()):
         seen = reader.digests.get(rel)
         if seen is None and (data_dir / rel).is_file():

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import httpx
 
@@ -105,7 +105,7 @@ def _included_viewpoints(dest: Path, scan: str) -> list[str]:
         ) from None
 
 
-def _viewpoint_objects(raw: bytes, scan: str, viewpoint: str) -> dict:
+def _viewpoint_objects(raw: bytes, scan: str, viewpoint: str) -> dict[str, Any]:
     """The objects of one per-viewpoint file `{viewpoint: {objId: {...}}}`."""
     content = json.loads(raw)
     if not isinstance(content, dict) or len(content) != 1:
@@ -116,7 +116,7 @@ def _viewpoint_objects(raw: bytes, scan: str, viewpoint: str) -> dict:
     return objects
 
 
-def merge_bbox(per_viewpoint: Mapping[str, dict]) -> bytes:
+def merge_bbox(per_viewpoint: Mapping[str, dict[str, Any]]) -> bytes:
     """The merged per-scan object file, serialised exactly as the reference data folder has it."""
     return json.dumps(dict(per_viewpoint), sort_keys=True, separators=(",", ":")).encode("utf-8")
 
@@ -197,8 +197,10 @@ class _Downloader:
         total = done + len(todo)
         received = 0
 
+        scan = item.scan
+
         def one(viewpoint: str) -> int:
-            url = source_url(*bbox_viewpoint_location(item.scan, viewpoint), self.mirror)
+            url = source_url(*bbox_viewpoint_location(scan, viewpoint), self.mirror)
             data = self.transfer.get_bytes(url)
             _replace_atomically(data, staging / f"{viewpoint}.json")
             return len(data)

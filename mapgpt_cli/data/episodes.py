@@ -12,6 +12,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import bbox_file
@@ -76,7 +77,7 @@ def _target_viewpoints(data_dir: str, scan: str) -> dict[str, tuple[str, ...]]:
     return {obj: tuple(vps) for obj, vps in seen.items()}
 
 
-def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> list[Episode]:
+def _expand(records: list[dict[str, Any]], data_dir: Path, dataset: str, source: Path) -> list[Episode]:
     episodes: list[Episode] = []
     for rec in records:
         try:
@@ -85,7 +86,8 @@ def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> 
             instructions = rec["instructions"]
             heading = float(rec["heading"])
             if dataset == "r2r":
-                base_id, obj_id, goals = str(rec["path_id"]), None, ()
+                goals: tuple[str, ...] = ()
+                base_id, obj_id = str(rec["path_id"]), None
             else:
                 base_id, obj_id = str(rec["id"]), str(rec["objId"])
                 goals = _target_viewpoints(str(data_dir), scan).get(obj_id, ())

@@ -178,7 +178,8 @@ def _goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
             raise DataError(
                 f"episode {episode.instr_id}: none of its goal viewpoints is an included viewpoint of scan {scan.scan_id}"
             )
-        return np.min(np.stack([scan.distances_from(g) for g in goals]), axis=0)
+        nearest: np.ndarray = np.min(np.stack([scan.distances_from(g) for g in goals]), axis=0)
+        return nearest
     return scan.distances_from(episode.goal_viewpoint)
 
 

@@ -229,7 +229,9 @@ class ChatClient:
             )
         return self._response(raw, cache_hit=False, started=started, retries=retries, level=used)
 
-    def _response(self, raw: dict, *, cache_hit: bool, started: float, retries: int, level: str) -> ChatResponse:
+    def _response(
+        self, raw: dict[str, Any], *, cache_hit: bool, started: float, retries: int, level: str
+    ) -> ChatResponse:
         choice = raw["choices"][0]
         message = choice.get("message") or {}
         prompt_tokens, completion_tokens = usage_counts(raw)
@@ -264,7 +266,7 @@ class ChatClient:
             # A little jitter keeps many waiting tasks from returning in the same instant.
             return exc.retry_after_s + random.uniform(0.0, self.backoff_base_s)
         # Exponential backoff with "equal jitter": half fixed, half random.
-        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2 ** (state.attempt_number - 1))
+        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2.0 ** (state.attempt_number - 1))
         return ceiling / 2 + random.uniform(0.0, ceiling / 2)
 
     def _stop(self, state: RetryCallState) -> bool:
@@ -274,7 +276,7 @@ class ChatClient:
         if isinstance(exc, _Transient) and exc.connect and not self._answered:
             return state.attempt_number >= self.max_connect_attempts
         upcoming = getattr(state, "upcoming_sleep", 0.0) or 0.0
-        return state.seconds_since_start + upcoming > self.max_retry_time_s
+        return (state.seconds_since_start or 0.0) + upcoming > self.max_retry_time_s
 
     def _before_sleep(self, state: RetryCallState) -> None:
         exc = state.outcome.exception() if state.outcome is not None else None
@@ -287,7 +289,7 @@ class ChatClient:
             getattr(state, "upcoming_sleep", 0.0) or 0.0,
         )
 
-    async def _post_with_retries(self, request: ChatRequest, level: str) -> tuple[dict, int]:
+    async def _post_with_retries(self, request: ChatRequest, level: str) -> tuple[dict[str, Any], int]:
         body = self._body(request, level)
         estimate = estimate_request_tokens(body)
         started = time.monotonic()
@@ -326,7 +328,7 @@ class ChatClient:
         self._consecutive_failures = 0
         return raw, attempts
 
-    async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict:
+    async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict[str, Any]:
         async with self.rate_limiter.permit(estimate) as permit:
             self.stats.http_calls += 1
             try:
@@ -352,7 +354,7 @@ class ChatClient:
             )
         )
 
-    def _check(self, response: httpx.Response, level: str, permit: Any) -> dict:
+    def _check(self, response: httpx.Response, level: str, permit: Any) -> dict[str, Any]:
         """The parsed body of a usable answer; raises _Transient, _FormatRejected or LLMError otherwise."""
         status = response.status_code
         message, param = error_message(response)

@@ -7,6 +7,7 @@ included); importing them costs no HTTP stack.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 # Most to least structured; a rejected level falls back to the next one.
 RESPONSE_FORMATS = ("json_schema", "json_object", "text")
@@ -17,11 +18,11 @@ class ChatRequest:
     """One Chat Completions call; `messages` are OpenAI message dicts (images as data-URI parts)."""
 
     model: str
-    messages: tuple
+    messages: tuple[Any, ...]
     temperature: float = 0.0
     max_tokens: int | None = None
     response_format: str = "text"  # "text" | "json_schema" | "json_object"
-    json_schema: dict | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
+    json_schema: dict[str, Any] | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
 
     def __post_init__(self) -> None:
         if not isinstance(self.messages, tuple):
@@ -43,7 +44,7 @@ class ChatResponse:
     latency_s: float  # wall time of complete(), retries and backoff included
     retries: int  # HTTP attempts beyond the first (format fallbacks not counted)
     response_format_used: str
-    raw: dict
+    raw: dict[str, Any]
     finish_reason: str | None = None
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import httpx
 
@@ -44,7 +45,7 @@ def is_format_complaint(message: str | None, param: str | None) -> bool:
     return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
 
 
-def usage_counts(raw: dict) -> tuple[int | None, int | None]:
+def usage_counts(raw: dict[str, Any]) -> tuple[int | None, int | None]:
     usage = raw.get("usage")
     if not isinstance(usage, dict):
         return None, None
@@ -56,7 +57,7 @@ def usage_counts(raw: dict) -> tuple[int | None, int | None]:
     return count("prompt_tokens"), count("completion_tokens")
 
 
-def response_format_body(request: ChatRequest, level: str) -> dict | None:
+def response_format_body(request: ChatRequest, level: str) -> dict[str, Any] | None:
     if level == "text":
         return None
     if level == "json_object":

@@ -48,41 +48,6 @@ METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
 _METRIC_SKIP = {"instr_id", "scan", "dataset"}
 
 
-# Prompt sections shown under every step, then the extra ones of --full; "task" (the system
-# message, the same at every step) and "instruction" (shown once at the top) are never repeated.
-STEP_SECTIONS: tuple[tuple[str, str], ...] = (
-    ("trajectory", "Trajectory"),
-    ("map", "Map"),
-    ("supplementary", "Supplementary Info"),
-    ("surroundings", "Surroundings"),
-    ("action_options", "Action options"),
-)
-FULL_SECTIONS: tuple[tuple[str, str], ...] = (
-    ("history", "History"),
-    ("previous_planning", "Previous Planning"),
-    ("images", "Images"),
-)
-
-# (metrics key, label, unit); keys the metrics module adds later are shown after these, as they come.
-METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
-    ("nav_error", "navigation error", "m"),
-    ("oracle_error", "oracle error", "m"),
-    ("success", "success", ""),
-    ("oracle_success", "oracle success", ""),
-    ("spl", "SPL", ""),
-    ("trajectory_length", "trajectory length", "m"),
-    ("shortest_path_length", "reference path length", "m"),
-    ("steps", "moves", ""),
-    ("ndtw", "nDTW", ""),
-    ("sdtw", "sDTW", ""),
-    ("cls", "CLS", ""),
-    ("backtracked", "backtracked", ""),
-    ("backtrack_corrected", "backtrack corrected", ""),
-    ("final_viewpoint", "final viewpoint", ""),
-)
-_METRIC_SKIP = {"instr_id", "scan", "dataset"}
-
-
 # -- rendering -----------------------------------------------------------------------------------
 
 
@@ -215,7 +180,9 @@ def _steps_table(replay: EpisodeReplay) -> Table:
         table.add_column(f"to {_goal_label(replay)} after", justify="right")
         table.add_column("change", justify="right")
     for step in replay.steps:
-        row = [str(step.step), Text(_where(step)), _action_text(step)] + ([step.parse_status] if show_parse else [])
+        row: list[str | Text] = [str(step.step), Text(_where(step)), _action_text(step)]
+        if show_parse:
+            row.append(str(step.parse_status))
         if replay.goal_viewpoints:
             change = _delta(step.distance_before_m, step.distance_after_m).strip(" ()")
             row += [_metres(step.distance_after_m), change]

@@ -10,7 +10,7 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from rich.table import Table
@@ -141,7 +141,12 @@ def render(reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = 
     """Dispatch on the --format value."""
     if not reports:
         raise ConfigError("nothing to render: no score report was given")
-    renderers = {"table": render_table, "json": render_json, "csv": render_csv, "markdown": render_markdown}
+    renderers: dict[str, Callable[[Sequence[ScoreReport], str | None], Table | str]] = {
+        "table": render_table,
+        "json": render_json,
+        "csv": render_csv,
+        "markdown": render_markdown,
+    }
     if fmt not in renderers:
         raise ConfigError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     return renderers[fmt](reports, by)

@@ -118,8 +118,9 @@ def _first_per_id(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: set[str] = set()
     unique = []
     for ep in episodes:
-        if ep.get("instr_id") not in seen:
-            seen.add(ep.get("instr_id"))
+        instr_id = str(ep.get("instr_id"))
+        if instr_id not in seen:
+            seen.add(instr_id)
             unique.append(ep)
     return unique
 

@@ -188,9 +188,10 @@ def relative_headings(geom: EdgeGeometry, dir_x: np.ndarray, dir_y: np.ndarray) 
     return visible, rel_heading
 
 
-def angular_distance(rel_heading_rad: np.ndarray | float, rel_elevation_rad: np.ndarray | float) -> np.ndarray | float:
+def angular_distance(rel_heading_rad: np.ndarray, rel_elevation_rad: np.ndarray) -> np.ndarray:
     """The simulator's sort key and MapGPT's candidate 'distance': sqrt(dh^2 + de^2)."""
-    return np.sqrt(rel_heading_rad * rel_heading_rad + rel_elevation_rad * rel_elevation_rad)
+    distance: np.ndarray = np.sqrt(rel_heading_rad * rel_heading_rad + rel_elevation_rad * rel_elevation_rad)
+    return distance
 
 
 def direction_phrase(view_heading_rad: float, agent_heading_rad: float, view_elevation_rad: float) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -66,7 +67,8 @@ class Scan:
         return viewpoint in self.index
 
     def position(self, viewpoint: str) -> np.ndarray:
-        return self.positions[self.idx(viewpoint)]
+        position: np.ndarray = self.positions[self.idx(viewpoint)]
+        return position
 
     def neighbours(self, viewpoint: str) -> list[str]:
         """Navigable neighbours of a viewpoint, in connectivity-json order."""
@@ -93,7 +95,8 @@ class Scan:
         """Shortest-path distances in metres from a viewpoint to every viewpoint (inf if unreachable)."""
         source = self.idx(viewpoint)
         self._solve(source)
-        return self._dist_rows[source]
+        distances: np.ndarray = self._dist_rows[source]
+        return distances
 
     def distance(self, a: str, b: str) -> float:
         """Shortest-path distance in metres between two viewpoints."""
@@ -116,7 +119,7 @@ class Scan:
         return float(sum(self.edge_length(a, b) for a, b in zip(viewpoints, viewpoints[1:], strict=False)))
 
 
-def parse_connectivity(scan_id: str, records: list[dict], source: str = "connectivity data") -> Scan:
+def parse_connectivity(scan_id: str, records: list[dict[str, Any]], source: str = "connectivity data") -> Scan:
     """Build a Scan from the records of a connectivity json file."""
     if not isinstance(records, list) or not records:
         raise DataError(f"{source} for scan {scan_id} holds no viewpoints")

@@ -81,7 +81,7 @@ def first_move_responder(request_json: dict[str, Any]) -> str:
     thought = f"Scripted reply: option {action} is the first way forward." if moves else "Scripted reply: stopping."
     fmt = request_json.get("response_format")
     fmt_type = fmt.get("type") if isinstance(fmt, dict) else None
-    if fmt_type == "json_schema":
+    if fmt_type == "json_schema" and isinstance(fmt, dict):
         wrapper = fmt.get("json_schema") or {}
         schema = wrapper.get("schema", wrapper) if isinstance(wrapper, dict) else {}
         return json.dumps(_fill_schema(schema, action, thought))

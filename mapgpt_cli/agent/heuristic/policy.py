@@ -278,8 +278,10 @@ class HeuristicPolicy:
             elif state.maybe_at is None:
                 state = replace(state, maybe_at=view.here)
             if stop is not None and (in_room or view.moves >= REVERIE_PATIENCE):
-                why = "the target is among the surroundings" + ("" if in_room else ", and I have searched long enough")
-                return Choice(stop, why, replace(state, goal=None))
+                reason = "the target is among the surroundings" + (
+                    "" if in_room else ", and I have searched long enough"
+                )
+                return Choice(stop, reason, replace(state, goal=None))
         known = state.target_at
         if known is None and view.moves >= REVERIE_PATIENCE:
             known = state.maybe_at
