@@ -124,3 +124,15 @@ def test_no_import_cycles() -> None:
 def test_no_known_cycle_is_left() -> None:
     graph = _graph()
     assert not [c for c in _cycles(graph) if frozenset(c) in KNOWN_CYCLES]
+
+
+def test_the_package_never_imports_its_testing_servers() -> None:
+    graph = _graph()
+    users = sorted(
+        f"{name} -> {dep}"
+        for name, deps in graph.items()
+        if not name.startswith("mapgpt_cli.testing")
+        for dep in deps
+        if dep.startswith("mapgpt_cli.testing")
+    )
+    assert not users, "mapgpt_cli.testing is for tests, benchmarks and examples only:\n" + "\n".join(users)

@@ -13,7 +13,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -79,8 +79,22 @@ def _title(episode: Episode, line: dict[str, Any]) -> str:
     return f"{head}\nnot scored (no ground truth)"
 
 
+PLOT_EXTRA_HINT = "pip install 'mapgpt-cli[plot]'"
+
+
+def require_matplotlib() -> None:
+    """ConfigError naming the `[plot]` extra when matplotlib is not installed (it is optional)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            f"the top-down PNG (--png) needs matplotlib, which is not installed: {PLOT_EXTRA_HINT}"
+        ) from None
+
+
 def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> Figure:
     """The top-down figure of one episode (not saved); see draw_episode_png."""
+    require_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
     from matplotlib.colors import Normalize
@@ -143,7 +157,7 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
             s=45,
             facecolors="white",
             linewidths=1.6,
-            edgecolors=_colours(cmap, norm, xyz[cand_idx, 2]),
+            edgecolors=cast(Any, _colours(cmap, norm, xyz[cand_idx, 2])),
             zorder=4,
             label="seen as candidate",
         )
@@ -166,8 +180,8 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
         if a != b:
             ax.annotate(
                 "",
-                xy=scan.position(b)[:2],
-                xytext=scan.position(a)[:2],
+                xy=tuple(scan.position(b)[:2]),
+                xytext=tuple(scan.position(a)[:2]),
                 zorder=6,
                 arrowprops=dict(arrowstyle="-|>", color=AGENT_COLOUR, lw=2.2, shrinkA=5, shrinkB=5, mutation_scale=16),
             )
@@ -175,7 +189,7 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
         if viewpoint in scan:
             ax.annotate(
                 ",".join(str(n) for n in numbers),
-                xy=scan.position(viewpoint)[:2],
+                xy=tuple(scan.position(viewpoint)[:2]),
                 xytext=(7, 7),
                 textcoords="offset points",
                 fontsize=9,
@@ -250,7 +264,8 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any]) -> 
 def _colours(cmap: str, norm: Any, values: np.ndarray) -> np.ndarray:
     from matplotlib import colormaps
 
-    return colormaps[cmap](norm(values))
+    colours: np.ndarray = colormaps[cmap](norm(values))
+    return colours
 
 
 def draw_episode_png(scan: Scan, episode: Episode, line: dict[str, Any], path: Path) -> None:

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -153,3 +157,20 @@ def test_png_into_a_missing_folder_is_a_config_error(inputs, tmp_path):
     inp = inputs["flat"]
     with pytest.raises(ConfigError, match="does not exist"):
         draw_episode_png(inp.scan, inp.episode, inp.line, tmp_path / "missing" / "x.png")
+
+
+def test_without_matplotlib_the_error_names_the_plot_extra(tmp_path: Path) -> None:
+    # matplotlib is optional (`pip install 'mapgpt-cli[plot]'`); a None entry makes its import fail.
+    code = (
+        "import sys\n"
+        "sys.modules['matplotlib'] = None\n"
+        "from mapgpt_cli.errors import ConfigError\n"
+        "from mapgpt_cli.report.plot import require_matplotlib\n"
+        "try:\n"
+        "    require_matplotlib()\n"
+        "except ConfigError as exc:\n"
+        "    print(exc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().endswith("pip install 'mapgpt-cli[plot]'")
+    assert len(out.stdout.strip().splitlines()) == 1
