@@ -18,15 +18,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import platformdirs
 
 from mapgpt_cli.config import CacheMode
 from mapgpt_cli.errors import DataError
-
-if TYPE_CHECKING:
-    from mapgpt_cli.llm.client import ChatRequest
+from mapgpt_cli.llm.types import ChatRequest
 
 CACHE_MODES = CacheMode.values()
 SCHEMA_VERSION = 1

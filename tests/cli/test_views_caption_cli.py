@@ -28,11 +28,11 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.llm.cache import ResponseCache
 from mapgpt_cli.llm.messages import message_text
-from mapgpt_cli.llm.scripted_captions import caption_for_digest, caption_responder, image_digest
-from mapgpt_cli.llm.scripted_server import FaultPlan, RecordedRequest, ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import panorama_candidates
+from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing.scripted_captions import caption_for_digest, caption_responder, image_digest
 from mapgpt_cli.views.select import needed_views
 from tests.reliability._support import MAPGPT, cli_env, default_sigint, stderr_lines
 

@@ -15,10 +15,10 @@ from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, first_move_responder
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import candidate_sets_for_scan
+from mapgpt_cli.testing import ScriptedChatServer, first_move_responder
 
 runner = CliRunner()
 EPISODES = "9001_0,9003_1"

@@ -10,8 +10,8 @@ import pytest
 
 from mapgpt_cli.data.captions import SceneCaption
 from mapgpt_cli.llm.cache import request_key
-from mapgpt_cli.llm.scripted_captions import caption_for_digest, caption_responder
-from mapgpt_cli.llm.scripted_server import ScriptedHTTPError
+from mapgpt_cli.testing import ScriptedHTTPError
+from mapgpt_cli.testing.scripted_captions import caption_for_digest, caption_responder
 from mapgpt_cli.views.caption import CAPTION_SCHEMA, MAX_OBJECTS, caption_request, parse_caption_reply
 
 JPEG = b"\xff\xd8\xff\xe0 not really a jpeg \xff\xd9"
