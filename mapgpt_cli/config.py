@@ -106,6 +106,11 @@ class Planning(Choice, flag="--planning"):
     ADAPTIVE = "adaptive"  # text plans carried from step to step
 
 
+class ImageOverflow(Choice, flag="--image-overflow"):
+    DESCRIBE = "describe"  # candidates' images first, the places that do not fit described in text
+    STOP = "stop"  # the official GPT-4o code: end the episode once the map holds more places than the limit
+
+
 class CacheMode(Choice, flag="--cache"):
     READ_WRITE = "read-write"
     READ_ONLY = "read-only"  # a miss fails the run
@@ -222,6 +227,7 @@ class AgentConfig:
     images_dir: Path | None = _flag(None, "--images", key="images_dir")
     captions_file: Path | None = _flag(None, "--captions", key="captions_file")
     image_limit: int | None = _flag(None, "--image-limit", key="image_limit", check=POSITIVE)
+    image_overflow: ImageOverflow = _flag(ImageOverflow.DESCRIBE, "--image-overflow", key="image_overflow", new=True)
     seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
 
     def __post_init__(self) -> None:
@@ -352,6 +358,7 @@ __all__ = [
     "Choice",
     "ClientConfig",
     "Dataset",
+    "ImageOverflow",
     "MapMode",
     "Observations",
     "Output",

@@ -195,7 +195,13 @@ def test_every_config_field_names_its_flag() -> None:
 def test_mapgpt_config_takes_the_prompt_settings_the_agent_config_makes() -> None:
     agent = AgentConfig(llm="gpt-4o", planning=Planning.NONE, captions_file=Path("c.json"), max_tokens=None)
     overrides = MapGPTConfig.overrides_from(agent)
-    assert overrides == {"map_mode": "topological", "planning": "none", "stop_after": 3, "captions": Path("c.json")}
+    assert overrides == {
+        "map_mode": "topological",
+        "planning": "none",
+        "stop_after": 3,
+        "image_overflow": "describe",
+        "captions": Path("c.json"),
+    }
 
 
 def _package_imports(path: Path) -> set[str]:

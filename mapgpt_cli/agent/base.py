@@ -14,9 +14,11 @@ from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator
 
 # parse_status values: "ok"; "fallback:<reason>" when the reply had no valid action and the
-# paper's fallback was taken; "n/a" for agents that use no model.
+# paper's fallback was taken; "n/a" for agents that use no model; "image_limit" when
+# --image-overflow stop ended the episode without asking the model.
 PARSE_OK = "ok"
 PARSE_NA = "n/a"
+PARSE_IMAGE_LIMIT = "image_limit"
 
 
 @dataclass(frozen=True)

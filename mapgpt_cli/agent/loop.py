@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mapgpt_cli.agent.base import Agent, StepRecord
+from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Agent, StepRecord
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.sim.scan import Scan
@@ -13,6 +13,7 @@ from mapgpt_cli.sim.simulator import Simulator
 STATUS_OK = "ok"
 STATUS_API_ERROR = "api_error"
 STATUS_PARSE_FALLBACK = "parse_fallback"
+ENDED_BY_IMAGE_LIMIT = "image_limit"  # --image-overflow stop ended the episode
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,7 @@ class EpisodeRun:
     steps: list[StepRecord] = field(default_factory=list)
     status: str = STATUS_OK
     error: str | None = None
+    ended_by: str | None = None  # ENDED_BY_IMAGE_LIMIT; None for a stop, the step limit or an API error
 
     @property
     def viewpoints(self) -> list[str]:
@@ -39,7 +41,7 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     policy = agent.start_episode(episode, scan)
     steps: list[StepRecord] = []
-    status, error = STATUS_OK, None
+    status, error, ended_by = STATUS_OK, None, None
     for step in range(max_steps):
         try:
             decision = await policy.decide(sim, step)
@@ -53,8 +55,12 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
             steps.append(decision.record)
             if decision.record.parse_status.startswith("fallback") and status == STATUS_OK:
                 status = STATUS_PARSE_FALLBACK
+            if decision.record.parse_status == PARSE_IMAGE_LIMIT:
+                ended_by = ENDED_BY_IMAGE_LIMIT
         if decision.stop:
             break
         for viewpoint in decision.path:
             sim.move_to(viewpoint)
-    return EpisodeRun(episode=episode, trajectory=list(sim.trajectory), steps=steps, status=status, error=error)
+    return EpisodeRun(
+        episode=episode, trajectory=list(sim.trajectory), steps=steps, status=status, error=error, ended_by=ended_by
+    )

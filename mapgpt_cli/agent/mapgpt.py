@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Protocol
 
-from mapgpt_cli.agent.base import Decision, StepRecord
+from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Decision, StepRecord
 from mapgpt_cli.agent.observations import ObservationSource, load_captions
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
@@ -47,6 +47,7 @@ class MapGPTConfig:
     images_dir: Path | None = None
     captions: Path | None = None
     image_limit: int | None = None
+    image_overflow: str = "describe"  # describe (places past the limit in text) or stop (the official GPT-4o rule)
     # The current official code measures step-0 directions from the episode's start heading, as
     # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
     start_heading_zero: bool = False
@@ -59,6 +60,8 @@ class MapGPTConfig:
             )
         if self.images_dir is not None and self.observations == "images" and not Path(self.images_dir).is_dir():
             raise ConfigError(f"images folder {self.images_dir} does not exist")
+        if self.image_overflow not in ("describe", "stop"):
+            raise ConfigError(f"--image-overflow must be describe or stop, got {self.image_overflow!r}")
         if self.max_tokens is not None and self.max_tokens <= 0:
             raise ConfigError(f"max tokens must be positive, not {self.max_tokens}")
         self.prompt_config()  # validates the remaining modes
@@ -92,7 +95,24 @@ class MapGPTConfig:
     def prompt_config(self) -> PromptConfig:
         # Both REVERIE releases use the REVERIE prompt; every other prompt field is this config's own.
         same = {f.name: getattr(self, f.name) for f in fields(PromptConfig) if f.name != "dataset"}
+        if self.image_overflow == "stop":
+            same["image_limit"] = None  # every place's image is sent; the episode ends before the limit is passed
         return PromptConfig(dataset="reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset, **same)
+
+    def images_overflow(self, places_on_map: int) -> bool:
+        """Whether --image-overflow stop ends the episode now, counting images as the official GPT-4o code does.
+
+        chen-judge/MapGPT vln/gpt_agent.py stops (action 0) when `len(node_imgs) > 20`, and
+        GPT/one_stage_prompt_manager.py keeps one entry of `node_imgs` per place on the map in place
+        order, place 0 (the start) holding an empty slot that still counts: so the count is the
+        number of places on the map, whether or not each has an image.
+        """
+        return (
+            self.image_overflow == "stop"
+            and self.observations == "images"
+            and self.image_limit is not None
+            and places_on_map > self.image_limit
+        )
 
 
 # AgentConfig fields whose MapGPTConfig counterpart has another name.
@@ -162,6 +182,10 @@ class MapGPTPolicy:
         state = sim.state
         cands = self._update_map(sim)
         assert self.topo_map is not None
+        if config.images_overflow(len(self.topo_map)):
+            # Stops where it stands without asking the model, as the official code does.
+            record = StepRecord(step=step, viewpoint=state.viewpoint, action="stop", parse_status=PARSE_IMAGE_LIMIT)
+            return Decision(stop=True, record=record, extra={"images": len(self.topo_map)})
         reference_heading = 0.0 if (step == 0 and config.start_heading_zero) else state.heading_rad
         views = [
             CandidateView(

@@ -69,6 +69,11 @@ def run_command(
         None, "--captions", help="Scene captions JSON for text observations (see README)."
     ),
     image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
+    image_overflow: str = typer.Option(
+        "describe",
+        "--image-overflow",
+        help="Past --image-limit: describe the other places in text, or stop the episode (the official GPT-4o code).",
+    ),
     cache_mode: str = typer.Option(
         "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
     ),
@@ -140,6 +145,8 @@ def run_command(
         notes.append(
             f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`"
         )
+    if run.get("image_limit_episodes"):
+        notes.append(f"{run['image_limit_episodes']} episodes ended at the image limit (--image-overflow stop)")
     if run.get("stopped_by_cost_limit"):
         notes.append(
             f"stopped starting episodes at the cost limit (${run['cost_usd']:.2f} spent); the same command continues"

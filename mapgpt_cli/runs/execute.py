@@ -167,6 +167,7 @@ def execute_run(
             "api_errors": counted.api_errors,
             "parse_fallbacks": counted.parse_fallbacks,
             "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
+            "image_limit_episodes": sum(1 for line in lines if line.get("ended_by") == "image_limit"),
             "retries": sum(line.get("retries", 0) for line in lines),
             "prompt_tokens": counted.prompt_tokens,
             "completion_tokens": counted.completion_tokens,

@@ -88,7 +88,7 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
     completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
     ep = run.episode
-    return {
+    line = {
         "instr_id": ep.instr_id,
         "scan": ep.scan,
         "dataset": ep.dataset,
@@ -104,6 +104,9 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
         "duration_s": round(duration_s, 4),
         "steps": steps,
     }
+    if run.ended_by is not None:
+        line["ended_by"] = run.ended_by  # only when set, so lines of runs made before the field stay as they were
+    return line
 
 
 @dataclass
