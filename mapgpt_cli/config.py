@@ -280,6 +280,9 @@ class RunConfig:
         None, "--limit", check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}")
     )
     episode_ids: tuple[str, ...] = _flag((), "--episodes")
+    # An annotation file's own episodes (the run's split is then runs/episode_source.FILE_SPLIT), or a
+    # list of ids that becomes `episode_ids`; the manifest also records the file's sha256.
+    episodes_file: Path | None = _flag(None, "--episodes-file", key="episodes_file", new=True)
     shard: str | None = _flag(
         None,
         "--shard",

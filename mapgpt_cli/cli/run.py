@@ -32,6 +32,11 @@ def run_command(
     ),
     limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
     episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
+    episodes_file: Path | None = typer.Option(
+        None,
+        "--episodes-file",
+        help="R2R-format annotation file whose episodes to run (scored against its paths), or a JSON list of ids.",
+    ),
     shard: str | None = typer.Option(
         None,
         "--shard",

@@ -12,6 +12,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from mapgpt_cli.config import Dataset
 from mapgpt_cli.data.jsonio import read_json
@@ -92,7 +93,8 @@ def _target_viewpoints(data_dir: str, scan: str) -> dict[str, tuple[str, ...]]:
     return {obj: tuple(vps) for obj, vps in seen.items()}
 
 
-def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> list[Episode]:
+def expand_records(records: list[dict[str, Any]], data_dir: Path, dataset: str, source: Path) -> list[Episode]:
+    """One Episode per instruction of each annotation record, ids `<path_id>_<k>` (R2R) as the official loaders make."""
     episodes: list[Episode] = []
     for rec in records:
         try:
@@ -100,8 +102,9 @@ def _expand(records: list[dict], data_dir: Path, dataset: str, source: Path) -> 
             path = tuple(rec["path"])
             instructions = rec["instructions"]
             heading = float(rec["heading"])
+            goals: tuple[str, ...] = ()
             if dataset == "r2r":
-                base_id, obj_id, goals = str(rec["path_id"]), None, ()
+                base_id, obj_id = str(rec["path_id"]), None
             else:
                 base_id, obj_id = str(rec["id"]), str(rec["objId"])
                 goals = _target_viewpoints(str(data_dir), scan).get(obj_id, ())
@@ -145,7 +148,7 @@ def _load_base(data_dir: str, dataset: str, split: str) -> tuple[Episode, ...]:
     records = read_json(path, "annotation file")
     if not isinstance(records, list):
         raise DataError(f"annotation file {path} must hold a JSON list of episodes")
-    return tuple(_expand(records, Path(data_dir), dataset, path))
+    return tuple(expand_records(records, Path(data_dir), dataset, path))
 
 
 def _sample_72scenes(data_dir: Path, seed: int) -> list[Episode]:

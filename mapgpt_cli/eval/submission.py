@@ -128,19 +128,21 @@ def score_trajectories(
     name: str = "",
     selected_ids: Sequence[str] | None = None,
     limit: int | None = None,
+    episodes: Sequence[Episode] | None = None,
 ) -> ScoreReport:
-    """Score trajectories (instr_id -> viewpoints) against every episode of a split.
+    """Score trajectories (instr_id -> viewpoints) against every episode of a split, or of `episodes` when given.
 
     Ids absent from the split, or episodes of the split without a trajectory, raise DataError
     unless `allow_partial`, which scores the episodes that have one and reports both id lists.
     `selected_ids` / `limit` (a run's --episodes / --limit) narrow the episodes expected to those.
+    `episodes` (an --episodes-file's) replaces the split's; `split` then only names them in messages.
     """
     if reverie_spl not in REVERIE_SPL_MODES:
         raise ConfigError(
             f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}"
         )
     data_path = resolve_data_dir(data_dir, split=split)
-    episodes = load_episodes(data_path, dataset, split)
+    episodes = list(episodes) if episodes is not None else load_episodes(data_path, dataset, split)
     if episodes and not any(ep.has_goal for ep in episodes):
         raise DataError(
             f"split {split} of {dataset} has no ground-truth goals (a test split); it cannot be scored locally"

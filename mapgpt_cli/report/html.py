@@ -19,7 +19,8 @@ from typing import Any
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
 from mapgpt_cli import __version__
-from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.objects import sightings_at
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
@@ -105,8 +106,7 @@ def _episodes(run: LoadedRun, data_dir: Path | None) -> tuple[Path, dict[str, Ep
     if not dataset or not split:
         raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
     folder = run_data_dir(manifest, run.path, data_dir)
-    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
-    return folder, {ep.instr_id: ep for ep in load_episodes(folder, dataset, split, seed=seed)}
+    return folder, {ep.instr_id: ep for ep in recorded_episodes(manifest, folder)}
 
 
 def _comparison_view(c: NamedComparison) -> dict[str, Any]:

@@ -22,7 +22,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.objects import object_name
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
@@ -352,8 +353,7 @@ def load_replay(
     if not dataset or not split:
         raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
     folder = run_data_dir(manifest, run.path, data_dir)
-    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
-    episode = next((ep for ep in load_episodes(folder, dataset, split, seed=seed) if ep.instr_id == instr_id), None)
+    episode = next((ep for ep in recorded_episodes(manifest, folder) if ep.instr_id == instr_id), None)
     if episode is None:
         raise DataError(
             f"episode {instr_id} of run {run.path} is not in {dataset} {split} under {folder}; pass --data-dir with the data the run used"

@@ -12,10 +12,11 @@ from typing import Any
 from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.config import RunConfig
-from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
+from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
+from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.shards import parse_shard
@@ -54,7 +55,7 @@ def default_run_dir(config: RunConfig) -> Path:
 
 def run_dir_of(config: RunConfig) -> Path:
     """Where the run is written: --out, else the default run directory."""
-    return config.out or default_run_dir(config)
+    return config.out or default_run_dir(resolve_episodes_file(config))
 
 
 def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
@@ -110,21 +111,24 @@ def execute_run(
     and run again, asking the model afresh (as are any the run has not finished yet); every other
     line stays as it is.
     """
+    config = resolve_episodes_file(config)
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
-    episodes = load_episodes(data_dir, config.dataset.value, config.split, seed=config.subset_seed)
-    episodes = select_episodes(episodes, list(config.episode_ids) or None, config.limit)
-    if config.shard is not None:
-        episodes = parse_shard(config.shard).select(episodes)
+    episodes, source = select_run_episodes(config, data_dir)
     check_episodes_in_graphs(data_dir, episodes)
     run_dir = run_dir_of(config)
-    splits = SUBSET_SOURCES.get(config.split, [config.split])
+    splits = [] if source is not None else SUBSET_SOURCES.get(config.split, [config.split])
     recorded = config.to_json()
+    if source is not None:
+        # In the identity, so a resume with the same path but other contents is refused.
+        recorded["config"]["episodes_file_sha256"] = source.sha256
     manifest = build_manifest(
         recorded["config"],
         selection={**recorded["selection"], "count": len(episodes)},
         data_dir=data_dir,
         data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
+    if source is not None:
+        manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
     if config.retry_failed:
         config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.

@@ -11,6 +11,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.data.episodes_file import recorded_episodes
+from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
 from mapgpt_cli.runs.store import LoadedRun, load_run
@@ -94,11 +96,17 @@ def score_run(
     submission = trajectories_from_records(run.episodes, f"run {run.path}")
     # A run over --limit / --episodes is expected to hold what it selected, not the whole split.
     selection = manifest.get("selection") or {}
+    folder = _run_data_dir(data_dir, manifest)
+    own_episodes = None
+    if manifest.get("episodes_file"):
+        # Scored against the file's own paths, the file checked against the sha256 the run recorded.
+        own_episodes = recorded_episodes(manifest, resolve_data_dir(folder, split=manifest.get("split")))
     report = score_trajectories(
-        _run_data_dir(data_dir, manifest),
+        folder,
         dataset or manifest.get("dataset") or "r2r",
         split or manifest.get("split") or "val_unseen",
         submission.trajectories,
+        episodes=own_episodes,
         allow_partial=allow_partial,
         reverie_spl=reverie_spl,
         name=name or run.path.resolve().name,
