@@ -90,7 +90,12 @@ def read_episodes_file(path: Path, data_dir: Path) -> EpisodesFile:
             'instructions) or of instruction ids ("4332_0")'
         )
     digest = file_digest(path)
-    if all(isinstance(r, str) for r in records):
+    if isinstance(records[0], str):  # a list of ids, as its first item says
+        stray = next((k for k, r in enumerate(records) if not isinstance(r, str)), None)
+        if stray is not None:
+            raise DataError(
+                f'--episodes-file {path}: item {stray} is {records[stray]!r}, expected an instruction id like "4332_0"'
+            )
         return EpisodesFile(path=path, sha256=digest, instr_ids=tuple(records))
     for index, item in enumerate(records):
         _check_item(path, data_dir, index, item)

@@ -27,7 +27,8 @@ def resolve_episodes_file(config: RunConfig) -> RunConfig:
     if not path.is_file():
         raise ConfigError(f"--episodes-file {path} does not exist; give an R2R-format annotation file or a list of ids")
     records = read_json(path, "--episodes-file")
-    if isinstance(records, list) and records and all(isinstance(r, str) for r in records):
+    if isinstance(records, list) and records and isinstance(records[0], str):
+        records = read_episodes_file(path, Path()).instr_ids  # checks that every item is an id
         if config.episode_ids:
             raise ConfigError("--episodes-file holds instruction ids; give them there or in --episodes, not both")
         return replace(config, episode_ids=tuple(records), episodes_file=None)

@@ -41,6 +41,7 @@ def default_run_dir(config: RunConfig) -> Path:
     The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
     `run` and `score` always agree on what a folder holds).
     """
+    config = resolve_episodes_file(config)  # a list of ids names its folder as --episodes does
     agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
     name = f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
     if config.limit is not None:
@@ -55,7 +56,7 @@ def default_run_dir(config: RunConfig) -> Path:
 
 def run_dir_of(config: RunConfig) -> Path:
     """Where the run is written: --out, else the default run directory."""
-    return config.out or default_run_dir(resolve_episodes_file(config))
+    return config.out or default_run_dir(config)
 
 
 def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
