@@ -1,0 +1,41 @@
+"""`mapgpt run --episodes-file` and `--image-overflow` from the command line: one-line errors, a real run, the manifest."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from mapgpt_cli.cli.app import app
+from tests.data.test_episodes_file import annotation_file
+
+runner = CliRunner()
+
+
+def test_a_run_over_an_annotation_file_then_its_score(data_dir, tmp_path):
+    path, _ = annotation_file(data_dir, tmp_path)
+    out = tmp_path / "run"
+    base = ["run", "--episodes-file", str(path), "--llm", "oracle", "--data-dir", str(data_dir), "--quiet"]
+    result = runner.invoke(app, [*base, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "r2r episodes-file" in result.output and "100.00" in result.output
+    score = runner.invoke(app, ["score", str(out)])
+    assert score.exit_code == 0 and "100.00" in score.output
+
+
+def test_bad_episode_files_and_a_split_are_one_line_errors(data_dir, tmp_path):
+    path, _ = annotation_file(data_dir, tmp_path)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{"scan": "8194nk5LbLH", "path_id": 3, "heading": 0, "instructions": ["go"]}]))
+    for extra, message in (
+        (["--episodes-file", str(bad)], f"error: --episodes-file {bad}: item 0 (path_id 3) has no 'path'"),
+        (["--episodes-file", str(path), "--split", "val_seen"], "holds its own episodes; drop --split val_seen"),
+        (["--image-overflow", "halt"], "error: --image-overflow must be describe or stop, got 'halt'"),
+    ):
+        # Through the entry point, which turns the exception into `error: ...` and exit 1.
+        args = [sys.executable, "-m", "mapgpt_cli", "run", "--llm", "oracle", "--data-dir", str(data_dir), *extra]
+        result = subprocess.run([*args, "--quiet"], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 1, result.stderr
+        assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
