@@ -22,6 +22,8 @@ How to add a run flag:
    (`objects: str = typer.Option("captions", "--objects", help=...)`): `RunConfig.from_flags` hands
    it to the part with that field, which converts and checks it. Then use `config.agent.objects`
    where it takes effect. tests/test_config.py checks that the option's default is the field's.
+A default that depends on other flags (`objects`: by dataset, split and agent) is `None` in the field
+and resolved in `RunConfig.__post_init__`; the identity leaves it out while it equals that default.
 """
 
 from __future__ import annotations
@@ -89,6 +91,24 @@ class Observations(Choice, flag="--observations"):
     TEXT = "text"  # two-stage: captions of the views
 
 
+class Objects(Choice, flag="--objects"):
+    CAPTIONS = "captions"  # only what the captions file names (the paper's two-stage setting)
+    ANNOTATIONS = "annotations"  # REVERIE's per-view ground-truth labels, plus the captions' scene
+    NONE = "none"  # no objects; the captions' scene alone
+
+    def describe(self, captions_file: Path | str | None, *, split: str = "") -> str:
+        """What a run shows of its object source, e.g. 'annotations (REVERIE ground truth)'."""
+        if self is Objects.ANNOTATIONS:
+            return (
+                "annotations (the demo house's own labels)" if split == "demo" else "annotations (REVERIE ground truth)"
+            )
+        if self is Objects.CAPTIONS:
+            return (
+                f"captions ({captions_file})" if captions_file else "captions (none given: views have no description)"
+            )
+        return "none (no objects named)"
+
+
 class Output(Choice, flag="--output"):
     TEXT = "text"  # "Thought: ... Action: B"
     JSON = "json"
@@ -115,6 +135,18 @@ class CacheMode(Choice, flag="--cache"):
 class ReverieSpl(Choice, flag="--reverie-spl"):
     ANNOTATED = "annotated"  # against the annotated path's length (DUET)
     SHORTEST = "shortest"  # against the shortest distance to a goal (the official REVERIE script)
+
+
+def default_objects(dataset: str, split: str, llm: str) -> Objects:
+    """Where objects come from when --objects is not given.
+
+    REVERIE's per-view annotations are that benchmark's standard input; the demo house's labels are the
+    project's own; the heuristic is a no-model baseline that reads them. For R2R they are privileged
+    ground truth the paper did not use, so R2R takes its objects from the captions.
+    """
+    if str(dataset) != Dataset.R2R.value or str(split) == "demo" or llm == "heuristic":
+        return Objects.ANNOTATIONS
+    return Objects.CAPTIONS
 
 
 # `--llm` names that are calibration baselines, not models (agent/baselines.py implements them).
@@ -222,6 +254,8 @@ class AgentConfig:
     images_dir: Path | None = _flag(None, "--images", key="images_dir")
     captions_file: Path | None = _flag(None, "--captions", key="captions_file")
     image_limit: int | None = _flag(None, "--image-limit", key="image_limit", check=POSITIVE)
+    # None until RunConfig resolves it with default_objects; in the identity only when not that default.
+    objects: Objects | None = _flag(None, "--objects", key="objects", new=True)
     seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
 
     def __post_init__(self) -> None:
@@ -297,6 +331,12 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         _normalise(self)
+        if self.agent.objects is None:
+            object.__setattr__(self, "agent", replace(self.agent, objects=self.default_objects()))
+
+    def default_objects(self) -> Objects:
+        """The object source of this dataset, split and agent when --objects is not given."""
+        return default_objects(self.dataset.value, self.split, self.agent.llm)
 
     @classmethod
     def from_flags(cls, flags: Mapping[str, Any]) -> RunConfig:
@@ -314,7 +354,11 @@ class RunConfig:
 
     def identity(self) -> dict[str, Any]:
         """The part a resumed run must repeat exactly (never a key, never a selection): the manifest's `config`."""
-        return {**_identity(self), **self.agent.identity()}
+        agent = self.agent.identity()
+        # At its default for this dataset the object source stays out, so runs recorded before it existed match.
+        if self.agent.objects == self.default_objects():
+            agent.pop("objects", None)
+        return {**_identity(self), **agent}
 
     def selection(self) -> dict[str, Any]:
         """Which episodes of the split were asked for (the manifest's `selection`, without its count)."""
@@ -335,7 +379,8 @@ class RunConfig:
         """
         stored = manifest.get("config") or {}
         selection = manifest.get("selection") or {}
-        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, stored)), stored)
+        agent = base.agent if "objects" in stored else replace(base.agent, objects=None)  # the recorded default
+        config: RunConfig = _from_identity(replace(base, agent=_from_identity(agent, stored)), stored)
         if base.limit is None and isinstance(selection.get("limit"), int):
             config = replace(config, limit=selection["limit"])
         if not base.episode_ids and selection.get("episodes"):
@@ -353,9 +398,11 @@ __all__ = [
     "ClientConfig",
     "Dataset",
     "MapMode",
+    "Objects",
     "Observations",
     "Output",
     "Planning",
     "ReverieSpl",
     "RunConfig",
+    "default_objects",
 ]

@@ -50,7 +50,7 @@ def build_model_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
         from mapgpt_cli.agent.heuristic import heuristic_agent  # its tables load only for this agent
 
         # The heuristic reads text and writes text; of the prompt flags it follows these.
-        followed = ("map_mode", "planning", "stop_after", "output", "captions")
+        followed = ("map_mode", "planning", "stop_after", "output", "captions", "objects")
         overrides = {k: v for k, v in MapGPTConfig.overrides_from(agent).items() if k in followed}
         return AgentHandle(agent=heuristic_agent(data_dir, config.dataset.value, **overrides))
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import Decision, StepRecord
-from mapgpt_cli.agent.observations import ObservationSource, load_captions
+from mapgpt_cli.agent.observations import OBJECT_SOURCES, ObservationSource, load_captions, missing_captions_message
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
@@ -46,6 +46,9 @@ class MapGPTConfig:
     temperature: float = 0.0
     images_dir: Path | None = None
     captions: Path | None = None
+    # Where the text's objects come from: captions, annotations (REVERIE ground truth) or none.
+    # The run configuration always sets it (config.default_objects); this default keeps direct callers as before.
+    objects: str = "annotations"
     image_limit: int | None = None
     # The current official code measures step-0 directions from the episode's start heading, as
     # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
@@ -59,6 +62,10 @@ class MapGPTConfig:
             )
         if self.images_dir is not None and self.observations == "images" and not Path(self.images_dir).is_dir():
             raise ConfigError(f"images folder {self.images_dir} does not exist")
+        if self.objects not in OBJECT_SOURCES:
+            raise ConfigError(f"--objects must be one of {', '.join(OBJECT_SOURCES)}, got {self.objects!r}")
+        if self.observations == "text" and self.objects == "captions" and self.captions is None:
+            raise ConfigError(missing_captions_message(self.dataset))
         if self.max_tokens is not None and self.max_tokens <= 0:
             raise ConfigError(f"max tokens must be positive, not {self.max_tokens}")
         self.prompt_config()  # validates the remaining modes
@@ -116,6 +123,7 @@ class MapGPTAgent:
             self.config.data_dir,
             episode.scan,
             captions=self._captions,
+            objects=self.config.objects,
             images_dir=self.config.images_dir if self.config.observations == "images" else None,
         )
         return MapGPTPolicy(self, episode, scan, source)

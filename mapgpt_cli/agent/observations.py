@@ -9,8 +9,12 @@ key to a scene string or `{"scene": ..., "objects": [...]}` (what `mapgpt views 
 `<scan>_<viewpoint>_<view_index>` captions that view of that viewpoint's panorama;
 `<scan>_<viewpoint>` captions a place as a whole and is used, when no per-view caption exists,
 for every sighting of that place. E.g.
-`{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`. A caption's
-objects come first in the text, then the REVERIE annotations of that view not already named.
+`{"8194nk5LbLH_c9e8dc09263e4d0da77d16de0ecddd39_14": "a hotel lobby with a bar"}`.
+
+Where a view's objects come from is explicit (`--objects`, `OBJECT_SOURCES`): `captions` (the
+caption's own objects only), `annotations` (REVERIE's per-view ground-truth labels; the caption
+gives the scene) or `none`. The scene always comes from the caption when there is one. REVERIE's
+Surroundings (every object around the agent) follow the same source.
 
 Images folder (optional, `--images`): `DIR/<scan>/<viewpoint>/<view_index>.jpg`, one JPEG
 per discretised view of each viewpoint (as the official code reads them), sent to the model
@@ -25,12 +29,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from mapgpt_cli.data.captions import SceneCaption, as_caption, place_key, read_captions, view_key
+from mapgpt_cli.data.captions import VIEW_COUNT, SceneCaption, as_caption, place_key, read_captions, view_key
 from mapgpt_cli.data.objects import objects_at, objects_in_view
 from mapgpt_cli.errors import DataError
 from mapgpt_cli.llm.messages import image_data_uri
 
 MAX_OBJECTS_PER_VIEW = 8
+OBJECT_SOURCES = ("captions", "annotations", "none")
 NO_DESCRIPTION = "no description available"
 NO_OBJECTS = "no objects recognised"
 
@@ -67,6 +72,17 @@ def text_observation(scene: str | None, objects: Sequence[str]) -> str:
     if names:
         return f"a view which includes {names}"
     return NO_DESCRIPTION
+
+
+def missing_captions_message(dataset: str) -> str:
+    """The one-line refusal of text observations whose objects would come from captions nobody gave."""
+    fix = "pass --captions FILE (make one with `mapgpt views caption`)"
+    if dataset == "r2r":
+        return (
+            f"R2R text observations need captions: {fix}, "
+            "or --objects annotations to use REVERIE's ground-truth object labels"
+        )
+    return f"--objects captions needs captions: {fix}, or --objects annotations"
 
 
 def _unique(names: Iterable[str]) -> list[str]:
@@ -121,8 +137,12 @@ class ObservationSource:
         *,
         captions: Mapping[str, SceneCaption | str] | None = None,
         images_dir: Path | None = None,
+        objects: str = "annotations",
         max_objects: int = MAX_OBJECTS_PER_VIEW,
     ) -> None:
+        if objects not in OBJECT_SOURCES:
+            raise ValueError(f"objects must be one of {OBJECT_SOURCES}, not {objects!r}")
+        self.objects = objects
         self.data_dir = Path(data_dir)
         self.scan = scan
         self.captions = captions or {}
@@ -140,9 +160,12 @@ class ObservationSource:
     def observe(self, seen_from: str, view_index: int, place: str) -> PlaceObservation:
         """The place `place` as it appears in view `view_index` of the panorama at `seen_from`."""
         caption = self.caption(seen_from, view_index, place)
-        annotated = objects_in_view(self.data_dir, self.scan, seen_from, view_index)
-        # The caption's own objects (what the captioning model saw) first, then the annotations.
-        named = [*caption.objects, *annotated] if caption is not None else annotated
+        if self.objects == "annotations":
+            named: Sequence[str] = objects_in_view(self.data_dir, self.scan, seen_from, view_index)
+        elif self.objects == "captions" and caption is not None:
+            named = caption.objects  # what the captioning model saw, nothing more
+        else:
+            named = ()
         objects = _unique(named)[: self.max_objects]
         image = image_file(self.images_dir, self.scan, seen_from, view_index) if self.images_dir is not None else None
         return PlaceObservation(
@@ -154,8 +177,19 @@ class ObservationSource:
         )
 
     def surroundings(self, viewpoint: str) -> str:
-        """REVERIE 'Surroundings': every object visible from the viewpoint, most salient first."""
-        names = _unique(objects_at(self.data_dir, self.scan, viewpoint))
+        """REVERIE 'Surroundings': every object visible from the viewpoint, most salient first.
+
+        With captions as the source, the objects the viewpoint's 36 view captions name, view by view.
+        """
+        if self.objects == "annotations":
+            names = _unique(objects_at(self.data_dir, self.scan, viewpoint))
+        elif self.objects == "captions":
+            captions = (self.captions.get(view_key(self.scan, viewpoint, i)) for i in range(VIEW_COUNT))
+            whole = self.captions.get(place_key(self.scan, viewpoint))
+            parsed = (as_caption(c) for c in (*captions, whole) if c is not None)
+            names = _unique(o for c in parsed if c is not None for o in c.objects)
+        else:
+            names = []
         return ", ".join(names) if names else NO_OBJECTS
 
 

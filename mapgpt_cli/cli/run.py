@@ -69,6 +69,12 @@ def run_command(
         None, "--captions", help="Scene captions JSON for text observations (see README)."
     ),
     image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
+    objects: str | None = typer.Option(
+        None,
+        "--objects",
+        help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
+        "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
+    ),
     cache_mode: str = typer.Option(
         "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
     ),
@@ -125,6 +131,8 @@ def run_command(
     )
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
+    if not config.agent.is_baseline and config.agent.objects is not None:  # the baselines read no observations
+        notes.append(f"objects: {config.agent.objects.describe(config.agent.captions_file, split=config.split)}")
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
     if config.retry_failed:
