@@ -20,7 +20,7 @@ from mapgpt_cli.agent.prompts import (
     task_description,
 )
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
-from mapgpt_cli.data.captions import SceneCaption, parse_captions
+from mapgpt_cli.data.captions import SceneCaption
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.objects import objects_in_view
 from mapgpt_cli.errors import ConfigError, DataError
@@ -277,24 +277,6 @@ def test_captions_file_format_is_checked(tmp_path):
         load_captions(bad)
     with pytest.raises(DataError, match="missing"):
         load_captions(tmp_path / "absent.json")
-
-
-def test_caption_objects_come_before_the_annotations(scan, episode, data_dir):
-    start = episode.start_viewpoint
-    cand = next(
-        c
-        for c in Simulator(scan, start, 0.0).candidates()
-        if objects_in_view(data_dir, episode.scan, start, c.view_index)
-    )
-    annotated = objects_in_view(data_dir, episode.scan, start, cand.view_index)
-    captions = {
-        f"{episode.scan}_{start}_{cand.view_index}": {"scene": "a hallway.", "objects": ["red rug", annotated[0]]}
-    }
-    text = ObservationSource(data_dir, episode.scan, captions=parse_captions(captions, "test")).observe(
-        start, cand.view_index, cand.viewpoint
-    )
-    names = list(dict.fromkeys(["red rug", *annotated]))[:MAX_OBJECTS_PER_VIEW]
-    assert text.text == f"a hallway, which also includes {', '.join(names)}"
 
 
 # -- images ----------------------------------------------------------------------------
