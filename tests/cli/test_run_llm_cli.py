@@ -96,6 +96,8 @@ def r2r_run(server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict
         "run",
         "--split",
         "val_unseen",
+        "--objects",
+        "annotations",  # these tests are about the LLM path, not captions
         "--llm",
         "openai:any",
         "--base-url",
@@ -129,6 +131,8 @@ def r2r_replayed(
         "run",
         "--split",
         "val_unseen",
+        "--objects",
+        "annotations",  # these tests are about the LLM path, not captions
         "--llm",
         "openai:any",
         "--base-url",
@@ -207,6 +211,8 @@ def test_read_only_miss_stops_the_run_without_calling_the_server(
             "run",
             "--split",
             "val_unseen",
+            "--objects",
+            "annotations",  # these tests are about the LLM path, not captions
             "--llm",
             "openai:any",
             "--base-url",
@@ -290,6 +296,8 @@ def test_json_output_mode_parses(server: ScriptedChatServer, work: Path, env: di
         "run",
         "--split",
         "val_unseen",
+        "--objects",
+        "annotations",  # these tests are about the LLM path, not captions
         "--llm",
         "gpt-4o",
         "--observations",

@@ -217,19 +217,19 @@ def test_mapgpt_run_with_the_captions_shows_scene_and_objects(images, server, tm
     episodes = load_episodes(DEMO_DATA_DIR, "r2r", "demo")[:3]
     with ScriptedChatServer() as nav:  # the first-move responder
         args = ["run", "--split", "demo", "--llm", "openai:scripted-gpt", "--base-url", nav.base_url, "--quiet"]
-        args += ["--observations", "text", "--captions", str(captions_file), "--cache", "off"]
+        args += ["--observations", "text", "--captions", str(captions_file), "--objects", "captions", "--cache", "off"]
         args += ["--episodes", ",".join(e.instr_id for e in episodes), "--out", str(tmp_path / "run")]
         result = runner.invoke(app, args, env={"OPENAI_API_KEY": ""}, catch_exceptions=False)
         assert result.exit_code == 0, result.output
         prompts = [message_text(m.get("content")) for r in nav.requests for m in (r.body or {})["messages"]]
-    source = ObservationSource(DEMO_DATA_DIR, SCAN, captions=captions)
+    source = ObservationSource(DEMO_DATA_DIR, SCAN, captions=captions, objects="captions")
     scan = load_scan(DEMO_DATA_DIR, SCAN)
     for episode in episodes:
         start = episode.start_viewpoint
         for cand in panorama_candidates(scan, start):
             seen = captions[f"{SCAN}_{start}_{cand.view_index}"]
             text = source.observe(start, cand.view_index, cand.viewpoint).text
-            assert text.startswith(f"{seen.scene}, which also includes {', '.join(seen.objects)}")
+            assert text == f"{seen.scene}, which also includes {', '.join(seen.objects)}"
             assert any(text in prompt for prompt in prompts), text
     steps = [step for line in load_run(tmp_path / "run").episodes for step in line["steps"]]
     assert steps and all("which also includes" in json.dumps(step["prompt"]) for step in steps)

@@ -29,7 +29,7 @@ def test_retry_config_reads_the_run_back_and_rewrites_it_in_place(tmp_path: Path
     asked = RunConfig(client=ClientConfig(max_attempts=2))  # flags given with --retry-failed
     retry = retry_config(asked, out)
     assert retry.retry_failed and retry.out == out
-    assert retry.agent == AgentConfig(llm="random", seed=5) and retry.limit == 2
+    assert retry.agent == RunConfig(agent=AgentConfig(llm="random", seed=5)).agent and retry.limit == 2
     assert retry.client.max_attempts == 2
 
 
