@@ -379,8 +379,9 @@ class RunConfig:
         """
         stored = manifest.get("config") or {}
         selection = manifest.get("selection") or {}
-        agent = base.agent if "objects" in stored else replace(base.agent, objects=None)  # the recorded default
-        config: RunConfig = _from_identity(replace(base, agent=_from_identity(agent, stored)), stored)
+        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, stored)), stored)
+        if "objects" not in stored:  # recorded at its default: the default of the recorded dataset, split and agent
+            config = replace(config, agent=replace(config.agent, objects=config.default_objects()))
         if base.limit is None and isinstance(selection.get("limit"), int):
             config = replace(config, limit=selection["limit"])
         if not base.episode_ids and selection.get("episodes"):

@@ -22,6 +22,7 @@ from mapgpt_cli.config import (
     ClientConfig,
     Dataset,
     MapMode,
+    Objects,
     Observations,
     Output,
     Planning,
@@ -226,3 +227,38 @@ def test_the_run_commands_defaults_are_the_configs_defaults() -> None:
     assert RunConfig.from_flags(defaults) == RunConfig()
     known = {f.name for part in (AgentConfig, ClientConfig, RunConfig) for f in fields(part)}
     assert set(defaults) <= known
+
+
+# -- the object source (--objects) ------------------------------------------------------------
+
+
+def test_the_object_source_defaults_by_dataset_split_and_agent() -> None:
+    def objects(dataset: str, split: str, llm: str) -> Objects | None:
+        return RunConfig(dataset=dataset, split=split, agent=AgentConfig(llm=llm)).agent.objects
+
+    assert objects("reverie", "val_unseen", "gpt-4") is Objects.ANNOTATIONS  # the benchmark's standard input
+    assert objects("reverie-v2", "val_unseen", "gpt-4o") is Objects.ANNOTATIONS
+    assert objects("r2r", "val_unseen", "gpt-4") is Objects.CAPTIONS  # privileged ground truth for R2R
+    assert objects("r2r", "val_unseen", "heuristic") is Objects.ANNOTATIONS
+    assert objects("r2r", "demo", "gpt-4") is Objects.ANNOTATIONS  # the demo house's own labels
+    explicit = RunConfig(dataset="reverie", split="val_unseen", agent=AgentConfig(llm="gpt-4", objects="none"))
+    assert explicit.agent.objects is Objects.NONE
+
+
+def test_the_object_source_enters_the_identity_only_away_from_its_default() -> None:
+    def identity(objects: str | None, dataset: str = "r2r") -> dict[str, object]:
+        agent = AgentConfig(llm="gpt-4", objects=objects)
+        return RunConfig(dataset=dataset, split="val_unseen", agent=agent).identity()
+
+    assert "objects" not in identity(None) and identity("captions") == identity(None)
+    assert identity("annotations")["objects"] == "annotations"
+    assert "objects" not in identity("annotations", "reverie")
+    assert identity("captions", "reverie")["objects"] == "captions"
+
+
+def test_a_manifest_without_an_object_source_reads_back_as_its_dataset_default() -> None:
+    reverie = RunConfig(dataset="reverie", split="val_unseen", agent=AgentConfig(llm="gpt-4"))
+    base = RunConfig(agent=AgentConfig(llm="gpt-4"), split="val_unseen")  # an R2R default: captions
+    assert RunConfig.from_json(reverie.to_json(), base=base).agent.objects is Objects.ANNOTATIONS
+    none = RunConfig(split="val_unseen", agent=AgentConfig(llm="gpt-4", objects="none"))
+    assert RunConfig.from_json(none.to_json(), base=base).agent.objects is Objects.NONE

@@ -9,6 +9,7 @@ from rich.console import Console
 
 from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.report.replay import DEFAULT_RUNS_ROOT, build_replay, load_replay, render_replay
+from mapgpt_cli.runs.manifest import object_source_label
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
 
@@ -37,7 +38,13 @@ def register(app: typer.Typer) -> None:
             err.print(f"reading run {inputs.run_dir} (the newest holding {episode_id}; --run picks another)")
         for note in inputs.notes:
             err.print(f"warning: {note}")
-        view = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
+        view = build_replay(
+            inputs.scan,
+            inputs.episode,
+            inputs.line,
+            data_dir=inputs.data_dir,
+            objects=object_source_label(inputs.manifest),
+        )
         out = Console(highlight=False)
         if not out.is_terminal:
             out = Console(highlight=False, width=_PIPE_WIDTH)

@@ -127,6 +127,7 @@ class EpisodeReplay:
     retries: int = 0
     duration_s: float = 0.0
     target: str | None = None  # REVERIE: the target object's name and id, e.g. "dining table (object 215)"
+    objects: str | None = None  # where the text's objects came from, e.g. "annotations (REVERIE ground truth)"
 
     @property
     def is_reverie(self) -> bool:
@@ -200,7 +201,9 @@ def target_label(data_dir: Path | None, episode: Episode) -> str | None:
     return f"{name} (object {episode.target_obj_id})" if name else f"object {episode.target_obj_id}"
 
 
-def build_replay(scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None) -> EpisodeReplay:
+def build_replay(
+    scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None, objects: str | None = None
+) -> EpisodeReplay:
     """Join an episode line from episodes.jsonl with its episode and scan, step by step (data_dir: to name a REVERIE target)."""
     records = _require(line, "steps")
     trajectory = tuple(entry[0] for entry in line.get("trajectory") or ())
@@ -264,6 +267,7 @@ def build_replay(scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir
         retries=int(line.get("retries") or 0),
         duration_s=float(line.get("duration_s") or 0.0),
         target=target_label(data_dir, episode),
+        objects=objects,
     )
 
 
@@ -393,6 +397,8 @@ def _header(replay: EpisodeReplay) -> Panel:
     grid.add_row("start", Text(replay.start_viewpoint))
     if replay.target:
         grid.add_row("target", Text(replay.target))
+    if replay.objects:
+        grid.add_row("objects", Text(replay.objects))
     if not replay.goal_viewpoints:
         grid.add_row("goal", "none (this split has no ground truth)")
     elif replay.is_reverie:

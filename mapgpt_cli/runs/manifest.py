@@ -11,8 +11,10 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli import __version__
+from mapgpt_cli.config import BASELINE_LLMS, Objects, default_objects
 from mapgpt_cli.data.episodes import Episode, split_file
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
+from mapgpt_cli.errors import ConfigError
 
 
 def now_iso() -> str:
@@ -68,3 +70,22 @@ def build_manifest(
         "data_files": data_files,
         "started_at": now_iso(),
     }
+
+
+def object_source_label(manifest: dict[str, Any]) -> str | None:
+    """The run's object source as `mapgpt run` showed it; None for the baselines, which observe nothing."""
+    config = manifest.get("config") or {}
+    llm = str(config.get("llm") or "")
+    if not llm or llm in BASELINE_LLMS:
+        return None
+    recorded = config.get("objects")
+    split = str(manifest.get("split") or config.get("split") or "")
+    try:
+        objects = (
+            Objects.parse(str(recorded))
+            if recorded is not None
+            else default_objects(str(manifest.get("dataset") or config.get("dataset") or ""), split, llm)
+        )
+    except ConfigError:
+        return str(recorded)  # a value this version does not know: shown as recorded
+    return objects.describe(config.get("captions_file"), split=split)
