@@ -6,6 +6,10 @@ prompt shows, and writes "Thought / Distance / New Planning / Action" text the w
 The runs use the packaged demo house (`--split demo`), so they need no data folder; the cache
 lets anyone (and CI) reproduce them exactly with `--cache read-only` and no server.
 
+A third run shows the views as images (`run-r2r-images`): they are rendered small from the
+packaged demo skyboxes and the views of the walked viewpoints are shipped in `images/`, since the
+cache key hashes the image bytes.
+
 Usage: python scripts/record_example.py [--out examples/scripted-gpt] [--port 18571] [--force]
 The cache key holds the base URL, so replays must pass the same `--base-url` (run_args.json
 holds the exact arguments); nothing has to listen there when every reply is in the cache.
@@ -38,6 +42,15 @@ EPISODES = {
     "reverie": ("9101_18_0", "9103_58_1", "9106_67_0", "9114_23_2"),
 }
 MAX_CONNECTIONS = 4
+# The image-mode run: R2R demo episodes shown as images, rendered small from the packaged demo
+# skyboxes and shipped in the example (the cache key hashes the image bytes). The image limit
+# makes the farther places fall back to text, so the recording shows that path too.
+IMAGE_RUN = "run-r2r-images"
+IMAGE_EPISODES = ("9001_0", "9004_2", "9010_1")
+IMAGES_DIR = "images"  # inside the example folder
+IMAGE_SIZE = ("320", "240")
+IMAGE_QUALITY = "80"
+IMAGE_LIMIT = "4"
 
 # -- the scripted GPT-style responder ---------------------------------------------------------
 
@@ -261,6 +274,52 @@ def run_args(dataset: str, base_url: str) -> list[str]:
     ]
 
 
+def image_run_args(base_url: str, images: str) -> list[str]:
+    """The `mapgpt run` arguments of the image-mode run, reading the views from `images`."""
+    args = run_args("r2r", base_url)
+    args[args.index("--episodes") + 1] = ",".join(IMAGE_EPISODES)
+    return [*args, "--observations", "images", "--images", images, "--image-limit", IMAGE_LIMIT]
+
+
+def render_args(out: Path, viewpoints: list[str] | None = None) -> list[str]:
+    """`mapgpt views render` of the demo house's needed views at the example's size and quality."""
+    width, height = IMAGE_SIZE
+    args = ["views", "render", "--split", "demo", "--out", str(out), "--width", width, "--height", height]
+    args += ["--quality", IMAGE_QUALITY, "--jobs", "1"]
+    return [*args, "--viewpoints", ",".join(viewpoints)] if viewpoints else args
+
+
+def _walked(run_dir: Path) -> list[str]:
+    """Every viewpoint the run's episodes stood on: the only panoramas whose views a prompt can show."""
+    walked: dict[str, None] = {}
+    for line in (run_dir / "episodes.jsonl").read_text(encoding="utf-8").splitlines():
+        for entry in json.loads(line)["trajectory"]:
+            walked.setdefault(str(entry[0]), None)
+    return list(walked)
+
+
+def _record_image_run(out: Path, cache_dir: Path, base_url: str) -> list[str]:
+    """Render every needed view and record on them; ship only the walked viewpoints' views and replay from those."""
+    rendered, first = out / ".images-all", out / f".{IMAGE_RUN}-first"
+    for scratch in (rendered, first):
+        shutil.rmtree(scratch, ignore_errors=True)
+    _mapgpt(render_args(rendered))
+    _mapgpt([*image_run_args(base_url, str(rendered)), "--cache-dir", str(cache_dir), "--out", str(first), "--quiet"])
+    shipped = out / IMAGES_DIR
+    for viewpoint in _walked(first):
+        for source in rendered.glob(f"*/{viewpoint}"):
+            shutil.copytree(source, shipped / source.relative_to(rendered))
+    for scratch in (rendered, first):
+        shutil.rmtree(scratch)
+    # The stored run is the replay from the shipped views alone, named as the README's commands (from the
+    # repository root) name them: it proves the shipped subset holds every image the prompts show.
+    shipped = shipped.resolve()
+    args = image_run_args(base_url, str(shipped.relative_to(REPO) if shipped.is_relative_to(REPO) else shipped))
+    replay = ["--cache", "read-only", "--cache-dir", str(cache_dir), "--out", str(out / IMAGE_RUN), "--quiet"]
+    _mapgpt([*args, *replay])
+    return args
+
+
 def _mapgpt(args: list[str]) -> None:
     try:
         app(args, standalone_mode=False)
@@ -284,7 +343,7 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
     if out.exists() and any(out.iterdir()):
         if not force:
             raise SystemExit(f"error: {out} already holds an example; pass --force to record it again")
-        for name in ("cache", "run-r2r", "run-reverie", RUN_ARGS_FILE):
+        for name in ("cache", "run-r2r", "run-reverie", IMAGE_RUN, IMAGES_DIR, RUN_ARGS_FILE):
             target = out / name
             if target.is_dir():
                 shutil.rmtree(target)
@@ -304,10 +363,13 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
             name = f"run-{dataset}"
             _mapgpt([*args, "--cache-dir", str(cache_dir), "--out", str(out / name), "--quiet"])
             runs[name] = args
+        runs[IMAGE_RUN] = _record_image_run(out, cache_dir, base_url)
     finally:
         calls = server.request_count
         server.stop()
     compact_cache(cache_dir / CACHE_FILE)
+    for lock in out.glob("*/.lock"):  # a run directory's writer lock: nothing to ship
+        lock.unlink()
     manifest = {
         "what": "Scripted replies, not a real model: scripts/record_example.py answers MapGPT's prompts.",
         "base_url": base_url,

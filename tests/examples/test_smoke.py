@@ -1,13 +1,15 @@
 """CI smoke test: examples/scripted-gpt replays exactly from its response cache, with no server.
 
-The example holds two demo-house runs made by scripts/record_example.py with scripted (not
-model) replies. Replaying them with `--cache read-only` must give the same episodes and
+The example holds three demo-house runs made by scripts/record_example.py with scripted (not
+model) replies, one of them with image observations read from the views shipped in images/. Replaying them with `--cache read-only` must give the same episodes and
 metrics; a request the cache does not hold must fail the run with one line. The cache is
 copied to tmp_path first, so the test never writes into the repository.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import json
 import os
 import shutil
@@ -16,7 +18,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from PIL import Image
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
@@ -67,6 +71,7 @@ def test_replay_from_cache_reproduces_the_stored_run(
 ) -> None:
     for key in ("MAPGPT_DATA", "OPENAI_BASE_URL", "OPENAI_API_KEY"):
         monkeypatch.delenv(key, raising=False)
+    monkeypatch.chdir(REPO)  # the image run names its views from the repository root, as recorded
     out = tmp_path / name
     args = [
         *recorded_runs()[name],
@@ -156,3 +161,46 @@ def test_cache_miss_in_read_only_mode_fails_with_one_line(change, cache_copy: Pa
     assert result.returncode != 0, f"a read-only cache miss exited 0:\n{result.stdout}\n{result.stderr}"
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and "cache miss" in lines[0], result.stderr
+
+
+# -- the image-mode run --------------------------------------------------------------------------
+
+
+def _recorder() -> Any:
+    spec = importlib.util.spec_from_file_location("record_example", REPO / "scripts" / "record_example.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_image_run_showed_the_shipped_views() -> None:
+    """Every image a prompt of the image run named is a shipped file with the digest the prompt logged."""
+    args = recorded_runs()["run-r2r-images"]
+    assert args[args.index("--observations") + 1] == "images"
+    named = 0
+    for line in by_id(EXAMPLE / "run-r2r-images").values():
+        for step in line["steps"]:
+            for row in step["prompt"]["images"].splitlines():
+                *_, path, digest = row.split(" ")  # "Image 3: <path> sha256:<hex>"
+                assert digest == "sha256:" + hashlib.sha256((REPO / path).read_bytes()).hexdigest(), row
+                named += 1
+    assert named > 0
+
+
+def test_rendering_the_shipped_viewpoints_again_gives_the_same_views(tmp_path: Path) -> None:
+    """The renderer is deterministic on one machine; another's JPEG encoder may differ by a few levels."""
+    shipped = EXAMPLE / "images"
+    viewpoints = sorted(p.name for p in shipped.glob("*/*") if p.is_dir())
+    assert viewpoints
+    out = tmp_path / "views"
+    result = runner.invoke(app, _recorder().render_args(out, viewpoints), catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    files = sorted(p.relative_to(shipped) for p in shipped.rglob("*.jpg"))
+    assert files == sorted(p.relative_to(out) for p in out.rglob("*.jpg"))
+    for name in files:
+        a = np.asarray(Image.open(shipped / name).convert("RGB"), dtype=np.int16)
+        b = np.asarray(Image.open(out / name).convert("RGB"), dtype=np.int16)
+        diff = np.abs(a - b)
+        assert a.shape == b.shape == (240, 320, 3), name
+        assert diff.mean() <= 1.0 and np.percentile(diff, 99.9) <= 8, name
