@@ -104,7 +104,9 @@ class Objects(Choice, flag="--objects"):
             )
         if self is Objects.CAPTIONS:
             return (
-                f"captions ({captions_file})" if captions_file else "captions (none given: views have no description)"
+                f"captions ({captions_file})"
+                if captions_file
+                else "captions (none given: text descriptions name no objects)"
             )
         return "none (no objects named)"
 

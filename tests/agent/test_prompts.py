@@ -8,7 +8,13 @@ import re
 import pytest
 from PIL import Image
 
-from mapgpt_cli.agent.observations import MAX_OBJECTS_PER_VIEW, ObservationSource, load_captions, text_observation
+from mapgpt_cli.agent.observations import (
+    MAX_OBJECTS_PER_VIEW,
+    NO_DESCRIPTION,
+    ObservationSource,
+    load_captions,
+    text_observation,
+)
 from mapgpt_cli.agent.prompts import (
     INITIAL_HISTORY,
     INITIAL_PLANNING,
@@ -356,6 +362,21 @@ def test_image_budget_smaller_than_candidates_never_forces_a_stop(scan, episode,
     )
     none = walk.prompt(PromptConfig(observations="images", image_limit=0))
     assert none.images == () and isinstance(none.messages[1]["content"], str)
+
+
+def test_text_beyond_the_image_budget_follows_the_object_source(scan, episode, data_dir, tmp_path):
+    _write_images(tmp_path, scan, episode.gt_path)
+    config = PromptConfig(observations="images", image_limit=1)
+    rows = {}
+    for objects in ("annotations", "captions", "none"):
+        walk = _walk(scan, episode, data_dir, 2, images_dir=tmp_path, objects=objects)
+        described = [row for row in walk.prompt(config).sections["action_options"].splitlines() if ": " in row]
+        assert described, objects  # the places past the budget are described in text
+        rows[objects] = described
+    # Without captions, R2R's default source (captions) and none name nothing: no ground truth leaks in.
+    for objects in ("captions", "none"):
+        assert all(row.endswith(f": {NO_DESCRIPTION}") for row in rows[objects]), rows[objects]
+    assert any("includes" in row for row in rows["annotations"])
 
 
 def test_missing_image_names_the_file(scan, episode, data_dir, tmp_path):
