@@ -79,6 +79,12 @@ def run_command(
         "--image-overflow",
         help="Past --image-limit: describe the other places in text, or stop the episode (the official GPT-4o code).",
     ),
+    objects: str | None = typer.Option(
+        None,
+        "--objects",
+        help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
+        "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
+    ),
     cache_mode: str = typer.Option(
         "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
     ),
@@ -135,6 +141,8 @@ def run_command(
     )
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
+    if not config.agent.is_baseline and config.agent.objects is not None:  # the baselines read no observations
+        notes.append(f"objects: {config.agent.objects.describe(config.agent.captions_file, split=config.split)}")
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
     if config.retry_failed:

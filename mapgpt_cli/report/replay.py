@@ -89,6 +89,7 @@ class EpisodeReplay:
     retries: int = 0
     duration_s: float = 0.0
     target: str | None = None  # REVERIE: the target object's name and id, e.g. "dining table (object 215)"
+    objects: str | None = None  # where the text's objects came from, e.g. "annotations (REVERIE ground truth)"
 
     @property
     def is_reverie(self) -> bool:
@@ -162,8 +163,10 @@ def target_label(data_dir: Path | None, episode: Episode) -> str | None:
     return f"{name} (object {episode.target_obj_id})" if name else f"object {episode.target_obj_id}"
 
 
-def build_replay(scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None) -> EpisodeReplay:
-    """Join an episode line with its episode and scan, step by step (data_dir: to name a REVERIE target)."""
+def build_replay(
+    scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None, objects: str | None = None
+) -> EpisodeReplay:
+    """Join an episode line from episodes.jsonl with its episode and scan, step by step (data_dir: to name a REVERIE target)."""
     records = _require(line, "steps")
     trajectory = tuple(entry[0] for entry in line.get("trajectory") or ())
     start = trajectory[0] if trajectory else episode.start_viewpoint
@@ -226,6 +229,7 @@ def build_replay(scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir
         retries=int(line.get("retries") or 0),
         duration_s=float(line.get("duration_s") or 0.0),
         target=target_label(data_dir, episode),
+        objects=objects,
     )
 
 

@@ -77,6 +77,8 @@ def _header(replay: EpisodeReplay) -> Panel:
     grid.add_row("start", Text(replay.start_viewpoint))
     if replay.target:
         grid.add_row("target", Text(replay.target))
+    if replay.objects:
+        grid.add_row("objects", Text(replay.objects))
     if not replay.goal_viewpoints:
         grid.add_row("goal", "none (this split has no ground truth)")
     elif replay.is_reverie:

@@ -8,7 +8,13 @@ import re
 import pytest
 from PIL import Image
 
-from mapgpt_cli.agent.observations import MAX_OBJECTS_PER_VIEW, ObservationSource, load_captions, text_observation
+from mapgpt_cli.agent.observations import (
+    MAX_OBJECTS_PER_VIEW,
+    NO_DESCRIPTION,
+    ObservationSource,
+    load_captions,
+    text_observation,
+)
 from mapgpt_cli.agent.prompts import (
     INITIAL_HISTORY,
     INITIAL_PLANNING,
@@ -20,7 +26,7 @@ from mapgpt_cli.agent.prompts import (
     task_description,
 )
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
-from mapgpt_cli.data.captions import SceneCaption, parse_captions
+from mapgpt_cli.data.captions import SceneCaption
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.objects import objects_in_view
 from mapgpt_cli.errors import ConfigError, DataError
@@ -279,24 +285,6 @@ def test_captions_file_format_is_checked(tmp_path):
         load_captions(tmp_path / "absent.json")
 
 
-def test_caption_objects_come_before_the_annotations(scan, episode, data_dir):
-    start = episode.start_viewpoint
-    cand = next(
-        c
-        for c in Simulator(scan, start, 0.0).candidates()
-        if objects_in_view(data_dir, episode.scan, start, c.view_index)
-    )
-    annotated = objects_in_view(data_dir, episode.scan, start, cand.view_index)
-    captions = {
-        f"{episode.scan}_{start}_{cand.view_index}": {"scene": "a hallway.", "objects": ["red rug", annotated[0]]}
-    }
-    text = ObservationSource(data_dir, episode.scan, captions=parse_captions(captions, "test")).observe(
-        start, cand.view_index, cand.viewpoint
-    )
-    names = list(dict.fromkeys(["red rug", *annotated]))[:MAX_OBJECTS_PER_VIEW]
-    assert text.text == f"a hallway, which also includes {', '.join(names)}"
-
-
 # -- images ----------------------------------------------------------------------------
 
 
@@ -374,6 +362,21 @@ def test_image_budget_smaller_than_candidates_never_forces_a_stop(scan, episode,
     )
     none = walk.prompt(PromptConfig(observations="images", image_limit=0))
     assert none.images == () and isinstance(none.messages[1]["content"], str)
+
+
+def test_text_beyond_the_image_budget_follows_the_object_source(scan, episode, data_dir, tmp_path):
+    _write_images(tmp_path, scan, episode.gt_path)
+    config = PromptConfig(observations="images", image_limit=1)
+    rows = {}
+    for objects in ("annotations", "captions", "none"):
+        walk = _walk(scan, episode, data_dir, 2, images_dir=tmp_path, objects=objects)
+        described = [row for row in walk.prompt(config).sections["action_options"].splitlines() if ": " in row]
+        assert described, objects  # the places past the budget are described in text
+        rows[objects] = described
+    # Without captions, R2R's default source (captions) and none name nothing: no ground truth leaks in.
+    for objects in ("captions", "none"):
+        assert all(row.endswith(f": {NO_DESCRIPTION}") for row in rows[objects]), rows[objects]
+    assert any("includes" in row for row in rows["annotations"])
 
 
 def test_missing_image_names_the_file(scan, episode, data_dir, tmp_path):
