@@ -397,6 +397,12 @@ class ChatClient:
             body["response_format"] = response_format
         return body
 
+    def request_body(self, request: ChatRequest, level: str | None = None) -> dict[str, Any]:
+        """The JSON body complete() would POST for this request (at `level`, else the level that works now)."""
+        if level is None:
+            level = RESPONSE_FORMATS[max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)]
+        return self._body(request, level)
+
     def _wait_s(self, state: RetryCallState) -> float:
         exc = state.outcome.exception() if state.outcome is not None else None
         if isinstance(exc, _Transient) and exc.retry_after_s is not None:

@@ -13,6 +13,8 @@ from mapgpt_cli.errors import ConfigError
 OUTPUTS = ("text", "json")
 OBSERVATIONS = ("images", "text")
 CUSTOM_PREFIX = "openai:"
+# The Batch API bills input and output tokens at half the model's list price.
+BATCH_DISCOUNT = 0.5
 
 
 @dataclass(frozen=True)
@@ -171,3 +173,10 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
             price_known=True,
         )
     return spec
+
+
+def batch_priced(spec: ModelSpec, discount: float = BATCH_DISCOUNT) -> ModelSpec:
+    """The same model priced at the Batch API rate (`discount` times its input and output prices)."""
+    return replace(
+        spec, input_per_1m_usd=spec.input_per_1m_usd * discount, output_per_1m_usd=spec.output_per_1m_usd * discount
+    )

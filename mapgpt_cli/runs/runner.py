@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeRun, run_episode
@@ -106,6 +106,13 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     }
 
 
+class EpisodeTracker(Protocol):
+    """Told how many episodes are live (the Batch API backend submits a round when all of them wait)."""
+
+    def expect(self, episodes: int) -> None: ...
+    def episode_done(self) -> None: ...
+
+
 @dataclass
 class RunOutcome:
     progress: RunProgress
@@ -123,8 +130,13 @@ async def run_episodes(
     cost_limit_usd: float | None = None,
     reverie_spl: str = "annotated",
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+    tracker: EpisodeTracker | None = None,
 ) -> RunOutcome:
-    """Run every episode not already in the store, at most `max_concurrency` at a time."""
+    """Run every episode not already in the store, at most `max_concurrency` at a time.
+
+    A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
+    the cost limit), so it always knows how many are still live.
+    """
     progress = RunProgress(total=len(episodes))
     for ep in episodes:
         if ep.instr_id in store.finished:
@@ -135,16 +147,26 @@ async def run_episodes(
         if ep.instr_id not in store.finished:
             todo.put_nowait(ep)
     outcome = RunOutcome(progress=progress)
+    if tracker is not None:
+        tracker.expect(todo.qsize())
 
     async def worker() -> None:
         while not todo.empty():
             if cost_limit_usd is not None and progress.cost_usd >= cost_limit_usd:
                 progress.stopped_by_cost_limit = True
+                # Nobody will start these: they are no longer live.
+                while tracker is not None and not todo.empty():
+                    todo.get_nowait()
+                    tracker.episode_done()
                 return
             ep = todo.get_nowait()
             started = time.perf_counter()
             scan = load_scan(data_dir, ep.scan)
-            run = await run_episode(agent, ep, scan, max_steps=max_steps)
+            try:
+                run = await run_episode(agent, ep, scan, max_steps=max_steps)
+            finally:
+                if tracker is not None:
+                    tracker.episode_done()
             metrics = None
             if ep.has_goal:
                 metrics = asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=reverie_spl))

@@ -1,0 +1,359 @@
+"""An async client of the OpenAI Batch API over httpx: files (upload, content) and batches.
+
+Transient failures (429, 5xx, timeouts, dropped connections) are retried with exponential
+backoff and jitter, honouring Retry-After, as the Chat Completions client does. Creating a batch
+is not idempotent: before a retry of a create whose answer was lost, the recent batches are
+searched for one with the same metadata, so a flaky connection never starts a batch twice.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import random
+import re
+from collections.abc import AsyncIterator, Mapping
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import httpx
+from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
+
+from mapgpt_cli.errors import FatalLLMError, LLMError
+from mapgpt_cli.llm.client import parse_retry_after
+
+log = logging.getLogger("mapgpt.llm.batch")
+
+CHAT_ENDPOINT = "/v1/chat/completions"
+COMPLETION_WINDOW = "24h"
+TERMINAL_STATUSES = ("completed", "failed", "expired", "cancelled")
+LIST_PAGE_SIZE = 100
+_MAX_MESSAGE_CHARS = 300
+_USER_AGENT = "mapgpt-cli"
+
+
+@dataclass(frozen=True)
+class RequestCounts:
+    total: int = 0
+    completed: int = 0
+    failed: int = 0
+
+
+@dataclass(frozen=True)
+class BatchInfo:
+    """A batch object as the server reports it."""
+
+    id: str
+    status: str
+    input_file_id: str | None
+    output_file_id: str | None = None
+    error_file_id: str | None = None
+    metadata: Mapping[str, str] = field(default_factory=dict)
+    counts: RequestCounts = field(default_factory=RequestCounts)
+    errors: str | None = None  # the validation errors of a failed batch, one line
+
+    @property
+    def done(self) -> bool:
+        return self.status in TERMINAL_STATUSES
+
+    @classmethod
+    def from_json(cls, body: Mapping[str, Any]) -> BatchInfo:
+        """Read a batch object; raises LLMError when it is not one."""
+        if not isinstance(body, Mapping) or not isinstance(body.get("id"), str) or "status" not in body:
+            raise LLMError(f"Batch API answered with something that is not a batch object: {_one_line(str(body))}")
+        counts = body.get("request_counts") or {}
+        errors = body.get("errors")
+        messages: list[str] = []
+        if isinstance(errors, Mapping):
+            for item in errors.get("data") or []:
+                if isinstance(item, Mapping):
+                    where = f" (line {item['line']})" if item.get("line") is not None else ""
+                    messages.append(f"{item.get('code') or 'error'}: {item.get('message') or ''}{where}")
+        metadata = body.get("metadata") or {}
+        return cls(
+            id=body["id"],
+            status=str(body["status"]),
+            input_file_id=body.get("input_file_id"),
+            output_file_id=body.get("output_file_id"),
+            error_file_id=body.get("error_file_id"),
+            metadata={str(k): str(v) for k, v in metadata.items()} if isinstance(metadata, Mapping) else {},
+            counts=RequestCounts(
+                total=int(counts.get("total") or 0),
+                completed=int(counts.get("completed") or 0),
+                failed=int(counts.get("failed") or 0),
+            ),
+            errors=_one_line("; ".join(messages)) if messages else None,
+        )
+
+
+@dataclass(frozen=True)
+class BatchResultLine:
+    """One line of a batch's output or error file."""
+
+    custom_id: str
+    status_code: int | None  # None when the request never got an HTTP answer (expired, cancelled)
+    body: Mapping[str, Any] | None  # the Chat Completions body (or error body) the request got
+    error: str | None  # the line's error message, when it failed
+
+
+def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
+    """The lines of an output or error file; a line without a custom_id is an error naming the file."""
+    results: list[BatchResultLine] = []
+    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
+        if not text.strip():
+            continue
+        try:
+            item = json.loads(text)
+        except json.JSONDecodeError:
+            raise LLMError(f"Batch API file {source} line {number} is not JSON") from None
+        if not isinstance(item, dict) or not isinstance(item.get("custom_id"), str):
+            raise LLMError(f"Batch API file {source} line {number} has no custom_id")
+        response = item.get("response") if isinstance(item.get("response"), dict) else None
+        status = response.get("status_code") if response else None
+        body = response.get("body") if response and isinstance(response.get("body"), dict) else None
+        error = None
+        if isinstance(item.get("error"), dict):
+            err = item["error"]
+            error = f"{err.get('code') or 'error'}: {err.get('message') or ''}".strip()
+        elif body is not None and isinstance(body.get("error"), dict):
+            error = str(body["error"].get("message") or "error")
+        if error is None and (not isinstance(status, int) or status >= 400):
+            error = f"HTTP {status}" if status is not None else "no response"
+        results.append(
+            BatchResultLine(
+                custom_id=item["custom_id"],
+                status_code=status if isinstance(status, int) else None,
+                body=body,
+                error=_one_line(error) if error else None,
+            )
+        )
+    return results
+
+
+class _Transient(Exception):
+    def __init__(self, reason: str, retry_after_s: float | None = None, *, maybe_done: bool = False) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.retry_after_s = retry_after_s
+        self.maybe_done = maybe_done  # the server may have acted on the request before the answer was lost
+
+
+def _one_line(text: str) -> str:
+    line = re.sub(r"\s+", " ", text).strip()
+    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
+
+
+def _message(response: httpx.Response) -> str:
+    try:
+        body = response.json()
+    except ValueError:
+        return _one_line(response.text) or "no message"
+    error = body.get("error") if isinstance(body, dict) else None
+    if isinstance(error, dict) and error.get("message"):
+        return _one_line(str(error["message"]))
+    return _one_line(response.text) or "no message"
+
+
+class BatchClient:
+    """Files and batches on one OpenAI-compatible server; use as `async with BatchClient(...) as c:`."""
+
+    def __init__(
+        self,
+        base_url: str,
+        api_key: str | None = None,
+        *,
+        timeout_s: float = 120.0,
+        max_attempts: int = 6,
+        max_retry_time_s: float = 300.0,
+        backoff_base_s: float = 1.0,
+        backoff_max_s: float = 30.0,
+    ) -> None:
+        self.base_url = base_url.rstrip("/")
+        self._api_key = api_key or None
+        self.max_attempts = max(1, int(max_attempts))
+        self.max_retry_time_s = float(max_retry_time_s)
+        self.backoff_base_s = float(backoff_base_s)
+        self.backoff_max_s = float(backoff_max_s)
+        self.timeout_s = float(timeout_s)
+        self.http_calls = 0
+        self.retries = 0
+        self._answered = False  # has the server answered once? (a refused connection before that is a wrong URL)
+        headers = {"User-Agent": _USER_AGENT}
+        if self._api_key:
+            headers["Authorization"] = f"Bearer {self._api_key}"
+        self._http = httpx.AsyncClient(headers=headers, timeout=httpx.Timeout(self.timeout_s), follow_redirects=False)
+
+    async def __aenter__(self) -> BatchClient:
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    def _redact(self, text: str) -> str:
+        return text.replace(self._api_key, "***") if self._api_key else text
+
+    # -- the endpoints
+    async def upload_file(self, content: bytes, filename: str = "batch.jsonl", purpose: str = "batch") -> str:
+        """Upload a JSONL file; returns its file id."""
+        body = await self._json(
+            "POST",
+            "/files",
+            data={"purpose": purpose},
+            files={"file": (filename, content, "application/jsonl")},
+        )
+        if not isinstance(body.get("id"), str):
+            raise LLMError(f"Batch API file upload at {self.base_url}/files answered without a file id")
+        return str(body["id"])
+
+    async def create_batch(
+        self, input_file_id: str, metadata: Mapping[str, str], *, endpoint: str = CHAT_ENDPOINT
+    ) -> BatchInfo:
+        """Start a batch over an uploaded file; a retried create first looks for the batch it may have made."""
+        payload = {
+            "input_file_id": input_file_id,
+            "endpoint": endpoint,
+            "completion_window": COMPLETION_WINDOW,
+            "metadata": dict(metadata),
+        }
+        attempts = 0
+        while True:
+            attempts += 1
+            try:
+                body = await self._json("POST", "/batches", json=payload, max_attempts=1)
+                return BatchInfo.from_json(body)
+            except _Transient as exc:
+                if attempts >= self.max_attempts:
+                    raise LLMError(
+                        self._redact(f"Batch API create at {self.base_url}/batches failed: {exc.reason}")
+                    ) from None
+                await asyncio.sleep(self._backoff_s(attempts, exc.retry_after_s))
+                if exc.maybe_done:
+                    found = await self.find_batch(metadata)
+                    if found is not None:
+                        return found
+
+    async def retrieve_batch(self, batch_id: str) -> BatchInfo:
+        return BatchInfo.from_json(await self._json("GET", f"/batches/{batch_id}"))
+
+    async def cancel_batch(self, batch_id: str) -> BatchInfo:
+        return BatchInfo.from_json(await self._json("POST", f"/batches/{batch_id}/cancel"))
+
+    async def list_batches(self, page_size: int = LIST_PAGE_SIZE) -> AsyncIterator[BatchInfo]:
+        """Every batch of the account, newest first, page by page (`after` the last id seen)."""
+        after: str | None = None
+        while True:
+            params: dict[str, Any] = {"limit": page_size}
+            if after is not None:
+                params["after"] = after
+            body = await self._json("GET", "/batches", params=params)
+            page = body.get("data")
+            if not isinstance(page, list):
+                raise LLMError(f"Batch API list at {self.base_url}/batches answered without a data list")
+            for item in page:
+                yield BatchInfo.from_json(item)
+            if not body.get("has_more") or not page:
+                return
+            after = str(body.get("last_id") or page[-1].get("id"))
+
+    async def find_batch(self, metadata: Mapping[str, str]) -> BatchInfo | None:
+        """The newest batch whose metadata holds all of `metadata`, or None."""
+        async for batch in self.list_batches():
+            if all(batch.metadata.get(k) == v for k, v in metadata.items()):
+                return batch
+        return None
+
+    async def file_content(self, file_id: str) -> bytes:
+        """The bytes of a file (a batch's output or error file)."""
+        response = await self._send("GET", f"/files/{file_id}/content")
+        return response.content
+
+    # -- HTTP with retries
+    async def _json(self, method: str, path: str, *, max_attempts: int | None = None, **kwargs: Any) -> dict[str, Any]:
+        response = await self._send(method, path, max_attempts=max_attempts, **kwargs)
+        try:
+            body = response.json()
+        except ValueError:
+            raise LLMError(f"Batch API {method} {self.base_url}{path} answered with a body that is not JSON") from None
+        if not isinstance(body, dict):
+            raise LLMError(f"Batch API {method} {self.base_url}{path} answered with a body that is not an object")
+        return body
+
+    def _backoff_s(self, attempt: int, retry_after_s: float | None) -> float:
+        if retry_after_s is not None:
+            return float(retry_after_s) + random.uniform(0.0, self.backoff_base_s)
+        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2.0 ** (attempt - 1))
+        return float(ceiling / 2 + random.uniform(0.0, ceiling / 2))
+
+    def _wait_s(self, state: RetryCallState) -> float:
+        exc = state.outcome.exception() if state.outcome is not None else None
+        return self._backoff_s(state.attempt_number, exc.retry_after_s if isinstance(exc, _Transient) else None)
+
+    def _before_sleep(self, state: RetryCallState) -> None:
+        self.retries += 1
+        exc = state.outcome.exception() if state.outcome is not None else None
+        log.info("Batch API attempt %d failed (%s); retrying", state.attempt_number, self._redact(str(exc)))
+
+    async def _send(self, method: str, path: str, *, max_attempts: int | None = None, **kwargs: Any) -> httpx.Response:
+        """One API call with the retry policy; `max_attempts=1` leaves retrying to the caller (raises _Transient)."""
+        limit = max_attempts or self.max_attempts
+        url = f"{self.base_url}{path}"
+
+        def stop(state: RetryCallState) -> bool:
+            upcoming = float(getattr(state, "upcoming_sleep", 0.0) or 0.0)
+            elapsed = state.seconds_since_start or 0.0
+            return state.attempt_number >= limit or elapsed + upcoming > self.max_retry_time_s
+
+        retrying = AsyncRetrying(
+            stop=stop,
+            wait=self._wait_s,
+            retry=retry_if_exception_type(_Transient),
+            before_sleep=self._before_sleep,
+            reraise=True,
+        )
+        try:
+            async for attempt in retrying:
+                with attempt:
+                    response = await self._send_once(method, url, **kwargs)
+        except _Transient as exc:
+            if max_attempts == 1:
+                raise
+            raise LLMError(self._redact(f"Batch API {method} {url} failed: {exc.reason}")) from None
+        return response
+
+    async def _send_once(self, method: str, url: str, **kwargs: Any) -> httpx.Response:
+        self.http_calls += 1
+        try:
+            response = await self._http.request(method, url, **kwargs)
+        except httpx.TimeoutException:
+            raise _Transient(f"no answer within {self.timeout_s:g} s", maybe_done=True) from None
+        except httpx.ConnectError as exc:
+            if self._answered:  # it was there a moment ago: a restart or a blip
+                raise _Transient(f"connection refused ({_one_line(str(exc))})") from None
+            raise FatalLLMError(
+                self._redact(f"Batch API at {self.base_url} is unreachable ({_one_line(str(exc))}); check --base-url")
+            ) from None
+        except httpx.TransportError as exc:
+            raise _Transient(
+                f"connection failed ({_one_line(str(exc)) or type(exc).__name__})", maybe_done=True
+            ) from None
+        self._answered = True
+        status = response.status_code
+        if status == 429 or status >= 500:
+            retry_after = parse_retry_after(response.headers.get("retry-after"))
+            raise _Transient(f"HTTP {status}: {_message(response)}", retry_after, maybe_done=status >= 500)
+        if status in (401, 403):
+            raise FatalLLMError(
+                self._redact(f"Batch API refused the key (HTTP {status}): {_message(response)}; check the API key")
+            )
+        if status in (404, 405) and url.endswith(("/files", "/batches")):
+            raise FatalLLMError(f"{url} is not a Batch API (HTTP {status}); check --base-url, or run without --batch")
+        if status >= 400:
+            raise LLMError(self._redact(f"Batch API {method} {url} refused (HTTP {status}): {_message(response)}"))
+        return response

@@ -1,0 +1,399 @@
+"""The lockstep Batch API backend: every live episode's pending step goes out in one batch per round.
+
+It has the direct client's `async complete(ChatRequest) -> ChatResponse`, so the episode loop,
+prompts, parsing and run store stay as they are. Cache hits are answered at once; a miss waits.
+When every live episode is waiting (the runner reports how many are live), the round's requests
+are uploaded as one JSONL file, a batch is created and polled, and the replies enter the
+response cache under the direct client's key and resolve the waiting steps. Failed lines go
+into the next round, a bounded number of times, then fail their episode with an API error.
+
+Crash safety: the custom_id of a line is its cache key, so a restarted process, whose episodes
+replay their cached steps, reaches the same requests again; a journal (kept in the run
+directory by the runs layer) maps them to the batch already in flight, which is polled instead
+of created again, also when the process died between creating a batch and recording it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from mapgpt_cli.errors import FatalLLMError, LLMError
+from mapgpt_cli.llm.batch import CHAT_ENDPOINT, BatchClient, BatchInfo, BatchResultLine, parse_result_lines
+from mapgpt_cli.llm.cache import canonical_request_json, request_key
+from mapgpt_cli.llm.client import RESPONSE_FORMATS, ChatClient, ChatRequest, ChatResponse
+from mapgpt_cli.llm.messages import message_text
+
+log = logging.getLogger("mapgpt.llm.batching")
+
+# OpenAI's limits per batch input file are 50,000 requests and 200 MB; stay a little below.
+MAX_LINES_PER_BATCH = 50_000
+MAX_BYTES_PER_BATCH = 190_000_000
+DEFAULT_POLL_S = 30.0
+DEFAULT_MAX_LINE_ATTEMPTS = 3
+
+
+class RoundJournal(Protocol):
+    """The run directory's record of batches (runs/batch_journal.py), seen from here."""
+
+    def last_round(self) -> int: ...
+    def open_batch(self, digest: str) -> tuple[str, int] | None: ...
+    def unconfirmed_create(self, digest: str) -> bool: ...
+    def known_batch_ids(self) -> set[str]: ...
+    def record_creating(self, round_no: int, digest: str, input_file_id: str, custom_ids: Sequence[str]) -> None: ...
+    def record_created(self, round_no: int, digest: str, batch: BatchInfo) -> None: ...
+    def record_finished(self, round_no: int, batch: BatchInfo) -> None: ...
+
+
+@dataclass(frozen=True)
+class RoundStatus:
+    """What the progress display shows: the round, its batches' status and line counts."""
+
+    round: int
+    status: str  # collecting, uploading, a batch status (in_progress, finalizing, ...), or done
+    batches: int
+    total: int
+    completed: int
+    failed: int
+
+
+@dataclass
+class BatchingStats:
+    rounds: int = 0
+    batches_created: int = 0
+    batches_resumed: int = 0  # found in the journal or on the server after a restart
+    lines_sent: int = 0
+    lines_failed: int = 0
+    cache_hits: int = 0
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+
+
+@dataclass
+class _Pending:
+    request: ChatRequest
+    key: str
+    level: int  # index into RESPONSE_FORMATS of the format the next line asks for
+    waiters: list[tuple[asyncio.Future[ChatResponse], float]] = field(default_factory=list)  # (future, start time)
+    attempts: int = 0  # rounds whose line for this request failed
+
+
+def _usage(raw: dict[str, Any]) -> tuple[int | None, int | None]:
+    usage = raw.get("usage")
+    if not isinstance(usage, dict):
+        return None, None
+    values = [usage.get(name) for name in ("prompt_tokens", "completion_tokens")]
+    counts = [int(v) if isinstance(v, int | float) and not isinstance(v, bool) else None for v in values]
+    return counts[0], counts[1]
+
+
+def response_from_raw(
+    raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
+) -> ChatResponse:
+    """A ChatResponse from a Chat Completions body, as the direct client builds it."""
+    choice = raw["choices"][0]
+    message = choice.get("message") or {}
+    prompt_tokens, completion_tokens = _usage(raw)
+    return ChatResponse(
+        text=message_text(message.get("content"), sep=""),
+        prompt_tokens=prompt_tokens,
+        completion_tokens=completion_tokens,
+        cache_hit=cache_hit,
+        latency_s=latency_s,
+        retries=retries,
+        response_format_used=level,
+        raw=raw,
+        finish_reason=choice.get("finish_reason"),
+    )
+
+
+def _usable(body: Any) -> bool:
+    if not isinstance(body, dict) or not isinstance(body.get("choices"), list) or not body["choices"]:
+        return False
+    first = body["choices"][0]
+    return isinstance(first, dict) and isinstance(first.get("message"), dict)
+
+
+def _format_complaint(line: BatchResultLine) -> bool:
+    if line.status_code not in (400, 422) or line.body is None:
+        return False
+    error = line.body.get("error")
+    if isinstance(error, dict) and error.get("param") == "response_format":
+        return True
+    text = (line.error or "").lower()
+    return any(word in text for word in ("response_format", "json_schema", "json_object"))
+
+
+def chunk_digest(custom_ids: Sequence[str]) -> str:
+    """The identity of one batch's request set: the same requests give the same digest in any process."""
+    return hashlib.sha256("\n".join(sorted(custom_ids)).encode()).hexdigest()
+
+
+class LockstepBackend:
+    """A ChatBackend that answers each round of steps with Batch API batches."""
+
+    def __init__(
+        self,
+        client: ChatClient,
+        batches: BatchClient,
+        *,
+        run_id: str,
+        journal: RoundJournal | None = None,
+        poll_s: float = DEFAULT_POLL_S,
+        max_line_attempts: int = DEFAULT_MAX_LINE_ATTEMPTS,
+        max_lines_per_batch: int = MAX_LINES_PER_BATCH,
+        max_bytes_per_batch: int = MAX_BYTES_PER_BATCH,
+        on_status: Callable[[RoundStatus], None] | None = None,
+    ) -> None:
+        self.client = client
+        self.batches = batches
+        self.run_id = run_id
+        self.journal = journal
+        self.poll_s = float(poll_s)
+        self.max_line_attempts = max(1, int(max_line_attempts))
+        self.max_lines_per_batch = max(1, int(max_lines_per_batch))
+        self.max_bytes_per_batch = int(max_bytes_per_batch)
+        self.on_status = on_status
+        self.stats = BatchingStats()
+        self._pending: dict[str, _Pending] = {}
+        self._live = 0  # episodes started or still to start that have not finished
+        self._waiting = 0  # steps waiting for a batch reply
+        self._round_task: asyncio.Task[None] | None = None
+        self._round = journal.last_round() if journal is not None else 0
+        self._format_floor = 0
+
+    # -- the runner's side: how many episodes are live
+    def expect(self, episodes: int) -> None:
+        """`episodes` more episodes will run; each reports its end with episode_done()."""
+        self._live += episodes
+
+    def episode_done(self) -> None:
+        self._live -= 1
+        self._maybe_start_round()
+
+    # -- the agent's side
+    async def complete(self, request: ChatRequest) -> ChatResponse:
+        """The reply to one request: from the cache at once, else from the next round's batch."""
+        started = time.monotonic()
+        key = request_key(request, self.client.base_url)
+        cache = self.client.cache
+        if cache is not None and not (self.client.refresh_cache and self.client.cache_mode == "read-write"):
+            entry = await cache.aget(key)
+            if entry is not None:
+                self.stats.cache_hits += 1
+                return response_from_raw(
+                    entry.raw,
+                    cache_hit=True,
+                    latency_s=time.monotonic() - started,
+                    retries=0,
+                    level=entry.response_format_used,
+                )
+            if self.client.cache_mode == "read-only":
+                raise FatalLLMError(
+                    f"cache miss in read-only mode for {request.model} request {key[:12]} "
+                    f"(cache {cache.path}); record it with cache mode read-write"
+                )
+        pending = self._pending.get(key)
+        if pending is None:
+            level = max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)
+            pending = self._pending[key] = _Pending(request, key, level)
+        future: asyncio.Future[ChatResponse] = asyncio.get_running_loop().create_future()
+        pending.waiters.append((future, started))
+        self._waiting += 1
+        self._maybe_start_round()
+        try:
+            return await future
+        finally:
+            if not future.done():  # the episode was cancelled while it waited
+                self._waiting -= 1
+                pending.waiters = [w for w in pending.waiters if w[0] is not future]
+                if not pending.waiters:
+                    self._pending.pop(key, None)
+
+    async def aclose(self) -> None:
+        if self._round_task is not None and not self._round_task.done():
+            self._round_task.cancel()
+            await asyncio.gather(self._round_task, return_exceptions=True)
+        await self.batches.aclose()
+
+    # -- rounds
+    def _maybe_start_round(self) -> None:
+        if self._round_task is not None and not self._round_task.done():
+            return
+        if self._waiting and self._waiting >= self._live:
+            self._round_task = asyncio.get_running_loop().create_task(self._run_round())
+
+    def _emit(self, status: str, infos: Sequence[BatchInfo] = (), total: int = 0) -> None:
+        if self.on_status is None:
+            return
+        self.on_status(
+            RoundStatus(
+                round=self._round,
+                status=status,
+                batches=len(infos),
+                total=total or sum(i.counts.total for i in infos),
+                completed=sum(i.counts.completed for i in infos),
+                failed=sum(i.counts.failed for i in infos),
+            )
+        )
+
+    async def _run_round(self) -> None:
+        self._round += 1
+        self.stats.rounds += 1
+        items = sorted(self._pending.values(), key=lambda p: p.key)
+        try:
+            chunks = self._chunks(items)
+            self._emit("uploading", total=len(items))
+            infos = await asyncio.gather(*(self._run_batch(chunk) for chunk in chunks))
+            results: dict[str, BatchResultLine] = {}
+            for info in infos:
+                for line in await self._results(info):
+                    results[line.custom_id] = line
+            for pending in items:
+                await self._settle(pending, results.get(pending.key))
+            if self.journal is not None:
+                # Only now: a process that dies before this line finds the batch again and re-reads it.
+                for info in infos:
+                    self.journal.record_finished(self._round, info)
+            self._emit("done", infos)
+        except Exception as exc:
+            # A Batch API failure (not one line's) would fail every episode alike: stop the run.
+            fatal = (
+                exc
+                if isinstance(exc, FatalLLMError)
+                else FatalLLMError(f"{exc}; the batch stays recorded, so the same command resumes it")
+            )
+            for pending in items:
+                self._fail(pending, fatal)
+        finally:
+            self._round_task = None
+        self._maybe_start_round()
+
+    def _line(self, pending: _Pending) -> bytes:
+        body = self.client.request_body(pending.request, RESPONSE_FORMATS[pending.level])
+        line = {"custom_id": pending.key, "method": "POST", "url": CHAT_ENDPOINT, "body": body}
+        return (json.dumps(line, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8")
+
+    def _chunks(self, items: list[_Pending]) -> list[list[tuple[_Pending, bytes]]]:
+        chunks: list[list[tuple[_Pending, bytes]]] = [[]]
+        size = 0
+        for pending in items:
+            line = self._line(pending)
+            if chunks[-1] and (
+                len(chunks[-1]) >= self.max_lines_per_batch or size + len(line) > self.max_bytes_per_batch
+            ):
+                chunks.append([])
+                size = 0
+            chunks[-1].append((pending, line))
+            size += len(line)
+        return chunks
+
+    async def _run_batch(self, chunk: list[tuple[_Pending, bytes]]) -> BatchInfo:
+        """Find the batch of this request set (journal, then server) or create it; poll it to the end."""
+        custom_ids = [p.key for p, _ in chunk]
+        digest = chunk_digest(custom_ids)
+        metadata = {"mapgpt_run": self.run_id, "mapgpt_round": str(self._round), "mapgpt_requests": digest}
+        info: BatchInfo | None = None
+        found = self.journal.open_batch(digest) if self.journal is not None else None
+        if found is not None:
+            batch_id, self._round = found
+            info = await self.batches.retrieve_batch(batch_id)
+            self.stats.batches_resumed += 1
+            log.info("round %d: resuming batch %s from the journal", self._round, batch_id)
+        elif self.journal is not None and self.journal.unconfirmed_create(digest):
+            # The last process died between creating a batch and recording it: look on the server.
+            known = self.journal.known_batch_ids()
+            async for candidate in self.batches.list_batches():
+                meta = candidate.metadata
+                if meta.get("mapgpt_run") == self.run_id and meta.get("mapgpt_requests") == digest:
+                    if candidate.id not in known:
+                        info = candidate
+                        break
+            if info is not None:
+                self.stats.batches_resumed += 1
+                self.journal.record_created(self._round, digest, info)
+        if info is None:
+            file_id = await self.batches.upload_file(
+                b"".join(line for _, line in chunk), f"mapgpt-round-{self._round}.jsonl"
+            )
+            if self.journal is not None:
+                self.journal.record_creating(self._round, digest, file_id, custom_ids)
+            info = await self.batches.create_batch(file_id, metadata)
+            self.stats.batches_created += 1
+            self.stats.lines_sent += len(chunk)
+            if self.journal is not None:
+                self.journal.record_created(self._round, digest, info)
+        while not info.done:
+            self._emit(info.status, [info])
+            await asyncio.sleep(self.poll_s)
+            info = await self.batches.retrieve_batch(info.id)
+        if info.status == "failed":
+            raise FatalLLMError(
+                f"batch {info.id} of round {self._round} failed validation: {info.errors or 'no reason given'}"
+            )
+        return info
+
+    async def _results(self, info: BatchInfo) -> list[BatchResultLine]:
+        lines: list[BatchResultLine] = []
+        for file_id in (info.output_file_id, info.error_file_id):
+            if file_id:
+                lines.extend(parse_result_lines(await self.batches.file_content(file_id), file_id))
+        return lines
+
+    async def _settle(self, pending: _Pending, result: BatchResultLine | None) -> None:
+        """Resolve the steps waiting on one request, or keep it for the next round."""
+        if result is not None and result.status_code == 200 and _usable(result.body):
+            raw = dict(result.body or {})
+            level = RESPONSE_FORMATS[pending.level]
+            cache = self.client.cache
+            if cache is not None and self.client.cache_mode == "read-write":
+                await cache.aput(
+                    pending.key,
+                    model=pending.request.model,
+                    base_url=self.client.base_url,
+                    response_format_used=level,
+                    request_json=canonical_request_json(pending.request, self.client.base_url),
+                    raw=raw,
+                )
+            prompt_tokens, completion_tokens = _usage(raw)
+            self.stats.prompt_tokens += prompt_tokens or 0
+            self.stats.completion_tokens += completion_tokens or 0
+            self._pending.pop(pending.key, None)
+            for future, started in pending.waiters:
+                if not future.done():
+                    self._waiting -= 1
+                    future.set_result(
+                        response_from_raw(
+                            raw,
+                            cache_hit=False,
+                            latency_s=time.monotonic() - started,
+                            retries=pending.attempts,
+                            level=level,
+                        )
+                    )
+            return
+        if result is not None and pending.level < len(RESPONSE_FORMATS) - 1 and _format_complaint(result):
+            pending.level += 1  # the next round asks for a less structured reply; not a failed attempt
+            self._format_floor = max(self._format_floor, pending.level)
+            return
+        self.stats.lines_failed += 1
+        pending.attempts += 1
+        reason = "no result in the batch's output or error file" if result is None else (result.error or "failed")
+        if pending.attempts >= self.max_line_attempts:
+            self._fail(
+                pending,
+                LLMError(f"batch request {pending.key[:12]} failed in {pending.attempts} rounds: {reason}"),
+            )
+
+    def _fail(self, pending: _Pending, exc: LLMError) -> None:
+        self._pending.pop(pending.key, None)
+        for future, _ in pending.waiters:
+            if not future.done():
+                self._waiting -= 1
+                future.set_exception(exc)

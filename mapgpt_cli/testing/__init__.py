@@ -1,0 +1,1 @@
+"""Loopback servers for tests, benchmarks and recorded examples; never imported by the package's other layers."""

@@ -1,0 +1,465 @@
+"""A real OpenAI Batch API server on 127.0.0.1: files (upload, content) and batches (create, retrieve, list, cancel).
+
+Each line of a batch's input file is answered by a Chat Completions responder (the scripted
+first-move responder unless given another), wrapped in a chat.completion body with estimated
+usage. A batch stays in_progress for `complete_after_s`, then completes; a seeded plan fails
+chosen lines (into the error file), chosen batches expire half done, and every call is counted
+(`creates` shows whether a client ever started a batch twice).
+
+Run standalone: `python -m mapgpt_cli.testing.batch_server --port 8001 --complete-after 2`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import email.parser
+import email.policy
+import hashlib
+import json
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from types import TracebackType
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+from mapgpt_cli.llm.scripted_server import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+
+LOOPBACK = "127.0.0.1"
+CHAT_ENDPOINT = "/v1/chat/completions"
+
+
+@dataclass(frozen=True)
+class LineFaultPlan:
+    """Which lines fail: a seeded `rate` of custom ids fail their first `fail_attempts` tries with `status`."""
+
+    rate: float = 0.0
+    seed: int = 0
+    fail_attempts: int = 1
+    status: int = 500
+
+    def fails(self, custom_id: str, attempt: int) -> bool:
+        """Whether the attempt-th try (0-based) of this custom id fails; the same whatever the order."""
+        if self.rate <= 0 or attempt >= self.fail_attempts:
+            return False
+        digest = hashlib.sha256(f"{self.seed}:{custom_id}".encode()).digest()
+        return int.from_bytes(digest[:8], "big") / 2**64 < self.rate
+
+
+@dataclass
+class _Batch:
+    body: dict[str, Any]
+    lines: list[dict[str, Any]]
+    started: float  # time.monotonic() of the create
+    index: int  # 0-based order of creation
+    cancel_requested: bool = False
+
+
+@dataclass
+class _Counts:
+    creates: int = 0
+    uploads: int = 0
+    retrieves: int = 0
+    lists: int = 0
+    cancels: int = 0
+    contents: int = 0
+    line_attempts: Counter[str] = field(default_factory=Counter)
+
+
+class _Handler(BaseHTTPRequestHandler):
+    protocol_version = "HTTP/1.1"
+    disable_nagle_algorithm = True
+    server: _HTTPServer
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
+        return
+
+    def do_GET(self) -> None:  # noqa: N802 - stdlib name
+        self.server.owner.handle(self)
+
+    def do_POST(self) -> None:  # noqa: N802
+        self.server.owner.handle(self)
+
+
+class _HTTPServer(ThreadingHTTPServer):
+    daemon_threads = True
+    owner: BatchAPIServer
+
+
+class _Refusal(Exception):
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+def _multipart_fields(content_type: str, payload: bytes) -> dict[str, tuple[str | None, bytes]]:
+    """name -> (filename, bytes) of a multipart/form-data body."""
+    head = f"Content-Type: {content_type}\r\nMIME-Version: 1.0\r\n\r\n".encode()
+    message = email.parser.BytesParser(policy=email.policy.HTTP).parsebytes(head + payload)
+    if not message.is_multipart():
+        raise _Refusal(400, "file uploads must be multipart/form-data")
+    fields: dict[str, tuple[str | None, bytes]] = {}
+    for part in message.iter_parts():
+        name = part.get_param("name", header="content-disposition")
+        if name:
+            data = part.get_payload(decode=True)
+            fields[str(name)] = (part.get_filename(), data if isinstance(data, bytes) else b"")
+    return fields
+
+
+class BatchAPIServer:
+    """`with BatchAPIServer(responder) as srv:` serves the Batch API at `srv.base_url`."""
+
+    def __init__(
+        self,
+        responder: Responder | None = None,
+        *,
+        complete_after_s: float = 0.0,
+        line_faults: LineFaultPlan | None = None,
+        expire_batches: tuple[int, ...] = (),
+        port: int = 0,
+    ) -> None:
+        self.responder: Responder = responder or first_move_responder
+        self.complete_after_s = float(complete_after_s)
+        self.line_faults = line_faults or LineFaultPlan()
+        self.expire_batches = frozenset(expire_batches)  # creation indexes of batches that expire half done
+        self._port = port
+        self._lock = threading.Lock()
+        self._files: dict[str, tuple[str, bytes]] = {}  # id -> (purpose, content)
+        self._batches: dict[str, _Batch] = {}  # insertion order = creation order
+        self.counts = _Counts()
+        self._next_id = 0
+        self._httpd: _HTTPServer | None = None
+        self._thread: threading.Thread | None = None
+
+    # -- lifecycle
+    def start(self) -> BatchAPIServer:
+        httpd = _HTTPServer((LOOPBACK, self._port), _Handler)
+        httpd.owner = self
+        self._httpd = httpd
+        self._thread = threading.Thread(
+            target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="batch-api-server", daemon=True
+        )
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        if self._httpd is not None:
+            self._httpd.shutdown()
+            self._httpd.server_close()
+            self._httpd = None
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+
+    def __enter__(self) -> BatchAPIServer:
+        return self.start()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop()
+
+    @property
+    def base_url(self) -> str:
+        if self._httpd is None:
+            raise RuntimeError("the server is not running")
+        return f"http://{LOOPBACK}:{self._httpd.server_address[1]}/v1"
+
+    @property
+    def creates(self) -> int:
+        with self._lock:
+            return self.counts.creates
+
+    def batches(self) -> list[dict[str, Any]]:
+        """Every batch object, oldest first, as a retrieve would show it now."""
+        with self._lock:
+            return [self._advance(b) for b in self._batches.values()]
+
+    def batch_lines(self, batch_id: str) -> list[dict[str, Any]]:
+        """The parsed input lines of a batch."""
+        with self._lock:
+            return list(self._batches[batch_id].lines)
+
+    # -- request handling
+    def handle(self, handler: _Handler) -> None:
+        try:
+            length = int(handler.headers.get("Content-Length") or 0)
+            payload = handler.rfile.read(length) if length else b""
+            status, body = self._route(handler.command, handler.path, handler.headers.get("Content-Type", ""), payload)
+        except _Refusal as exc:
+            kind = "invalid_request_error" if exc.status < 500 else "server_error"
+            status, body = exc.status, {"error": {"message": exc.message, "type": kind, "param": None, "code": None}}
+        except (BrokenPipeError, ConnectionResetError):
+            handler.close_connection = True
+            return
+        data = body if isinstance(body, bytes) else json.dumps(body).encode()
+        handler.send_response(status)
+        handler.send_header(
+            "Content-Type", "application/octet-stream" if isinstance(body, bytes) else "application/json"
+        )
+        handler.send_header("Content-Length", str(len(data)))
+        handler.end_headers()
+        handler.wfile.write(data)
+        handler.wfile.flush()
+
+    def _route(self, method: str, target: str, content_type: str, payload: bytes) -> tuple[int, Any]:
+        parts = urlsplit(target)
+        path = parts.path.rstrip("/")
+        segments = path.split("/")[1:]  # ["v1", "batches", id, ...]
+        if segments[:1] != ["v1"] or len(segments) < 2:
+            raise _Refusal(404, f"unknown path {path}")
+        with self._lock:
+            if method == "POST" and segments[1:] == ["files"]:
+                return 200, self._upload(content_type, payload)
+            if method == "GET" and len(segments) == 4 and segments[1] == "files" and segments[3] == "content":
+                self.counts.contents += 1
+                return 200, self._file(segments[2])[1]
+            if method == "POST" and segments[1:] == ["batches"]:
+                return 200, self._create(payload)
+            if method == "GET" and segments[1:] == ["batches"]:
+                self.counts.lists += 1
+                return 200, self._list(parse_qs(parts.query))
+            if method == "GET" and len(segments) == 3 and segments[1] == "batches":
+                self.counts.retrieves += 1
+                return 200, self._advance(self._batch(segments[2]))
+            if method == "POST" and len(segments) == 4 and segments[1] == "batches" and segments[3] == "cancel":
+                self.counts.cancels += 1
+                return 200, self._cancel(self._batch(segments[2]))
+        raise _Refusal(404, f"unknown path {method} {path}")
+
+    def _new_id(self, prefix: str) -> str:
+        self._next_id += 1
+        return f"{prefix}-scripted-{self._next_id:06d}"
+
+    def _file(self, file_id: str) -> tuple[str, bytes]:
+        if file_id not in self._files:
+            raise _Refusal(404, f"No such File object: {file_id}")
+        return self._files[file_id]
+
+    def _batch(self, batch_id: str) -> _Batch:
+        if batch_id not in self._batches:
+            raise _Refusal(404, f"No such Batch object: {batch_id}")
+        return self._batches[batch_id]
+
+    def _upload(self, content_type: str, payload: bytes) -> dict[str, Any]:
+        fields = _multipart_fields(content_type, payload)
+        if "file" not in fields or "purpose" not in fields:
+            raise _Refusal(400, "a file upload needs the fields 'file' and 'purpose'")
+        purpose = fields["purpose"][1].decode()
+        file_id = self._new_id("file")
+        self._files[file_id] = (purpose, fields["file"][1])
+        self.counts.uploads += 1
+        return {
+            "id": file_id,
+            "object": "file",
+            "bytes": len(fields["file"][1]),
+            "created_at": int(time.time()),
+            "filename": fields["file"][0] or "upload",
+            "purpose": purpose,
+        }
+
+    def _create(self, payload: bytes) -> dict[str, Any]:
+        try:
+            request = json.loads(payload or b"null")
+        except json.JSONDecodeError:
+            raise _Refusal(400, "We could not parse the JSON body of your request.") from None
+        if not isinstance(request, dict):
+            raise _Refusal(400, "The request body must be a JSON object.")
+        if request.get("endpoint") != CHAT_ENDPOINT:
+            raise _Refusal(400, f"endpoint must be {CHAT_ENDPOINT}")
+        if request.get("completion_window") != "24h":
+            raise _Refusal(400, "completion_window must be 24h")
+        purpose, content = self._file(str(request.get("input_file_id")))
+        if purpose != "batch":
+            raise _Refusal(400, "the input file must be uploaded with purpose 'batch'")
+        lines, errors = self._validate(content)
+        self.counts.creates += 1
+        batch_id = self._new_id("batch")
+        now = int(time.time())
+        body: dict[str, Any] = {
+            "id": batch_id,
+            "object": "batch",
+            "endpoint": CHAT_ENDPOINT,
+            "errors": {"object": "list", "data": errors} if errors else None,
+            "input_file_id": request["input_file_id"],
+            "completion_window": "24h",
+            "status": "failed" if errors else "in_progress",
+            "output_file_id": None,
+            "error_file_id": None,
+            "created_at": now,
+            "in_progress_at": None if errors else now,
+            "expires_at": now + 24 * 3600,
+            "request_counts": {"total": len(lines), "completed": 0, "failed": 0},
+            "metadata": dict(request.get("metadata") or {}),
+        }
+        self._batches[batch_id] = _Batch(body, lines, time.monotonic(), len(self._batches))
+        return dict(body)
+
+    @staticmethod
+    def _validate(content: bytes) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        lines: list[dict[str, Any]] = []
+        errors: list[dict[str, Any]] = []
+        seen: set[str] = set()
+        for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
+            if not text.strip():
+                continue
+            try:
+                line = json.loads(text)
+            except json.JSONDecodeError:
+                errors.append({"code": "invalid_json_line", "message": "This line is not valid JSON.", "line": number})
+                continue
+            problem = None
+            if not isinstance(line, dict) or not isinstance(line.get("custom_id"), str):
+                problem = "Each line needs a string custom_id."
+            elif line["custom_id"] in seen:
+                problem = f"The custom_id {line['custom_id']} is used more than once."
+            elif line.get("method") != "POST" or line.get("url") != CHAT_ENDPOINT:
+                problem = f"Each line must be a POST to {CHAT_ENDPOINT}."
+            elif not isinstance(line.get("body"), dict):
+                problem = "Each line needs a JSON object body."
+            if problem:
+                errors.append({"code": "invalid_request", "message": problem, "line": number})
+                continue
+            seen.add(line["custom_id"])
+            lines.append(line)
+        if not lines and not errors:
+            errors.append({"code": "empty_file", "message": "The input file has no requests.", "line": None})
+        return lines, errors
+
+    def _list(self, query: dict[str, list[str]]) -> dict[str, Any]:
+        limit = max(1, min(100, int((query.get("limit") or ["20"])[0])))
+        newest_first = list(reversed(self._batches.values()))
+        after = query["after"][0] if query.get("after") else None
+        if after is not None:
+            ids = [b.body["id"] for b in newest_first]
+            newest_first = newest_first[ids.index(after) + 1 :] if after in ids else []
+        page = [self._advance(b) for b in newest_first[:limit]]
+        return {
+            "object": "list",
+            "data": page,
+            "first_id": page[0]["id"] if page else None,
+            "last_id": page[-1]["id"] if page else None,
+            "has_more": len(newest_first) > limit,
+        }
+
+    def _cancel(self, batch: _Batch) -> dict[str, Any]:
+        if batch.body["status"] in ("validating", "in_progress"):
+            batch.cancel_requested = True
+            batch.body["status"] = "cancelling"
+            batch.body["cancelling_at"] = int(time.time())
+        return dict(batch.body)
+
+    def _advance(self, batch: _Batch) -> dict[str, Any]:
+        """The batch as it stands now: a due batch is answered (or expired, or cancelled) on first sight."""
+        status = batch.body["status"]
+        if status == "cancelling":
+            self._finish(batch, "cancelled", answered=0)
+        elif status == "in_progress" and time.monotonic() - batch.started >= self.complete_after_s:
+            if batch.index in self.expire_batches:
+                self._finish(batch, "expired", answered=len(batch.lines) // 2)
+            else:
+                self._finish(batch, "completed", answered=len(batch.lines))
+        return dict(batch.body)
+
+    def _finish(self, batch: _Batch, status: str, *, answered: int) -> None:
+        outputs: list[str] = []
+        errors: list[str] = []
+        unanswered_code = {"expired": "batch_expired", "cancelled": "batch_cancelled"}.get(status, "")
+        for number, line in enumerate(batch.lines):
+            custom_id = line["custom_id"]
+            if number >= answered:
+                error = {
+                    "code": unanswered_code,
+                    "message": f"This request could not be executed before the batch was {status}.",
+                }
+                errors.append(
+                    json.dumps({"id": f"batch_req_{number}", "custom_id": custom_id, "response": None, "error": error})
+                )
+                continue
+            status_code, body = self._answer(line)
+            record = {
+                "id": f"batch_req_{number}",
+                "custom_id": custom_id,
+                "response": {"status_code": status_code, "request_id": f"req_{number}", "body": body},
+                "error": None,
+            }
+            (outputs if status_code == 200 else errors).append(json.dumps(record))
+        now = int(time.time())
+        for name, lines in (("output_file_id", outputs), ("error_file_id", errors)):
+            if lines:
+                file_id = self._new_id("file")
+                self._files[file_id] = ("batch_output", ("\n".join(lines) + "\n").encode())
+                batch.body[name] = file_id
+        batch.body["status"] = status
+        batch.body[f"{status}_at"] = now
+        batch.body["request_counts"] = {"total": len(batch.lines), "completed": len(outputs), "failed": len(errors)}
+
+    def _answer(self, line: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+        custom_id = line["custom_id"]
+        attempt = self.counts.line_attempts[custom_id]
+        self.counts.line_attempts[custom_id] += 1
+        body = line["body"]
+        if self.line_faults.fails(custom_id, attempt):
+            status = self.line_faults.status
+            return status, {
+                "error": {"message": f"The server had an error (scripted {status}).", "type": "server_error"}
+            }
+        try:
+            reply = self.responder(body)
+        except ScriptedHTTPError as exc:
+            return exc.status, {"error": {"message": exc.message, "type": "invalid_request_error", "param": exc.param}}
+        prompt_tokens, completion_tokens = estimate_usage(body, reply)
+        return 200, {
+            "id": f"chatcmpl-batch-{hashlib.sha256(custom_id.encode()).hexdigest()[:12]}",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": str(body.get("model", "scripted")),
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": reply}, "finish_reason": "stop"}],
+            "usage": {
+                "prompt_tokens": prompt_tokens,
+                "completion_tokens": completion_tokens,
+                "total_tokens": prompt_tokens + completion_tokens,
+            },
+        }
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve the Batch API with the first-move responder until interrupted."""
+    parser = argparse.ArgumentParser(prog="python -m mapgpt_cli.testing.batch_server", description=__doc__)
+    parser.add_argument("--port", type=int, default=8001, help="port on 127.0.0.1 (0 picks a free one)")
+    parser.add_argument("--complete-after", type=float, default=0.0, help="seconds a batch stays in_progress")
+    parser.add_argument("--line-fault-rate", type=float, default=0.0, help="share of requests whose first try fails")
+    args = parser.parse_args(argv)
+    server = BatchAPIServer(
+        complete_after_s=args.complete_after, line_faults=LineFaultPlan(rate=args.line_fault_rate), port=args.port
+    )
+    try:
+        server.start()
+    except OSError as exc:
+        print(f"error: cannot listen on {LOOPBACK}:{args.port}: {exc.strerror}", file=sys.stderr)
+        return 1
+    print(f"serving the Batch API on {server.base_url} (Ctrl-C to stop)", flush=True)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
