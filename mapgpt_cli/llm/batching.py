@@ -262,15 +262,16 @@ class LockstepBackend:
                 for info in infos:
                     self.journal.record_finished(self._round, info)
             self._emit("done", infos)
-        except Exception as exc:
+        except asyncio.CancelledError:
+            raise
+        except BaseException as exc:
             # A Batch API failure (not one line's) would fail every episode alike: stop the run.
-            fatal = (
-                exc
-                if isinstance(exc, FatalLLMError)
-                else FatalLLMError(f"{exc}; the batch stays recorded, so the same command resumes it")
-            )
+            # Anything else (an interrupt) goes to the waiting episodes as it is, to end the run.
+            error: BaseException = exc
+            if isinstance(exc, Exception) and not isinstance(exc, FatalLLMError):
+                error = FatalLLMError(f"{exc}; the batch stays recorded, so the same command resumes it")
             for pending in items:
-                self._fail(pending, fatal)
+                self._fail(pending, error)
         finally:
             self._round_task = None
         self._maybe_start_round()
@@ -391,7 +392,7 @@ class LockstepBackend:
                 LLMError(f"batch request {pending.key[:12]} failed in {pending.attempts} rounds: {reason}"),
             )
 
-    def _fail(self, pending: _Pending, exc: LLMError) -> None:
+    def _fail(self, pending: _Pending, exc: BaseException) -> None:
         self._pending.pop(pending.key, None)
         for future, _ in pending.waiters:
             if not future.done():
