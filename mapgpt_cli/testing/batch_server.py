@@ -4,7 +4,9 @@ Each line of a batch's input file is answered by a Chat Completions responder (t
 first-move responder unless given another), wrapped in a chat.completion body with estimated
 usage. A batch stays in_progress for `complete_after_s`, then completes; a seeded plan fails
 chosen lines (into the error file), chosen batches expire half done, and every call is counted
-(`creates` shows whether a client ever started a batch twice).
+(`creates` shows whether a client ever started a batch twice). `http_faults` scripts HTTP-level
+failures of the first calls: a status (answered instead of acting), "lost:<status>" (acted on,
+then answered with that status, as when a reply is lost) or None (normal).
 
 Run standalone: `python -m mapgpt_cli.testing.batch_server --port 8001 --complete-after 2`.
 """
@@ -122,6 +124,7 @@ class BatchAPIServer:
         complete_after_s: float = 0.0,
         line_faults: LineFaultPlan | None = None,
         expire_batches: tuple[int, ...] = (),
+        http_faults: tuple[int | str | None, ...] = (),
         port: int = 0,
     ) -> None:
         self.responder: Responder = responder or first_move_responder
@@ -133,6 +136,8 @@ class BatchAPIServer:
         self._files: dict[str, tuple[str, bytes]] = {}  # id -> (purpose, content)
         self._batches: dict[str, _Batch] = {}  # insertion order = creation order
         self.counts = _Counts()
+        self.http_faults = tuple(http_faults)
+        self._calls = 0
         self._next_id = 0
         self._httpd: _HTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -191,7 +196,14 @@ class BatchAPIServer:
         try:
             length = int(handler.headers.get("Content-Length") or 0)
             payload = handler.rfile.read(length) if length else b""
+            with self._lock:
+                fault = self.http_faults[self._calls] if self._calls < len(self.http_faults) else None
+                self._calls += 1
+            if isinstance(fault, int):
+                raise _Refusal(fault, f"scripted HTTP {fault}")
             status, body = self._route(handler.command, handler.path, handler.headers.get("Content-Type", ""), payload)
+            if isinstance(fault, str) and fault.startswith("lost:"):
+                raise _Refusal(int(fault.split(":", 1)[1]), "scripted: the request was done but its answer lost")
         except _Refusal as exc:
             kind = "invalid_request_error" if exc.status < 500 else "server_error"
             status, body = exc.status, {"error": {"message": exc.message, "type": kind, "param": None, "code": None}}
