@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ from mapgpt_cli.llm.batching import LockstepBackend, RoundStatus
 from mapgpt_cli.llm.cache import ResponseCache
 from mapgpt_cli.llm.client import ChatClient
 from mapgpt_cli.llm.models import ModelSpec, batch_priced, resolve_model
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
+from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.runs.batch_journal import BatchJournal
 from mapgpt_cli.runs.manifest import build_manifest
 from mapgpt_cli.runs.runner import run_episodes
@@ -259,5 +260,34 @@ def test_a_batch_created_but_never_recorded_is_found_on_the_server(data_dir, epi
         assert backend.stats.batches_resumed == 1
         longest = max(len(line["steps"]) for line in direct.values())
         assert server.creates == longest
+    batched = _lines(tmp_path / "run")
+    assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
+
+
+class _NoJsonSchema(HashedModel):
+    """A model server that refuses response_format json_schema, as some OpenAI-compatible servers do."""
+
+    def __call__(self, request: dict[str, Any]) -> str:
+        fmt = request.get("response_format")
+        if isinstance(fmt, dict) and fmt.get("type") == "json_schema":
+            raise ScriptedHTTPError(400, "response_format json_schema is not supported", param="response_format")
+        return super().__call__(request)
+
+
+def test_a_refused_response_format_steps_down_as_the_direct_client_does(data_dir, episodes, tmp_path):
+    spec = replace(resolve_model("openai:scripted-gpt", PRICES), output="json")
+    with ScriptedChatServer(HashedModel(), faults=FaultPlan(reject_json_schema=True)) as chat:
+        asyncio.run(_direct(data_dir, episodes, spec, chat.base_url, tmp_path / "direct"))
+        direct_formats = {r.response_format for r in chat.requests if r.status == 200}
+    with BatchAPIServer(_NoJsonSchema()) as server:
+        backend = asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path))
+        sent = [
+            line["body"]["response_format"]["type"] for b in server.batches() for line in server.batch_lines(b["id"])
+        ]
+    assert direct_formats == {"json_object"}
+    # The first round asks for json_schema and is refused; the same requests go again as json_object.
+    assert sent[:EPISODES] == ["json_schema"] * EPISODES and set(sent[EPISODES:]) == {"json_object"}
+    assert backend.stats.lines_failed == 0
+    direct = _lines(tmp_path / "direct")
     batched = _lines(tmp_path / "run")
     assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
