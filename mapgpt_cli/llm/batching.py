@@ -21,7 +21,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
@@ -167,6 +167,36 @@ class LockstepBackend:
         self._round_task: asyncio.Task[None] | None = None
         self._round = journal.last_round() if journal is not None else 0
         self._format_floor = 0
+
+    @classmethod
+    def over(
+        cls,
+        client: ChatClient,
+        api_key: str | None,
+        *,
+        run_id: str,
+        journal: RoundJournal | None,
+        poll_s: float = DEFAULT_POLL_S,
+        on_status: Callable[[RoundStatus], None] | None = None,
+    ) -> LockstepBackend:
+        """A backend on the server, cache and retry budget of a direct client."""
+        batches = BatchClient(
+            client.base_url,
+            api_key,
+            timeout_s=client.timeout_s,
+            max_attempts=client.max_attempts,
+            max_retry_time_s=client.max_retry_time_s,
+            backoff_base_s=client.backoff_base_s,
+            backoff_max_s=client.backoff_max_s,
+        )
+        return cls(client, batches, run_id=run_id, journal=journal, poll_s=poll_s, on_status=on_status)
+
+    def stats_dict(self) -> dict[str, Any]:
+        return {
+            **asdict(self.stats),
+            "batch_http_calls": self.batches.http_calls,
+            "batch_retries": self.batches.retries,
+        }
 
     # -- the runner's side: how many episodes are live
     def expect(self, episodes: int) -> None:

@@ -10,6 +10,7 @@ a crash is ignored.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Sequence
@@ -20,6 +21,11 @@ from typing import Any
 from mapgpt_cli.llm.batch import BatchInfo
 
 JOURNAL = "batches.jsonl"
+
+
+def batch_run_id(run_dir: Path) -> str:
+    """The run's name in its batches' metadata: stable for one run directory, whatever the process."""
+    return hashlib.sha256(str(Path(run_dir).resolve()).encode()).hexdigest()[:16]
 
 
 class BatchJournal:
