@@ -5,11 +5,14 @@ from __future__ import annotations
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.baselines import BASELINES, RandomAgent
 from mapgpt_cli.errors import ConfigError
+
+if TYPE_CHECKING:  # the model stack loads only when a model agent is built
+    from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 
 MAP_MODES = ("none", "coordinate", "topological")
 PLANNING_MODES = ("none", "action", "adaptive")
@@ -103,15 +106,25 @@ class AgentHandle:
     agent: Agent
     aclose: Callable[[], Awaitable[None]] | None = None
     stats: Callable[[], dict[str, Any]] = field(default=lambda: {})
+    tracker: LockstepBackend | None = None  # a batching backend, told by the runner how many episodes are live
 
 
-def build_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int = 8) -> AgentHandle:
-    """The agent for these options, ready for the episode loop."""
+def build_agent(
+    options: AgentOptions,
+    *,
+    data_dir: Path,
+    dataset: str,
+    max_concurrency: int = 8,
+    batch: BatchSettings | None = None,
+) -> AgentHandle:
+    """The agent for these options, ready for the episode loop (its model calls batched with `batch`)."""
     options.validate()
+    if batch is not None and (options.is_baseline or options.llm == "heuristic"):
+        raise ConfigError(f"--batch needs a model agent (--llm gpt-4o, openai:<model>, ...), not {options.llm}")
     if options.llm == "random":
         return AgentHandle(agent=RandomAgent(seed=options.seed))
     if options.is_baseline:
         return AgentHandle(agent=BASELINES[options.llm]())
     from mapgpt_cli.agent.llm_setup import build_model_agent  # the model stack loads only when needed
 
-    return build_model_agent(options, data_dir=data_dir, dataset=dataset, max_concurrency=max_concurrency)
+    return build_model_agent(options, data_dir=data_dir, dataset=dataset, max_concurrency=max_concurrency, batch=batch)

@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
-from mapgpt_cli.llm.models import load_prices, resolve_model
+from mapgpt_cli.llm.models import batch_priced, load_prices, resolve_model
 from mapgpt_cli.llm.ratelimit import RateLimiter
 
 if TYPE_CHECKING:
@@ -44,8 +45,10 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / CACHE_FILE if cache_dir else default_cache_path()
 
 
-def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int) -> AgentHandle:
-    """MapGPT on the model `options.llm` names, or on the no-model heuristic backend."""
+def build_model_agent(
+    options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int, batch: BatchSettings | None = None
+) -> AgentHandle:
+    """MapGPT on the model `options.llm` names (through the Batch API with `batch`), or on the heuristic backend."""
     from mapgpt_cli.agent.factory import AgentHandle
 
     if options.llm == "heuristic":
@@ -97,11 +100,23 @@ def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, ma
         refresh_cache=options.cache_refresh,
     )
 
+    lockstep = LockstepBackend.over(client, api_key, batch) if batch is not None else None
+
     async def aclose() -> None:
+        if lockstep is not None:
+            await lockstep.aclose()
         await client.aclose()
         if cache is not None:
             cache.close()
 
+    if lockstep is not None:
+        # Costs at the Batch API rate; the direct client only serves the cache.
+        return AgentHandle(
+            agent=MapGPTAgent(config, lockstep, batch_priced(spec)),
+            aclose=aclose,
+            stats=lambda: {"llm": asdict(client.stats), "batch": lockstep.stats_dict()},
+            tracker=lockstep,
+        )
     return AgentHandle(
         agent=MapGPTAgent(config, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
     )

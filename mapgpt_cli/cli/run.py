@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
@@ -16,11 +16,26 @@ from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, exec
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import read_manifest
 
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.batching import RoundStatus
+
 
 def _stats_text(p: RunProgress) -> str:
     text = f"SR {p.sr:5.1f}  OSR {p.osr:5.1f}  NE {p.ne_m:5.2f} m"
     if p.prompt_tokens or p.completion_tokens:
         text += f"  tok {p.prompt_tokens + p.completion_tokens:,}  ${p.cost_usd:.2f}"
+    return text
+
+
+def _round_text(status: RoundStatus) -> str:
+    """`round 3 in_progress 120/200` (with failures and the number of batches when there are any)."""
+    text = f"round {status.round} {status.status}"
+    if status.total:
+        text += f" {status.completed}/{status.total}"
+    if status.failed:
+        text += f" ({status.failed} failed)"
+    if status.batches > 1:
+        text += f" in {status.batches} batches"
     return text
 
 
@@ -116,6 +131,10 @@ def run_command(
     retry_failed: Path | None = typer.Option(
         None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
     ),
+    batch: bool = typer.Option(
+        False, "--batch", help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds)."
+    ),
+    batch_poll: float = typer.Option(30.0, "--batch-poll", help="Seconds between two looks at a batch in flight."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
@@ -169,6 +188,8 @@ def run_command(
         max_concurrency=max_connections,
         cost_limit_usd=cost_limit,
         retry_failed=retry_failed is not None,
+        batch=batch,
+        batch_poll_s=batch_poll,
         **top,
     )
     console = Console(stderr=True)
@@ -239,9 +260,15 @@ def _execute_with_progress(options: RunOptions, console: Console, quiet: bool) -
     def on_episode(line: dict[str, Any], p: RunProgress) -> None:
         progress.update(task_id, completed=p.done, stats=_stats_text(p))
 
+    def on_batch(status: RoundStatus) -> None:
+        if task_id is not None:
+            progress.update(task_id, description=f"{options.agent.llm} {_round_text(status)}")
+
     with progress:
         try:
-            result = execute_run(options, on_episode=on_episode, on_start=on_start)
+            result = execute_run(
+                options, on_episode=on_episode, on_start=on_start, on_batch=on_batch if options.batch else None
+            )
         except BaseException:
             # The one-line error (or "interrupted") says what happened; a stale bar above it is noise.
             progress.live.transient = True

@@ -7,10 +7,11 @@ are uploaded as one JSONL file, a batch is created and polled, and the replies e
 response cache under the direct client's key and resolve the waiting steps. Failed lines go
 into the next round, a bounded number of times, then fail their episode with an API error.
 
-Crash safety: the custom_id of a line is its cache key, so a restarted process, whose episodes
-replay their cached steps, reaches the same requests again; a journal (kept in the run
-directory by the runs layer) maps them to the batch already in flight, which is polled instead
-of created again, also when the process died between creating a batch and recording it.
+Crash safety: the custom_id of a line is its cache key, and a journal (kept in the run
+directory by the runs layer) records every batch. A restarted process, whose episodes replay
+their cached steps up to the round that was in flight, first finishes the batches left open
+(found by their record, or on the server by their metadata when the process died between
+creating one and recording it) and answers the waiting steps from them, so no batch is made twice.
 """
 
 from __future__ import annotations
@@ -43,12 +44,22 @@ class RoundJournal(Protocol):
     """The run directory's record of batches (runs/batch_journal.py), seen from here."""
 
     def last_round(self) -> int: ...
-    def open_batch(self, digest: str) -> tuple[str, int] | None: ...
-    def unconfirmed_create(self, digest: str) -> bool: ...
+    def open_batches(self) -> list[tuple[str, int]]: ...
+    def unconfirmed_creates(self) -> list[tuple[str, int]]: ...
     def known_batch_ids(self) -> set[str]: ...
     def record_creating(self, round_no: int, digest: str, input_file_id: str, custom_ids: Sequence[str]) -> None: ...
     def record_created(self, round_no: int, digest: str, batch: BatchInfo) -> None: ...
     def record_finished(self, round_no: int, batch: BatchInfo) -> None: ...
+
+
+@dataclass(frozen=True)
+class BatchSettings:
+    """What `mapgpt run --batch` adds to a model agent: where its batches are recorded, how often to poll."""
+
+    run_id: str  # the run's name in batch metadata
+    journal: RoundJournal | None
+    poll_s: float = DEFAULT_POLL_S
+    on_status: Callable[[RoundStatus], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -167,18 +178,10 @@ class LockstepBackend:
         self._round_task: asyncio.Task[None] | None = None
         self._round = journal.last_round() if journal is not None else 0
         self._format_floor = 0
+        self._recovered = False  # batches an earlier process left in flight are finished first
 
     @classmethod
-    def over(
-        cls,
-        client: ChatClient,
-        api_key: str | None,
-        *,
-        run_id: str,
-        journal: RoundJournal | None,
-        poll_s: float = DEFAULT_POLL_S,
-        on_status: Callable[[RoundStatus], None] | None = None,
-    ) -> LockstepBackend:
+    def over(cls, client: ChatClient, api_key: str | None, settings: BatchSettings) -> LockstepBackend:
         """A backend on the server, cache and retry budget of a direct client."""
         batches = BatchClient(
             client.base_url,
@@ -189,7 +192,14 @@ class LockstepBackend:
             backoff_base_s=client.backoff_base_s,
             backoff_max_s=client.backoff_max_s,
         )
-        return cls(client, batches, run_id=run_id, journal=journal, poll_s=poll_s, on_status=on_status)
+        return cls(
+            client,
+            batches,
+            run_id=settings.run_id,
+            journal=settings.journal,
+            poll_s=settings.poll_s,
+            on_status=settings.on_status,
+        )
 
     def stats_dict(self) -> dict[str, Any]:
         return {
@@ -274,24 +284,17 @@ class LockstepBackend:
         )
 
     async def _run_round(self) -> None:
-        self._round += 1
-        self.stats.rounds += 1
         items = sorted(self._pending.values(), key=lambda p: p.key)
         try:
-            chunks = self._chunks(items)
+            if not self._recovered:
+                self._recovered = True
+                if await self._recover(items):
+                    return  # the episodes it answered go on; the next round starts when all wait again
+            self._round += 1
+            self.stats.rounds += 1
             self._emit("uploading", total=len(items))
-            infos = await asyncio.gather(*(self._run_batch(chunk) for chunk in chunks))
-            results: dict[str, BatchResultLine] = {}
-            for info in infos:
-                for line in await self._results(info):
-                    results[line.custom_id] = line
-            for pending in items:
-                await self._settle(pending, results.get(pending.key))
-            if self.journal is not None:
-                # Only now: a process that dies before this line finds the batch again and re-reads it.
-                for info in infos:
-                    self.journal.record_finished(self._round, info)
-            self._emit("done", infos)
+            infos = await asyncio.gather(*(self._run_batch(chunk) for chunk in self._chunks(items)))
+            await self._settle_all(items, [(self._round, info) for info in infos])
         except asyncio.CancelledError:
             raise
         except BaseException as exc:
@@ -305,6 +308,56 @@ class LockstepBackend:
         finally:
             self._round_task = None
         self._maybe_start_round()
+
+    async def _settle_all(self, items: list[_Pending], batches: list[tuple[int, BatchInfo]]) -> None:
+        """Answer (or keep for the next round) each item the batches carried; then record them finished."""
+        results: dict[str, BatchResultLine] = {}
+        for _, info in batches:
+            for line in await self._results(info):
+                results[line.custom_id] = line
+        for pending in items:
+            await self._settle(pending, results.get(pending.key))
+        if self.journal is not None:
+            # Only now: a process that dies before this line finds the batch again and re-reads it.
+            for round_no, info in batches:
+                self.journal.record_finished(round_no, info)
+        self._emit("done", [info for _, info in batches])
+
+    async def _recover(self, items: list[_Pending]) -> bool:
+        """Finish the batches an earlier process left in flight; True when there were any."""
+        journal = self.journal
+        if journal is None:
+            return False
+        found = [
+            (round_no, await self.batches.retrieve_batch(batch_id)) for batch_id, round_no in journal.open_batches()
+        ]
+        lost = dict(journal.unconfirmed_creates())  # digest -> round
+        if lost:
+            # The last process died between creating a batch and recording it: look on the server.
+            known = journal.known_batch_ids()
+            async for candidate in self.batches.list_batches():
+                digest = candidate.metadata.get("mapgpt_requests", "")
+                if candidate.metadata.get("mapgpt_run") == self.run_id and digest in lost and candidate.id not in known:
+                    round_no = lost.pop(digest)
+                    journal.record_created(round_no, digest, candidate)
+                    found.append((round_no, candidate))
+                    if not lost:
+                        break
+        if not found:
+            return False
+        self.stats.batches_resumed += len(found)
+        self._round = max(self._round, *(round_no for round_no, _ in found))
+        log.info("resuming %d batch(es) left in flight: %s", len(found), ", ".join(i.id for _, i in found))
+        polled = await asyncio.gather(*(self._poll(info) for _, info in found))
+        carried: set[str] = set()
+        for info in polled:
+            if info.input_file_id:
+                content = await self.batches.file_content(info.input_file_id)
+                carried.update(json.loads(text)["custom_id"] for text in content.splitlines() if text.strip())
+        # Requests the old batches did not carry keep waiting, for the next round.
+        answered = [(round_no, info) for (round_no, _), info in zip(found, polled, strict=True)]
+        await self._settle_all([p for p in items if p.key in carried], answered)
+        return True
 
     def _line(self, pending: _Pending) -> bytes:
         body = self.client.request_body(pending.request, RESPONSE_FORMATS[pending.level])
@@ -326,48 +379,28 @@ class LockstepBackend:
         return chunks
 
     async def _run_batch(self, chunk: list[tuple[_Pending, bytes]]) -> BatchInfo:
-        """Find the batch of this request set (journal, then server) or create it; poll it to the end."""
+        """Upload one request set, create its batch (recorded before and after) and poll it to the end."""
         custom_ids = [p.key for p, _ in chunk]
         digest = chunk_digest(custom_ids)
         metadata = {"mapgpt_run": self.run_id, "mapgpt_round": str(self._round), "mapgpt_requests": digest}
-        info: BatchInfo | None = None
-        found = self.journal.open_batch(digest) if self.journal is not None else None
-        if found is not None:
-            batch_id, self._round = found
-            info = await self.batches.retrieve_batch(batch_id)
-            self.stats.batches_resumed += 1
-            log.info("round %d: resuming batch %s from the journal", self._round, batch_id)
-        elif self.journal is not None and self.journal.unconfirmed_create(digest):
-            # The last process died between creating a batch and recording it: look on the server.
-            known = self.journal.known_batch_ids()
-            async for candidate in self.batches.list_batches():
-                meta = candidate.metadata
-                if meta.get("mapgpt_run") == self.run_id and meta.get("mapgpt_requests") == digest:
-                    if candidate.id not in known:
-                        info = candidate
-                        break
-            if info is not None:
-                self.stats.batches_resumed += 1
-                self.journal.record_created(self._round, digest, info)
-        if info is None:
-            file_id = await self.batches.upload_file(
-                b"".join(line for _, line in chunk), f"mapgpt-round-{self._round}.jsonl"
-            )
-            if self.journal is not None:
-                self.journal.record_creating(self._round, digest, file_id, custom_ids)
-            info = await self.batches.create_batch(file_id, metadata)
-            self.stats.batches_created += 1
-            self.stats.lines_sent += len(chunk)
-            if self.journal is not None:
-                self.journal.record_created(self._round, digest, info)
+        content = b"".join(line for _, line in chunk)
+        file_id = await self.batches.upload_file(content, f"mapgpt-round-{self._round}.jsonl")
+        if self.journal is not None:
+            self.journal.record_creating(self._round, digest, file_id, custom_ids)
+        info = await self.batches.create_batch(file_id, metadata)
+        self.stats.batches_created += 1
+        self.stats.lines_sent += len(chunk)
+        if self.journal is not None:
+            self.journal.record_created(self._round, digest, info)
+        return await self._poll(info)
+
+    async def _poll(self, info: BatchInfo) -> BatchInfo:
         while not info.done:
             self._emit(info.status, [info])
             await asyncio.sleep(self.poll_s)
             info = await self.batches.retrieve_batch(info.id)
         if info.status == "failed":
-            raise FatalLLMError(
-                f"batch {info.id} of round {self._round} failed validation: {info.errors or 'no reason given'}"
-            )
+            raise FatalLLMError(f"batch {info.id} failed validation: {info.errors or 'no reason given'}")
         return info
 
     async def _results(self, info: BatchInfo) -> list[BatchResultLine]:

@@ -2,9 +2,9 @@
 
 Three events per batch: `creating` (the input file is uploaded, the create is about to be sent),
 `created` (the server's batch id) and `finished` (its final status, once its replies are in the
-response cache). A restarted run polls a batch that was created but not finished instead of
-creating it again; a `creating` without its `created` means the process died in between, so the
-server's batch list is searched. Each event is one write of one line, then fsync; a line torn by
+response cache). A restarted run first finishes every batch that was created but not finished,
+instead of creating it again; a `creating` without its `created` means the process died in
+between, so the server's batch list is searched for it. Each event is one write of one line, then fsync; a line torn by
 a crash is ignored.
 """
 
@@ -62,24 +62,29 @@ class BatchJournal:
         """The highest round number recorded (0 before the first)."""
         return max((int(e.get("round", 0)) for e in self.events), default=0)
 
-    def open_batch(self, digest: str) -> tuple[str, int] | None:
-        """(batch id, round) of the newest batch of this request set that was created but not finished."""
+    def open_batches(self) -> list[tuple[str, int]]:
+        """(batch id, round) of every batch created but not finished, oldest first."""
         finished = {e.get("batch_id") for e in self.events if e["event"] == "finished"}
-        for event in reversed(self.events):
-            if event["event"] == "created" and event.get("digest") == digest and event.get("batch_id") not in finished:
-                return str(event["batch_id"]), int(event.get("round", 0))
-        return None
+        return [
+            (str(e["batch_id"]), int(e.get("round", 0)))
+            for e in self.events
+            if e["event"] == "created" and e.get("batch_id") not in finished
+        ]
 
-    def unconfirmed_create(self, digest: str) -> bool:
-        """Whether the newest `creating` of this request set has no `created` after it."""
-        for event in reversed(self.events):
-            if event.get("digest") != digest:
-                continue
-            if event["event"] == "created":
-                return False
-            if event["event"] == "creating":
-                return True
-        return False
+    def unconfirmed_creates(self) -> list[tuple[str, int]]:
+        """(digest, round) of each create sent after the last finished batch and never confirmed.
+
+        Only the tail counts: a process that went on to finish a batch after a `creating` would
+        have recorded that create had it succeeded.
+        """
+        last_finished = max((i for i, e in enumerate(self.events) if e["event"] == "finished"), default=-1)
+        tail = self.events[last_finished + 1 :]
+        confirmed = {(e.get("digest"), e.get("round")) for e in tail if e["event"] == "created"}
+        return [
+            (str(e["digest"]), int(e.get("round", 0)))
+            for e in tail
+            if e["event"] == "creating" and (e.get("digest"), e.get("round")) not in confirmed
+        ]
 
     def known_batch_ids(self) -> set[str]:
         return {str(e["batch_id"]) for e in self.events if e.get("batch_id")}

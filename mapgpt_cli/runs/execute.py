@@ -7,7 +7,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mapgpt_cli.agent.factory import AgentHandle, AgentOptions, build_agent
 from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes, select_episodes
@@ -18,6 +18,9 @@ from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksu
 from mapgpt_cli.runs.runner import RunProgress, run_episodes
 from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
 from mapgpt_cli.sim.scan import load_scan
+
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.batching import RoundStatus
 
 SUBSET_SOURCES = {"72scenes": ["train", "val_unseen"], "val_unseen_500": ["val_unseen"]}
 
@@ -38,6 +41,8 @@ class RunOptions:
     max_steps: int = 15
     cost_limit_usd: float | None = None
     retry_failed: bool = False
+    batch: bool = False  # model calls through the Batch API, in lockstep rounds
+    batch_poll_s: float = 30.0  # seconds between two looks at a batch in flight
 
 
 @dataclass
@@ -75,6 +80,12 @@ def _validate(options: RunOptions) -> None:
         raise ConfigError(f"--max-steps must be at least 1, got {options.max_steps}")
     if options.cost_limit_usd is not None and options.cost_limit_usd <= 0:
         raise ConfigError(f"--cost-limit must be a positive number of US dollars, got {options.cost_limit_usd}")
+    if options.batch and options.cost_limit_usd is not None:
+        raise ConfigError(
+            "--cost-limit does not combine with --batch (every episode starts in the first round); use --limit"
+        )
+    if not options.batch_poll_s > 0:
+        raise ConfigError(f"--batch-poll must be a positive number of seconds, got {options.batch_poll_s:g}")
 
 
 FAILED_STATUSES = ("api_error", "parse_fallback")
@@ -108,6 +119,7 @@ def execute_run(
     options: RunOptions,
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     on_start: Callable[[RunProgress, Path], None] | None = None,
+    on_batch: Callable[[RoundStatus], None] | None = None,
 ) -> RunResult:
     """Run (or resume) an evaluation and write its run directory.
 
@@ -130,9 +142,18 @@ def execute_run(
         data_files=data_checksums(data_dir, options.dataset, splits, episodes),
     )
     agent_options = replace(options.agent, cache_refresh=True) if options.retry_failed else options.agent
+    batch = None
+    if options.batch:
+        # Only batch runs load the Batch API stack.
+        from mapgpt_cli.llm.batching import BatchSettings
+        from mapgpt_cli.runs.batch_journal import BatchJournal, batch_run_id
+
+        batch = BatchSettings(
+            run_id=batch_run_id(run_dir), journal=BatchJournal(run_dir), poll_s=options.batch_poll_s, on_status=on_batch
+        )
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(
-        agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency
+        agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency, batch=batch
     )
     try:
         store = RunStore.open(run_dir, manifest)
@@ -190,11 +211,13 @@ async def _run(handle: AgentHandle, episodes, store, data_dir, options: RunOptio
             episodes,
             store,
             data_dir=data_dir,
-            max_concurrency=options.max_concurrency,
+            # In lockstep every unfinished episode is in flight: a round is all of their next steps.
+            max_concurrency=len(episodes) if handle.tracker is not None else options.max_concurrency,
             max_steps=options.max_steps,
             cost_limit_usd=options.cost_limit_usd,
             reverie_spl=options.agent.reverie_spl,
             on_episode=on_episode,
+            tracker=handle.tracker,
         )
     finally:
         if handle.aclose is not None:

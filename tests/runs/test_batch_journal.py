@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from mapgpt_cli.llm.batch import BatchInfo, RequestCounts
-from mapgpt_cli.runs.batch_journal import JOURNAL, BatchJournal
+from mapgpt_cli.runs.batch_journal import JOURNAL, BatchJournal, batch_run_id
 
 
 def _batch(batch_id: str, status: str = "in_progress") -> BatchInfo:
@@ -15,31 +15,33 @@ def _batch(batch_id: str, status: str = "in_progress") -> BatchInfo:
 
 def test_a_created_batch_stays_open_until_finished(tmp_path: Path):
     journal = BatchJournal(tmp_path)
-    assert journal.last_round() == 0 and journal.open_batch("d1") is None
+    assert journal.last_round() == 0 and journal.open_batches() == [] and journal.unconfirmed_creates() == []
     journal.record_creating(1, "d1", "file-1", ["a", "b"])
-    assert journal.unconfirmed_create("d1") and journal.open_batch("d1") is None
+    assert journal.unconfirmed_creates() == [("d1", 1)] and journal.open_batches() == []
     journal.record_created(1, "d1", _batch("batch-1"))
-    assert not journal.unconfirmed_create("d1")
+    assert journal.unconfirmed_creates() == []
     # A new process reads the same answers from the file.
     again = BatchJournal(tmp_path)
-    assert again.open_batch("d1") == ("batch-1", 1) and again.open_batch("d2") is None
+    assert again.open_batches() == [("batch-1", 1)] and again.last_round() == 1
     again.record_finished(1, _batch("batch-1", "completed"))
-    assert BatchJournal(tmp_path).open_batch("d1") is None
+    assert BatchJournal(tmp_path).open_batches() == []
     assert BatchJournal(tmp_path).known_batch_ids() == {"batch-1"}
     events = [json.loads(line) for line in (tmp_path / JOURNAL).read_text().splitlines()]
     assert [e["event"] for e in events] == ["creating", "created", "finished"]
     assert events[0]["custom_ids"] == ["a", "b"] and events[2]["completed"] == 2 and events[2]["status"] == "completed"
 
 
-def test_the_same_request_set_in_a_later_round_is_a_new_batch(tmp_path: Path):
+def test_a_create_that_a_later_round_outlived_is_not_looked_for(tmp_path: Path):
     journal = BatchJournal(tmp_path)
-    for round_no, batch_id in ((1, "batch-1"), (2, "batch-2")):
-        journal.record_creating(round_no, "same", "file-1", ["a"])
-        journal.record_created(round_no, "same", _batch(batch_id))
-    journal.record_finished(1, _batch("batch-1", "completed"))
-    assert journal.open_batch("same") == ("batch-2", 2) and journal.last_round() == 2
-    journal.record_creating(3, "same", "file-2", ["a"])
-    assert journal.unconfirmed_create("same")
+    journal.record_creating(1, "d1", "file-1", ["a"])  # its create failed; the run went on
+    journal.record_creating(1, "d2", "file-2", ["a"])
+    journal.record_created(1, "d2", _batch("batch-2"))
+    assert journal.unconfirmed_creates() == [("d1", 1)]
+    journal.record_finished(1, _batch("batch-2", "completed"))
+    assert journal.unconfirmed_creates() == []
+    # The same request set again in a later round is a batch of its own.
+    journal.record_creating(2, "d2", "file-3", ["a"])
+    assert journal.unconfirmed_creates() == [("d2", 2)]
 
 
 def test_a_torn_last_line_is_ignored(tmp_path: Path):
@@ -48,4 +50,9 @@ def test_a_torn_last_line_is_ignored(tmp_path: Path):
     journal.record_created(1, "d1", _batch("batch-1"))
     with open(tmp_path / JOURNAL, "ab") as handle:
         handle.write(b'{"event":"finished","round":1,"batch_id":"bat')
-    assert BatchJournal(tmp_path).open_batch("d1") == ("batch-1", 1)
+    assert BatchJournal(tmp_path).open_batches() == [("batch-1", 1)]
+
+
+def test_the_run_id_names_the_directory_not_the_process(tmp_path: Path):
+    assert batch_run_id(tmp_path / "run") == batch_run_id(tmp_path / "x" / ".." / "run")
+    assert batch_run_id(tmp_path / "run") != batch_run_id(tmp_path / "other")
