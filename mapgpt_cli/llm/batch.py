@@ -9,10 +9,8 @@ searched for one with the same metadata, so a flaky connection never starts a ba
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import random
-import re
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -22,15 +20,14 @@ import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
+from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT, one_line
 from mapgpt_cli.llm.client import parse_retry_after
 
 log = logging.getLogger("mapgpt.llm.batch")
 
-CHAT_ENDPOINT = "/v1/chat/completions"
 COMPLETION_WINDOW = "24h"
 TERMINAL_STATUSES = ("completed", "failed", "expired", "cancelled")
 LIST_PAGE_SIZE = 100
-_MAX_MESSAGE_CHARS = 300
 _USER_AGENT = "mapgpt-cli"
 
 
@@ -62,7 +59,7 @@ class BatchInfo:
     def from_json(cls, body: Mapping[str, Any]) -> BatchInfo:
         """Read a batch object; raises LLMError when it is not one."""
         if not isinstance(body, Mapping) or not isinstance(body.get("id"), str) or "status" not in body:
-            raise LLMError(f"Batch API answered with something that is not a batch object: {_one_line(str(body))}")
+            raise LLMError(f"Batch API answered with something that is not a batch object: {one_line(str(body))}")
         counts = body.get("request_counts") or {}
         errors = body.get("errors")
         messages: list[str] = []
@@ -84,52 +81,8 @@ class BatchInfo:
                 completed=int(counts.get("completed") or 0),
                 failed=int(counts.get("failed") or 0),
             ),
-            errors=_one_line("; ".join(messages)) if messages else None,
+            errors=one_line("; ".join(messages)) if messages else None,
         )
-
-
-@dataclass(frozen=True)
-class BatchResultLine:
-    """One line of a batch's output or error file."""
-
-    custom_id: str
-    status_code: int | None  # None when the request never got an HTTP answer (expired, cancelled)
-    body: Mapping[str, Any] | None  # the Chat Completions body (or error body) the request got
-    error: str | None  # the line's error message, when it failed
-
-
-def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
-    """The lines of an output or error file; a line without a custom_id is an error naming the file."""
-    results: list[BatchResultLine] = []
-    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
-        if not text.strip():
-            continue
-        try:
-            item = json.loads(text)
-        except json.JSONDecodeError:
-            raise LLMError(f"Batch API file {source} line {number} is not JSON") from None
-        if not isinstance(item, dict) or not isinstance(item.get("custom_id"), str):
-            raise LLMError(f"Batch API file {source} line {number} has no custom_id")
-        response = item.get("response") if isinstance(item.get("response"), dict) else None
-        status = response.get("status_code") if response else None
-        body = response.get("body") if response and isinstance(response.get("body"), dict) else None
-        error = None
-        if isinstance(item.get("error"), dict):
-            err = item["error"]
-            error = f"{err.get('code') or 'error'}: {err.get('message') or ''}".strip()
-        elif body is not None and isinstance(body.get("error"), dict):
-            error = str(body["error"].get("message") or "error")
-        if error is None and (not isinstance(status, int) or status >= 400):
-            error = f"HTTP {status}" if status is not None else "no response"
-        results.append(
-            BatchResultLine(
-                custom_id=item["custom_id"],
-                status_code=status if isinstance(status, int) else None,
-                body=body,
-                error=_one_line(error) if error else None,
-            )
-        )
-    return results
 
 
 class _Transient(Exception):
@@ -140,20 +93,15 @@ class _Transient(Exception):
         self.maybe_done = maybe_done  # the server may have acted on the request before the answer was lost
 
 
-def _one_line(text: str) -> str:
-    line = re.sub(r"\s+", " ", text).strip()
-    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
-
-
 def _message(response: httpx.Response) -> str:
     try:
         body = response.json()
     except ValueError:
-        return _one_line(response.text) or "no message"
+        return one_line(response.text) or "no message"
     error = body.get("error") if isinstance(body, dict) else None
     if isinstance(error, dict) and error.get("message"):
-        return _one_line(str(error["message"]))
-    return _one_line(response.text) or "no message"
+        return one_line(str(error["message"]))
+    return one_line(response.text) or "no message"
 
 
 class BatchClient:
@@ -335,13 +283,13 @@ class BatchClient:
             raise _Transient(f"no answer within {self.timeout_s:g} s", maybe_done=True) from None
         except httpx.ConnectError as exc:
             if self._answered:  # it was there a moment ago: a restart or a blip
-                raise _Transient(f"connection refused ({_one_line(str(exc))})") from None
+                raise _Transient(f"connection refused ({one_line(str(exc))})") from None
             raise FatalLLMError(
-                self._redact(f"Batch API at {self.base_url} is unreachable ({_one_line(str(exc))}); check --base-url")
+                self._redact(f"Batch API at {self.base_url} is unreachable ({one_line(str(exc))}); check --base-url")
             ) from None
         except httpx.TransportError as exc:
             raise _Transient(
-                f"connection failed ({_one_line(str(exc)) or type(exc).__name__})", maybe_done=True
+                f"connection failed ({one_line(str(exc)) or type(exc).__name__})", maybe_done=True
             ) from None
         self._answered = True
         status = response.status_code

@@ -17,8 +17,6 @@ creating one and recording it) and answers the waiting steps from them, so no ba
 from __future__ import annotations
 
 import asyncio
-import hashlib
-import json
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -26,10 +24,20 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
-from mapgpt_cli.llm.batch import CHAT_ENDPOINT, BatchClient, BatchInfo, BatchResultLine, parse_result_lines
+from mapgpt_cli.llm.batch import BatchClient, BatchInfo
+from mapgpt_cli.llm.batch_files import (
+    BatchResultLine,
+    chunk_digest,
+    completion_usage,
+    format_complaint,
+    input_custom_ids,
+    input_line,
+    parse_result_lines,
+    response_from_raw,
+    usable_completion,
+)
 from mapgpt_cli.llm.cache import canonical_request_json, request_key
 from mapgpt_cli.llm.client import RESPONSE_FORMATS, ChatClient, ChatRequest, ChatResponse
-from mapgpt_cli.llm.messages import message_text
 
 log = logging.getLogger("mapgpt.llm.batching")
 
@@ -93,57 +101,6 @@ class _Pending:
     level: int  # index into RESPONSE_FORMATS of the format the next line asks for
     waiters: list[tuple[asyncio.Future[ChatResponse], float]] = field(default_factory=list)  # (future, start time)
     attempts: int = 0  # rounds whose line for this request failed
-
-
-def _usage(raw: dict[str, Any]) -> tuple[int | None, int | None]:
-    usage = raw.get("usage")
-    if not isinstance(usage, dict):
-        return None, None
-    values = [usage.get(name) for name in ("prompt_tokens", "completion_tokens")]
-    counts = [int(v) if isinstance(v, int | float) and not isinstance(v, bool) else None for v in values]
-    return counts[0], counts[1]
-
-
-def response_from_raw(
-    raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
-) -> ChatResponse:
-    """A ChatResponse from a Chat Completions body, as the direct client builds it."""
-    choice = raw["choices"][0]
-    message = choice.get("message") or {}
-    prompt_tokens, completion_tokens = _usage(raw)
-    return ChatResponse(
-        text=message_text(message.get("content"), sep=""),
-        prompt_tokens=prompt_tokens,
-        completion_tokens=completion_tokens,
-        cache_hit=cache_hit,
-        latency_s=latency_s,
-        retries=retries,
-        response_format_used=level,
-        raw=raw,
-        finish_reason=choice.get("finish_reason"),
-    )
-
-
-def _usable(body: Any) -> bool:
-    if not isinstance(body, dict) or not isinstance(body.get("choices"), list) or not body["choices"]:
-        return False
-    first = body["choices"][0]
-    return isinstance(first, dict) and isinstance(first.get("message"), dict)
-
-
-def _format_complaint(line: BatchResultLine) -> bool:
-    if line.status_code not in (400, 422) or line.body is None:
-        return False
-    error = line.body.get("error")
-    if isinstance(error, dict) and error.get("param") == "response_format":
-        return True
-    text = (line.error or "").lower()
-    return any(word in text for word in ("response_format", "json_schema", "json_object"))
-
-
-def chunk_digest(custom_ids: Sequence[str]) -> str:
-    """The identity of one batch's request set: the same requests give the same digest in any process."""
-    return hashlib.sha256("\n".join(sorted(custom_ids)).encode()).hexdigest()
 
 
 class LockstepBackend:
@@ -353,16 +310,14 @@ class LockstepBackend:
         for info in polled:
             if info.input_file_id:
                 content = await self.batches.file_content(info.input_file_id)
-                carried.update(json.loads(text)["custom_id"] for text in content.splitlines() if text.strip())
+                carried.update(input_custom_ids(content))
         # Requests the old batches did not carry keep waiting, for the next round.
         answered = [(round_no, info) for (round_no, _), info in zip(found, polled, strict=True)]
         await self._settle_all([p for p in items if p.key in carried], answered)
         return True
 
     def _line(self, pending: _Pending) -> bytes:
-        body = self.client.request_body(pending.request, RESPONSE_FORMATS[pending.level])
-        line = {"custom_id": pending.key, "method": "POST", "url": CHAT_ENDPOINT, "body": body}
-        return (json.dumps(line, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8")
+        return input_line(pending.key, self.client.request_body(pending.request, RESPONSE_FORMATS[pending.level]))
 
     def _chunks(self, items: list[_Pending]) -> list[list[tuple[_Pending, bytes]]]:
         chunks: list[list[tuple[_Pending, bytes]]] = [[]]
@@ -412,7 +367,7 @@ class LockstepBackend:
 
     async def _settle(self, pending: _Pending, result: BatchResultLine | None) -> None:
         """Resolve the steps waiting on one request, or keep it for the next round."""
-        if result is not None and result.status_code == 200 and _usable(result.body):
+        if result is not None and result.status_code == 200 and usable_completion(result.body):
             raw = dict(result.body or {})
             level = RESPONSE_FORMATS[pending.level]
             cache = self.client.cache
@@ -425,7 +380,7 @@ class LockstepBackend:
                     request_json=canonical_request_json(pending.request, self.client.base_url),
                     raw=raw,
                 )
-            prompt_tokens, completion_tokens = _usage(raw)
+            prompt_tokens, completion_tokens = completion_usage(raw)
             self.stats.prompt_tokens += prompt_tokens or 0
             self.stats.completion_tokens += completion_tokens or 0
             self._pending.pop(pending.key, None)
@@ -442,7 +397,7 @@ class LockstepBackend:
                         )
                     )
             return
-        if result is not None and pending.level < len(RESPONSE_FORMATS) - 1 and _format_complaint(result):
+        if result is not None and pending.level < len(RESPONSE_FORMATS) - 1 and format_complaint(result):
             pending.level += 1  # the next round asks for a less structured reply; not a failed attempt
             self._format_floor = max(self._format_floor, pending.level)
             return

@@ -84,6 +84,10 @@ def _validate(options: RunOptions) -> None:
         raise ConfigError(
             "--cost-limit does not combine with --batch (every episode starts in the first round); use --limit"
         )
+    if options.batch and options.agent.cache_mode == "off":
+        raise ConfigError(
+            "--batch needs the response cache (a restarted run replays its finished rounds from it); drop --cache off"
+        )
     if not options.batch_poll_s > 0:
         raise ConfigError(f"--batch-poll must be a positive number of seconds, got {options.batch_poll_s:g}")
 

@@ -14,8 +14,6 @@ Run standalone: `python -m mapgpt_cli.testing.batch_server --port 8001 --complet
 from __future__ import annotations
 
 import argparse
-import email.parser
-import email.policy
 import hashlib
 import json
 import signal
@@ -30,9 +28,9 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from mapgpt_cli.llm.scripted_server import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+from mapgpt_cli.testing.batch_input import CHAT_ENDPOINT, multipart_fields, validate_input
 
 LOOPBACK = "127.0.0.1"
-CHAT_ENDPOINT = "/v1/chat/completions"
 
 
 @dataclass(frozen=True)
@@ -97,21 +95,6 @@ class _Refusal(Exception):
         super().__init__(message)
         self.status = status
         self.message = message
-
-
-def _multipart_fields(content_type: str, payload: bytes) -> dict[str, tuple[str | None, bytes]]:
-    """name -> (filename, bytes) of a multipart/form-data body."""
-    head = f"Content-Type: {content_type}\r\nMIME-Version: 1.0\r\n\r\n".encode()
-    message = email.parser.BytesParser(policy=email.policy.HTTP).parsebytes(head + payload)
-    if not message.is_multipart():
-        raise _Refusal(400, "file uploads must be multipart/form-data")
-    fields: dict[str, tuple[str | None, bytes]] = {}
-    for part in message.iter_parts():
-        name = part.get_param("name", header="content-disposition")
-        if name:
-            data = part.get_payload(decode=True)
-            fields[str(name)] = (part.get_filename(), data if isinstance(data, bytes) else b"")
-    return fields
 
 
 class BatchAPIServer:
@@ -260,7 +243,10 @@ class BatchAPIServer:
         return self._batches[batch_id]
 
     def _upload(self, content_type: str, payload: bytes) -> dict[str, Any]:
-        fields = _multipart_fields(content_type, payload)
+        try:
+            fields = multipart_fields(content_type, payload)
+        except ValueError as exc:
+            raise _Refusal(400, str(exc)) from None
         if "file" not in fields or "purpose" not in fields:
             raise _Refusal(400, "a file upload needs the fields 'file' and 'purpose'")
         purpose = fields["purpose"][1].decode()
@@ -290,7 +276,7 @@ class BatchAPIServer:
         purpose, content = self._file(str(request.get("input_file_id")))
         if purpose != "batch":
             raise _Refusal(400, "the input file must be uploaded with purpose 'batch'")
-        lines, errors = self._validate(content)
+        lines, errors = validate_input(content)
         self.counts.creates += 1
         batch_id = self._new_id("batch")
         now = int(time.time())
@@ -312,37 +298,6 @@ class BatchAPIServer:
         }
         self._batches[batch_id] = _Batch(body, lines, time.monotonic(), len(self._batches))
         return dict(body)
-
-    @staticmethod
-    def _validate(content: bytes) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-        lines: list[dict[str, Any]] = []
-        errors: list[dict[str, Any]] = []
-        seen: set[str] = set()
-        for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
-            if not text.strip():
-                continue
-            try:
-                line = json.loads(text)
-            except json.JSONDecodeError:
-                errors.append({"code": "invalid_json_line", "message": "This line is not valid JSON.", "line": number})
-                continue
-            problem = None
-            if not isinstance(line, dict) or not isinstance(line.get("custom_id"), str):
-                problem = "Each line needs a string custom_id."
-            elif line["custom_id"] in seen:
-                problem = f"The custom_id {line['custom_id']} is used more than once."
-            elif line.get("method") != "POST" or line.get("url") != CHAT_ENDPOINT:
-                problem = f"Each line must be a POST to {CHAT_ENDPOINT}."
-            elif not isinstance(line.get("body"), dict):
-                problem = "Each line needs a JSON object body."
-            if problem:
-                errors.append({"code": "invalid_request", "message": problem, "line": number})
-                continue
-            seen.add(line["custom_id"])
-            lines.append(line)
-        if not lines and not errors:
-            errors.append({"code": "empty_file", "message": "The input file has no requests.", "line": None})
-        return lines, errors
 
     def _list(self, query: dict[str, list[str]]) -> dict[str, Any]:
         limit = max(1, min(100, int((query.get("limit") or ["20"])[0])))

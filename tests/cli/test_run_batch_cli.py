@@ -141,6 +141,7 @@ def test_kill_9_mid_round_then_the_same_command_creates_no_batch_twice(data_dir,
         (["--llm", "heuristic"], "--batch needs a model agent"),
         (["--cost-limit", "1"], "--cost-limit does not combine with --batch"),
         (["--batch-poll", "0"], "--batch-poll must be a positive number of seconds"),
+        (["--cache", "off"], "--batch needs the response cache"),
     ],
 )
 def test_flags_that_do_not_fit_a_batch_run_fail_in_one_line(data_dir, tmp_path, flags, message):

@@ -11,7 +11,8 @@ from typing import Any, TypeVar
 import pytest
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
-from mapgpt_cli.llm.batch import BatchClient, BatchInfo, parse_result_lines
+from mapgpt_cli.llm.batch import BatchClient, BatchInfo
+from mapgpt_cli.llm.batch_files import parse_result_lines
 from mapgpt_cli.testing.batch_server import BatchAPIServer, LineFaultPlan
 from tests.llm._support import OPTIONS_PROMPT
 

@@ -1,0 +1,138 @@
+"""The JSONL files of the Batch API: input lines out, result lines (output and error files) back in.
+
+A line's custom_id is the response-cache key of its request, so the same request has the same
+id in every process; a batch's request set is named by the digest of its sorted ids.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from mapgpt_cli.errors import LLMError
+from mapgpt_cli.llm.client import ChatResponse
+from mapgpt_cli.llm.messages import message_text
+
+CHAT_ENDPOINT = "/v1/chat/completions"
+_MAX_MESSAGE_CHARS = 300
+
+
+def one_line(text: str) -> str:
+    """Whitespace folded, cut to a readable length: for error messages."""
+    line = re.sub(r"\s+", " ", text).strip()
+    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
+
+
+def input_line(custom_id: str, body: Mapping[str, Any]) -> bytes:
+    """One line of a batch input file: a POST of `body` to Chat Completions."""
+    line = {"custom_id": custom_id, "method": "POST", "url": CHAT_ENDPOINT, "body": dict(body)}
+    return (json.dumps(line, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8")
+
+
+def input_custom_ids(content: bytes) -> list[str]:
+    """The custom ids of an input file, in order."""
+    ids = []
+    for text in content.decode("utf-8", errors="replace").splitlines():
+        item = json.loads(text) if text.strip() else None
+        if isinstance(item, dict) and isinstance(item.get("custom_id"), str):
+            ids.append(item["custom_id"])
+    return ids
+
+
+@dataclass(frozen=True)
+class BatchResultLine:
+    """One line of a batch's output or error file."""
+
+    custom_id: str
+    status_code: int | None  # None when the request never got an HTTP answer (expired, cancelled)
+    body: Mapping[str, Any] | None  # the Chat Completions body (or error body) the request got
+    error: str | None  # the line's error message, when it failed
+
+
+def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
+    """The lines of an output or error file; a line without a custom_id is an error naming the file."""
+    results: list[BatchResultLine] = []
+    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
+        if not text.strip():
+            continue
+        try:
+            item = json.loads(text)
+        except json.JSONDecodeError:
+            raise LLMError(f"Batch API file {source} line {number} is not JSON") from None
+        if not isinstance(item, dict) or not isinstance(item.get("custom_id"), str):
+            raise LLMError(f"Batch API file {source} line {number} has no custom_id")
+        response = item.get("response") if isinstance(item.get("response"), dict) else None
+        status = response.get("status_code") if response else None
+        body = response.get("body") if response and isinstance(response.get("body"), dict) else None
+        error = None
+        if isinstance(item.get("error"), dict):
+            err = item["error"]
+            error = f"{err.get('code') or 'error'}: {err.get('message') or ''}".strip()
+        elif body is not None and isinstance(body.get("error"), dict):
+            error = str(body["error"].get("message") or "error")
+        if error is None and (not isinstance(status, int) or status >= 400):
+            error = f"HTTP {status}" if status is not None else "no response"
+        results.append(
+            BatchResultLine(
+                custom_id=item["custom_id"],
+                status_code=status if isinstance(status, int) else None,
+                body=body,
+                error=one_line(error) if error else None,
+            )
+        )
+    return results
+
+
+def completion_usage(raw: dict[str, Any]) -> tuple[int | None, int | None]:
+    usage = raw.get("usage")
+    if not isinstance(usage, dict):
+        return None, None
+    values = [usage.get(name) for name in ("prompt_tokens", "completion_tokens")]
+    counts = [int(v) if isinstance(v, int | float) and not isinstance(v, bool) else None for v in values]
+    return counts[0], counts[1]
+
+
+def response_from_raw(
+    raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
+) -> ChatResponse:
+    """A ChatResponse from a Chat Completions body, as the direct client builds it."""
+    choice = raw["choices"][0]
+    message = choice.get("message") or {}
+    prompt_tokens, completion_tokens = completion_usage(raw)
+    return ChatResponse(
+        text=message_text(message.get("content"), sep=""),
+        prompt_tokens=prompt_tokens,
+        completion_tokens=completion_tokens,
+        cache_hit=cache_hit,
+        latency_s=latency_s,
+        retries=retries,
+        response_format_used=level,
+        raw=raw,
+        finish_reason=choice.get("finish_reason"),
+    )
+
+
+def usable_completion(body: Any) -> bool:
+    if not isinstance(body, dict) or not isinstance(body.get("choices"), list) or not body["choices"]:
+        return False
+    first = body["choices"][0]
+    return isinstance(first, dict) and isinstance(first.get("message"), dict)
+
+
+def format_complaint(line: BatchResultLine) -> bool:
+    if line.status_code not in (400, 422) or line.body is None:
+        return False
+    error = line.body.get("error")
+    if isinstance(error, dict) and error.get("param") == "response_format":
+        return True
+    text = (line.error or "").lower()
+    return any(word in text for word in ("response_format", "json_schema", "json_object"))
+
+
+def chunk_digest(custom_ids: Sequence[str]) -> str:
+    """The identity of one batch's request set: the same requests give the same digest in any process."""
+    return hashlib.sha256("\n".join(sorted(custom_ids)).encode()).hexdigest()
