@@ -15,9 +15,11 @@ from typing import Any
 
 import pytest
 
+from mapgpt_cli.cli.run import _round_text
+from mapgpt_cli.llm.batching import RoundStatus
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.runs.batch_journal import BatchJournal
-from mapgpt_cli.testing.batch_server import BatchAPIServer
+from mapgpt_cli.testing.batch_server import BatchAPIServer, LineFaultPlan
 from tests.reliability._support import HashedModel, behaviour, cli_env, lines_by_id, run_cli, start_cli
 
 LIMIT = 10
@@ -151,3 +153,27 @@ def test_flags_that_do_not_fit_a_batch_run_fail_in_one_line(data_dir, tmp_path, 
     assert result.stderr.strip().splitlines() == [result.stderr.strip()]
     assert result.stderr.startswith("error: ") and message in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_episodes_whose_lines_kept_failing_are_re_run_with_retry_failed(data_dir, direct, tmp_path):
+    faults = LineFaultPlan(rate=0.05, seed=11, fail_attempts=99, status=500)
+    with BatchAPIServer(HashedModel(), line_faults=faults) as server:
+        result = run_cli(_batch_command(data_dir, tmp_path, server.base_url), cli_env(), tmp_path)
+        assert result.returncode == 0, result.stderr
+        failed = {i for i, line in lines_by_id(tmp_path / "run").items() if line["status"] == "api_error"}
+        assert failed and len(failed) < LIMIT
+        assert "--retry-failed" in result.stderr
+        server.line_faults = LineFaultPlan()  # the outage is over
+        retry = [*_batch_command(data_dir, tmp_path, server.base_url), "--retry-failed", str(tmp_path / "run")]
+        again = run_cli(retry, cli_env(), tmp_path)
+        assert again.returncode == 0, again.stderr
+        assert f"re-ran {len(failed)} failed episodes" in again.stderr
+    batched = lines_by_id(tmp_path / "run")
+    assert all(_without_cost(batched[i]) == _without_cost(direct[i]) for i in direct)
+
+
+def test_the_progress_text_names_the_round_its_status_and_counts():
+    status = RoundStatus(round=3, status="in_progress", batches=1, total=200, completed=120, failed=0)
+    assert _round_text(status) == "round 3 in_progress 120/200"
+    status = RoundStatus(round=4, status="done", batches=2, total=60_000, completed=59_990, failed=10)
+    assert _round_text(status) == "round 4 done 59990/60000 (10 failed) in 2 batches"
