@@ -243,15 +243,17 @@ class LockstepBackend:
     async def _run_round(self) -> None:
         items = sorted(self._pending.values(), key=lambda p: p.key)
         try:
+            recovered = False
             if not self._recovered:
                 self._recovered = True
-                if await self._recover(items):
-                    return  # the episodes it answered go on; the next round starts when all wait again
-            self._round += 1
-            self.stats.rounds += 1
-            self._emit("uploading", total=len(items))
-            infos = await asyncio.gather(*(self._run_batch(chunk) for chunk in self._chunks(items)))
-            await self._settle_all(items, [(self._round, info) for info in infos])
+                # The episodes it answers go on; the next round starts when all wait again.
+                recovered = await self._recover(items)
+            if not recovered:
+                self._round += 1
+                self.stats.rounds += 1
+                self._emit("uploading", total=len(items))
+                infos = await asyncio.gather(*(self._run_batch(chunk) for chunk in self._chunks(items)))
+                await self._settle_all(items, [(self._round, info) for info in infos])
         except asyncio.CancelledError:
             raise
         except BaseException as exc:
@@ -305,7 +307,7 @@ class LockstepBackend:
         self.stats.batches_resumed += len(found)
         self._round = max(self._round, *(round_no for round_no, _ in found))
         log.info("resuming %d batch(es) left in flight: %s", len(found), ", ".join(i.id for _, i in found))
-        polled = await asyncio.gather(*(self._poll(info) for _, info in found))
+        polled = await asyncio.gather(*(self._poll(info, round_no) for round_no, info in found))
         carried: set[str] = set()
         for info in polled:
             if info.input_file_id:
@@ -347,15 +349,19 @@ class LockstepBackend:
         self.stats.lines_sent += len(chunk)
         if self.journal is not None:
             self.journal.record_created(self._round, digest, info)
-        return await self._poll(info)
+        return await self._poll(info, self._round)
 
-    async def _poll(self, info: BatchInfo) -> BatchInfo:
+    async def _poll(self, info: BatchInfo, round_no: int) -> BatchInfo:
         while not info.done:
             self._emit(info.status, [info])
             await asyncio.sleep(self.poll_s)
             info = await self.batches.retrieve_batch(info.id)
         if info.status == "failed":
-            raise FatalLLMError(f"batch {info.id} failed validation: {info.errors or 'no reason given'}")
+            if self.journal is not None:
+                self.journal.record_finished(round_no, info)  # a restart must not wait for it again
+            raise FatalLLMError(
+                f"batch {info.id} of round {round_no} failed validation: {info.errors or 'no reason given'}"
+            )
         return info
 
     async def _results(self, info: BatchInfo) -> list[BatchResultLine]:

@@ -381,6 +381,8 @@ class BatchAPIServer:
             reply = self.responder(body)
         except ScriptedHTTPError as exc:
             return exc.status, {"error": {"message": exc.message, "type": "invalid_request_error", "param": exc.param}}
+        except Exception as exc:  # a responder bug shows up as a failed line the test can see
+            return 500, {"error": {"message": f"responder failed: {type(exc).__name__}: {exc}", "type": "server_error"}}
         prompt_tokens, completion_tokens = estimate_usage(body, reply)
         return 200, {
             "id": f"chatcmpl-batch-{hashlib.sha256(custom_id.encode()).hexdigest()[:12]}",

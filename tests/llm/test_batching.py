@@ -21,6 +21,7 @@ import pytest
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes
+from mapgpt_cli.errors import FatalLLMError
 from mapgpt_cli.llm.batch import BatchClient, BatchInfo
 from mapgpt_cli.llm.batching import LockstepBackend, RoundStatus
 from mapgpt_cli.llm.cache import ResponseCache
@@ -289,5 +290,41 @@ def test_a_refused_response_format_steps_down_as_the_direct_client_does(data_dir
     assert sent[:EPISODES] == ["json_schema"] * EPISODES and set(sent[EPISODES:]) == {"json_object"}
     assert backend.stats.lines_failed == 0
     direct = _lines(tmp_path / "direct")
+    batched = _lines(tmp_path / "run")
+    assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
+
+
+async def _stale_batch(base_url: str, lines: bytes) -> BatchInfo:
+    async with BatchClient(base_url, **FAST) as client:
+        return await client.create_batch(await client.upload_file(lines), {"mapgpt_run": "test-run"})
+
+
+def test_a_batch_left_open_that_carries_none_of_the_requests_does_not_stall_the_run(
+    data_dir, episodes, spec, direct, tmp_path
+):
+    line = {"custom_id": "unrelated", "method": "POST", "url": "/v1/chat/completions", "body": {"model": "m"}}
+    with BatchAPIServer(HashedModel()) as server:
+        stale = asyncio.run(_stale_batch(server.base_url, (json.dumps(line) + "\n").encode()))
+        _open_store(tmp_path / "run", data_dir).close()  # a run directory, then a journal in it
+        BatchJournal(tmp_path / "run").record_created(1, "unrelated-digest", stale)
+        # A stalled run would wait forever: bound it.
+        backend = asyncio.run(asyncio.wait_for(_batched(data_dir, episodes, spec, server.base_url, tmp_path), 60))
+        assert backend.stats.batches_resumed == 1
+        assert server.creates == 1 + max(len(line["steps"]) for line in direct.values())
+    assert BatchJournal(tmp_path / "run").open_batches() == []
+    batched = _lines(tmp_path / "run")
+    assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
+
+
+def test_a_batch_that_failed_validation_stops_the_run_once(data_dir, episodes, spec, direct, tmp_path):
+    with BatchAPIServer(HashedModel()) as server:
+        failed = asyncio.run(_stale_batch(server.base_url, b"not json\n"))
+        assert failed.status == "failed"
+        _open_store(tmp_path / "run", data_dir).close()
+        BatchJournal(tmp_path / "run").record_created(1, "bad-digest", failed)
+        with pytest.raises(FatalLLMError, match=f"batch {failed.id} of round 1 failed validation: invalid_json_line"):
+            asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path))
+        # Recorded as finished: the same command goes on without it.
+        asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path))
     batched = _lines(tmp_path / "run")
     assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
