@@ -108,6 +108,7 @@ class BatchAPIServer:
         line_faults: LineFaultPlan | None = None,
         expire_batches: tuple[int, ...] = (),
         http_faults: tuple[int | str | None, ...] = (),
+        api_key: str | None = None,
         port: int = 0,
     ) -> None:
         self.responder: Responder = responder or first_move_responder
@@ -120,6 +121,8 @@ class BatchAPIServer:
         self._batches: dict[str, _Batch] = {}  # insertion order = creation order
         self.counts = _Counts()
         self.http_faults = tuple(http_faults)
+        self.api_key = api_key  # when set, every call must carry `Authorization: Bearer <api_key>`
+        self.authorizations: list[str] = []  # the Authorization header of every call, as received
         self._calls = 0
         self._next_id = 0
         self._httpd: _HTTPServer | None = None
@@ -182,6 +185,11 @@ class BatchAPIServer:
             with self._lock:
                 fault = self.http_faults[self._calls] if self._calls < len(self.http_faults) else None
                 self._calls += 1
+            authorization = handler.headers.get("Authorization", "")
+            with self._lock:
+                self.authorizations.append(authorization)
+            if self.api_key is not None and authorization != f"Bearer {self.api_key}":
+                raise _Refusal(401, "Incorrect API key provided.")
             if isinstance(fault, int):
                 raise _Refusal(fault, f"scripted HTTP {fault}")
             status, body = self._route(handler.command, handler.path, handler.headers.get("Content-Type", ""), payload)

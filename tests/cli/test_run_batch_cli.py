@@ -177,3 +177,22 @@ def test_the_progress_text_names_the_round_its_status_and_counts():
     assert _round_text(status) == "round 3 in_progress 120/200"
     status = RoundStatus(round=4, status="done", batches=2, total=60_000, completed=59_990, failed=10)
     assert _round_text(status) == "round 4 done 59990/60000 (10 failed) in 2 batches"
+
+
+def test_the_key_goes_in_the_authorization_header_only(data_dir, tmp_path):
+    key = "sk-batch-Zq8vW3rT6yU1iO4pA7sD9fG2hJ5k"
+    with BatchAPIServer(HashedModel(), api_key=key) as server:
+        command = [*_batch_command(data_dir, tmp_path, server.base_url), "--limit", "2"]
+        result = run_cli(command, cli_env(OPENAI_API_KEY=key), tmp_path)
+        assert result.returncode == 0, result.stderr
+        assert server.authorizations and set(server.authorizations) == {f"Bearer {key}"}
+        refused = run_cli(
+            [*command[:-2], "--limit", "3", "--out", str(tmp_path / "other")],
+            cli_env(OPENAI_API_KEY=key + "-wrong"),
+            tmp_path,
+        )
+    assert refused.returncode == 1 and "refused the key (HTTP 401)" in refused.stderr
+    assert key not in refused.stderr and key not in result.stderr + result.stdout
+    for path in [*(tmp_path / "run").rglob("*"), *(tmp_path / "cache").rglob("*")]:
+        if path.is_file():
+            assert key.encode() not in path.read_bytes(), path
