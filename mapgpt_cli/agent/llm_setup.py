@@ -9,7 +9,7 @@ from pathlib import Path
 
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
-from mapgpt_cli.config import CacheMode, ClientConfig, RunConfig
+from mapgpt_cli.config import BASELINE_LLMS, CacheMode, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
@@ -56,7 +56,7 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
         return AgentHandle(agent=heuristic_agent(data_dir, config.dataset.value, **overrides))
 
     prices = load_prices(config.client.prices_file) if config.client.prices_file else None
-    spec = resolve_model(agent.llm, prices)
+    spec = resolve_model(agent.llm, prices, agents=(*BASELINE_LLMS, "heuristic"))
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **MapGPTConfig.overrides_from(agent))
     client, cache = _chat_client(config.client, max_concurrency=config.max_concurrency)
     lockstep = None

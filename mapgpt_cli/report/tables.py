@@ -2,6 +2,8 @@
 
 Several reports go side by side, one row each (and one row per group with `by="scan"`).
 Summary values keep the units of `mapgpt_cli.eval.summary`: NE and TL in metres, rates in percent.
+The rich table never cuts a number: on a narrow terminal the metric columns fold into further
+tables below the first (each repeating the run column) and long run names wrap.
 """
 
 from __future__ import annotations
@@ -10,15 +12,19 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+from rich.cells import cell_len
+from rich.console import Console, ConsoleOptions, RenderResult
 from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_RESAMPLES, DEFAULT_SEED, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
-from mapgpt_cli.eval.summary import SUMMARY_KEYS
+from mapgpt_cli.eval.summary import SUMMARY_KEYS, group_metrics
 
 FORMATS = ("table", "json", "csv", "markdown")
 
@@ -39,80 +45,210 @@ COLUMNS: tuple[tuple[str, str, int], ...] = (
 )
 
 
-def _rows(reports: Sequence[ScoreReport], by: str | None) -> list[tuple[ScoreReport, str | None, dict[str, Any]]]:
-    """(report, group or None for the whole run, summary) in display order."""
-    rows: list[tuple[ScoreReport, str | None, dict[str, Any]]] = []
+CI_DIGITS = 1  # with intervals a cell reads "47.7 [41.2, 54.2]": one decimal keeps the table readable
+
+
+@dataclass(frozen=True)
+class IntervalSettings:
+    """`--ci`: percentile bootstrap intervals over episodes, `resamples` draws from `seed`."""
+
+    resamples: int = DEFAULT_RESAMPLES
+    seed: int = DEFAULT_SEED
+
+
+Row = tuple[ScoreReport, str | None, dict[str, Any], dict[str, Interval]]
+
+
+def _rows(reports: Sequence[ScoreReport], by: str | None, ci: IntervalSettings | None = None) -> list[Row]:
+    """(report, group or None for the whole run, summary, intervals) in display order; no intervals without ci."""
+
+    def intervals(metrics: Sequence[Any]) -> dict[str, Interval]:
+        if ci is None or not metrics:
+            return {}
+        return bootstrap_intervals(metrics, resamples=ci.resamples, seed=ci.seed)
+
+    rows: list[Row] = []
     for report in reports:
-        rows.append((report, None, report.summary))
+        rows.append((report, None, report.summary, intervals(report.metrics)))
         if by:
-            rows.extend((report, group, summary) for group, summary in report.by(by).items())
+            groups = group_metrics(report.metrics, by)
+            rows.extend((report, group, summary, intervals(groups[group])) for group, summary in report.by(by).items())
     return rows
 
 
-def _cell(value: Any, digits: int) -> str:
+def _cell(value: Any, digits: int, interval: Interval | None = None) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
+    if interval is not None:
+        lo, hi = interval
+        return f"{value:.{CI_DIGITS}f} [{lo:.{CI_DIGITS}f}, {hi:.{CI_DIGITS}f}]"
     return f"{value:.{digits}f}" if digits else str(int(value))
 
 
-def render_table(reports: Sequence[ScoreReport], by: str | None = None) -> Table:
-    """A rich table: one row per report (and per group), the benchmark columns."""
-    table = Table(title=_title(reports), title_justify="left")
-    table.add_column("run")
-    if by:
-        table.add_column(by)
-    for _, header, _ in COLUMNS:
-        table.add_column(header, justify="right")
-    for report, group, summary in _rows(reports, by):
-        # Text, not str: a run name such as "run[2]" must not be read as rich markup.
-        lead = [Text(report.name)] + ([Text(group or "all")] if by else [])
-        table.add_row(
-            *lead, *(_cell(summary[key], digits) for key, _, digits in COLUMNS), end_section=bool(by) and group is None
-        )
-    return table
+def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> list[str]:
+    return [_cell(summary[key], digits, intervals.get(key)) for key, _, digits in COLUMNS]
 
 
-def _title(reports: Sequence[ScoreReport]) -> str:
+def score_cells(reports: Sequence[ScoreReport], ci: IntervalSettings | None = None) -> list[tuple[str, list[str]]]:
+    """(run name, the COLUMNS cells as text) per report, as the table and markdown show them."""
+    return [(report.name, _cells(summary, intervals)) for report, _, summary, intervals in _rows(reports, None, ci)]
+
+
+# Rich's default box with (0, 1) padding: each column costs its content plus 3 cells, the table 1 more.
+_COLUMN_OVERHEAD = 3
+_RUN_MIN_WIDTH = 10  # a run name wraps rather than pushing metrics off screen
+
+
+class ScoreTable:
+    """The score rows as one rich table, folded into several when the console is too narrow."""
+
+    def __init__(
+        self, reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None
+    ) -> None:
+        self.title = _title(reports, ci)
+        self.by = by
+        rows = _rows(reports, by, ci)
+        self.lead = [[report.name] + ([group or "all"] if by else []) for report, group, _, _ in rows]
+        self.cells = [_cells(summary, intervals) for _, _, summary, intervals in rows]
+        self.sections = [bool(by) and group is None for _, group, _, _ in rows]
+
+    @property
+    def row_count(self) -> int:
+        return len(self.cells)
+
+    def _width(self, column: int) -> int:
+        header = COLUMNS[column][1]
+        return max([cell_len(header)] + [cell_len(row[column]) for row in self.cells])
+
+    def tables(self, max_width: int) -> list[Table]:
+        """Tables that together hold every column, each at most `max_width` cells wide where possible."""
+        group_width = cell_len(self.by) if self.by else 0
+        if self.by:
+            group_width = max([group_width] + [cell_len(lead[1]) for lead in self.lead]) + _COLUMN_OVERHEAD
+        longest_name = max([3] + [cell_len(lead[0]) for lead in self.lead])
+        run_width = min(longest_name, max(_RUN_MIN_WIDTH, max_width // 4))
+        room = max_width - 1 - group_width - (run_width + _COLUMN_OVERHEAD)
+        widths = [self._width(column) + _COLUMN_OVERHEAD for column in range(len(COLUMNS))]
+        chunks = _pack(widths, room)
+        # As many tables, but as even as they can be: no lone column in the last one.
+        even = max(max(widths), -(-sum(widths) // len(chunks)))
+        while even < room and len(_pack(widths, even)) > len(chunks):
+            even += 1
+        chunks = _pack(widths, min(even, max(room, 1)))
+        return [self._table(chunk, run_width, first=k == 0) for k, chunk in enumerate(chunks)]
+
+    def _table(self, columns: list[int], run_width: int, *, first: bool) -> Table:
+        table = Table(title=self.title if first else None, title_justify="left")
+        table.add_column("run", overflow="fold", max_width=run_width)
+        if self.by:
+            table.add_column(self.by, no_wrap=True)
+        for column in columns:
+            table.add_column(COLUMNS[column][1], justify="right", no_wrap=True, min_width=self._width(column))
+        for lead, cells, section in zip(self.lead, self.cells, self.sections, strict=True):
+            # Text, not str: a run name such as "run[2]" must not be read as rich markup.
+            table.add_row(*(Text(v) for v in lead), *(cells[c] for c in columns), end_section=section)
+        return table
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        yield from self.tables(options.max_width)
+
+
+def _pack(widths: list[int], room: int) -> list[list[int]]:
+    """Column indices in order, cut into runs whose widths add up to at most `room` (at least one each)."""
+    chunks: list[list[int]] = [[]]
+    used = 0
+    for column, need in enumerate(widths):
+        if chunks[-1] and used + need > room:
+            chunks.append([])
+            used = 0
+        chunks[-1].append(column)
+        used += need
+    return chunks
+
+
+def render_table(
+    reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None
+) -> ScoreTable:
+    """A rich renderable: one row per report (and per group), the benchmark columns, folded to fit the width."""
+    return ScoreTable(reports, by, ci)
+
+
+def _title(reports: Sequence[ScoreReport], ci: IntervalSettings | None = None) -> str:
     sets = sorted({f"{r.dataset} {r.split}" for r in reports})
-    return f"{' / '.join(sets)} (NE, TL in m; rates in %)"
+    interval = f"; [95 % bootstrap interval, {ci.resamples:,} resamples, seed {ci.seed}]" if ci else ""
+    return f"{' / '.join(sets)} (NE, TL in m; rates in %{interval})"
 
 
-def render_markdown(reports: Sequence[ScoreReport], by: str | None = None) -> str:
+def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
     """A GitHub-flavoured markdown table with the same rows and columns as the rich table."""
     headers = ["run"] + ([by] if by else []) + [header for _, header, _ in COLUMNS]
     lines = [
         "| " + " | ".join(headers) + " |",
         "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(COLUMNS)) + "|",
     ]
-    for report, group, summary in _rows(reports, by):
+    for report, group, summary, intervals in _rows(reports, by, ci):
         cells = [report.name.replace("|", "\\|")] + ([group or "all"] if by else [])
-        cells += [_cell(summary[key], digits) for key, _, digits in COLUMNS]
+        cells += _cells(summary, intervals)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def render_csv(reports: Sequence[ScoreReport], by: str | None = None) -> str:
+def _csv_keys(ci: IntervalSettings | None) -> list[str]:
+    """Summary keys, each interval metric followed by its `<key>_ci_lo`, `<key>_ci_hi` columns under --ci."""
+    keys: list[str] = []
+    for key in SUMMARY_KEYS:
+        keys.append(key)
+        if ci is not None and key in CI_KEYS:
+            keys += [f"{key}_ci_lo", f"{key}_ci_hi"]
+    return keys
+
+
+def _with_intervals(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> dict[str, Any]:
+    """The summary with `"<key>_ci": [lo, hi]` after each metric that has an interval."""
+    out: dict[str, Any] = {}
+    for key, value in summary.items():
+        out[key] = value
+        if key in intervals:
+            out[f"{key}_ci"] = list(intervals[key])
+    return out
+
+
+def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
     """One CSV row per report (and per group), full-precision summary values under their summary keys."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["name", "dataset", "split"] + ([by] if by else []) + list(SUMMARY_KEYS))
-    for report, group, summary in _rows(reports, by):
+    keys = _csv_keys(ci)
+    writer.writerow(["name", "dataset", "split"] + ([by] if by else []) + keys)
+    for report, group, summary, intervals in _rows(reports, by, ci):
         lead = [report.name, report.dataset, report.split] + ([group or "all"] if by else [])
-        writer.writerow(lead + ["" if summary[key] is None else summary[key] for key in SUMMARY_KEYS])
+        flat = dict(summary)
+        for key, (lo, hi) in intervals.items():
+            flat[f"{key}_ci_lo"], flat[f"{key}_ci_hi"] = lo, hi
+        writer.writerow(lead + ["" if flat.get(key) is None else flat[key] for key in keys])
     return buffer.getvalue()
 
 
-def report_dict(report: ScoreReport, by: str | None = None) -> dict[str, Any]:
+def report_dict(report: ScoreReport, by: str | None = None, ci: IntervalSettings | None = None) -> dict[str, Any]:
     """The JSON object of one report: name, split, summary, optional breakdown, id lists and every episode."""
+    rows = _rows([report], by, ci)
     data: dict[str, Any] = {
         "name": report.name,
         "dataset": report.dataset,
         "split": report.split,
         "reverie_spl": report.reverie_spl,
-        "summary": dict(report.summary),
+        "summary": _with_intervals(report.summary, rows[0][3]),
     }
+    if ci is not None:
+        data["ci"] = {
+            "confidence": 0.95,
+            "method": "percentile bootstrap over episodes",
+            "resamples": ci.resamples,
+            "seed": ci.seed,
+        }
     if by:
-        data[f"by_{by}"] = report.by(by)
+        data[f"by_{by}"] = {
+            str(group): _with_intervals(summary, intervals) for _, group, summary, intervals in rows[1:]
+        }
     data["missing_ids"] = list(report.missing_ids)
     data["unknown_ids"] = list(report.unknown_ids)
     data["duplicate_ids"] = list(report.duplicate_ids)
@@ -131,17 +267,24 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def render_json(reports: Sequence[ScoreReport], by: str | None = None) -> str:
+def render_json(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
     """One report: its object; several: a list of objects, each with its "name"."""
-    objects = [_finite(report_dict(r, by)) for r in reports]
+    objects = [_finite(report_dict(r, by, ci)) for r in reports]
     return json.dumps(objects[0] if len(objects) == 1 else objects, indent=2, allow_nan=False) + "\n"
 
 
-def render(reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None) -> Table | str:
-    """Dispatch on the --format value."""
+def render(
+    reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None, ci: IntervalSettings | None = None
+) -> ScoreTable | str:
+    """Dispatch on the --format value; `ci` adds bootstrap intervals."""
     if not reports:
         raise ConfigError("nothing to render: no score report was given")
-    renderers = {"table": render_table, "json": render_json, "csv": render_csv, "markdown": render_markdown}
+    renderers: dict[str, Callable[[Sequence[ScoreReport], str | None, IntervalSettings | None], ScoreTable | str]] = {
+        "table": render_table,
+        "json": render_json,
+        "csv": render_csv,
+        "markdown": render_markdown,
+    }
     if fmt not in renderers:
         raise ConfigError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    return renderers[fmt](reports, by)
+    return renderers[fmt](reports, by, ci)

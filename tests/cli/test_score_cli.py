@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from rich.table import Table
 from rich.text import Text
 from typer.testing import CliRunner
 
@@ -21,7 +20,7 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import EpisodeMetrics
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import summarize
-from mapgpt_cli.report.tables import render_json
+from mapgpt_cli.report.tables import ScoreTable, render_json
 from mapgpt_cli.sim.scan import load_scan
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
@@ -234,7 +233,7 @@ def test_run_summary_renders_a_table_or_says_why_not(
     write(scored / "manifest.json", {"config": {}, "dataset": "r2r", "split": "val_unseen", "data_dir": str(data_dir)})
     (scored / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in oracle_entries))
     table = render_run_summary(scored)
-    assert isinstance(table, Table) and table.row_count == 1
+    assert isinstance(table, ScoreTable) and table.row_count == 1
 
     test_split = load_episodes(data_dir, "r2r", "test")[:2]
     blind = tmp_path / "blind"
@@ -248,3 +247,46 @@ def test_run_summary_renders_a_table_or_says_why_not(
     )
     note = render_run_summary(blind)
     assert isinstance(note, Text) and "no ground-truth goals" in note.plain
+
+
+# -- intervals (--ci) -------------------------------------------------------------------------------
+def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, golden_random: Path) -> None:
+    args = ["score", str(golden_random), "--data-dir", str(data_dir), "--ci", "--resamples", "2000", "--seed", "3"]
+    data = json.loads(runner.invoke(app, [*args, "--format", "json"]).stdout)
+    summary = data["summary"]
+    for key in ("sr", "osr", "spl", "ne", "ndtw", "sdtw", "cls", "tl"):
+        lo, hi = summary[f"{key}_ci"]
+        assert lo < summary[key] < hi, key
+    assert summary["sr_ci"] == pytest.approx([14.5, 17.5], abs=0.5)  # +-1.5 points at SR 16 % on 2349 episodes
+    assert data["ci"]["resamples"] == 2000 and data["ci"]["seed"] == 3
+    assert "steps_ci" not in summary
+
+    rows = list(csv.DictReader(io.StringIO(runner.invoke(app, [*args, "--format", "csv", "--by", "scan"]).stdout)))
+    assert len(rows) == 12
+    assert float(rows[0]["sr_ci_lo"]) == pytest.approx(summary["sr_ci"][0])
+    assert all(float(r["sr_ci_lo"]) <= float(r["sr"]) <= float(r["sr_ci_hi"]) for r in rows)
+
+    md = runner.invoke(app, [*args, "--format", "markdown"]).stdout.splitlines()
+    lo, hi = summary["sr_ci"]
+    assert f"| {summary['sr']:.1f} [{lo:.1f}, {hi:.1f}] |" in md[2]
+    table = runner.invoke(app, args)
+    assert f"{summary['sr']:.1f} [{lo:.1f}, {hi:.1f}]" in table.stdout and "bootstrap" in table.stdout
+
+
+def test_ci_by_scan_in_json_and_side_by_side(data_dir: Path, golden_dir: Path) -> None:
+    stop = golden_dir / "eval_reference" / "stop.json"
+    shortest = golden_dir / "eval_reference" / "shortest.json"
+    result = runner.invoke(
+        app,
+        ["score", str(stop), str(shortest), "--data-dir", str(data_dir), "--ci", "--by", "scan", "--format", "json"],
+    )
+    assert result.exit_code == 0, result.output
+    stop_data, shortest_data = json.loads(result.stdout)
+    assert shortest_data["summary"]["sr_ci"] == [100.0, 100.0] and stop_data["summary"]["sr_ci"] == [0.0, 0.0]
+    for scan, group in stop_data["by_scan"].items():
+        lo, hi = group["ne_ci"]
+        assert lo <= group["ne"] <= hi, scan
+
+
+def test_ci_rejects_zero_resamples(golden_random: Path) -> None:
+    assert_one_line_error(mapgpt("score", str(golden_random), "--ci", "--resamples", "0"), "--resamples")
