@@ -20,8 +20,9 @@ import httpx
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
-from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT, one_line
-from mapgpt_cli.llm.client import parse_retry_after
+from mapgpt_cli.http_headers import retry_after_from
+from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT
+from mapgpt_cli.llm.wire import one_line
 
 log = logging.getLogger("mapgpt.llm.batch")
 
@@ -294,7 +295,7 @@ class BatchClient:
         self._answered = True
         status = response.status_code
         if status == 429 or status >= 500:
-            retry_after = parse_retry_after(response.headers.get("retry-after"))
+            retry_after = retry_after_from(response.headers)
             raise _Transient(f"HTTP {status}: {_message(response)}", retry_after, maybe_done=status >= 500)
         if status in (401, 403):
             raise FatalLLMError(

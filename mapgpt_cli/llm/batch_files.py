@@ -8,23 +8,16 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from mapgpt_cli.errors import LLMError
-from mapgpt_cli.llm.client import ChatResponse
 from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.llm.types import ChatResponse
+from mapgpt_cli.llm.wire import is_format_complaint, one_line, usage_counts
 
 CHAT_ENDPOINT = "/v1/chat/completions"
-_MAX_MESSAGE_CHARS = 300
-
-
-def one_line(text: str) -> str:
-    """Whitespace folded, cut to a readable length: for error messages."""
-    line = re.sub(r"\s+", " ", text).strip()
-    return line if len(line) <= _MAX_MESSAGE_CHARS else line[: _MAX_MESSAGE_CHARS - 3] + "..."
 
 
 def input_line(custom_id: str, body: Mapping[str, Any]) -> bytes:
@@ -87,22 +80,13 @@ def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
     return results
 
 
-def completion_usage(raw: dict[str, Any]) -> tuple[int | None, int | None]:
-    usage = raw.get("usage")
-    if not isinstance(usage, dict):
-        return None, None
-    values = [usage.get(name) for name in ("prompt_tokens", "completion_tokens")]
-    counts = [int(v) if isinstance(v, int | float) and not isinstance(v, bool) else None for v in values]
-    return counts[0], counts[1]
-
-
 def response_from_raw(
     raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
 ) -> ChatResponse:
     """A ChatResponse from a Chat Completions body, as the direct client builds it."""
     choice = raw["choices"][0]
     message = choice.get("message") or {}
-    prompt_tokens, completion_tokens = completion_usage(raw)
+    prompt_tokens, completion_tokens = usage_counts(raw)
     return ChatResponse(
         text=message_text(message.get("content"), sep=""),
         prompt_tokens=prompt_tokens,
@@ -124,13 +108,12 @@ def usable_completion(body: Any) -> bool:
 
 
 def format_complaint(line: BatchResultLine) -> bool:
+    """Whether a failed line is the server refusing the response_format asked for (as the direct client judges it)."""
     if line.status_code not in (400, 422) or line.body is None:
         return False
     error = line.body.get("error")
-    if isinstance(error, dict) and error.get("param") == "response_format":
-        return True
-    text = (line.error or "").lower()
-    return any(word in text for word in ("response_format", "json_schema", "json_object"))
+    param = str(error.get("param")) if isinstance(error, dict) and error.get("param") else None
+    return is_format_complaint(line.error, param)
 
 
 def chunk_digest(custom_ids: Sequence[str]) -> str:

@@ -28,7 +28,6 @@ from mapgpt_cli.llm.batch import BatchClient, BatchInfo
 from mapgpt_cli.llm.batch_files import (
     BatchResultLine,
     chunk_digest,
-    completion_usage,
     format_complaint,
     input_custom_ids,
     input_line,
@@ -37,7 +36,9 @@ from mapgpt_cli.llm.batch_files import (
     usable_completion,
 )
 from mapgpt_cli.llm.cache import canonical_request_json, request_key
-from mapgpt_cli.llm.client import RESPONSE_FORMATS, ChatClient, ChatRequest, ChatResponse
+from mapgpt_cli.llm.client import ChatClient
+from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse
+from mapgpt_cli.llm.wire import usage_counts
 
 log = logging.getLogger("mapgpt.llm.batching")
 
@@ -386,7 +387,7 @@ class LockstepBackend:
                     request_json=canonical_request_json(pending.request, self.client.base_url),
                     raw=raw,
                 )
-            prompt_tokens, completion_tokens = completion_usage(raw)
+            prompt_tokens, completion_tokens = usage_counts(raw)
             self.stats.prompt_tokens += prompt_tokens or 0
             self.stats.completion_tokens += completion_tokens or 0
             self._pending.pop(pending.key, None)

@@ -27,8 +27,8 @@ from types import TracebackType
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from mapgpt_cli.llm.scripted_server import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.batch_input import CHAT_ENDPOINT, multipart_fields, validate_input
+from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 
 LOOPBACK = "127.0.0.1"
 

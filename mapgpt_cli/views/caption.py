@@ -21,10 +21,10 @@ from typing import Any, Protocol
 
 from mapgpt_cli.data.captions import SceneCaption, view_key, write_captions
 from mapgpt_cli.errors import DataError, FatalLLMError, LLMError
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.messages import image_data_uri, image_part
 from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 
 MAX_OBJECTS = 8  # asked for, and kept, per view (the agent shows at most 8 per view)
 MAX_SCENE_CHARS = 200

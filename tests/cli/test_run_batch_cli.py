@@ -17,8 +17,8 @@ import pytest
 
 from mapgpt_cli.cli.run import _round_text
 from mapgpt_cli.llm.batching import RoundStatus
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.runs.batch_journal import BatchJournal
+from mapgpt_cli.testing import ScriptedChatServer
 from mapgpt_cli.testing.batch_server import BatchAPIServer, LineFaultPlan
 from tests.reliability._support import HashedModel, behaviour, cli_env, lines_by_id, run_cli, start_cli
 

@@ -27,11 +27,11 @@ from mapgpt_cli.llm.batching import LockstepBackend, RoundStatus
 from mapgpt_cli.llm.cache import ResponseCache
 from mapgpt_cli.llm.client import ChatClient
 from mapgpt_cli.llm.models import ModelSpec, batch_priced, resolve_model
-from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.runs.batch_journal import BatchJournal
 from mapgpt_cli.runs.manifest import build_manifest
 from mapgpt_cli.runs.runner import run_episodes
 from mapgpt_cli.runs.store import RunStore
+from mapgpt_cli.testing import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.testing.batch_server import BatchAPIServer, LineFaultPlan
 from tests.reliability._support import HashedModel, behaviour
 

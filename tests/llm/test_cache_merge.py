@@ -9,10 +9,10 @@ import sys
 import pytest
 
 from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.llm import ChatRequest
 from mapgpt_cli.llm.cache import ResponseCache, request_key
 from mapgpt_cli.llm.cache_merge import merge_caches
-from mapgpt_cli.llm.client import ChatRequest
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
+from mapgpt_cli.testing import ScriptedChatServer
 from tests.llm._support import fast_client, run
 
 
