@@ -22,15 +22,12 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from types import TracebackType
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from mapgpt_cli.testing.batch_input import CHAT_ENDPOINT, multipart_fields, validate_input
+from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
-
-LOOPBACK = "127.0.0.1"
 
 
 @dataclass(frozen=True)
@@ -70,26 +67,6 @@ class _Counts:
     line_attempts: Counter[str] = field(default_factory=Counter)
 
 
-class _Handler(BaseHTTPRequestHandler):
-    protocol_version = "HTTP/1.1"
-    disable_nagle_algorithm = True
-    server: _HTTPServer
-
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
-        return
-
-    def do_GET(self) -> None:  # noqa: N802 - stdlib name
-        self.server.owner.handle(self)
-
-    def do_POST(self) -> None:  # noqa: N802
-        self.server.owner.handle(self)
-
-
-class _HTTPServer(ThreadingHTTPServer):
-    daemon_threads = True
-    owner: BatchAPIServer
-
-
 class _Refusal(Exception):
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
@@ -97,8 +74,10 @@ class _Refusal(Exception):
         self.message = message
 
 
-class BatchAPIServer:
+class BatchAPIServer(LoopbackServer):
     """`with BatchAPIServer(responder) as srv:` serves the Batch API at `srv.base_url`."""
+
+    thread_name = "batch-api-server"
 
     def __init__(
         self,
@@ -111,12 +90,13 @@ class BatchAPIServer:
         api_key: str | None = None,
         port: int = 0,
     ) -> None:
+        super().__init__(port=port)
         self.responder: Responder = responder or first_move_responder
         self.complete_after_s = float(complete_after_s)
         self.line_faults = line_faults or LineFaultPlan()
         self.expire_batches = frozenset(expire_batches)  # creation indexes of batches that expire half done
-        self._port = port
-        self._lock = threading.Lock()
+        # The batches' state; not the base class's lock, which guards the request log.
+        self._state = threading.Lock()
         self._files: dict[str, tuple[str, bytes]] = {}  # id -> (purpose, content)
         self._batches: dict[str, _Batch] = {}  # insertion order = creation order
         self.counts = _Counts()
@@ -125,91 +105,49 @@ class BatchAPIServer:
         self.authorizations: list[str] = []  # the Authorization header of every call, as received
         self._calls = 0
         self._next_id = 0
-        self._httpd: _HTTPServer | None = None
-        self._thread: threading.Thread | None = None
-
-    # -- lifecycle
-    def start(self) -> BatchAPIServer:
-        httpd = _HTTPServer((LOOPBACK, self._port), _Handler)
-        httpd.owner = self
-        self._httpd = httpd
-        self._thread = threading.Thread(
-            target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, name="batch-api-server", daemon=True
-        )
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        if self._httpd is not None:
-            self._httpd.shutdown()
-            self._httpd.server_close()
-            self._httpd = None
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-            self._thread = None
-
-    def __enter__(self) -> BatchAPIServer:
-        return self.start()
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.stop()
 
     @property
     def base_url(self) -> str:
-        if self._httpd is None:
-            raise RuntimeError("the server is not running")
-        return f"http://{LOOPBACK}:{self._httpd.server_address[1]}/v1"
+        return f"{self.origin}/v1"
 
     @property
     def creates(self) -> int:
-        with self._lock:
+        with self._state:
             return self.counts.creates
 
     def batches(self) -> list[dict[str, Any]]:
         """Every batch object, oldest first, as a retrieve would show it now."""
-        with self._lock:
+        with self._state:
             return [self._advance(b) for b in self._batches.values()]
 
     def batch_lines(self, batch_id: str) -> list[dict[str, Any]]:
         """The parsed input lines of a batch."""
-        with self._lock:
+        with self._state:
             return list(self._batches[batch_id].lines)
 
     # -- request handling
-    def handle(self, handler: _Handler) -> None:
+    def respond(self, exchange: Exchange) -> None:
         try:
-            length = int(handler.headers.get("Content-Length") or 0)
-            payload = handler.rfile.read(length) if length else b""
-            with self._lock:
+            with self._state:
                 fault = self.http_faults[self._calls] if self._calls < len(self.http_faults) else None
                 self._calls += 1
-            authorization = handler.headers.get("Authorization", "")
-            with self._lock:
+                authorization = exchange.headers.get("authorization", "")
                 self.authorizations.append(authorization)
             if self.api_key is not None and authorization != f"Bearer {self.api_key}":
                 raise _Refusal(401, "Incorrect API key provided.")
             if isinstance(fault, int):
                 raise _Refusal(fault, f"scripted HTTP {fault}")
-            status, body = self._route(handler.command, handler.path, handler.headers.get("Content-Type", ""), payload)
+            content_type = exchange.headers.get("content-type", "")
+            status, body = self._route(exchange.method, exchange.path, content_type, exchange.raw_body)
             if isinstance(fault, str) and fault.startswith("lost:"):
                 raise _Refusal(int(fault.split(":", 1)[1]), "scripted: the request was done but its answer lost")
         except _Refusal as exc:
-            kind = "invalid_request_error" if exc.status < 500 else "server_error"
-            status, body = exc.status, {"error": {"message": exc.message, "type": kind, "param": None, "code": None}}
-        except (BrokenPipeError, ConnectionResetError):
-            handler.close_connection = True
+            exchange.send_error(exc.status, exc.message)
             return
-        data = body if isinstance(body, bytes) else json.dumps(body).encode()
-        handler.send_response(status)
-        handler.send_header(
-            "Content-Type", "application/octet-stream" if isinstance(body, bytes) else "application/json"
-        )
-        handler.send_header("Content-Length", str(len(data)))
-        handler.end_headers()
-        handler.wfile.write(data)
-        handler.wfile.flush()
+        if isinstance(body, bytes):
+            exchange.send_bytes(status, body, "application/octet-stream")
+        else:
+            exchange.send_json(status, body)
 
     def _route(self, method: str, target: str, content_type: str, payload: bytes) -> tuple[int, Any]:
         parts = urlsplit(target)
@@ -217,7 +155,7 @@ class BatchAPIServer:
         segments = path.split("/")[1:]  # ["v1", "batches", id, ...]
         if segments[:1] != ["v1"] or len(segments) < 2:
             raise _Refusal(404, f"unknown path {path}")
-        with self._lock:
+        with self._state:
             if method == "POST" and segments[1:] == ["files"]:
                 return 200, self._upload(content_type, payload)
             if method == "GET" and len(segments) == 4 and segments[1] == "files" and segments[3] == "content":
