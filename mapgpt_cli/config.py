@@ -337,6 +337,11 @@ class RunConfig:
     )
     reverie_spl: ReverieSpl = _flag(ReverieSpl.ANNOTATED, "--reverie-spl")  # scoring only: never part of the identity
     retry_failed: bool = _flag(False, "--retry-failed")  # re-run the episodes `out` holds as failed
+    # The Batch API changes how replies are fetched and priced, not which: never part of the identity.
+    batch: bool = _flag(False, "--batch")
+    batch_poll_s: float = _flag(
+        30.0, "--batch-poll", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    )
     agent: AgentConfig = field(default_factory=AgentConfig)
     client: ClientConfig = field(default_factory=ClientConfig)
 

@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mapgpt_cli.agent.baselines import BASELINES, RandomAgent
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.config import RunConfig
+from mapgpt_cli.errors import ConfigError
+
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.batching import BatchSettings
 
 
-def build_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
-    """The agent `config.agent` describes, ready for the episode loop."""
+def build_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None) -> AgentHandle:
+    """The agent `config.agent` describes, ready for the episode loop (its model calls batched with `batch`)."""
     agent = config.agent
+    if batch is not None and (agent.is_baseline or agent.llm == "heuristic"):
+        raise ConfigError(f"--batch needs a model agent (--llm gpt-4o, openai:<model>, ...), not {agent.llm}")
     if agent.llm == "random":
         return AgentHandle(agent=RandomAgent(seed=agent.seed))
     if agent.is_baseline:
@@ -19,4 +26,4 @@ def build_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
     # Deferred for start-up time only: a baseline run never loads httpx, sqlite or the prompt stack.
     from mapgpt_cli.agent.llm_setup import build_model_agent
 
-    return build_model_agent(config, data_dir=data_dir)
+    return build_model_agent(config, data_dir=data_dir, batch=batch)

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mapgpt_cli.agent.base import Agent
+
+if TYPE_CHECKING:  # the model stack loads only when a model agent is built
+    from mapgpt_cli.llm.batching import LockstepBackend
 
 
 def _no_stats() -> dict[str, Any]:
@@ -24,3 +27,4 @@ class AgentHandle:
     agent: Agent
     aclose: Callable[[], Coroutine[Any, Any, None]] | None = None
     stats: Callable[[], dict[str, Any]] = field(default=_no_stats)
+    tracker: LockstepBackend | None = None  # a Batch API backend: the runner tells it how many episodes are live

@@ -11,9 +11,10 @@ from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.config import BASELINE_LLMS, CacheMode, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
-from mapgpt_cli.llm.models import load_prices, resolve_model
+from mapgpt_cli.llm.models import batch_priced, load_prices, resolve_model
 from mapgpt_cli.llm.ratelimit import RateLimiter
 
 CACHE_FILE = "responses.sqlite"
@@ -43,8 +44,8 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / CACHE_FILE if cache_dir else default_cache_path()
 
 
-def build_model_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
-    """MapGPT on the model `config.agent.llm` names, or on the no-model heuristic backend."""
+def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None) -> AgentHandle:
+    """MapGPT on the model `config.agent.llm` names (through the Batch API with `batch`), or on the heuristic."""
     agent = config.agent
     if agent.llm == "heuristic":
         from mapgpt_cli.agent.heuristic import heuristic_agent  # its tables load only for this agent
@@ -58,12 +59,26 @@ def build_model_agent(config: RunConfig, *, data_dir: Path) -> AgentHandle:
     spec = resolve_model(agent.llm, prices, agents=(*BASELINE_LLMS, "heuristic"))
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **MapGPTConfig.overrides_from(agent))
     client, cache = _chat_client(config.client, max_concurrency=config.max_concurrency)
+    lockstep = None
+    if batch is not None:
+        api_key = resolve_api_key(config.client.api_key_env, base_url=client.base_url)
+        lockstep = LockstepBackend.over(client, api_key, batch)
 
     async def aclose() -> None:
+        if lockstep is not None:
+            await lockstep.aclose()
         await client.aclose()
         if cache is not None:
             cache.close()
 
+    if lockstep is not None:
+        # Costs at the Batch API rate; the direct client only serves the response cache.
+        return AgentHandle(
+            agent=MapGPTAgent(mapgpt, lockstep, batch_priced(spec)),
+            aclose=aclose,
+            stats=lambda: {"llm": asdict(client.stats), "batch": lockstep.stats_dict()},
+            tracker=lockstep,
+        )
     return AgentHandle(
         agent=MapGPTAgent(mapgpt, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
     )

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
@@ -15,11 +15,26 @@ from mapgpt_cli.config import RunConfig
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
 
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.batching import RoundStatus
+
 
 def _stats_text(p: RunProgress) -> str:
     text = f"SR {p.sr:5.1f}  OSR {p.osr:5.1f}  NE {p.ne_m:5.2f} m"
     if p.prompt_tokens or p.completion_tokens:
         text += f"  tok {p.prompt_tokens + p.completion_tokens:,}  ${p.cost_usd:.2f}"
+    return text
+
+
+def _round_text(status: RoundStatus) -> str:
+    """`round 3 in_progress 120/200` (with failures and the number of batches when there are any)."""
+    text = f"round {status.round} {status.status}"
+    if status.total:
+        text += f" {status.completed}/{status.total}"
+    if status.failed:
+        text += f" ({status.failed} failed)"
+    if status.batches > 1:
+        text += f" in {status.batches} batches"
     return text
 
 
@@ -116,6 +131,10 @@ def run_command(
     retry_failed: Path | None = typer.Option(
         None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
     ),
+    batch: bool = typer.Option(
+        False, "--batch", help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds)."
+    ),
+    batch_poll_s: float = typer.Option(30.0, "--batch-poll", help="Seconds between two looks at a batch in flight."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
@@ -196,9 +215,14 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     def on_episode(line: dict[str, Any], p: RunProgress) -> None:
         progress.update(task_id, completed=p.done, stats=_stats_text(p))
 
+    def on_batch(status: RoundStatus) -> None:
+        progress.update(task_id, description=f"{config.agent.llm} {_round_text(status)}")
+
     with progress:
         try:
-            result = execute_run(config, on_episode=on_episode, on_start=on_start)
+            result = execute_run(
+                config, on_episode=on_episode, on_start=on_start, on_batch=on_batch if config.batch else None
+            )
         except BaseException:
             # The one-line error (or "interrupted") says what happened; a stale bar above it is noise.
             progress.live.transient = True

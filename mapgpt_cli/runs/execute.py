@@ -7,11 +7,11 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
-from mapgpt_cli.config import RunConfig
+from mapgpt_cli.config import CacheMode, RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
@@ -22,6 +22,9 @@ from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.shards import parse_shard
 from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
 from mapgpt_cli.sim.scan import load_scan
+
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.batching import BatchSettings, RoundStatus
 
 SUBSET_SOURCES = {"72scenes": ["train", "val_unseen"], "val_unseen_500": ["val_unseen"]}
 
@@ -94,6 +97,34 @@ def check_episodes_in_graphs(data_dir: Path, episodes: list[Episode]) -> None:
                 )
 
 
+def check_batch(config: RunConfig) -> None:
+    """Flags that do not combine with --batch."""
+    if not config.batch:
+        return
+    if config.cost_limit_usd is not None:
+        raise ConfigError(
+            "--cost-limit does not combine with --batch (every episode starts in the first round); use --limit"
+        )
+    if config.client.cache_mode is CacheMode.OFF:
+        raise ConfigError(
+            "--batch needs the response cache (a restarted run replays its finished rounds from it); drop --cache off"
+        )
+
+
+def _batch_settings(
+    config: RunConfig, run_dir: Path, on_batch: Callable[[RoundStatus], None] | None
+) -> BatchSettings | None:
+    if not config.batch:
+        return None
+    # Only batch runs load the Batch API stack.
+    from mapgpt_cli.llm.batching import BatchSettings
+    from mapgpt_cli.runs.batch_journal import BatchJournal, batch_run_id
+
+    return BatchSettings(
+        run_id=batch_run_id(run_dir), journal=BatchJournal(run_dir), poll_s=config.batch_poll_s, on_status=on_batch
+    )
+
+
 def _counters(lines: list[dict[str, Any]]) -> RunProgress:
     counted = RunProgress(total=len(lines))
     for line in lines:
@@ -105,6 +136,7 @@ def execute_run(
     config: RunConfig,
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     on_start: Callable[[RunProgress, Path], None] | None = None,
+    on_batch: Callable[[RoundStatus], None] | None = None,
 ) -> RunResult:
     """Run (or resume) an evaluation and write its run directory.
 
@@ -112,6 +144,7 @@ def execute_run(
     and run again, asking the model afresh (as are any the run has not finished yet); every other
     line stays as it is.
     """
+    check_batch(config)
     config = resolve_episodes_file(config)
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes, source = select_run_episodes(config, data_dir)
@@ -133,7 +166,7 @@ def execute_run(
     if config.retry_failed:
         config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
-    handle = build_agent(config, data_dir=data_dir)
+    handle = build_agent(config, data_dir=data_dir, batch=_batch_settings(config, run_dir, on_batch))
     try:
         store = RunStore.open(
             run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
@@ -206,11 +239,13 @@ async def _run(
             episodes,
             store,
             data_dir=data_dir,
-            max_concurrency=config.max_concurrency,
+            # In lockstep every unfinished episode is in flight: a round is all of their next steps.
+            max_concurrency=len(episodes) if handle.tracker is not None else config.max_concurrency,
             max_steps=config.max_steps,
             cost_limit_usd=config.cost_limit_usd,
             reverie_spl=config.reverie_spl.value,
             on_episode=on_episode,
+            tracker=handle.tracker,
         )
     finally:
         if handle.aclose is not None:
