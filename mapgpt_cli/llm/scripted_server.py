@@ -52,6 +52,8 @@ TOKENS_PER_MESSAGE = 4
 TOKENS_PER_IMAGE = 85
 
 Responder = Callable[[dict[str, Any]], str]
+# (request body, reply) -> the completion's `usage` object; see llm/scripted_usage.TokenUsage.
+UsageCounter = Callable[[dict[str, Any], str], dict[str, Any]]
 
 
 class ScriptedHTTPError(Exception):
@@ -113,6 +115,7 @@ class RecordedRequest:
     fault: str | None
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    cached_tokens: int = 0
 
     @property
     def response_format(self) -> str:
@@ -234,6 +237,7 @@ class ScriptedChatServer:
         faults: FaultPlan | None = None,
         port: int = 0,
         include_usage: bool = True,
+        usage: UsageCounter | None = None,
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s cannot be negative")
@@ -241,6 +245,7 @@ class ScriptedChatServer:
         self.latency_s = float(latency_s)
         self.faults = faults or FaultPlan()
         self.include_usage = include_usage
+        self.usage = usage  # None: estimate usage from text length
         self._port = port
         self._lock = threading.Lock()
         self._idle = threading.Condition(self._lock)
@@ -332,7 +337,7 @@ class ScriptedChatServer:
             "body": None,
             "status": None,
             "fault": None,
-            "usage": (0, 0),
+            "usage": (0, 0, 0),
             "recorded": False,
         }
         try:
@@ -385,6 +390,7 @@ class ScriptedChatServer:
                     fault=outcome["fault"],
                     prompt_tokens=outcome["usage"][0],
                     completion_tokens=outcome["usage"][1],
+                    cached_tokens=outcome["usage"][2],
                 )
             )
 
@@ -413,8 +419,17 @@ class ScriptedChatServer:
         self._send_json(handler, outcome, 200, self._completion(outcome, body=body, reply=reply))
 
     def _completion(self, outcome: dict[str, Any], *, body: dict[str, Any], reply: str) -> dict[str, Any]:
-        prompt_tokens, completion_tokens = estimate_usage(body, reply)
-        outcome["usage"] = (prompt_tokens, completion_tokens)
+        if self.usage is not None:
+            usage = self.usage(body, reply)
+        else:
+            prompt_tokens, completion_tokens = estimate_usage(body, reply)
+            usage = {
+                "prompt_tokens": prompt_tokens,
+                "completion_tokens": completion_tokens,
+                "total_tokens": prompt_tokens + completion_tokens,
+            }
+        cached = (usage.get("prompt_tokens_details") or {}).get("cached_tokens", 0)
+        outcome["usage"] = (usage["prompt_tokens"], usage["completion_tokens"], cached)
         completion: dict[str, Any] = {
             "id": f"chatcmpl-scripted-{random.getrandbits(48):012x}",
             "object": "chat.completion",
@@ -423,11 +438,7 @@ class ScriptedChatServer:
             "choices": [{"index": 0, "message": {"role": "assistant", "content": reply}, "finish_reason": "stop"}],
         }
         if self.include_usage:
-            completion["usage"] = {
-                "prompt_tokens": prompt_tokens,
-                "completion_tokens": completion_tokens,
-                "total_tokens": prompt_tokens + completion_tokens,
-            }
+            completion["usage"] = usage
         return completion
 
     def _retry_after_header(self) -> dict[str, str]:
@@ -550,11 +561,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency", type=float, default=0.0, help="seconds to wait before each answer")
     parser.add_argument("--fault-rate", type=float, default=0.0, help="share of requests that get a transient fault")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draw")
+    parser.add_argument(
+        "--real-tokens",
+        action="store_true",
+        help="report usage counted with the model's real tokenizer, cached prompt tokens included",
+    )
     args = parser.parse_args(argv)
     if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
         parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
+    usage = None
+    if args.real_tokens:
+        from mapgpt_cli.llm.scripted_usage import TokenUsage
+
+        usage = TokenUsage()
     server = ScriptedChatServer(
-        latency_s=args.latency, port=args.port, faults=FaultPlan(rate=args.fault_rate, seed=args.seed)
+        latency_s=args.latency, port=args.port, faults=FaultPlan(rate=args.fault_rate, seed=args.seed), usage=usage
     )
     try:
         server.start()
