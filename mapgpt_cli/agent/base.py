@@ -35,6 +35,7 @@ class StepRecord:
     plan: str | None = None
     prompt_tokens: int | None = None
     completion_tokens: int | None = None
+    cached_prompt_tokens: int | None = None  # of prompt_tokens, served from the provider's prompt cache
     cost_usd: float = 0.0
     latency_s: float = 0.0
     cache_hit: bool | None = None

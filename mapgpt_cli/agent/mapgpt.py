@@ -206,6 +206,7 @@ class MapGPTPolicy:
             plan=parsed.plan,
             prompt_tokens=response.prompt_tokens,
             completion_tokens=response.completion_tokens,
+            cached_prompt_tokens=response.cached_prompt_tokens,
             cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
             latency_s=response.latency_s,
             cache_hit=response.cache_hit,

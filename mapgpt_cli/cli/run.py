@@ -20,7 +20,10 @@ from mapgpt_cli.runs.store import read_manifest
 def _stats_text(p: RunProgress) -> str:
     text = f"SR {p.sr:5.1f}  OSR {p.osr:5.1f}  NE {p.ne_m:5.2f} m"
     if p.prompt_tokens or p.completion_tokens:
-        text += f"  tok {p.prompt_tokens + p.completion_tokens:,}  ${p.cost_usd:.2f}"
+        text += f"  tok {p.prompt_tokens + p.completion_tokens:,}"
+        if p.cached_prompt_tokens:
+            text += f" ({100.0 * p.cached_prompt_tokens / max(1, p.prompt_tokens):.0f}% in cached)"
+        text += f"  ${p.cost_usd:.2f}"
     return text
 
 

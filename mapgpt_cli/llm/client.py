@@ -78,6 +78,7 @@ class ChatResponse:
     response_format_used: str
     raw: dict
     finish_reason: str | None = None
+    cached_prompt_tokens: int | None = None  # usage.prompt_tokens_details.cached_tokens, when reported
 
 
 @dataclass
@@ -92,6 +93,7 @@ class ClientStats:
     rate_limited: int = 0  # 429 answers
     prompt_tokens: int = 0  # as reported by the server, cache hits excluded
     completion_tokens: int = 0
+    cached_prompt_tokens: int = 0  # of prompt_tokens, served from the provider's prompt cache
 
 
 def resolve_base_url(flag: str | None = None) -> str:
@@ -201,16 +203,20 @@ def _is_format_complaint(message: str | None, param: str | None) -> bool:
     return any(word in text for word in ("response_format", "json_schema", "json_object", "response format"))
 
 
+def _count(container: Any, name: str) -> int | None:
+    value = container.get(name) if isinstance(container, dict) else None
+    return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+
 def _usage(raw: dict) -> tuple[int | None, int | None]:
     usage = raw.get("usage")
-    if not isinstance(usage, dict):
-        return None, None
+    return _count(usage, "prompt_tokens"), _count(usage, "completion_tokens")
 
-    def count(name: str) -> int | None:
-        value = usage.get(name)
-        return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
 
-    return count("prompt_tokens"), count("completion_tokens")
+def _cached_tokens(raw: dict) -> int | None:
+    """usage.prompt_tokens_details.cached_tokens (OpenAI's prompt caching), None when not reported."""
+    usage = raw.get("usage")
+    return _count(usage.get("prompt_tokens_details") if isinstance(usage, dict) else None, "cached_tokens")
 
 
 def _response_format_body(request: ChatRequest, level: str) -> dict | None:
@@ -382,6 +388,7 @@ class ChatClient:
             response_format_used=level,
             raw=raw,
             finish_reason=choice.get("finish_reason"),
+            cached_prompt_tokens=_cached_tokens(raw),
         )
 
     def _body(self, request: ChatRequest, level: str) -> dict[str, Any]:
@@ -482,6 +489,7 @@ class ChatClient:
                 permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
                 self.stats.prompt_tokens += prompt_tokens or 0
                 self.stats.completion_tokens += completion_tokens or 0
+                self.stats.cached_prompt_tokens += _cached_tokens(raw) or 0
             return raw
 
     def _not_chat_completions(self, what: str) -> LLMError:

@@ -17,10 +17,11 @@ CUSTOM_PREFIX = "openai:"
 
 @dataclass(frozen=True)
 class ModelPrice:
-    """USD per one million tokens."""
+    """USD per one million tokens; `cached_input_per_1m_usd` None = no cached rate (full input price)."""
 
     input_per_1m_usd: float
     output_per_1m_usd: float
+    cached_input_per_1m_usd: float | None = None
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,8 @@ class ModelSpec:
     input_per_1m_usd: float
     output_per_1m_usd: float
     price_known: bool = True  # False for `openai:<model>` without a price override: costs show as 0
+    # USD per 1M prompt tokens served from the provider's prompt cache; None = billed at the full rate.
+    cached_input_per_1m_usd: float | None = None
     # Text-only models see each view as a description written by a separate captioning stage.
     two_stage: bool = False
 
@@ -51,11 +54,14 @@ class ModelSpec:
 
     @property
     def price(self) -> ModelPrice:
-        return ModelPrice(self.input_per_1m_usd, self.output_per_1m_usd)
+        return ModelPrice(self.input_per_1m_usd, self.output_per_1m_usd, self.cached_input_per_1m_usd)
 
 
-# List prices (USD per 1M tokens) at the time the MapGPT experiments were run; override with
-# --prices FILE when they change.
+# Each alias sends a pinned snapshot, so a run means the same model whenever it is made (the
+# manifest records the name sent). gpt-4v keeps the paper's gpt-4-vision-preview, which OpenAI
+# has shut down; gpt-4o pins 2024-08-06, the first snapshot with json_schema structured outputs
+# (the paper's gpt-4o-2024-05-13 is `openai:gpt-4o-2024-05-13`). List prices in USD per 1M
+# tokens as OpenAI publishes them for these snapshots; override with --prices FILE.
 _BUILTIN: tuple[ModelSpec, ...] = (
     ModelSpec(
         alias="gpt-4v",
@@ -69,17 +75,18 @@ _BUILTIN: tuple[ModelSpec, ...] = (
     ),
     ModelSpec(
         alias="gpt-4o",
-        model="gpt-4o",
+        model="gpt-4o-2024-08-06",
         supports_images=True,
         output="json",
         observations="images",
         image_limit=20,
         input_per_1m_usd=2.5,
         output_per_1m_usd=10.0,
+        cached_input_per_1m_usd=1.25,
     ),
     ModelSpec(
         alias="gpt-4",
-        model="gpt-4",
+        model="gpt-4-0613",
         supports_images=False,
         output="text",
         observations="text",
@@ -90,7 +97,7 @@ _BUILTIN: tuple[ModelSpec, ...] = (
     ),
     ModelSpec(
         alias="gpt-3.5",
-        model="gpt-3.5-turbo",
+        model="gpt-3.5-turbo-0125",
         supports_images=False,
         output="text",
         observations="text",
@@ -101,14 +108,36 @@ _BUILTIN: tuple[ModelSpec, ...] = (
 )
 BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
 
+# Published list prices of OpenAI API model names reachable as `openai:<model>` (USD per 1M:
+# input, output, cached input or None). Other names have no known price unless --prices gives one.
+PUBLISHED_PRICES: dict[str, ModelPrice] = {
+    "gpt-4o": ModelPrice(2.5, 10.0, 1.25),
+    "gpt-4o-2024-11-20": ModelPrice(2.5, 10.0, 1.25),
+    "gpt-4o-2024-08-06": ModelPrice(2.5, 10.0, 1.25),
+    "gpt-4o-2024-05-13": ModelPrice(5.0, 15.0, None),
+    "gpt-4o-mini": ModelPrice(0.15, 0.6, 0.075),
+    "gpt-4o-mini-2024-07-18": ModelPrice(0.15, 0.6, 0.075),
+    "gpt-4-turbo": ModelPrice(10.0, 30.0, None),
+    "gpt-4-turbo-2024-04-09": ModelPrice(10.0, 30.0, None),
+    "gpt-4-vision-preview": ModelPrice(10.0, 30.0, None),
+    "gpt-4": ModelPrice(30.0, 60.0, None),
+    "gpt-4-0613": ModelPrice(30.0, 60.0, None),
+    "gpt-3.5-turbo": ModelPrice(0.5, 1.5, None),
+    "gpt-3.5-turbo-0125": ModelPrice(0.5, 1.5, None),
+}
+
 
 def known_aliases() -> tuple[str, ...]:
     """The aliases `resolve_model` accepts, plus the `openai:<model>` form."""
     return tuple(BUILTIN_MODELS) + (f"{CUSTOM_PREFIX}<model>",)
 
 
+_PRICE_FIELDS = ("input_per_1m", "output_per_1m")
+_OPTIONAL_PRICE_FIELDS = ("cached_input_per_1m",)
+
+
 def parse_prices(table: Mapping[str, Any], source: str = "price table") -> dict[str, ModelPrice]:
-    """Validate `{model: {"input_per_1m": x, "output_per_1m": y}}`; keys are model names or aliases."""
+    """Validate `{model: {"input_per_1m": x, "output_per_1m": y[, "cached_input_per_1m": z]}}`; keys are model names or aliases."""
     if not isinstance(table, Mapping):
         raise ConfigError(f'{source} must be a JSON object {{model: {{"input_per_1m": x, "output_per_1m": y}}}}')
     prices: dict[str, ModelPrice] = {}
@@ -116,17 +145,25 @@ def parse_prices(table: Mapping[str, Any], source: str = "price table") -> dict[
         if isinstance(entry, ModelPrice):
             prices[str(name)] = entry
             continue
-        if not isinstance(entry, Mapping) or set(entry) != {"input_per_1m", "output_per_1m"}:
+        if (
+            not isinstance(entry, Mapping)
+            or not set(_PRICE_FIELDS) <= set(entry)
+            or not set(entry) <= set(_PRICE_FIELDS + _OPTIONAL_PRICE_FIELDS)
+        ):
             raise ConfigError(
-                f'{source}: entry {name!r} must be {{"input_per_1m": x, "output_per_1m": y}} (USD per 1M tokens)'
+                f'{source}: entry {name!r} must be {{"input_per_1m": x, "output_per_1m": y}}, optionally with '
+                '"cached_input_per_1m": z (USD per 1M tokens)'
             )
-        values = []
-        for field in ("input_per_1m", "output_per_1m"):
-            value = entry[field]
+        values: list[float | None] = []
+        for field in _PRICE_FIELDS + _OPTIONAL_PRICE_FIELDS:
+            value = entry.get(field)
+            if value is None and field in _OPTIONAL_PRICE_FIELDS:
+                values.append(None)
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
                 raise ConfigError(f"{source}: {name}.{field} must be a non-negative number, not {value!r}")
             values.append(float(value))
-        prices[str(name)] = ModelPrice(values[0], values[1])
+        prices[str(name)] = ModelPrice(float(values[0] or 0.0), float(values[1] or 0.0), values[2])
     return prices
 
 
@@ -147,6 +184,7 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
             raise ConfigError("--llm openai: needs a model name after the colon, e.g. openai:gpt-4o-mini")
         # An unknown model may or may not see images: default to text, which always works, and
         # let --observations images ask for images (a vision model behind vLLM or Ollama).
+        published = PUBLISHED_PRICES.get(model)
         spec = ModelSpec(
             alias=key,
             model=model,
@@ -154,9 +192,10 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
             output="text",
             observations="text",
             image_limit=None,
-            input_per_1m_usd=0.0,
-            output_per_1m_usd=0.0,
-            price_known=False,
+            input_per_1m_usd=published.input_per_1m_usd if published else 0.0,
+            output_per_1m_usd=published.output_per_1m_usd if published else 0.0,
+            price_known=published is not None,
+            cached_input_per_1m_usd=published.cached_input_per_1m_usd if published else None,
         )
     elif key == "heuristic":
         raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")
@@ -168,6 +207,7 @@ def resolve_model(name: str, price_overrides: Mapping[str, Any] | None = None) -
             spec,
             input_per_1m_usd=override.input_per_1m_usd,
             output_per_1m_usd=override.output_per_1m_usd,
+            cached_input_per_1m_usd=override.cached_input_per_1m_usd,
             price_known=True,
         )
     return spec

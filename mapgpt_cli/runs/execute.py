@@ -173,6 +173,7 @@ def execute_run(
             "retries": sum(line.get("retries", 0) for line in lines),
             "prompt_tokens": counted.prompt_tokens,
             "completion_tokens": counted.completion_tokens,
+            "cached_prompt_tokens": counted.cached_prompt_tokens,
             "cost_usd": counted.cost_usd,
             **handle.stats(),
         }

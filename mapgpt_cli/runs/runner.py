@@ -35,6 +35,7 @@ class RunProgress:
     scored: int = 0
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    cached_prompt_tokens: int = 0
     cost_usd: float = 0.0
     api_errors: int = 0
     parse_fallbacks: int = 0
@@ -50,6 +51,7 @@ class RunProgress:
             self.nav_error_sum_m += float(metrics["nav_error"])
         self.prompt_tokens += line["tokens"]["prompt"]
         self.completion_tokens += line["tokens"]["completion"]
+        self.cached_prompt_tokens += line["tokens"].get("cached_prompt", 0)
         self.cost_usd += line["cost_usd"]
         self.api_errors += line["status"] == "api_error"
         self.parse_fallbacks += sum(1 for s in line["steps"] if s["parse_status"].startswith("fallback"))
@@ -87,6 +89,7 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     _log_task_once(steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
     completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
+    cached_prompt_tokens = sum(s.cached_prompt_tokens or 0 for s in run.steps)
     ep = run.episode
     return {
         "instr_id": ep.instr_id,
@@ -98,7 +101,7 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
         "error": run.error,
         "trajectory": [[vp, heading, elevation] for vp, heading, elevation in run.trajectory],
         "metrics": metrics,
-        "tokens": {"prompt": prompt_tokens, "completion": completion_tokens},
+        "tokens": {"prompt": prompt_tokens, "completion": completion_tokens, "cached_prompt": cached_prompt_tokens},
         "cost_usd": sum(s.cost_usd for s in run.steps),
         "retries": sum(s.retries for s in run.steps),
         "duration_s": round(duration_s, 4),

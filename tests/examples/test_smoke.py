@@ -44,6 +44,17 @@ def without_timing(line: dict[str, Any]) -> dict[str, Any]:
     return kept
 
 
+def without_new_empty_fields(replayed: Any, stored: Any) -> Any:
+    """`replayed` less the fields a newer toolkit adds that the recording lacks, each asserted empty (None or 0)."""
+    if isinstance(replayed, dict) and isinstance(stored, dict):
+        added = set(replayed) - set(stored)
+        assert all(replayed[k] in (None, 0) for k in added), {k: replayed[k] for k in added}
+        return {k: without_new_empty_fields(v, stored[k]) for k, v in replayed.items() if k in stored}
+    if isinstance(replayed, list) and isinstance(stored, list) and len(replayed) == len(stored):
+        return [without_new_empty_fields(r, s) for r, s in zip(replayed, stored)]
+    return replayed
+
+
 def by_id(run_dir: Path) -> dict[str, dict[str, Any]]:
     return {line["instr_id"]: line for line in load_run(run_dir).episodes}
 
@@ -84,7 +95,7 @@ def test_replay_from_cache_reproduces_the_stored_run(
     stored, replayed = by_id(EXAMPLE / name), by_id(out)
     assert stored and set(replayed) == set(stored)
     for instr_id, line in stored.items():
-        assert without_timing(replayed[instr_id]) == without_timing(line), instr_id
+        assert without_new_empty_fields(without_timing(replayed[instr_id]), line) == without_timing(line), instr_id
     assert all(step["cache_hit"] for line in replayed.values() for step in line["steps"])
 
     stored_summary = json.loads((EXAMPLE / name / "summary.json").read_text())

@@ -9,7 +9,7 @@ import pytest
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.llm.client import ChatResponse
 from mapgpt_cli.llm.cost import cost_usd, response_cost_usd
-from mapgpt_cli.llm.models import BUILTIN_MODELS, ModelSpec, load_prices, resolve_model
+from mapgpt_cli.llm.models import BUILTIN_MODELS, ModelPrice, ModelSpec, load_prices, resolve_model
 
 
 def test_builtin_aliases():
@@ -20,9 +20,14 @@ def test_builtin_aliases():
         "text",
         "images",
     )
-    assert (gpt4o.model, gpt4o.output, gpt4o.image_limit, gpt4o.observations) == ("gpt-4o", "json", 20, "images")
-    assert (gpt4.supports_images, gpt4.observations, gpt4.two_stage) == (False, "text", True)
-    assert (gpt35.model, gpt35.observations, gpt35.supports_images) == ("gpt-3.5-turbo", "text", False)
+    assert (gpt4o.model, gpt4o.output, gpt4o.image_limit, gpt4o.observations) == (
+        "gpt-4o-2024-08-06",
+        "json",
+        20,
+        "images",
+    )
+    assert (gpt4.model, gpt4.supports_images, gpt4.observations, gpt4.two_stage) == ("gpt-4-0613", False, "text", True)
+    assert (gpt35.model, gpt35.observations, gpt35.supports_images) == ("gpt-3.5-turbo-0125", "text", False)
     assert all(spec.price_known and spec.input_per_1m_usd > 0 for spec in BUILTIN_MODELS.values())
 
 
@@ -94,6 +99,33 @@ def test_cost_arithmetic():
     assert cost_usd(gpt4o, None, None) == 0.0
     with pytest.raises(ValueError):
         cost_usd(gpt4o, -1, 0)
+
+
+def test_cached_prompt_tokens_are_billed_at_the_cached_rate():
+    gpt4o = resolve_model("gpt-4o")
+    assert gpt4o.cached_input_per_1m_usd == 1.25
+    # 3000 prompt tokens of which 2048 cached: 952 at $2.50, 2048 at $1.25, 200 out at $10 (per 1M).
+    assert cost_usd(gpt4o, 3000, 200, 2048) == (952 * 2.5 + 2048 * 1.25 + 200 * 10.0) / 1e6
+    # Models without a cached rate bill cached tokens at the full input price.
+    for alias in ("gpt-4", "gpt-4v", "gpt-3.5"):
+        spec = resolve_model(alias)
+        assert spec.cached_input_per_1m_usd is None
+        assert cost_usd(spec, 3000, 200, 2048) == cost_usd(spec, 3000, 200)
+    with pytest.raises(ValueError, match="cannot exceed"):
+        cost_usd(gpt4o, 100, 0, 101)
+
+
+def test_published_prices_for_openai_model_names_and_cached_overrides(tmp_path):
+    mini = resolve_model("openai:gpt-4o-mini")
+    assert mini.price_known and mini.price == ModelPrice(0.15, 0.6, 0.075)
+    assert resolve_model("openai:gpt-4o-2024-05-13").price == ModelPrice(5.0, 15.0, None)
+    path = tmp_path / "prices.json"
+    path.write_text(json.dumps({"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10, "cached_input_per_1m": 1.25}}))
+    scripted = resolve_model("openai:scripted-gpt", load_prices(path))
+    assert scripted.price == ModelPrice(2.5, 10.0, 1.25)
+    path.write_text(json.dumps({"gpt-4o": {"input_per_1m": 2.5, "output_per_1m": 10, "cached": 1}}))
+    with pytest.raises(ConfigError, match="cached_input_per_1m"):
+        load_prices(path)
 
 
 def test_response_cost_counts_cache_hits_only_on_request():
