@@ -7,12 +7,13 @@ plan. The model is reached through any backend with `async complete(ChatRequest)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import Decision, StepRecord
-from mapgpt_cli.agent.observations import ObservationSource, load_captions
+from mapgpt_cli.agent.observations import ImageRef, ObservationSource, load_captions, load_image
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
@@ -99,10 +100,17 @@ class MapGPTAgent:
 
     name = "mapgpt"
 
-    def __init__(self, config: MapGPTConfig, backend: ChatBackend, model_spec: ModelSpec | None = None) -> None:
+    def __init__(
+        self,
+        config: MapGPTConfig,
+        backend: ChatBackend,
+        model_spec: ModelSpec | None = None,
+        image_loader: Callable[[int, Path], ImageRef] = load_image,
+    ) -> None:
         self.config = config
         self.backend = backend
         self.model_spec = model_spec
+        self.image_loader = image_loader  # the dry-run estimate counts images without reading them
         self.prompt_config = config.prompt_config()
         self._captions = load_captions(config.captions) if config.captions is not None else None
 
@@ -176,6 +184,7 @@ class MapGPTPolicy:
             history=self.history,
             previous_planning=self.plans[-1] if self.plans else None,
             surroundings=self.source.surroundings(state.viewpoint) if prompt_config.dataset == "reverie" else None,
+            image_loader=self.agent.image_loader,
         )
         self.last_prompt = prompt
         request = ChatRequest(

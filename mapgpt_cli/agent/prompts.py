@@ -8,8 +8,9 @@ O_t (images labelled "Image i" for Place i, or text descriptions).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.observations import (
@@ -376,10 +377,15 @@ def build_prompt(
     history: Sequence[HistoryEntry] = (),
     previous_planning: str | None = None,
     surroundings: str | None = None,
+    image_loader: Callable[[int, Path], ImageRef] = load_image,
 ) -> Prompt:
-    """Build the full prompt for one step; `topo_map` must already hold this step's observations."""
+    """Build the full prompt for one step; `topo_map` must already hold this step's observations.
+
+    `image_loader` turns a place's image file into what the prompt embeds (a dry run counts
+    images without reading them).
+    """
     image_ids = _image_priority(topo_map, candidates, config)
-    images = tuple(load_image(i, topo_map.observation(i).image_path) for i in image_ids)
+    images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)
     places = _PlaceText(topo_map, set(image_ids))
     options, stop_allowed = _build_options(config, topo_map, candidates, step, places)
 

@@ -1,0 +1,447 @@
+"""`mapgpt run --dry-run`: what a run would cost, from its own prompts, without a request or a run directory.
+
+The model of a run:
+
+- Prompts. Every episode is walked offline by the MapGPT agent itself (its map, history,
+  planning and prompt builder, unchanged) against a local backend that answers instantly, so
+  each step's prompt is exactly the one the run would send at that point of that walk. Its
+  tokens are counted with the model's tokenizer (llm/tokens: chat framing, 85 per low-detail
+  image, images counted by rule and never read). Three walks bound how prompts grow with steps
+  (history, map and supplementary lines, more images): `route` follows the annotated path and
+  then explores (expected), `explore` always goes to the unvisited place with most neighbours
+  (fastest growth: high), `backtrack` goes back and forth (slowest growth: low).
+- Steps per episode and completion tokens per step come from `--like RUN` (a finished run of a
+  similar configuration: its distribution of steps per episode, its mean and 10th/90th
+  percentiles of completion tokens per step, its typical plan text, its latency), or else from
+  the defaults below.
+- Cached input: the prefix a step shares with the previous step of its episode, in OpenAI's
+  steps (1024 tokens, then 128-token blocks). The high cost assumes no cache hit at all.
+- Wall time: calls / min(K, episodes) x latency, and no less than --rpm / --tpm allow.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.agent.loop import run_episode
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig, MapGPTPolicy
+from mapgpt_cli.agent.observations import ImageRef
+from mapgpt_cli.agent.prompts import ActionOption
+from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
+from mapgpt_cli.data.paths import resolve_data_dir
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.llm.client import ChatRequest, ChatResponse
+from mapgpt_cli.llm.cost import cost_usd
+from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
+from mapgpt_cli.llm.tokens import (
+    cached_tokens_for_prefix,
+    request_token_ids,
+    shared_prefix_tokens,
+    tokenizer_for,
+)
+from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.sim.scan import Scan, load_scan
+
+# Without --like: completion tokens per step of the paper's answer format (Thought, Distance,
+# New Planning, Action) - an assumption, not a measurement; --like replaces it.
+DEFAULT_OUTPUT_TOKENS_PER_STEP = (60.0, 150.0, 300.0)
+# Seconds per call when neither --latency-guess nor --like gives one: an assumption for a
+# hosted GPT-4-class model writing ~150 tokens.
+DEFAULT_LATENCY_S = 5.0
+# The plan the walk's replies carry into the next prompt ("Previous Planning") without --like.
+DEFAULT_PLAN = (
+    "1. Leave this room through the doorway ahead. 2. Walk down the hallway past the stairs. "
+    "3. Enter the room the instruction names and stop near its entrance."
+)
+WALKS = ("backtrack", "route", "explore")  # low, expected, high prompt growth
+LOW_QUANTILE, HIGH_QUANTILE = 0.1, 0.9
+
+
+@dataclass(frozen=True)
+class Range:
+    """A low / expected / high estimate."""
+
+    low: float
+    expected: float
+    high: float
+
+    def as_dict(self, digits: int = 4) -> dict[str, float]:
+        return {"low": round(self.low, digits), "expected": round(self.expected, digits), "high": round(self.high, digits)}
+
+
+@dataclass(frozen=True)
+class LikeRun:
+    """What a finished run says about steps, replies and latency."""
+
+    path: Path
+    steps_per_episode: tuple[int, ...]
+    output_tokens_per_step: Range
+    plan: str | None
+    latency_s: float | None
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class StepTokens:
+    input_tokens: int
+    cached_tokens: int  # the prefix shared with the previous step, as a provider would cache it
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The dry-run answer: counts and money as low / expected / high, and how they were reached."""
+
+    episodes: int
+    model: str
+    tokenizer: str
+    calls: Range
+    input_tokens: Range
+    cached_input_tokens: Range
+    output_tokens: Range
+    cost_usd: Range
+    wall_time_s: Range
+    steps_per_episode: Range
+    output_tokens_per_step: Range
+    max_connections: int
+    latency_s: float
+    price_known: bool
+    source: str  # "like <run>" or "defaults"
+    notes: tuple[str, ...] = field(default=())
+
+    def as_dict(self) -> dict[str, Any]:
+        """The `--format json` object."""
+        return {
+            "episodes": self.episodes,
+            "model": self.model,
+            "tokenizer": self.tokenizer,
+            "calls": self.calls.as_dict(1),
+            "input_tokens": self.input_tokens.as_dict(0),
+            "cached_input_tokens": self.cached_input_tokens.as_dict(0),
+            "output_tokens": self.output_tokens.as_dict(0),
+            "cost_usd": self.cost_usd.as_dict(4),
+            "wall_time_s": self.wall_time_s.as_dict(1),
+            "steps_per_episode": self.steps_per_episode.as_dict(2),
+            "output_tokens_per_step": self.output_tokens_per_step.as_dict(1),
+            "max_connections": self.max_connections,
+            "latency_s": self.latency_s,
+            "price_known": self.price_known,
+            "source": self.source,
+            "notes": list(self.notes),
+        }
+
+
+def _quantile(values: Sequence[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, math.ceil(q * len(ordered)) - 1))]
+
+
+def read_like_run(run_dir: Path) -> LikeRun:
+    """Steps per episode, completion tokens per step, a typical plan and latency from a finished run."""
+    run = load_run(run_dir)
+    episodes = [ep for ep in run.episodes if ep.get("status") != "api_error" and ep.get("steps")]
+    steps = [s for ep in episodes for s in ep["steps"] if s.get("completion_tokens")]
+    if not steps:
+        raise DataError(f"--like {run_dir}: no finished episode with model replies; give a run made with a model")
+    per_episode = [
+        statistics.fmean(s["completion_tokens"] for s in ep["steps"] if s.get("completion_tokens"))
+        for ep in episodes
+        if any(s.get("completion_tokens") for s in ep["steps"])
+    ]
+    mean_out = statistics.fmean(s["completion_tokens"] for s in steps)
+    output = Range(
+        min(mean_out, _quantile(per_episode, LOW_QUANTILE)), mean_out, max(mean_out, _quantile(per_episode, HIGH_QUANTILE))
+    )
+    plans = sorted((s["plan"] for s in steps if s.get("plan")), key=len)
+    latencies = [s["latency_s"] for s in steps if not s.get("cache_hit") and s.get("latency_s")]
+    return LikeRun(
+        path=Path(run_dir),
+        steps_per_episode=tuple(len(ep["steps"]) for ep in episodes),
+        output_tokens_per_step=output,
+        plan=plans[len(plans) // 2] if plans else None,
+        latency_s=statistics.fmean(latencies) if latencies else None,
+        config=dict(run.manifest.get("config") or {}),
+    )
+
+
+# -- the offline walk ------------------------------------------------------------------
+
+
+def _dry_image(place_id: int, path: Path) -> ImageRef:
+    # Counted by rule (85 tokens at detail low): the file is never opened, and need not exist.
+    return ImageRef(place_id=place_id, path=Path(path), sha256="", data_uri=f"dry-run:{path}")
+
+
+def _moves(prompt_options: Sequence[ActionOption]) -> list[ActionOption]:
+    return [o for o in prompt_options if not o.is_stop]
+
+
+def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], episode: Episode, scan: Scan) -> str:
+    """The option label the walk takes; stop only when nothing else is offered."""
+    moves = _moves(options)
+    if not moves:
+        return options[0].label
+    here = trajectory[-1]
+    visited = set(trajectory)
+    fresh = [o for o in moves if o.viewpoint not in visited]
+    if walk == "backtrack":
+        back = [o for o in moves if len(trajectory) > 1 and o.viewpoint == trajectory[-2]]
+        return (back or moves)[0].label
+    if walk == "route":
+        path = episode.gt_path
+        if here in path[:-1]:
+            target = path[path.index(here) + 1]
+            on_route = [o for o in moves if o.viewpoint == target]
+            if on_route:
+                return on_route[0].label
+            return min(moves, key=lambda o: scan.distance(str(o.viewpoint), path[-1])).label
+    # explore (and the route walk past its end): the unvisited place that opens up most places.
+    if fresh:
+        return max(fresh, key=lambda o: len(scan.neighbours(str(o.viewpoint)))).label
+    return moves[0].label
+
+
+class _DryBackend:
+    """Answers the agent at once with the walk's choice, counting each request's tokens."""
+
+    def __init__(self, encoding: str, plan: str) -> None:
+        self.encoding = encoding
+        self.plan = plan
+        self.walk = "route"
+        self.policy: MapGPTPolicy | None = None
+        self.scan: Scan | None = None
+        self.steps: list[StepTokens] = []
+        self._previous: list[int] = []
+
+    def start(self, walk: str, scan: Scan) -> None:
+        self.walk, self.scan, self.steps, self._previous = walk, scan, [], []
+
+    async def complete(self, request: ChatRequest) -> ChatResponse:
+        ids = request_token_ids(request.messages, self.encoding)
+        shared = shared_prefix_tokens(ids, self._previous) if self._previous else 0
+        self.steps.append(StepTokens(len(ids), cached_tokens_for_prefix(min(shared, len(ids) - 1))))
+        self._previous = ids
+        assert self.policy is not None and self.policy.last_prompt is not None and self.scan is not None
+        prompt = self.policy.last_prompt
+        assert self.policy.topo_map is not None
+        label = _choose(self.walk, prompt.options, self.policy.topo_map.trajectory, self.policy.episode, self.scan)
+        fields = {"thought": "Dry run.", "distance": "unknown", "new_planning": self.plan, "action": label}
+        if request.response_format == "text":
+            text = f"Thought: Dry run.\nDistance: unknown\nNew Planning: {self.plan}\nAction: {label}"
+        else:
+            text = json.dumps(fields)
+        return ChatResponse(
+            text=text,
+            prompt_tokens=len(ids),
+            completion_tokens=None,
+            cache_hit=False,
+            latency_s=0.0,
+            retries=0,
+            response_format_used=request.response_format,
+            raw={},
+        )
+
+
+class _DryAgent:
+    """The MapGPT agent, with each new policy handed to the dry backend so it can read the options."""
+
+    name = "mapgpt"
+
+    def __init__(self, agent: MapGPTAgent, backend: _DryBackend) -> None:
+        self.agent = agent
+        self.backend = backend
+
+    def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
+        policy = self.agent.start_episode(episode, scan)
+        self.backend.policy = policy
+        return policy
+
+
+def walk_tokens(
+    agent: MapGPTAgent, backend: _DryBackend, episode: Episode, scan: Scan, walk: str, max_steps: int
+) -> list[StepTokens]:
+    """Each step's prompt tokens along one walk of one episode (shorter when the walk must stop)."""
+    backend.start(walk, scan)
+    asyncio.run(run_episode(_DryAgent(agent, backend), episode, scan, max_steps=max_steps))
+    return list(backend.steps)
+
+
+def _cumulative(steps: Sequence[StepTokens], attr: str) -> list[float]:
+    sums = [0.0]
+    for s in steps:
+        sums.append(sums[-1] + getattr(s, attr))
+    return sums
+
+
+def _at(sums: Sequence[float], k: float) -> float:
+    """Tokens of the first k steps (k may be fractional); a walk that ended early stays at its end."""
+    k = max(0.0, min(k, len(sums) - 1))
+    whole = int(k)
+    if whole == len(sums) - 1:
+        return sums[whole]
+    return sums[whole] + (k - whole) * (sums[whole + 1] - sums[whole])
+
+
+# -- putting it together ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DryRunRequest:
+    """What the estimate needs from `mapgpt run`'s flags."""
+
+    agent: AgentOptions
+    dataset: str = "r2r"
+    split: str = "demo"
+    data_dir: Path | None = None
+    subset_seed: int = 0
+    limit: int | None = None
+    episode_ids: tuple[str, ...] = ()
+    max_steps: int = 15
+    max_connections: int = 8
+    like: Path | None = None
+    latency_guess_s: float | None = None
+
+
+def _model_config(options: AgentOptions, data_dir: Path, dataset: str) -> tuple[ModelSpec, MapGPTConfig, list[str]]:
+    prices = load_prices(options.prices_file) if options.prices_file else None
+    spec = resolve_model(options.llm, prices)
+    notes: list[str] = []
+    observations = options.observations or spec.observations
+    images_dir = options.images_dir
+    if observations == "images" and images_dir is None:
+        # No file is read: any existing folder stands in for the image root.
+        images_dir = data_dir
+        notes.append("no --images given: images are counted by rule (85 tokens each, detail low), none is read")
+    config = MapGPTConfig.for_model(
+        spec,
+        data_dir,
+        dataset=dataset,
+        observations=options.observations,
+        output=options.output,
+        map_mode=options.map_mode,
+        planning=options.planning,
+        stop_after=options.stop_after,
+        max_tokens=options.max_tokens,
+        images_dir=images_dir,
+        captions=options.captions_file,
+        image_limit=options.image_limit,
+    )
+    return spec, config, notes
+
+
+def _step_counts(request: DryRunRequest, like: LikeRun | None, episodes: Sequence[Episode], stop_after: int) -> Range:
+    """Steps per episode: from --like, else from the annotated paths and the run's own flags."""
+    cap = request.max_steps
+    if like is not None:
+        counts = [min(cap, k) for k in like.steps_per_episode]
+        mean = statistics.fmean(counts)
+        return Range(min(mean, _quantile(counts, LOW_QUANTILE)), mean, max(mean, _quantile(counts, HIGH_QUANTILE)))
+    earliest = min(cap, stop_after + 1)
+    route = statistics.fmean(min(cap, max(earliest, len(ep.gt_path))) for ep in episodes)
+    return Range(float(earliest), route, float(cap))
+
+
+def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | None = None) -> Estimate:
+    """Estimate calls, tokens, cost and wall time of the run `request` describes; nothing is sent or written."""
+    if request.agent.is_baseline or request.agent.llm == "heuristic":
+        raise ConfigError(f"--dry-run estimates model runs; --llm {request.agent.llm} calls no model and costs nothing")
+    if request.latency_guess_s is not None and not request.latency_guess_s > 0:
+        raise ConfigError(f"--latency-guess must be a positive number of seconds, got {request.latency_guess_s:g}")
+    request.agent.validate()
+    data_dir = resolve_data_dir(request.data_dir, split=request.split)
+    episodes = load_episodes(data_dir, request.dataset, request.split, seed=request.subset_seed)
+    episodes = select_episodes(episodes, list(request.episode_ids) or None, request.limit)
+    spec, config, notes = _model_config(request.agent, data_dir, request.dataset)
+    tokenizer = tokenizer_for(spec.model)
+    if tokenizer.note:
+        notes.append(tokenizer.note)
+    like = read_like_run(request.like) if request.like is not None else None
+    if like is not None:
+        differs = sorted(k for k in ("llm", "observations", "output", "map", "planning") if like.config.get(k) != _identity(request)[k])
+        if differs:
+            notes.append(f"--like {like.path} differs in: {', '.join(differs)}")
+    steps = _step_counts(request, like, episodes, config.stop_after)
+    output_per_step = like.output_tokens_per_step if like else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
+    backend = _DryBackend(tokenizer.encoding, (like.plan if like and like.plan else DEFAULT_PLAN))
+    agent = MapGPTAgent(config, backend, spec, image_loader=_dry_image)
+    walk_steps = math.ceil(steps.high)
+    totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
+    calls_low = calls_high = 0.0
+    for number, episode in enumerate(episodes, start=1):
+        scan = load_scan(data_dir, episode.scan)
+        walks = {walk: walk_tokens(agent, backend, episode, scan, walk, walk_steps) for walk in WALKS}
+        low_in, route_in, high_in = (_cumulative(walks[w], "input_tokens") for w in WALKS)
+        low_cached, route_cached = (_cumulative(walks[w], "cached_tokens") for w in WALKS[:2])
+        if like is not None:
+            ks = [float(min(k, request.max_steps)) for k in like.steps_per_episode]
+        else:
+            ks = [float(min(request.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
+        # A walk that had to stop early (a dead end) makes fewer calls than k.
+        totals["in_exp"] += statistics.fmean(_at(route_in, k) for k in ks)
+        totals["cached_exp"] += statistics.fmean(_at(route_cached, k) for k in ks)
+        totals["calls_exp"] += statistics.fmean(min(k, len(route_in) - 1) for k in ks)
+        totals["in_low"] += _at(low_in, steps.low)
+        totals["cached_low"] += _at(low_cached, steps.low)
+        totals["in_high"] += _at(high_in, steps.high)
+        calls_low += min(steps.low, len(low_in) - 1)
+        calls_high += min(steps.high, len(high_in) - 1)
+        if progress is not None:
+            progress(number, len(episodes))
+    calls = Range(calls_low, totals["calls_exp"], calls_high)
+    input_tokens = Range(totals["in_low"], totals["in_exp"], totals["in_high"])
+    cached = Range(totals["cached_low"], totals["cached_exp"], 0.0)
+    output_tokens = Range(
+        calls.low * output_per_step.low, calls.expected * output_per_step.expected, calls.high * output_per_step.high
+    )
+    cost = Range(
+        cost_usd(spec, round(input_tokens.low), round(output_tokens.low), round(cached.low)),
+        cost_usd(spec, round(input_tokens.expected), round(output_tokens.expected), round(cached.expected)),
+        cost_usd(spec, round(input_tokens.high), round(output_tokens.high), 0),
+    )
+    if not spec.price_known:
+        notes.append(f"no price is known for {spec.model}: costs show as 0; give one with --prices FILE")
+    latency = request.latency_guess_s or (like.latency_s if like and like.latency_s else DEFAULT_LATENCY_S)
+    lanes = max(1, min(request.max_connections, len(episodes)))
+
+    def wall_s(n_calls: float, n_tokens: float) -> float:
+        seconds = n_calls * latency / lanes
+        if request.agent.rpm:
+            seconds = max(seconds, n_calls / request.agent.rpm * 60.0)
+        if request.agent.tpm:
+            seconds = max(seconds, n_tokens / request.agent.tpm * 60.0)
+        return seconds
+
+    wall = Range(
+        wall_s(calls.low, input_tokens.low + output_tokens.low),
+        wall_s(calls.expected, input_tokens.expected + output_tokens.expected),
+        wall_s(calls.high, input_tokens.high + output_tokens.high),
+    )
+    return Estimate(
+        episodes=len(episodes),
+        model=spec.model,
+        tokenizer=tokenizer.encoding,
+        calls=calls,
+        input_tokens=input_tokens,
+        cached_input_tokens=cached,
+        output_tokens=output_tokens,
+        cost_usd=cost,
+        wall_time_s=wall,
+        steps_per_episode=steps,
+        output_tokens_per_step=output_per_step,
+        max_connections=request.max_connections,
+        latency_s=latency,
+        price_known=spec.price_known,
+        source=f"like {like.path}" if like else "defaults",
+        notes=tuple(notes),
+    )
+
+
+def _identity(request: DryRunRequest) -> dict[str, Any]:
+    return request.agent.identity()
