@@ -191,8 +191,8 @@ def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], e
     here = trajectory[-1]
     visited = set(trajectory)
     fresh = [o for o in moves if o.viewpoint not in visited]
+    back = [o for o in moves if len(trajectory) > 1 and o.viewpoint == trajectory[-2]]
     if walk == "backtrack":
-        back = [o for o in moves if len(trajectory) > 1 and o.viewpoint == trajectory[-2]]
         return (back or moves)[0].label
     if walk == "route":
         path = episode.gt_path
@@ -202,7 +202,10 @@ def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], e
             if on_route:
                 return on_route[0].label
             return min(moves, key=lambda o: scan.distance(str(o.viewpoint), path[-1])).label
-    # explore (and the route walk past its end): the unvisited place that opens up most places.
+        # Past the route nothing says where an agent goes: it alternates going back and exploring.
+        if back and len(trajectory) % 2 == 0:
+            return back[0].label
+    # explore: the unvisited place that opens up most places.
     if fresh:
         return max(fresh, key=lambda o: len(scan.neighbours(str(o.viewpoint)))).label
     return moves[0].label
@@ -377,8 +380,9 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
     for number, episode in enumerate(episodes, start=1):
         scan = load_scan(data_dir, episode.scan)
         walks = {walk: walk_tokens(agent, backend, episode, scan, walk, walk_steps) for walk in WALKS}
-        low_in, route_in, high_in = (_cumulative(walks[w], "input_tokens") for w in WALKS)
-        low_cached, route_cached = (_cumulative(walks[w], "cached_tokens") for w in WALKS[:2])
+        inputs = {w: _cumulative(walks[w], "input_tokens") for w in WALKS}
+        cached_sums = {w: _cumulative(walks[w], "cached_tokens") for w in WALKS}
+        route_in, route_cached = inputs["route"], cached_sums["route"]
         if like is not None:
             ks = [float(min(k, request.max_steps)) for k in like.steps_per_episode]
         else:
@@ -387,11 +391,13 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
         totals["in_exp"] += statistics.fmean(_at(route_in, k) for k in ks)
         totals["cached_exp"] += statistics.fmean(_at(route_cached, k) for k in ks)
         totals["calls_exp"] += statistics.fmean(min(k, len(route_in) - 1) for k in ks)
-        totals["in_low"] += _at(low_in, steps.low)
-        totals["cached_low"] += _at(low_cached, steps.low)
-        totals["in_high"] += _at(high_in, steps.high)
-        calls_low += min(steps.low, len(low_in) - 1)
-        calls_high += min(steps.high, len(high_in) - 1)
+        # No walk bounds every episode: low and high take the extremes of the three.
+        lowest = min(WALKS, key=lambda w: _at(inputs[w], steps.low))
+        totals["in_low"] += _at(inputs[lowest], steps.low)
+        totals["cached_low"] += _at(cached_sums[lowest], steps.low)
+        totals["in_high"] += max(_at(inputs[w], steps.high) for w in WALKS)
+        calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in WALKS)
+        calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in WALKS)
         if progress is not None:
             progress(number, len(episodes))
     calls = Range(calls_low, totals["calls_exp"], calls_high)
