@@ -102,7 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     episodes = load_episodes(args.data_dir, "r2r", args.split)[: args.episodes]
     print(f"{len(episodes)} {args.split} episodes, heuristic agent, o200k tokens")
-    print(f"{'observations':<13}{'steps':>7}{'tokens/step':>13}{'shared (steps 2+)':>19}{'shared (all)':>14}{'cacheable':>11}")
+    print(
+        f"{'observations':<13}{'steps':>7}{'tokens/step':>13}{'shared (steps 2+)':>19}{'shared (all)':>14}{'cacheable':>11}"
+    )
     for observations in ("text", "images"):
         row = measure(args.data_dir, episodes, observations, args.max_steps)
         print(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -72,9 +73,13 @@ def tokenizer_for(model: str) -> Tokenizer:
 
 @lru_cache(maxsize=4)
 def _encoding(name: str) -> _Encoding:
-    import bpe_openai  # loads its built-in table (about a second for o200k) on first use only
+    with warnings.catch_warnings():
+        # bpe-openai 0.1.4 reads its tables (about 1.5 s, on first use only) with
+        # importlib.resources.open_binary, deprecated since Python 3.11.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import bpe_openai  # type: ignore[import-untyped]
 
-    enc: _Encoding = bpe_openai.get_encoding(name)
+        enc: _Encoding = bpe_openai.get_encoding(name)
     return enc
 
 

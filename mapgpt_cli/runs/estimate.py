@@ -74,7 +74,11 @@ class Range:
     high: float
 
     def as_dict(self, digits: int = 4) -> dict[str, float]:
-        return {"low": round(self.low, digits), "expected": round(self.expected, digits), "high": round(self.high, digits)}
+        return {
+            "low": round(self.low, digits),
+            "expected": round(self.expected, digits),
+            "high": round(self.high, digits),
+        }
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,9 @@ def read_like_run(run_dir: Path) -> LikeRun:
     ]
     mean_out = statistics.fmean(s["completion_tokens"] for s in steps)
     output = Range(
-        min(mean_out, _quantile(per_episode, LOW_QUANTILE)), mean_out, max(mean_out, _quantile(per_episode, HIGH_QUANTILE))
+        min(mean_out, _quantile(per_episode, LOW_QUANTILE)),
+        mean_out,
+        max(mean_out, _quantile(per_episode, HIGH_QUANTILE)),
     )
     plans = sorted((s["plan"] for s in steps if s.get("plan")), key=len)
     latencies = [s["latency_s"] for s in steps if not s.get("cache_hit") and s.get("latency_s")]
@@ -367,7 +373,11 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
         notes.append(tokenizer.note)
     like = read_like_run(request.like) if request.like is not None else None
     if like is not None:
-        differs = sorted(k for k in ("llm", "observations", "output", "map", "planning") if like.config.get(k) != _identity(request)[k])
+        differs = sorted(
+            k
+            for k in ("llm", "observations", "output", "map", "planning")
+            if like.config.get(k) != _identity(request)[k]
+        )
         if differs:
             notes.append(f"--like {like.path} differs in: {', '.join(differs)}")
     steps = _step_counts(request, like, episodes, config.stop_after)

@@ -51,7 +51,7 @@ def without_new_empty_fields(replayed: Any, stored: Any) -> Any:
         assert all(replayed[k] in (None, 0) for k in added), {k: replayed[k] for k in added}
         return {k: without_new_empty_fields(v, stored[k]) for k, v in replayed.items() if k in stored}
     if isinstance(replayed, list) and isinstance(stored, list) and len(replayed) == len(stored):
-        return [without_new_empty_fields(r, s) for r, s in zip(replayed, stored)]
+        return [without_new_empty_fields(r, s) for r, s in zip(replayed, stored, strict=True)]
     return replayed
 
 

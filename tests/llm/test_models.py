@@ -120,7 +120,9 @@ def test_published_prices_for_openai_model_names_and_cached_overrides(tmp_path):
     assert mini.price_known and mini.price == ModelPrice(0.15, 0.6, 0.075)
     assert resolve_model("openai:gpt-4o-2024-05-13").price == ModelPrice(5.0, 15.0, None)
     path = tmp_path / "prices.json"
-    path.write_text(json.dumps({"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10, "cached_input_per_1m": 1.25}}))
+    path.write_text(
+        json.dumps({"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10, "cached_input_per_1m": 1.25}})
+    )
     scripted = resolve_model("openai:scripted-gpt", load_prices(path))
     assert scripted.price == ModelPrice(2.5, 10.0, 1.25)
     path.write_text(json.dumps({"gpt-4o": {"input_per_1m": 2.5, "output_per_1m": 10, "cached": 1}}))
