@@ -208,9 +208,11 @@ def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], e
             if on_route:
                 return on_route[0].label
             return min(moves, key=lambda o: scan.distance(str(o.viewpoint), path[-1])).label
-        # Past the route nothing says where an agent goes: it alternates going back and exploring.
+        # Past the route nothing says where an agent goes: it alternates going back and taking
+        # the first unvisited place offered (no preference for places that open up more).
         if back and len(trajectory) % 2 == 0:
             return back[0].label
+        return (fresh or moves)[0].label
     # explore: the unvisited place that opens up most places.
     if fresh:
         return max(fresh, key=lambda o: len(scan.neighbours(str(o.viewpoint)))).label
