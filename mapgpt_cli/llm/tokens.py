@@ -109,16 +109,21 @@ def image_tokens(detail: str = "low", width_px: int | None = None, height_px: in
     return LOW_DETAIL_IMAGE_TOKENS + HIGH_DETAIL_TILE_TOKENS * tiles
 
 
-def _image_ids(part: Mapping[str, Any]) -> list[int]:
+def _image_ids(part: Mapping[str, Any]) -> tuple[int, ...]:
     image = part.get("image_url")
     url = image.get("url", "") if isinstance(image, Mapping) else str(image or "")
     detail = image.get("detail", "auto") if isinstance(image, Mapping) else "auto"
+    return _image_ids_for(str(url), str(detail))
+
+
+@lru_cache(maxsize=4096)
+def _image_ids_for(url: str, detail: str) -> tuple[int, ...]:
     # The agent always sends detail low; an image of unknown size at another detail is counted
     # as low too rather than guessed at.
     count = image_tokens(detail) if detail == "low" else LOW_DETAIL_IMAGE_TOKENS
-    seed = int.from_bytes(hashlib.blake2b(str(url).encode(), digest_size=6).digest(), "big")
+    seed = int.from_bytes(hashlib.blake2b(url.encode(), digest_size=6).digest(), "big")
     # Equal images give equal stand-in ids, so a repeated image extends a shared prefix.
-    return [-(1_000 + seed + i) for i in range(count)]
+    return tuple(-(1_000 + seed + i) for i in range(count))
 
 
 def _content_ids(content: Any, encoding: str) -> list[int]:

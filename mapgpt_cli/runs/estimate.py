@@ -182,7 +182,7 @@ def read_like_run(run_dir: Path) -> LikeRun:
 
 def _dry_image(place_id: int, path: Path) -> ImageRef:
     # Counted by rule (85 tokens at detail low): the file is never opened, and need not exist.
-    return ImageRef(place_id=place_id, path=Path(path), sha256="", data_uri=f"dry-run:{path}")
+    return ImageRef(place_id=place_id, path=path, sha256="", data_uri=f"dry-run:{path}")
 
 
 def _moves(prompt_options: Sequence[ActionOption]) -> list[ActionOption]:
@@ -386,30 +386,38 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
     output_per_step = like.output_tokens_per_step if like else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
     backend = _DryBackend(tokenizer.encoding, (like.plan if like and like.plan else DEFAULT_PLAN))
     agent = MapGPTAgent(config, backend, spec, image_loader=_dry_image)
-    walk_steps = math.ceil(steps.high)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0
     for number, episode in enumerate(episodes, start=1):
         scan = load_scan(data_dir, episode.scan)
-        walks = {walk: walk_tokens(agent, backend, episode, scan, walk, walk_steps) for walk in WALKS}
-        inputs = {w: _cumulative(walks[w], "input_tokens") for w in WALKS}
-        cached_sums = {w: _cumulative(walks[w], "cached_tokens") for w in WALKS}
-        route_in, route_cached = inputs["route"], cached_sums["route"]
         if like is not None:
             ks = [float(min(k, request.max_steps)) for k in like.steps_per_episode]
         else:
             ks = [float(min(request.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
+        # Each walk is built only as far as it is read: backtrack to the low step count,
+        # explore to the high one, the route to the longest expected episode.
+        lengths = {
+            "backtrack": math.ceil(steps.low),
+            "route": math.ceil(max(*ks, steps.low)),
+            "explore": math.ceil(steps.high),
+        }
+        walks = {walk: walk_tokens(agent, backend, episode, scan, walk, lengths[walk]) for walk in WALKS}
+        inputs = {w: _cumulative(walks[w], "input_tokens") for w in WALKS}
+        cached_sums = {w: _cumulative(walks[w], "cached_tokens") for w in WALKS}
+        route_in, route_cached = inputs["route"], cached_sums["route"]
         # A walk that had to stop early (a dead end) makes fewer calls than k.
         totals["in_exp"] += statistics.fmean(_at(route_in, k) for k in ks)
         totals["cached_exp"] += statistics.fmean(_at(route_cached, k) for k in ks)
         totals["calls_exp"] += statistics.fmean(min(k, len(route_in) - 1) for k in ks)
-        # No walk bounds every episode: low and high take the extremes of the three.
-        lowest = min(WALKS, key=lambda w: _at(inputs[w], steps.low))
+        # No walk bounds every episode: low and high take the extremes of the walks built that far.
+        low_walks = ("backtrack", "route")
+        high_walks = ("explore", "route") if lengths["route"] >= lengths["explore"] else ("explore",)
+        lowest = min(low_walks, key=lambda w: _at(inputs[w], steps.low))
         totals["in_low"] += _at(inputs[lowest], steps.low)
         totals["cached_low"] += _at(cached_sums[lowest], steps.low)
-        totals["in_high"] += max(_at(inputs[w], steps.high) for w in WALKS)
-        calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in WALKS)
-        calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in WALKS)
+        totals["in_high"] += max(_at(inputs[w], steps.high) for w in high_walks)
+        calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in low_walks)
+        calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in high_walks)
         if progress is not None:
             progress(number, len(episodes))
     calls = Range(calls_low, totals["calls_exp"], calls_high)
