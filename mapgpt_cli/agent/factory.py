@@ -103,6 +103,7 @@ class AgentHandle:
     agent: Agent
     aclose: Callable[[], Awaitable[None]] | None = None
     stats: Callable[[], dict[str, Any]] = field(default=lambda: {})
+    model: str | None = None  # the model name sent to the server (a pinned snapshot for the aliases)
 
 
 def build_agent(options: AgentOptions, *, data_dir: Path, dataset: str, max_concurrency: int = 8) -> AgentHandle:

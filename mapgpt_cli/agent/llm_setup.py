@@ -103,5 +103,8 @@ def build_model_agent(options: AgentOptions, *, data_dir: Path, dataset: str, ma
             cache.close()
 
     return AgentHandle(
-        agent=MapGPTAgent(config, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
+        agent=MapGPTAgent(config, client, spec),
+        aclose=aclose,
+        stats=lambda: {"llm": asdict(client.stats)},
+        model=spec.model,
     )

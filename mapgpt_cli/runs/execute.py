@@ -134,6 +134,7 @@ def execute_run(
     handle = build_agent(
         agent_options, data_dir=data_dir, dataset=options.dataset, max_concurrency=options.max_concurrency
     )
+    manifest["model"] = handle.model  # the name sent, e.g. gpt-4o-2024-08-06 for --llm gpt-4o
     try:
         store = RunStore.open(run_dir, manifest)
     except BaseException:

@@ -308,6 +308,8 @@ def test_json_output_mode_parses(server: ScriptedChatServer, work: Path, env: di
     requests = server.requests[first:]
     assert requests and all(r.response_format == "json_schema" for r in requests)
     assert all(r.body["model"] == "gpt-4o-2024-08-06" for r in requests)  # the pinned snapshot
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["model"] == "gpt-4o-2024-08-06" and manifest["config"]["llm"] == "gpt-4o"
     lines = episode_lines(out)
     assert len(lines) == JSON_LIMIT
     steps = [step for line in lines.values() for step in line["steps"]]
