@@ -12,6 +12,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
+from mapgpt_cli.report.estimate import estimate_json, render_estimate
+from mapgpt_cli.runs.estimate import DryRunRequest, estimate_run
 from mapgpt_cli.runs.execute import RunOptions, RunResult, default_run_dir, execute_run, run_config
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import read_manifest
@@ -120,6 +123,16 @@ def run_command(
         None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
     ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="Estimate calls, tokens, cost and time; send nothing, write nothing."
+    ),
+    like: Path | None = typer.Option(
+        None, "--like", help="With --dry-run: a finished run of a similar setup (steps, reply tokens, latency)."
+    ),
+    latency_guess: float | None = typer.Option(
+        None, "--latency-guess", help="With --dry-run: seconds per call (default: from --like, else 5)."
+    ),
+    output_format: str = typer.Option("table", "--format", help="With --dry-run: table or json."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
     agent_kwargs: dict[str, Any] = dict(
@@ -147,6 +160,29 @@ def run_command(
         max_retry_time_s=max_retry_time,
     )
     top: dict[str, Any] = dict(dataset=dataset, split=split, subset_seed=subset_seed, max_steps=max_steps)
+    if dry_run:
+        if retry_failed is not None:
+            raise ConfigError("--dry-run estimates a new run; drop --retry-failed")
+        if output_format not in ESTIMATE_FORMATS:
+            raise ConfigError(f"--format must be one of {', '.join(ESTIMATE_FORMATS)}, got {output_format!r}")
+        request = DryRunRequest(
+            agent=AgentOptions(**agent_kwargs),
+            limit=limit,
+            episode_ids=tuple(e.strip() for e in episodes.split(",") if e.strip()) if episodes else (),
+            data_dir=data_dir,
+            max_connections=max_connections,
+            like=like,
+            latency_guess_s=latency_guess,
+            **top,
+        )
+        estimate = estimate_run(request)
+        if output_format == "json":
+            typer.echo(estimate_json(estimate))
+        else:
+            Console(highlight=False, width=None if Console().is_terminal else 120).print(render_estimate(estimate))
+        return
+    if like is not None or latency_guess is not None:
+        raise ConfigError("--like and --latency-guess only go with --dry-run")
     if retry_failed is not None:
         if not (retry_failed / "manifest.json").exists():
             raise ConfigError(

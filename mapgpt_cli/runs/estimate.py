@@ -149,7 +149,10 @@ def _quantile(values: Sequence[float], q: float) -> float:
 
 def read_like_run(run_dir: Path) -> LikeRun:
     """Steps per episode, completion tokens per step, a typical plan and latency from a finished run."""
-    run = load_run(run_dir)
+    try:
+        run = load_run(run_dir)
+    except DataError as exc:
+        raise DataError(f"--like {run_dir}: {exc}") from None
     episodes = [ep for ep in run.episodes if ep.get("status") != "api_error" and ep.get("steps")]
     steps = [s for ep in episodes for s in ep["steps"] if s.get("completion_tokens")]
     if not steps:

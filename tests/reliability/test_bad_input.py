@@ -237,6 +237,33 @@ CASES = [
         ("replay", "999_9", "--run", "{stop_run}"),
         ("episode 999_9", "{stop_run}", "9001_0"),
     ),
+    # -- dry-run estimates
+    Case("--like without --dry-run", _run_args("--like", "{stop_run}"), ("--like", "--dry-run")),
+    Case(
+        "dry run of an agent that calls no model",
+        _run_args("--dry-run", "--llm", "heuristic"),
+        ("--dry-run", "heuristic", "calls no model"),
+    ),
+    Case(
+        "dry run --like a run without model replies",
+        _run_args("--dry-run", "--llm", "openai:any", "--observations", "text", "--like", "{stop_run}"),
+        ("--like {stop_run}", "no finished episode with model replies"),
+    ),
+    Case(
+        "dry run --like a folder that is not a run",
+        _run_args("--dry-run", "--llm", "openai:any", "--observations", "text", "--like", "{not_a_run}"),
+        ("{not_a_run}", "not a run directory"),
+    ),
+    Case(
+        "dry run with a non-positive --latency-guess",
+        _run_args("--dry-run", "--llm", "openai:any", "--observations", "text", "--latency-guess", "0"),
+        ("--latency-guess", "positive"),
+    ),
+    Case(
+        "dry run with an unknown --format",
+        _run_args("--dry-run", "--llm", "openai:any", "--format", "xml"),
+        ("--format", "table, json", "'xml'"),
+    ),
 ]
 
 
