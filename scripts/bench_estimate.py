@@ -17,12 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import RunConfig
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.llm.tokens import count_text_tokens
-from mapgpt_cli.runs.estimate import DryRunRequest, estimate_run
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.estimate import estimate_run
+from mapgpt_cli.runs.execute import execute_run
 
 
 def timed(label: str, fn):  # type: ignore[no-untyped-def]
@@ -39,19 +39,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=30)
     args = parser.parse_args(argv)
     count_text_tokens("warm up")  # the tokenizer tables load once (about 1.5 s), for both sides alike
-    agent = AgentOptions(llm="openai:scripted-gpt", observations="text", cache_mode="off")
+    flags = {
+        "llm": "openai:scripted-gpt",
+        "observations": "text",
+        "cache_mode": "off",
+        "split": "val_unseen",
+        "data_dir": args.data_dir,
+        "limit": args.episodes,
+    }
     with tempfile.TemporaryDirectory() as tmp, ScriptedChatServer(usage=TokenUsage()) as server:
-        served = AgentOptions(**{**agent.__dict__, "base_url": server.base_url})
-        run_options = RunOptions(
-            agent=served, split="val_unseen", data_dir=args.data_dir, limit=args.episodes, out=Path(tmp) / "run"
-        )
-        _, run_wall, run_cpu = timed(
-            f"loopback run, {args.episodes} val_unseen episodes", lambda: execute_run(run_options)
-        )
-        request = DryRunRequest(agent=agent, split="val_unseen", data_dir=args.data_dir, limit=args.episodes)
-        _, dry_wall, dry_cpu = timed(f"dry run, the same {args.episodes} episodes", lambda: estimate_run(request))
+        served = RunConfig.from_flags({**flags, "base_url": server.base_url, "out": Path(tmp) / "run"})
+        _, run_wall, run_cpu = timed(f"loopback run, {args.episodes} val_unseen episodes", lambda: execute_run(served))
+        dry = RunConfig.from_flags(flags)
+        _, dry_wall, dry_cpu = timed(f"dry run, the same {args.episodes} episodes", lambda: estimate_run(dry))
     print(f"dry run / loopback run: {dry_wall / run_wall:.2f}x wall, {dry_cpu / max(run_cpu, 1e-9):.2f}x cpu")
-    big = DryRunRequest(agent=AgentOptions(llm="gpt-4o"), split="72scenes", data_dir=args.data_dir)
+    big = RunConfig.from_flags({"llm": "gpt-4o", "split": "72scenes", "data_dir": args.data_dir})
     estimate, _, _ = timed("dry run, 72scenes gpt-4o (216 episodes, images by rule)", lambda: estimate_run(big))
     print(
         f"  expected ${estimate.cost_usd.expected:.2f} (low ${estimate.cost_usd.low:.2f}, high ${estimate.cost_usd.high:.2f})"

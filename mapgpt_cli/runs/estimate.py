@@ -30,11 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.factory import AgentOptions
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig, MapGPTPolicy
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.prompts import ActionOption
+from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
@@ -306,53 +306,23 @@ def _at(sums: Sequence[float], k: float) -> float:
 # -- putting it together ---------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class DryRunRequest:
-    """What the estimate needs from `mapgpt run`'s flags."""
-
-    agent: AgentOptions
-    dataset: str = "r2r"
-    split: str = "demo"
-    data_dir: Path | None = None
-    subset_seed: int = 0
-    limit: int | None = None
-    episode_ids: tuple[str, ...] = ()
-    max_steps: int = 15
-    max_connections: int = 8
-    like: Path | None = None
-    latency_guess_s: float | None = None
-
-
-def _model_config(options: AgentOptions, data_dir: Path, dataset: str) -> tuple[ModelSpec, MapGPTConfig, list[str]]:
-    prices = load_prices(options.prices_file) if options.prices_file else None
-    spec = resolve_model(options.llm, prices)
+def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTConfig, list[str]]:
+    """The model and the agent's prompt settings, as llm_setup builds them for the run itself."""
+    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
+    spec = resolve_model(config.agent.llm, prices)
     notes: list[str] = []
-    observations = options.observations or spec.observations
-    images_dir = options.images_dir
-    if observations == "images" and images_dir is None:
+    overrides = MapGPTConfig.overrides_from(config.agent)
+    if (config.agent.observations or spec.observations) == "images" and config.agent.images_dir is None:
         # No file is read: any existing folder stands in for the image root.
-        images_dir = data_dir
+        overrides["images_dir"] = data_dir
         notes.append("no --images given: images are counted by rule (85 tokens each, detail low), none is read")
-    config = MapGPTConfig.for_model(
-        spec,
-        data_dir,
-        dataset=dataset,
-        observations=options.observations,
-        output=options.output,
-        map_mode=options.map_mode,
-        planning=options.planning,
-        stop_after=options.stop_after,
-        max_tokens=options.max_tokens,
-        images_dir=images_dir,
-        captions=options.captions_file,
-        image_limit=options.image_limit,
-    )
-    return spec, config, notes
+    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
+    return spec, mapgpt, notes
 
 
-def _step_counts(request: DryRunRequest, like: LikeRun | None, episodes: Sequence[Episode], stop_after: int) -> Range:
+def _step_counts(config: RunConfig, like: LikeRun | None, episodes: Sequence[Episode], stop_after: int) -> Range:
     """Steps per episode: from --like, else from the annotated paths and the run's own flags."""
-    cap = request.max_steps
+    cap = config.max_steps
     if like is not None:
         counts = [min(cap, k) for k in like.steps_per_episode]
         mean = statistics.fmean(counts)
@@ -362,41 +332,49 @@ def _step_counts(request: DryRunRequest, like: LikeRun | None, episodes: Sequenc
     return Range(float(earliest), route, float(cap))
 
 
-def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | None = None) -> Estimate:
-    """Estimate calls, tokens, cost and wall time of the run `request` describes; nothing is sent or written."""
-    if request.agent.is_baseline or request.agent.llm == "heuristic":
-        raise ConfigError(f"--dry-run estimates model runs; --llm {request.agent.llm} calls no model and costs nothing")
-    if request.latency_guess_s is not None and not request.latency_guess_s > 0:
-        raise ConfigError(f"--latency-guess must be a positive number of seconds, got {request.latency_guess_s:g}")
-    request.agent.validate()
-    data_dir = resolve_data_dir(request.data_dir, split=request.split)
-    episodes = load_episodes(data_dir, request.dataset, request.split, seed=request.subset_seed)
-    episodes = select_episodes(episodes, list(request.episode_ids) or None, request.limit)
-    spec, config, notes = _model_config(request.agent, data_dir, request.dataset)
+def estimate_run(
+    run: RunConfig,
+    *,
+    like: Path | None = None,
+    latency_guess_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Estimate:
+    """Estimate calls, tokens, cost and wall time of the run `run` describes; nothing is sent or written.
+
+    `like` is a finished run of a similar configuration; `latency_guess_s` the seconds a call takes.
+    """
+    if run.agent.is_baseline or run.agent.llm == "heuristic":
+        raise ConfigError(f"--dry-run estimates model runs; --llm {run.agent.llm} calls no model and costs nothing")
+    if latency_guess_s is not None and not latency_guess_s > 0:
+        raise ConfigError(f"--latency-guess must be a positive number of seconds, got {latency_guess_s:g}")
+    data_dir = resolve_data_dir(run.data_dir, split=run.split)
+    episodes = load_episodes(data_dir, run.dataset.value, run.split, seed=run.subset_seed)
+    episodes = select_episodes(episodes, list(run.episode_ids) or None, run.limit)
+    spec, config, notes = _model_config(run, data_dir)
     tokenizer = tokenizer_for(spec.model)
     if tokenizer.note:
         notes.append(tokenizer.note)
-    like = read_like_run(request.like) if request.like is not None else None
-    if like is not None:
+    like_run = read_like_run(like) if like is not None else None
+    if like_run is not None:
         differs = sorted(
             k
             for k in ("llm", "observations", "output", "map", "planning")
-            if like.config.get(k) != _identity(request)[k]
+            if like_run.config.get(k) != run.agent.identity()[k]
         )
         if differs:
-            notes.append(f"--like {like.path} differs in: {', '.join(differs)}")
-    steps = _step_counts(request, like, episodes, config.stop_after)
-    output_per_step = like.output_tokens_per_step if like else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
-    backend = _DryBackend(tokenizer.encoding, (like.plan if like and like.plan else DEFAULT_PLAN))
+            notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")
+    steps = _step_counts(run, like_run, episodes, config.stop_after)
+    output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
+    backend = _DryBackend(tokenizer.encoding, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
     agent = MapGPTAgent(config, backend, spec, image_loader=_dry_image)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0
     for number, episode in enumerate(episodes, start=1):
         scan = load_scan(data_dir, episode.scan)
-        if like is not None:
-            ks = [float(min(k, request.max_steps)) for k in like.steps_per_episode]
+        if like_run is not None:
+            ks = [float(min(k, run.max_steps)) for k in like_run.steps_per_episode]
         else:
-            ks = [float(min(request.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
+            ks = [float(min(run.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
         # Each walk is built only as far as it is read: backtrack to the low step count,
         # explore to the high one, the route to the longest expected episode.
         lengths = {
@@ -436,15 +414,15 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
     )
     if not spec.price_known:
         notes.append(f"no price is known for {spec.model}: costs show as 0; give one with --prices FILE")
-    latency = request.latency_guess_s or (like.latency_s if like and like.latency_s else DEFAULT_LATENCY_S)
-    lanes = max(1, min(request.max_connections, len(episodes)))
+    latency = latency_guess_s or (like_run.latency_s if like_run and like_run.latency_s else DEFAULT_LATENCY_S)
+    lanes = max(1, min(run.max_concurrency, len(episodes)))
 
     def wall_s(n_calls: float, n_tokens: float) -> float:
         seconds = n_calls * latency / lanes
-        if request.agent.rpm:
-            seconds = max(seconds, n_calls / request.agent.rpm * 60.0)
-        if request.agent.tpm:
-            seconds = max(seconds, n_tokens / request.agent.tpm * 60.0)
+        if run.client.rpm:
+            seconds = max(seconds, n_calls / run.client.rpm * 60.0)
+        if run.client.tpm:
+            seconds = max(seconds, n_tokens / run.client.tpm * 60.0)
         return seconds
 
     wall = Range(
@@ -464,13 +442,9 @@ def estimate_run(request: DryRunRequest, progress: Callable[[int, int], None] | 
         wall_time_s=wall,
         steps_per_episode=steps,
         output_tokens_per_step=output_per_step,
-        max_connections=request.max_connections,
+        max_connections=run.max_concurrency,
         latency_s=latency,
         price_known=spec.price_known,
-        source=f"like {like.path}" if like else "defaults",
+        source=f"like {like_run.path}" if like_run else "defaults",
         notes=tuple(notes),
     )
-
-
-def _identity(request: DryRunRequest) -> dict[str, Any]:
-    return request.agent.identity()

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.llm.cost import cost_usd
 from mapgpt_cli.llm.models import load_prices, resolve_model
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.llm.scripted_usage import TokenUsage
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 
@@ -35,19 +35,22 @@ def test_cached_tokens_are_recorded_everywhere_and_billed_at_the_cached_rate(dat
     )
     spec = resolve_model("openai:scripted-gpt", load_prices(prices))
     with ScriptedChatServer(usage=TokenUsage()) as server:
-        agent = AgentOptions(
-            llm="openai:scripted-gpt",
-            observations="text",
-            base_url=server.base_url,
-            cache_mode="off",
-            prices_file=prices,
-            captions_file=tmp_path / "captions.json",
+        config = RunConfig.from_flags(
+            {
+                "llm": "openai:scripted-gpt",
+                "observations": "text",
+                "base_url": server.base_url,
+                "cache_mode": "off",
+                "prices_file": prices,
+                "captions_file": tmp_path / "captions.json",
+                "split": "val_unseen",
+                "data_dir": data_dir,
+                "limit": 6,
+                "max_concurrency": 2,
+                "out": tmp_path / "run",
+            }
         )
-        result = execute_run(
-            RunOptions(
-                agent=agent, split="val_unseen", data_dir=data_dir, limit=6, max_concurrency=2, out=tmp_path / "run"
-            )
-        )
+        result = execute_run(config)
         served = server.requests
     steps = [step for line in load_run(tmp_path / "run").episodes for step in line["steps"]]
     assert len(steps) == len(served)

@@ -9,20 +9,19 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.agent.factory import AgentOptions
+from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.llm.scripted_server import ScriptedChatServer
 from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.runs.estimate import (
     DEFAULT_OUTPUT_TOKENS_PER_STEP,
-    DryRunRequest,
     Range,
     _dry_image,
     estimate_run,
     read_like_run,
 )
-from mapgpt_cli.runs.execute import RunOptions, execute_run
+from mapgpt_cli.runs.execute import execute_run
 
 MODEL = "openai:scripted-gpt"
 PRICES = {"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10.0, "cached_input_per_1m": 1.25}}
@@ -37,30 +36,32 @@ def loopback_runs(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> d
     prices.write_text(json.dumps(PRICES))
     ids = [ep.instr_id for ep in load_episodes(data_dir, "r2r", "val_unseen")]
     with ScriptedChatServer(usage=TokenUsage()) as server:
-        agent = AgentOptions(
-            llm=MODEL, observations="text", base_url=server.base_url, cache_mode="off", prices_file=prices
+        served = dict(
+            llm=MODEL,
+            observations="text",
+            base_url=server.base_url,
+            cache_mode="off",
+            prices_file=prices,
+            split="val_unseen",
+            data_dir=data_dir,
         )
-        measured = execute_run(
-            RunOptions(agent=agent, split="val_unseen", data_dir=data_dir, limit=LIMIT, out=work / "a")
-        )
-        execute_run(
-            RunOptions(
-                agent=agent, split="val_unseen", data_dir=data_dir, episode_ids=tuple(ids[300:320]), out=work / "b"
-            )
-        )
+        measured = execute_run(RunConfig.from_flags({**served, "limit": LIMIT, "out": work / "a"}))
+        execute_run(RunConfig.from_flags({**served, "episode_ids": tuple(ids[300:320]), "out": work / "b"}))
         requests = server.request_count
     return {"work": work, "prices": prices, "measured": measured.summary["run"], "requests": requests}
 
 
-def _request(data_dir: Path, prices: Path, **overrides: Any) -> DryRunRequest:
+def _config(data_dir: Path, prices: Path | None, **flags: Any) -> RunConfig:
     values: dict[str, Any] = {
-        "agent": AgentOptions(llm=MODEL, observations="text", prices_file=prices),
+        "llm": MODEL,
+        "observations": "text",
+        "prices_file": prices,
         "split": "val_unseen",
         "data_dir": data_dir,
         "limit": LIMIT,
     }
-    values.update(overrides)
-    return DryRunRequest(**values)
+    values.update(flags)
+    return RunConfig.from_flags(values)
 
 
 def _within(rng: Range, value: float) -> bool:
@@ -72,7 +73,7 @@ def test_expected_cost_is_within_15_percent_of_the_measured_run_and_brackets_it(
 ) -> None:
     measured = loopback_runs["measured"]
     assert measured["cost_usd"] > 0 and measured["llm"]["http_calls"] > 0
-    estimate = estimate_run(_request(data_dir, loopback_runs["prices"], like=loopback_runs["work"] / "b"))
+    estimate = estimate_run(_config(data_dir, loopback_runs["prices"]), like=loopback_runs["work"] / "b")
     assert estimate.episodes == LIMIT and estimate.source.startswith("like ")
     assert abs(estimate.cost_usd.expected - measured["cost_usd"]) <= 0.15 * measured["cost_usd"]
     assert abs(estimate.input_tokens.expected - measured["prompt_tokens"]) <= 0.15 * measured["prompt_tokens"]
@@ -87,10 +88,7 @@ def test_dry_run_sends_nothing_and_writes_nothing(
 ) -> None:
     monkeypatch.chdir(tmp_path)
     with ScriptedChatServer(usage=TokenUsage()) as server:
-        agent = AgentOptions(
-            llm=MODEL, observations="text", base_url=server.base_url, prices_file=write_prices(tmp_path)
-        )
-        estimate_run(_request(data_dir, loopback_runs["prices"], agent=agent, limit=3))
+        estimate_run(_config(data_dir, write_prices(tmp_path), base_url=server.base_url, limit=3))
         assert server.request_count == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["prices.json"]  # no run directory, no cache
 
@@ -102,7 +100,7 @@ def write_prices(folder: Path) -> Path:
 
 
 def test_defaults_without_like_follow_the_annotated_paths(data_dir: Path, tmp_path: Path) -> None:
-    estimate = estimate_run(_request(data_dir, write_prices(tmp_path), limit=5))
+    estimate = estimate_run(_config(data_dir, write_prices(tmp_path), limit=5))
     episodes = load_episodes(data_dir, "r2r", "val_unseen")[:5]
     assert estimate.source == "defaults"
     assert estimate.steps_per_episode.expected == statistics.fmean(min(15, max(4, len(e.gt_path))) for e in episodes)
@@ -119,14 +117,8 @@ def test_defaults_without_like_follow_the_annotated_paths(data_dir: Path, tmp_pa
 def test_images_are_counted_by_rule_without_any_image_file(data_dir: Path) -> None:
     ref = _dry_image(3, Path("/nowhere/scan/vp/14.jpg"))  # never opened
     assert ref.place_id == 3 and ref.data_uri.endswith("14.jpg")
-    text = estimate_run(
-        DryRunRequest(
-            agent=AgentOptions(llm="gpt-4o", observations="text"), split="val_unseen", data_dir=data_dir, limit=3
-        )
-    )
-    images = estimate_run(
-        DryRunRequest(agent=AgentOptions(llm="gpt-4o"), split="val_unseen", data_dir=data_dir, limit=3)
-    )
+    text = estimate_run(_config(data_dir, None, llm="gpt-4o", limit=3))
+    images = estimate_run(_config(data_dir, None, llm="gpt-4o", observations=None, limit=3))
     assert any("counted by rule" in note for note in images.notes)
     assert images.model == "gpt-4o-2024-08-06" and images.tokenizer == "o200k_base"
     # Every call carries at least a few images of 85 tokens on top of much the same text.
@@ -134,26 +126,20 @@ def test_images_are_counted_by_rule_without_any_image_file(data_dir: Path) -> No
 
 
 def test_latency_guess_and_rate_limits_set_the_wall_time(data_dir: Path, tmp_path: Path) -> None:
-    base = _request(data_dir, write_prices(tmp_path), limit=4, max_connections=2, latency_guess_s=3.0)
-    estimate = estimate_run(base)
+    prices = write_prices(tmp_path)
+    estimate = estimate_run(_config(data_dir, prices, limit=4, max_concurrency=2), latency_guess_s=3.0)
     assert estimate.latency_s == 3.0
     assert estimate.wall_time_s.expected == pytest.approx(estimate.calls.expected * 3.0 / 2)
-    slow = estimate_run(
-        DryRunRequest(**{**base.__dict__, "agent": AgentOptions(llm=MODEL, observations="text", rpm=6)})
-    )
+    slow = estimate_run(_config(data_dir, prices, limit=4, max_concurrency=2, rpm=6), latency_guess_s=3.0)
     assert slow.wall_time_s.expected == pytest.approx(slow.calls.expected / 6 * 60)
 
 
 def test_bad_requests_are_one_line_errors(data_dir: Path, tmp_path: Path, loopback_runs: dict[str, Any]) -> None:
     with pytest.raises(ConfigError, match="calls no model"):
-        estimate_run(DryRunRequest(agent=AgentOptions(llm="heuristic"), split="val_unseen", data_dir=data_dir))
+        estimate_run(_config(data_dir, None, llm="heuristic"))
     with pytest.raises(ConfigError, match="--latency-guess"):
-        estimate_run(_request(data_dir, loopback_runs["prices"], latency_guess_s=0.0))
-    heuristic = execute_run(
-        RunOptions(
-            agent=AgentOptions(llm="heuristic"), split="val_unseen", data_dir=data_dir, limit=2, out=tmp_path / "h"
-        )
-    )
+        estimate_run(_config(data_dir, loopback_runs["prices"]), latency_guess_s=0.0)
+    heuristic = execute_run(_config(data_dir, None, llm="heuristic", limit=2, out=tmp_path / "h"))
     with pytest.raises(DataError, match="no finished episode with model replies"):
         read_like_run(heuristic.run_dir)
     with pytest.raises(DataError, match="not a run directory"):
