@@ -35,9 +35,10 @@ class TokenUsage:
         self._lock = threading.Lock()
 
     def __call__(self, body: Mapping[str, Any], reply: str) -> dict[str, Any]:
-        encoding = tokenizer_for(str(body.get("model", ""))).encoding
+        tokenizer = tokenizer_for(str(body.get("model", "")))
+        encoding = tokenizer.encoding
         messages = [m for m in body.get("messages", []) or [] if isinstance(m, Mapping)]
-        ids = request_token_ids(messages, encoding)
+        ids = request_token_ids(messages, encoding, tokenizer.image_tokens)
         with self._lock:
             prefix = max((shared_prefix_tokens(ids, seen) for seen in self._seen), default=0)
             self._seen.append(ids)

@@ -27,6 +27,9 @@ TOKENS_PER_MESSAGE = 3
 TOKENS_PER_NAME = 1
 REPLY_PRIMING_TOKENS = 3
 LOW_DETAIL_IMAGE_TOKENS = 85
+# gpt-4o-mini bills images at about 33 times the text-token count, so that an image costs what
+# it costs on gpt-4o: 2833 tokens at detail low (OpenAI's vision pricing).
+MINI_LOW_DETAIL_IMAGE_TOKENS = 2833
 HIGH_DETAIL_TILE_TOKENS = 170
 # OpenAI's prompt cache: only prompts of 1024 tokens or more are cached, in 128-token steps.
 CACHE_MIN_TOKENS = 1024
@@ -60,6 +63,7 @@ class Tokenizer:
 
     encoding: str
     note: str | None = None
+    image_tokens: int = LOW_DETAIL_IMAGE_TOKENS  # per low-detail image
 
 
 def tokenizer_for(model: str) -> Tokenizer:
@@ -67,7 +71,8 @@ def tokenizer_for(model: str) -> Tokenizer:
     name = model.strip().lower()
     for prefix, encoding in _ENCODING_PREFIXES:
         if name.startswith(prefix):
-            return Tokenizer(encoding)
+            mini = name.startswith("gpt-4o-mini")
+            return Tokenizer(encoding, image_tokens=MINI_LOW_DETAIL_IMAGE_TOKENS if mini else LOW_DETAIL_IMAGE_TOKENS)
     return Tokenizer(O200K, note=f"model {model!r} is not an OpenAI model: its tokens are counted with o200k_base")
 
 
@@ -109,24 +114,24 @@ def image_tokens(detail: str = "low", width_px: int | None = None, height_px: in
     return LOW_DETAIL_IMAGE_TOKENS + HIGH_DETAIL_TILE_TOKENS * tiles
 
 
-def _image_ids(part: Mapping[str, Any]) -> tuple[int, ...]:
+def _image_ids(part: Mapping[str, Any], per_image: int) -> tuple[int, ...]:
     image = part.get("image_url")
     url = image.get("url", "") if isinstance(image, Mapping) else str(image or "")
     detail = image.get("detail", "auto") if isinstance(image, Mapping) else "auto"
-    return _image_ids_for(str(url), str(detail))
+    return _image_ids_for(str(url), str(detail), per_image)
 
 
 @lru_cache(maxsize=4096)
-def _image_ids_for(url: str, detail: str) -> tuple[int, ...]:
+def _image_ids_for(url: str, detail: str, per_image: int) -> tuple[int, ...]:
     # The agent always sends detail low; an image of unknown size at another detail is counted
     # as low too rather than guessed at.
-    count = image_tokens(detail) if detail == "low" else LOW_DETAIL_IMAGE_TOKENS
+    count = per_image
     seed = int.from_bytes(hashlib.blake2b(url.encode(), digest_size=6).digest(), "big")
     # Equal images give equal stand-in ids, so a repeated image extends a shared prefix.
     return tuple(-(1_000 + seed + i) for i in range(count))
 
 
-def _content_ids(content: Any, encoding: str) -> list[int]:
+def _content_ids(content: Any, encoding: str, per_image: int) -> list[int]:
     if content is None:
         return []
     if isinstance(content, str):
@@ -138,12 +143,17 @@ def _content_ids(content: Any, encoding: str) -> list[int]:
         elif part.get("type", "text") == "text":
             ids.extend(_text_ids(encoding, str(part.get("text", ""))))
         elif part.get("type") == "image_url":
-            ids.extend(_image_ids(part))
+            ids.extend(_image_ids(part, per_image))
     return ids
 
 
-def request_token_ids(messages: Sequence[Mapping[str, Any]], encoding: str = O200K) -> list[int]:
-    """The request as the model reads it: framing, role, name and content of each message, then the reply priming."""
+def request_token_ids(
+    messages: Sequence[Mapping[str, Any]], encoding: str = O200K, tokens_per_image: int = LOW_DETAIL_IMAGE_TOKENS
+) -> list[int]:
+    """The request as the model reads it: framing, role, name and content of each message, then the reply priming.
+
+    `tokens_per_image` is what one low-detail image costs on the model (`Tokenizer.image_tokens`).
+    """
     ids: list[int] = []
     for message in messages:
         ids.append(_START)
@@ -152,16 +162,18 @@ def request_token_ids(messages: Sequence[Mapping[str, Any]], encoding: str = O20
             ids.append(_NAME)
             ids.extend(_text_ids(encoding, str(message["name"])))
         ids.append(_MESSAGE)
-        ids.extend(_content_ids(message.get("content"), encoding))
+        ids.extend(_content_ids(message.get("content"), encoding, tokens_per_image))
         ids.append(_END)
     # "Every reply is primed with <|start|>assistant<|message|>": 3 tokens.
     ids.extend((_START, _REPLY, _MESSAGE)[:REPLY_PRIMING_TOKENS])
     return ids
 
 
-def count_request_tokens(messages: Sequence[Mapping[str, Any]], encoding: str = O200K) -> int:
+def count_request_tokens(
+    messages: Sequence[Mapping[str, Any]], encoding: str = O200K, tokens_per_image: int = LOW_DETAIL_IMAGE_TOKENS
+) -> int:
     """Billed prompt tokens of a Chat Completions request's messages."""
-    return len(request_token_ids(messages, encoding))
+    return len(request_token_ids(messages, encoding, tokens_per_image))
 
 
 def shared_prefix_tokens(a: Sequence[int], b: Sequence[int]) -> int:

@@ -42,6 +42,7 @@ from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.cost import cost_usd
 from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
 from mapgpt_cli.llm.tokens import (
+    Tokenizer,
     cached_tokens_for_prefix,
     request_token_ids,
     shared_prefix_tokens,
@@ -225,8 +226,9 @@ def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], e
 class _DryBackend:
     """Answers the agent at once with the walk's choice, counting each request's tokens."""
 
-    def __init__(self, encoding: str, plan: str) -> None:
-        self.encoding = encoding
+    def __init__(self, tokenizer: Tokenizer, plan: str) -> None:
+        self.encoding = tokenizer.encoding
+        self.tokens_per_image = tokenizer.image_tokens
         self.plan = plan
         self.walk = "route"
         self.policy: MapGPTPolicy | None = None
@@ -238,7 +240,7 @@ class _DryBackend:
         self.walk, self.scan, self.steps, self._previous = walk, scan, [], []
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
-        ids = request_token_ids(request.messages, self.encoding)
+        ids = request_token_ids(request.messages, self.encoding, self.tokens_per_image)
         shared = shared_prefix_tokens(ids, self._previous) if self._previous else 0
         self.steps.append(StepTokens(len(ids), cached_tokens_for_prefix(min(shared, len(ids) - 1))))
         self._previous = ids
@@ -315,7 +317,7 @@ def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTC
     if (config.agent.observations or spec.observations) == "images" and config.agent.images_dir is None:
         # No file is read: any existing folder stands in for the image root.
         overrides["images_dir"] = data_dir
-        notes.append("no --images given: images are counted by rule (85 tokens each, detail low), none is read")
+        notes.append("no --images given: images are counted by rule (detail low), none is read")
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
     return spec, mapgpt, notes
 
@@ -365,7 +367,7 @@ def estimate_run(
             notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")
     steps = _step_counts(run, like_run, episodes, config.stop_after)
     output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
-    backend = _DryBackend(tokenizer.encoding, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
+    backend = _DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
     agent = MapGPTAgent(config, backend, spec, image_loader=_dry_image)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0

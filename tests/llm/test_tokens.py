@@ -92,6 +92,14 @@ def test_image_rule_from_openai_vision_pricing() -> None:
         image_tokens("high")
 
 
+def test_gpt_4o_mini_bills_images_at_its_own_rate() -> None:
+    assert tokenizer_for("gpt-4o-mini-2024-07-18").image_tokens == 2833
+    assert tokenizer_for("gpt-4o-2024-08-06").image_tokens == tokenizer_for("gpt-4-vision-preview").image_tokens == 85
+    image = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AAAA", "detail": "low"}}
+    one = [{"role": "user", "content": [image]}]
+    assert count_request_tokens(one, O200K, 2833) - count_request_tokens(one, O200K) == 2833 - 85
+
+
 def test_images_count_85_each_and_equal_images_give_equal_ids() -> None:
     image = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,AAAA", "detail": "low"}}
     other = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,BBBB", "detail": "low"}}
