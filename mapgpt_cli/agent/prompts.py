@@ -382,8 +382,7 @@ def build_prompt(
 ) -> Prompt:
     """Build the full prompt for one step; `topo_map` must already hold this step's observations.
 
-    `image_loader` turns a place's image file into what the prompt embeds (a dry run counts
-    images without reading them).
+    `image_loader` embeds an image file (a dry run names it without reading it).
     """
     image_ids = _image_priority(topo_map, candidates, config)
     images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)

@@ -13,9 +13,6 @@ from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
-from mapgpt_cli.report.estimate import estimate_json, render_estimate
-from mapgpt_cli.runs.estimate import estimate_run
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
 
@@ -121,6 +118,11 @@ def run_command(
     flags = {name: value for name, value in ctx.params.items() if name not in NOT_CONFIG_OPTIONS}
     config = RunConfig.from_flags(flags)
     if dry_run:
+        # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
+        from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
+        from mapgpt_cli.report.estimate import estimate_json, render_estimate
+        from mapgpt_cli.runs.estimate import estimate_run
+
         if retry_failed is not None:
             raise ConfigError("--dry-run estimates a new run; drop --retry-failed")
         if output_format not in ESTIMATE_FORMATS:

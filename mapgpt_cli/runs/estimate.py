@@ -2,7 +2,7 @@
 
 The model of a run:
 
-- Prompts. Every episode is walked offline by the MapGPT agent itself (its map, history,
+- Prompts (runs/walks.py). Every episode is walked offline by the MapGPT agent itself (its map, history,
   planning and prompt builder, unchanged) against a local backend that answers instantly, so
   each step's prompt is exactly the one the run would send at that point of that walk. Its
   tokens are counted with the model's tokenizer (llm/tokens: chat framing, 85 per low-detail
@@ -21,8 +21,6 @@ The model of a run:
 
 from __future__ import annotations
 
-import asyncio
-import json
 import math
 import statistics
 from collections.abc import Callable, Sequence
@@ -30,26 +28,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig, MapGPTPolicy
-from mapgpt_cli.agent.observations import ImageRef
-from mapgpt_cli.agent.prompts import ActionOption
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.cost import cost_usd
 from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
 from mapgpt_cli.llm.tokens import (
-    Tokenizer,
-    cached_tokens_for_prefix,
-    request_token_ids,
-    shared_prefix_tokens,
     tokenizer_for,
 )
 from mapgpt_cli.runs.store import load_run
-from mapgpt_cli.sim.scan import Scan, load_scan
+from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, walk_tokens
+from mapgpt_cli.sim.scan import load_scan
 
 # Without --like: completion tokens per step of the paper's answer format (Thought, Distance,
 # New Planning, Action) - an assumption, not a measurement; --like replaces it.
@@ -62,7 +53,6 @@ DEFAULT_PLAN = (
     "1. Leave this room through the doorway ahead. 2. Walk down the hallway past the stairs. "
     "3. Enter the room the instruction names and stop near its entrance."
 )
-WALKS = ("backtrack", "route", "explore")  # low, expected, high prompt growth
 LOW_QUANTILE, HIGH_QUANTILE = 0.1, 0.9
 
 
@@ -92,12 +82,6 @@ class LikeRun:
     plan: str | None
     latency_s: float | None
     config: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class StepTokens:
-    input_tokens: int
-    cached_tokens: int  # the prefix shared with the previous step, as a provider would cache it
 
 
 @dataclass(frozen=True)
@@ -181,114 +165,6 @@ def read_like_run(run_dir: Path) -> LikeRun:
     )
 
 
-# -- the offline walk ------------------------------------------------------------------
-
-
-def _dry_image(place_id: int, path: Path) -> ImageRef:
-    # Counted by rule (85 tokens at detail low): the file is never opened, and need not exist.
-    return ImageRef(place_id=place_id, path=path, sha256="", data_uri=f"dry-run:{path}")
-
-
-def _moves(prompt_options: Sequence[ActionOption]) -> list[ActionOption]:
-    return [o for o in prompt_options if not o.is_stop]
-
-
-def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], episode: Episode, scan: Scan) -> str:
-    """The option label the walk takes; stop only when nothing else is offered."""
-    moves = _moves(options)
-    if not moves:
-        return options[0].label
-    here = trajectory[-1]
-    visited = set(trajectory)
-    fresh = [o for o in moves if o.viewpoint not in visited]
-    back = [o for o in moves if len(trajectory) > 1 and o.viewpoint == trajectory[-2]]
-    if walk == "backtrack":
-        return (back or moves)[0].label
-    if walk == "route":
-        path = episode.gt_path
-        if here in path[:-1]:
-            target = path[path.index(here) + 1]
-            on_route = [o for o in moves if o.viewpoint == target]
-            if on_route:
-                return on_route[0].label
-            return min(moves, key=lambda o: scan.distance(str(o.viewpoint), path[-1])).label
-        # Past the route nothing says where an agent goes: it alternates going back and taking
-        # the first unvisited place offered (no preference for places that open up more).
-        if back and len(trajectory) % 2 == 0:
-            return back[0].label
-        return (fresh or moves)[0].label
-    # explore: the unvisited place that opens up most places.
-    if fresh:
-        return max(fresh, key=lambda o: len(scan.neighbours(str(o.viewpoint)))).label
-    return moves[0].label
-
-
-class _DryBackend:
-    """Answers the agent at once with the walk's choice, counting each request's tokens."""
-
-    def __init__(self, tokenizer: Tokenizer, plan: str) -> None:
-        self.encoding = tokenizer.encoding
-        self.tokens_per_image = tokenizer.image_tokens
-        self.plan = plan
-        self.walk = "route"
-        self.policy: MapGPTPolicy | None = None
-        self.scan: Scan | None = None
-        self.steps: list[StepTokens] = []
-        self._previous: list[int] = []
-
-    def start(self, walk: str, scan: Scan) -> None:
-        self.walk, self.scan, self.steps, self._previous = walk, scan, [], []
-
-    async def complete(self, request: ChatRequest) -> ChatResponse:
-        ids = request_token_ids(request.messages, self.encoding, self.tokens_per_image)
-        shared = shared_prefix_tokens(ids, self._previous) if self._previous else 0
-        self.steps.append(StepTokens(len(ids), cached_tokens_for_prefix(min(shared, len(ids) - 1))))
-        self._previous = ids
-        assert self.policy is not None and self.policy.last_prompt is not None and self.scan is not None
-        prompt = self.policy.last_prompt
-        assert self.policy.topo_map is not None
-        label = _choose(self.walk, prompt.options, self.policy.topo_map.trajectory, self.policy.episode, self.scan)
-        fields = {"thought": "Dry run.", "distance": "unknown", "new_planning": self.plan, "action": label}
-        if request.response_format == "text":
-            text = f"Thought: Dry run.\nDistance: unknown\nNew Planning: {self.plan}\nAction: {label}"
-        else:
-            text = json.dumps(fields)
-        return ChatResponse(
-            text=text,
-            prompt_tokens=len(ids),
-            completion_tokens=None,
-            cache_hit=False,
-            latency_s=0.0,
-            retries=0,
-            response_format_used=request.response_format,
-            raw={},
-        )
-
-
-class _DryAgent:
-    """The MapGPT agent, with each new policy handed to the dry backend so it can read the options."""
-
-    name = "mapgpt"
-
-    def __init__(self, agent: MapGPTAgent, backend: _DryBackend) -> None:
-        self.agent = agent
-        self.backend = backend
-
-    def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
-        policy = self.agent.start_episode(episode, scan)
-        self.backend.policy = policy
-        return policy
-
-
-def walk_tokens(
-    agent: MapGPTAgent, backend: _DryBackend, episode: Episode, scan: Scan, walk: str, max_steps: int
-) -> list[StepTokens]:
-    """Each step's prompt tokens along one walk of one episode (shorter when the walk must stop)."""
-    backend.start(walk, scan)
-    asyncio.run(run_episode(_DryAgent(agent, backend), episode, scan, max_steps=max_steps))
-    return list(backend.steps)
-
-
 def _cumulative(steps: Sequence[StepTokens], attr: str) -> list[float]:
     sums = [0.0]
     for s in steps:
@@ -367,8 +243,8 @@ def estimate_run(
             notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")
     steps = _step_counts(run, like_run, episodes, config.stop_after)
     output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
-    backend = _DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
-    agent = MapGPTAgent(config, backend, spec, image_loader=_dry_image)
+    backend = DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
+    agent = MapGPTAgent(config, backend, spec, image_loader=dry_image)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0
     for number, episode in enumerate(episodes, start=1):

@@ -17,11 +17,11 @@ from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.runs.estimate import (
     DEFAULT_OUTPUT_TOKENS_PER_STEP,
     Range,
-    _dry_image,
     estimate_run,
     read_like_run,
 )
 from mapgpt_cli.runs.execute import execute_run
+from mapgpt_cli.runs.walks import dry_image
 
 MODEL = "openai:scripted-gpt"
 PRICES = {"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10.0, "cached_input_per_1m": 1.25}}
@@ -115,7 +115,7 @@ def test_defaults_without_like_follow_the_annotated_paths(data_dir: Path, tmp_pa
 
 
 def test_images_are_counted_by_rule_without_any_image_file(data_dir: Path) -> None:
-    ref = _dry_image(3, Path("/nowhere/scan/vp/14.jpg"))  # never opened
+    ref = dry_image(3, Path("/nowhere/scan/vp/14.jpg"))  # never opened
     assert ref.place_id == 3 and ref.data_uri.endswith("14.jpg")
     text = estimate_run(_config(data_dir, None, llm="gpt-4o", limit=3))
     images = estimate_run(_config(data_dir, None, llm="gpt-4o", observations=None, limit=3))
