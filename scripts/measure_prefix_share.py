@@ -23,8 +23,8 @@ from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig, MapGPTPolicy
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.data.episodes import Episode, load_episodes
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.tokens import O200K, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan, load_scan
 
 

@@ -20,9 +20,9 @@ from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Candidate, Simulator, direction_phrase, panorama_candidates
 
@@ -48,8 +48,8 @@ class MapGPTConfig:
     images_dir: Path | None = None
     captions: Path | None = None
     image_limit: int | None = None
-    # The official code measures step-0 directions from heading 0 rather than the episode's
-    # start heading; True reproduces that, False (default) uses the heading the agent faces.
+    # The current official code measures step-0 directions from the episode's start heading, as
+    # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
     start_heading_zero: bool = False
 
     def __post_init__(self) -> None:

@@ -8,7 +8,9 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.cli.options import DataDirOption
-from mapgpt_cli.report.replay import DEFAULT_RUNS_ROOT, build_replay, load_replay, render_replay
+from mapgpt_cli.report.replay import build_replay, load_replay
+from mapgpt_cli.report.replay_render import render_replay
+from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
 
@@ -32,10 +34,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Replay one episode of a run: prompts, replies, actions and the distance to the goal after each step."""
         inputs = load_replay(episode_id, run_dir=run, data_dir=data_dir)
-        err = Console(stderr=True, highlight=False)
+        err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+        if run is None:  # picked for the user: say which run, so that a stale one is noticed
+            err.print(f"reading run {inputs.run_dir} (the newest holding {episode_id}; --run picks another)")
         for note in inputs.notes:
             err.print(f"warning: {note}")
-        view = build_replay(inputs.scan, inputs.episode, inputs.line)
+        view = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
         out = Console(highlight=False)
         if not out.is_terminal:
             out = Console(highlight=False, width=_PIPE_WIDTH)
@@ -43,7 +47,7 @@ def register(app: typer.Typer) -> None:
             from mapgpt_cli.report.plot import draw_episode_png  # pulls in matplotlib only when asked
 
             # Drawn first, so that an unwritable path fails before the long terminal view.
-            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png)
+            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png, target=view.target)
         out.print(render_replay(view, full=full))
         if png is not None:
             err.print(f"wrote {png}")

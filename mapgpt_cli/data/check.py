@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.data.download import PART_SUFFIX, FileChecksum, load_manifest
 from mapgpt_cli.data.episodes import BASE_SPLITS, DATASETS, split_file
+from mapgpt_cli.data.manifest import PART_SUFFIX, FileChecksum, load_manifest
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
 from mapgpt_cli.errors import DataError
 from mapgpt_cli.sim.scan import parse_connectivity
@@ -225,7 +225,8 @@ def _check_split(
 def _manifest_findings(
     reader: _Reader, data_dir: Path, manifest: dict[str, FileChecksum], strict: bool
 ) -> tuple[list[Finding], list[Finding]]:
-    problems, warnings = [], []
+    problems: list[Finding] = []
+    warnings: list[Finding] = []
     for rel, expected in sorted(manifest.items()):
         seen = reader.digests.get(rel)
         if seen is None and (data_dir / rel).is_file():

@@ -26,8 +26,8 @@ from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
-from mapgpt_cli.report.replay import run_data_dir
 from mapgpt_cli.report.tables import COLUMNS, IntervalSettings, score_cells
+from mapgpt_cli.runs.lookup import run_data_dir
 from mapgpt_cli.runs.scoring import score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan

@@ -20,8 +20,8 @@ from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTPolicy
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.prompts import ActionOption
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.llm.client import ChatRequest, ChatResponse
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan
 
 WALKS = ("backtrack", "route", "explore")  # slow, expected and fast prompt growth

@@ -17,8 +17,8 @@ from PIL import Image
 
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.llm.cache import ResponseCache
-from mapgpt_cli.llm.scripted_captions import caption_responder
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing import ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing.scripted_captions import caption_responder
 from mapgpt_cli.views.select import needed_views
 from tests.reliability._support import cli_env, run_cli, stderr_lines
 

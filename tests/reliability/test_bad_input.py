@@ -21,9 +21,9 @@ import pytest
 
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
-from mapgpt_cli.llm.cache import ResponseCache
-from mapgpt_cli.llm.scripted_server import FaultPlan, ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.llm import ResponseCache
 from mapgpt_cli.sim.scan import load_scan
+from mapgpt_cli.testing import FaultPlan, ScriptedChatServer, ScriptedHTTPError
 from tests.reliability._support import HashedModel, cli_env, raw_lines, run_cli, stderr_lines
 
 REAL_SCAN = "zsNo4HB9uLZ"
@@ -199,7 +199,7 @@ CASES = [
     Case("--max-attempts 0", _model("--max-attempts", "0"), ("--max-attempts", "at least 1")),
     Case("--max-retry-time -1", _model("--max-retry-time", "-1"), ("--max-retry-time", "0 or more")),
     Case("--stop-after -1", _model("--stop-after", "-1"), ("--stop-after", "0 or more")),
-    Case("unknown --llm", _run_args("--llm", "gpt-5-ultra"), ("unknown model 'gpt-5-ultra'", "openai:<model>")),
+    Case("unknown --llm", _run_args("--llm", "gpt-5-ultra"), ("unknown --llm 'gpt-5-ultra'", "openai:<model>")),
     Case("unknown --map", _model("--map", "metric"), ("--map", "'metric'", "topological")),
     Case("unknown --planning", _model("--planning", "greedy"), ("--planning", "'greedy'", "adaptive")),
     Case("unknown --cache", _model("--cache", "sometimes"), ("--cache", "'sometimes'", "read-only")),

@@ -15,11 +15,12 @@ from mapgpt_cli.cli.app import app
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer, ScriptedHTTPError, first_move_responder, message_text
+from mapgpt_cli.llm import message_text
 from mapgpt_cli.report.html import build_report, script_json, write_report
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator
+from mapgpt_cli.testing import ScriptedChatServer, ScriptedHTTPError, first_move_responder
 from tests.report._support import write_run
 
 CHROMIUM = Path("/usr/bin/chromium")

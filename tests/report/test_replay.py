@@ -13,16 +13,9 @@ from rich.console import Console
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.report.replay import (
-    build_replay,
-    distance_to_goal_m,
-    episode_line,
-    find_run_with_episode,
-    goal_viewpoints,
-    load_replay,
-    render_replay,
-    run_data_dir,
-)
+from mapgpt_cli.report.replay import build_replay, distance_to_goal_m, goal_viewpoints, load_replay
+from mapgpt_cli.report.replay_render import render_replay
+from mapgpt_cli.runs.lookup import episode_line, find_run_with_episode, run_data_dir
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from tests.report._support import write_run
@@ -164,6 +157,26 @@ def test_reverie_view_names_the_goals_and_surroundings(runs):
     flat = _flat(_text(render_replay(replay)))
     assert f"{len(replay.goal_viewpoints)} viewpoints see the target" in flat
     assert "Surroundings" in flat and "to nearest goal" in flat
+    assert replay.target == f"object {replay.instr_id.split('_')[1]}"  # without the data folder: the id only
+
+
+def test_reverie_view_names_the_target_object(runs):
+    inputs = load_replay(REVERIE_EPISODE, runs["reverie_mapgpt"])
+    replay = build_replay(inputs.scan, inputs.episode, inputs.line, data_dir=inputs.data_dir)
+    episode = inputs.episode
+    bbox = json.loads((inputs.data_dir / "REVERIE" / "bbox" / f"{episode.scan}.json").read_text())
+    raw = bbox[episode.goal_viewpoints[0]][episode.target_obj_id]["name"]
+    expected = f"{raw.replace('#', ' ')} (object {episode.target_obj_id})"
+    assert replay.target == expected
+    assert f"target {expected}" in _flat(_text(render_replay(replay)))
+
+
+def test_step_panel_distance_is_labelled_as_after_the_move(runs):
+    _, replay = _replay(runs["reverie_mapgpt"], REVERIE_EPISODE)
+    text = _text(render_replay(replay))
+    first = replay.steps[0]
+    assert f"step 0  {first.distance_after_m:.2f} m to nearest goal after the move" in text
+    assert f"to nearest goal after {first.distance_after_m:.2f} m" in _flat(text)
 
 
 def test_calibration_agents_get_a_step_table(runs):

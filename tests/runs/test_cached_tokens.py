@@ -9,11 +9,11 @@ from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.llm.cost import cost_usd
 from mapgpt_cli.llm.models import load_prices, resolve_model
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
-from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
+from mapgpt_cli.testing.scripted_server import ScriptedChatServer
+from mapgpt_cli.testing.usage import TokenUsage
 
 # Long scene captions make prompts pass OpenAI's 1024-token caching threshold part-way through
 # an episode, as real captions do.

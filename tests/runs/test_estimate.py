@@ -12,8 +12,6 @@ import pytest
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
-from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.runs.estimate import (
     DEFAULT_OUTPUT_TOKENS_PER_STEP,
     Range,
@@ -22,6 +20,8 @@ from mapgpt_cli.runs.estimate import (
 )
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.walks import dry_image
+from mapgpt_cli.testing.scripted_server import ScriptedChatServer
+from mapgpt_cli.testing.usage import TokenUsage
 
 MODEL = "openai:scripted-gpt"
 PRICES = {"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10.0, "cached_input_per_1m": 1.25}}

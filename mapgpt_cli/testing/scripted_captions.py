@@ -15,7 +15,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from mapgpt_cli.llm.scripted_server import ScriptedHTTPError
+from mapgpt_cli.testing.responders import ScriptedHTTPError
 
 SCENES = (
     "a kitchen with a wooden table",

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from mapgpt_cli.llm.client import ChatRequest
 from mapgpt_cli.llm.cost import cost_usd, response_cost_usd
 from mapgpt_cli.llm.models import resolve_model
-from mapgpt_cli.llm.scripted_server import ScriptedChatServer
-from mapgpt_cli.llm.scripted_usage import TokenUsage
 from mapgpt_cli.llm.tokens import CL100K, O200K, count_request_tokens, count_text_tokens, request_token_ids
+from mapgpt_cli.llm.types import ChatRequest
+from mapgpt_cli.testing.scripted_server import ScriptedChatServer
+from mapgpt_cli.testing.usage import TokenUsage
 from tests.llm._support import OPTIONS_PROMPT, fast_client, image_part, run, user_request
 
 REPLY = "Thought: the kitchen is ahead.\nAction: C"

@@ -13,7 +13,7 @@ import time
 import httpx
 import pytest
 
-from mapgpt_cli.llm.scripted_server import (
+from mapgpt_cli.testing import (
     FAULT_KINDS,
     TRANSIENT_FAULTS,
     FaultPlan,
@@ -242,7 +242,7 @@ def test_responder_errors_become_500s():
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_runs_as_a_module_until_interrupted(signum):
     process = subprocess.Popen(
-        [sys.executable, "-m", "mapgpt_cli.llm.scripted_server", "--port", "0", "--latency", "0.01"],
+        [sys.executable, "-m", "mapgpt_cli.testing.scripted_server", "--port", "0", "--latency", "0.01"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -261,7 +261,7 @@ def test_runs_as_a_module_until_interrupted(signum):
 
 def test_module_rejects_bad_flags():
     result = subprocess.run(
-        [sys.executable, "-m", "mapgpt_cli.llm.scripted_server", "--latency", "-1"],
+        [sys.executable, "-m", "mapgpt_cli.testing.scripted_server", "--latency", "-1"],
         capture_output=True,
         text=True,
         timeout=20,

@@ -3,8 +3,8 @@
 `TokenUsage` counts a request's prompt with the model's real tokenizer (llm/tokens: o200k or
 cl100k, 85 per low-detail image) and its reply likewise, and reports as `cached_tokens` the
 longest prefix it shares with an earlier request, in OpenAI's steps (nothing below 1024 tokens,
-then whole 128-token blocks), as OpenAI's automatic prompt caching does. Kept apart from the
-server so it can move with it.
+then whole 128-token blocks), as OpenAI's automatic prompt caching does. Pass one as
+`ScriptedChatServer(usage=TokenUsage())`.
 """
 
 from __future__ import annotations
