@@ -60,7 +60,7 @@ EXPORTED = {
     "mapgpt_cli.testing": [
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
         "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "TRANSIENT_FAULTS",
-        "estimate_usage", "first_move_responder", "parse_action_options",
+        "TokenUsage", "estimate_usage", "first_move_responder", "parse_action_options",
     ],
 }  # fmt: skip
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.observations import (
@@ -136,8 +135,6 @@ def option_label(index: int) -> str:
 
 
 # -- the task description D -------------------------------------------------------------
-
-
 def task_description(config: PromptConfig) -> str:
     """The system message: the task, what each input means, and the answer format."""
     reverie = config.dataset == "reverie"
@@ -379,12 +376,9 @@ def build_prompt(
     history: Sequence[HistoryEntry] = (),
     previous_planning: str | None = None,
     surroundings: str | None = None,
-    image_loader: Callable[[int, Path], ImageRef] = load_image,
+    image_loader: Callable[..., ImageRef] = load_image,  # (place id, image file); a dry run never reads it
 ) -> Prompt:
-    """Build the full prompt for one step; `topo_map` must already hold this step's observations.
-
-    `image_loader` embeds an image file (a dry run names it without reading it).
-    """
+    """Build the full prompt for one step; `topo_map` must already hold this step's observations."""
     image_ids = _image_priority(topo_map, candidates, config)
     images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)
     places = _PlaceText(topo_map, set(image_ids))
