@@ -227,9 +227,11 @@ def test_the_run_commands_defaults_are_the_configs_defaults() -> None:
     from typer.main import get_command
 
     from mapgpt_cli.cli.app import app
+    from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS
 
     run = get_command(app).commands["run"]  # type: ignore[attr-defined]
-    defaults = {p.name: p.default for p in run.params if p.name not in ("retry_failed", "quiet")}
+    assert set(NOT_CONFIG_OPTIONS) == {"retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format"}
+    defaults = {p.name: p.default for p in run.params if p.name not in NOT_CONFIG_OPTIONS}
     assert RunConfig.from_flags(defaults) == RunConfig()
     known = {f.name for part in (AgentConfig, ClientConfig, RunConfig) for f in fields(part)}
     assert set(defaults) <= known

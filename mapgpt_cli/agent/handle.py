@@ -28,3 +28,4 @@ class AgentHandle:
     aclose: Callable[[], Coroutine[Any, Any, None]] | None = None
     stats: Callable[[], dict[str, Any]] = field(default=_no_stats)
     tracker: LockstepBackend | None = None  # a Batch API backend: the runner tells it how many episodes are live
+    model: str | None = None  # the model name sent to the server (a pinned snapshot for the aliases)

@@ -80,7 +80,10 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
             tracker=lockstep,
         )
     return AgentHandle(
-        agent=MapGPTAgent(mapgpt, client, spec), aclose=aclose, stats=lambda: {"llm": asdict(client.stats)}
+        agent=MapGPTAgent(mapgpt, client, spec),
+        aclose=aclose,
+        stats=lambda: {"llm": asdict(client.stats)},
+        model=spec.model,
     )
 
 

@@ -8,7 +8,7 @@ O_t (images labelled "Image i" for Place i, or text descriptions).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -135,8 +135,6 @@ def option_label(index: int) -> str:
 
 
 # -- the task description D -------------------------------------------------------------
-
-
 def task_description(config: PromptConfig) -> str:
     """The system message: the task, what each input means, and the answer format."""
     reverie = config.dataset == "reverie"
@@ -378,10 +376,11 @@ def build_prompt(
     history: Sequence[HistoryEntry] = (),
     previous_planning: str | None = None,
     surroundings: str | None = None,
+    image_loader: Callable[..., ImageRef] = load_image,  # (place id, image file); a dry run never reads it
 ) -> Prompt:
     """Build the full prompt for one step; `topo_map` must already hold this step's observations."""
     image_ids = _image_priority(topo_map, candidates, config)
-    images = tuple(load_image(i, topo_map.observation(i).image_path) for i in image_ids)
+    images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)
     places = _PlaceText(topo_map, set(image_ids))
     options, stop_allowed = _build_options(config, topo_map, candidates, step, places)
 

@@ -12,17 +12,24 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import RunConfig
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
 
+# Options that say what to do with the configuration rather than being part of it.
+NOT_CONFIG_OPTIONS = ("retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format")
+
 
 def _stats_text(p: RunProgress) -> str:
     text = f"SR {p.sr:5.1f}  OSR {p.osr:5.1f}  NE {p.ne_m:5.2f} m"
     if p.prompt_tokens or p.completion_tokens:
-        text += f"  tok {p.prompt_tokens + p.completion_tokens:,}  ${p.cost_usd:.2f}"
+        text += f"  tok {p.prompt_tokens + p.completion_tokens:,}"
+        if p.cached_prompt_tokens:
+            text += f" ({100.0 * p.cached_prompt_tokens / max(1, p.prompt_tokens):.0f}% in cached)"
+        text += f"  ${p.cost_usd:.2f}"
     return text
 
 
@@ -136,11 +143,39 @@ def run_command(
     ),
     batch_poll_s: float = typer.Option(30.0, "--batch-poll", help="Seconds between two looks at a batch in flight."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="Estimate calls, tokens, cost and time; send nothing, write nothing."
+    ),
+    like: Path | None = typer.Option(
+        None, "--like", help="With --dry-run: a finished run of a similar setup (steps, reply tokens, latency)."
+    ),
+    latency_guess: float | None = typer.Option(
+        None, "--latency-guess", help="With --dry-run: seconds per call (default: from --like, else 5)."
+    ),
+    output_format: str = typer.Option("table", "--format", help="With --dry-run: table or json."),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
     # Each parameter is named after its config field; the config converts and checks the values.
-    flags = {name: value for name, value in ctx.params.items() if name not in ("retry_failed", "quiet")}
+    flags = {name: value for name, value in ctx.params.items() if name not in NOT_CONFIG_OPTIONS}
     config = RunConfig.from_flags(flags)
+    if dry_run:
+        # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
+        from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
+        from mapgpt_cli.report.estimate import estimate_json, render_estimate
+        from mapgpt_cli.runs.estimate import estimate_run
+
+        if retry_failed is not None:
+            raise ConfigError("--dry-run estimates a new run; drop --retry-failed")
+        if output_format not in ESTIMATE_FORMATS:
+            raise ConfigError(f"--format must be one of {', '.join(ESTIMATE_FORMATS)}, got {output_format!r}")
+        estimate = estimate_run(config, like=like, latency_guess_s=latency_guess)
+        if output_format == "json":
+            typer.echo(estimate_json(estimate))
+        else:
+            Console(highlight=False, width=None if Console().is_terminal else 120).print(render_estimate(estimate))
+        return
+    if like is not None or latency_guess is not None:
+        raise ConfigError("--like and --latency-guess only go with --dry-run")
     if retry_failed is not None:
         config = retry_config(config, retry_failed)
     console = Console(stderr=True)

@@ -30,7 +30,14 @@ from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_j
 from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
-from mapgpt_cli.llm.wire import error_message, is_format_complaint, one_line, response_format_body, usage_counts
+from mapgpt_cli.llm.wire import (
+    cached_tokens,
+    error_message,
+    is_format_complaint,
+    one_line,
+    response_format_body,
+    usage_counts,
+)
 
 log = logging.getLogger("mapgpt.llm")
 
@@ -245,6 +252,7 @@ class ChatClient:
             response_format_used=level,
             raw=raw,
             finish_reason=choice.get("finish_reason"),
+            cached_prompt_tokens=cached_tokens(raw),
         )
 
     def _body(self, request: ChatRequest, level: str) -> dict[str, Any]:
@@ -351,6 +359,7 @@ class ChatClient:
                 permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
                 self.stats.prompt_tokens += prompt_tokens or 0
                 self.stats.completion_tokens += completion_tokens or 0
+                self.stats.cached_prompt_tokens += cached_tokens(raw) or 0
             return raw
 
     def _not_chat_completions(self, what: str) -> LLMError:

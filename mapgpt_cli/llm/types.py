@@ -46,6 +46,7 @@ class ChatResponse:
     response_format_used: str
     raw: dict[str, Any]
     finish_reason: str | None = None
+    cached_prompt_tokens: int | None = None  # usage.prompt_tokens_details.cached_tokens, when reported
 
 
 @dataclass
@@ -60,3 +61,4 @@ class ClientStats:
     rate_limited: int = 0  # 429 answers
     prompt_tokens: int = 0  # as reported by the server, cache hits excluded
     completion_tokens: int = 0
+    cached_prompt_tokens: int = 0  # of prompt_tokens, served from the provider's prompt cache

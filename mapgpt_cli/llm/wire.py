@@ -57,6 +57,14 @@ def usage_counts(raw: dict[str, Any]) -> tuple[int | None, int | None]:
     return count("prompt_tokens"), count("completion_tokens")
 
 
+def cached_tokens(raw: dict[str, Any]) -> int | None:
+    """usage.prompt_tokens_details.cached_tokens (OpenAI's prompt caching), None when not reported."""
+    usage = raw.get("usage")
+    details = usage.get("prompt_tokens_details") if isinstance(usage, dict) else None
+    value = details.get("cached_tokens") if isinstance(details, dict) else None
+    return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+
 def response_format_body(request: ChatRequest, level: str) -> dict[str, Any] | None:
     if level == "text":
         return None

@@ -167,6 +167,7 @@ def execute_run(
         config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(config, data_dir=data_dir, batch=_batch_settings(config, run_dir, on_batch))
+    manifest["model"] = handle.model  # the name sent, e.g. gpt-4o-2024-08-06 for --llm gpt-4o
     try:
         store = RunStore.open(
             run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
@@ -209,6 +210,7 @@ def execute_run(
             "retries": sum(line.get("retries", 0) for line in lines),
             "prompt_tokens": counted.prompt_tokens,
             "completion_tokens": counted.completion_tokens,
+            "cached_prompt_tokens": counted.cached_prompt_tokens,
             "cost_usd": counted.cost_usd,
             **handle.stats(),
         }

@@ -10,6 +10,7 @@ from mapgpt_cli.testing.faults import FAULT_KINDS, TRANSIENT_FAULTS, FaultPlan
 from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer, RecordedRequest
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.scripted_server import CHAT_PATH, MODELS_PATH, ScriptedChatServer
+from mapgpt_cli.testing.usage import TokenUsage
 
 __all__ = [
     "CHAT_PATH",
@@ -24,6 +25,7 @@ __all__ = [
     "Responder",
     "ScriptedChatServer",
     "ScriptedHTTPError",
+    "TokenUsage",
     "estimate_usage",
     "first_move_responder",
     "parse_action_options",

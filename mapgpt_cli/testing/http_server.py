@@ -37,6 +37,7 @@ class RecordedRequest:
     fault: str | None
     prompt_tokens: int = 0
     completion_tokens: int = 0
+    cached_tokens: int = 0
 
     @property
     def response_format(self) -> str:
@@ -61,7 +62,7 @@ class Exchange:
         self.body: dict[str, Any] | None = None  # the parsed JSON object, once a subclass has read it
         self.status: int | None = None
         self.fault: str | None = None
-        self.usage = (0, 0)  # (prompt_tokens, completion_tokens) for the log
+        self.usage = (0, 0, 0)  # (prompt_tokens, completion_tokens, cached_tokens) for the log
         self.recorded = False
 
     def send_bytes(
@@ -254,5 +255,6 @@ class LoopbackServer:
                     fault=exchange.fault,
                     prompt_tokens=exchange.usage[0],
                     completion_tokens=exchange.usage[1],
+                    cached_tokens=exchange.usage[2],
                 )
             )

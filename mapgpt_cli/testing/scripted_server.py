@@ -18,12 +18,17 @@ import random
 import signal
 import sys
 import time
+from collections.abc import Callable
 from email.utils import formatdate
 from typing import Any
 
 from mapgpt_cli.testing.faults import FaultPlan
 from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+from mapgpt_cli.testing.usage import TokenUsage
+
+# (request body, reply) -> the completion's `usage` object; see testing/usage.TokenUsage.
+UsageCounter = Callable[[dict[str, Any], str], dict[str, Any]]
 
 CHAT_PATH = "/v1/chat/completions"
 MODELS_PATH = "/v1/models"
@@ -42,6 +47,7 @@ class ScriptedChatServer(LoopbackServer):
         faults: FaultPlan | None = None,
         port: int = 0,
         include_usage: bool = True,
+        usage: UsageCounter | None = None,
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s cannot be negative")
@@ -50,6 +56,7 @@ class ScriptedChatServer(LoopbackServer):
         self.latency_s = float(latency_s)
         self.faults = faults or FaultPlan()
         self.include_usage = include_usage
+        self.usage = usage  # None: estimate usage from text length
 
     @property
     def base_url(self) -> str:
@@ -100,9 +107,18 @@ class ScriptedChatServer(LoopbackServer):
         exchange.send_json(200, self._completion(exchange, body=body, reply=reply))
 
     def _completion(self, exchange: Exchange | None, *, body: dict[str, Any], reply: str) -> dict[str, Any]:
-        prompt_tokens, completion_tokens = estimate_usage(body, reply)
+        if self.usage is not None:
+            usage = self.usage(body, reply)
+        else:
+            prompt_tokens, completion_tokens = estimate_usage(body, reply)
+            usage = {
+                "prompt_tokens": prompt_tokens,
+                "completion_tokens": completion_tokens,
+                "total_tokens": prompt_tokens + completion_tokens,
+            }
         if exchange is not None:
-            exchange.usage = (prompt_tokens, completion_tokens)
+            cached = (usage.get("prompt_tokens_details") or {}).get("cached_tokens", 0)
+            exchange.usage = (usage["prompt_tokens"], usage["completion_tokens"], cached)
         completion: dict[str, Any] = {
             "id": f"chatcmpl-scripted-{random.getrandbits(48):012x}",
             "object": "chat.completion",
@@ -111,11 +127,7 @@ class ScriptedChatServer(LoopbackServer):
             "choices": [{"index": 0, "message": {"role": "assistant", "content": reply}, "finish_reason": "stop"}],
         }
         if self.include_usage:
-            completion["usage"] = {
-                "prompt_tokens": prompt_tokens,
-                "completion_tokens": completion_tokens,
-                "total_tokens": prompt_tokens + completion_tokens,
-            }
+            completion["usage"] = usage
         return completion
 
     def _retry_after_header(self) -> dict[str, str]:
@@ -175,11 +187,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency", type=float, default=0.0, help="seconds to wait before each answer")
     parser.add_argument("--fault-rate", type=float, default=0.0, help="share of requests that get a transient fault")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draw")
+    parser.add_argument(
+        "--real-tokens",
+        action="store_true",
+        help="report usage counted with the model's real tokenizer, cached prompt tokens included",
+    )
     args = parser.parse_args(argv)
     if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
         parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
     server = ScriptedChatServer(
-        latency_s=args.latency, port=args.port, faults=FaultPlan(rate=args.fault_rate, seed=args.seed)
+        latency_s=args.latency,
+        port=args.port,
+        faults=FaultPlan(rate=args.fault_rate, seed=args.seed),
+        usage=TokenUsage() if args.real_tokens else None,
     )
     try:
         server.start()

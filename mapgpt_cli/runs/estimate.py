@@ -1,0 +1,328 @@
+"""`mapgpt run --dry-run`: what a run would cost, from its own prompts, without a request or a run directory.
+
+The model of a run:
+
+- Prompts (runs/walks.py). Every episode is walked offline by the MapGPT agent itself (its map, history,
+  planning and prompt builder, unchanged) against a local backend that answers instantly, so
+  each step's prompt is exactly the one the run would send at that point of that walk. Its
+  tokens are counted with the model's tokenizer (llm/tokens: chat framing, 85 per low-detail
+  image, images counted by rule and never read). Three walks bound how prompts grow with steps
+  (history, map and supplementary lines, more images): `route` follows the annotated path and
+  then explores (expected), `explore` always goes to the unvisited place with most neighbours
+  (fastest growth: high), `backtrack` goes back and forth (slowest growth: low).
+- Steps per episode and completion tokens per step come from `--like RUN` (a finished run of a
+  similar configuration: its distribution of steps per episode, its mean and 10th/90th
+  percentiles of completion tokens per step, its typical plan text, its latency), or else from
+  the defaults below.
+- Cached input: the prefix a step shares with the previous step of its episode, in OpenAI's
+  steps (1024 tokens, then 128-token blocks). The high cost assumes no cache hit at all.
+- Wall time: calls / min(K, episodes) x latency, and no less than --rpm / --tpm allow.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.config import RunConfig
+from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
+from mapgpt_cli.data.paths import resolve_data_dir
+from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.llm.cost import cost_usd
+from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
+from mapgpt_cli.llm.tokens import (
+    tokenizer_for,
+)
+from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, walk_tokens
+from mapgpt_cli.sim.scan import load_scan
+
+# Without --like: completion tokens per step of the paper's answer format (Thought, Distance,
+# New Planning, Action) - an assumption, not a measurement; --like replaces it.
+DEFAULT_OUTPUT_TOKENS_PER_STEP = (60.0, 150.0, 300.0)
+# Seconds per call when neither --latency-guess nor --like gives one: an assumption for a
+# hosted GPT-4-class model writing ~150 tokens.
+DEFAULT_LATENCY_S = 5.0
+# The plan the walk's replies carry into the next prompt ("Previous Planning") without --like.
+DEFAULT_PLAN = (
+    "1. Leave this room through the doorway ahead. 2. Walk down the hallway past the stairs. "
+    "3. Enter the room the instruction names and stop near its entrance."
+)
+LOW_QUANTILE, HIGH_QUANTILE = 0.1, 0.9
+
+
+@dataclass(frozen=True)
+class Range:
+    """A low / expected / high estimate."""
+
+    low: float
+    expected: float
+    high: float
+
+    def as_dict(self, digits: int = 4) -> dict[str, float]:
+        return {
+            "low": round(self.low, digits),
+            "expected": round(self.expected, digits),
+            "high": round(self.high, digits),
+        }
+
+
+@dataclass(frozen=True)
+class LikeRun:
+    """What a finished run says about steps, replies and latency."""
+
+    path: Path
+    steps_per_episode: tuple[int, ...]
+    output_tokens_per_step: Range
+    plan: str | None
+    latency_s: float | None
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The dry-run answer: counts and money as low / expected / high, and how they were reached."""
+
+    episodes: int
+    model: str
+    tokenizer: str
+    calls: Range
+    input_tokens: Range
+    cached_input_tokens: Range
+    output_tokens: Range
+    cost_usd: Range
+    wall_time_s: Range
+    steps_per_episode: Range
+    output_tokens_per_step: Range
+    max_connections: int
+    latency_s: float
+    price_known: bool
+    source: str  # "like <run>" or "defaults"
+    notes: tuple[str, ...] = field(default=())
+
+    def as_dict(self) -> dict[str, Any]:
+        """The `--format json` object."""
+        return {
+            "episodes": self.episodes,
+            "model": self.model,
+            "tokenizer": self.tokenizer,
+            "calls": self.calls.as_dict(1),
+            "input_tokens": self.input_tokens.as_dict(0),
+            "cached_input_tokens": self.cached_input_tokens.as_dict(0),
+            "output_tokens": self.output_tokens.as_dict(0),
+            "cost_usd": self.cost_usd.as_dict(4),
+            "wall_time_s": self.wall_time_s.as_dict(1),
+            "steps_per_episode": self.steps_per_episode.as_dict(2),
+            "output_tokens_per_step": self.output_tokens_per_step.as_dict(1),
+            "max_connections": self.max_connections,
+            "latency_s": self.latency_s,
+            "price_known": self.price_known,
+            "source": self.source,
+            "notes": list(self.notes),
+        }
+
+
+def _quantile(values: Sequence[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, math.ceil(q * len(ordered)) - 1))]
+
+
+def read_like_run(run_dir: Path) -> LikeRun:
+    """Steps per episode, completion tokens per step, a typical plan and latency from a finished run."""
+    try:
+        run = load_run(run_dir)
+    except DataError as exc:
+        raise DataError(f"--like {run_dir}: {exc}") from None
+    episodes = [ep for ep in run.episodes if ep.get("status") != "api_error" and ep.get("steps")]
+    steps = [s for ep in episodes for s in ep["steps"] if s.get("completion_tokens")]
+    if not steps:
+        raise DataError(f"--like {run_dir}: no finished episode with model replies; give a run made with a model")
+    per_episode = [
+        statistics.fmean(s["completion_tokens"] for s in ep["steps"] if s.get("completion_tokens"))
+        for ep in episodes
+        if any(s.get("completion_tokens") for s in ep["steps"])
+    ]
+    mean_out = statistics.fmean(s["completion_tokens"] for s in steps)
+    output = Range(
+        min(mean_out, _quantile(per_episode, LOW_QUANTILE)),
+        mean_out,
+        max(mean_out, _quantile(per_episode, HIGH_QUANTILE)),
+    )
+    plans = sorted((s["plan"] for s in steps if s.get("plan")), key=len)
+    latencies = [s["latency_s"] for s in steps if not s.get("cache_hit") and s.get("latency_s")]
+    return LikeRun(
+        path=Path(run_dir),
+        steps_per_episode=tuple(len(ep["steps"]) for ep in episodes),
+        output_tokens_per_step=output,
+        plan=plans[len(plans) // 2] if plans else None,
+        latency_s=statistics.fmean(latencies) if latencies else None,
+        config=dict(run.manifest.get("config") or {}),
+    )
+
+
+def _cumulative(steps: Sequence[StepTokens], attr: str) -> list[float]:
+    sums = [0.0]
+    for s in steps:
+        sums.append(sums[-1] + getattr(s, attr))
+    return sums
+
+
+def _at(sums: Sequence[float], k: float) -> float:
+    """Tokens of the first k steps (k may be fractional); a walk that ended early stays at its end."""
+    k = max(0.0, min(k, len(sums) - 1))
+    whole = int(k)
+    if whole == len(sums) - 1:
+        return sums[whole]
+    return sums[whole] + (k - whole) * (sums[whole + 1] - sums[whole])
+
+
+# -- putting it together ---------------------------------------------------------------
+
+
+def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTConfig, list[str]]:
+    """The model and the agent's prompt settings, as llm_setup builds them for the run itself."""
+    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
+    spec = resolve_model(config.agent.llm, prices)
+    notes: list[str] = []
+    overrides = MapGPTConfig.overrides_from(config.agent)
+    if (config.agent.observations or spec.observations) == "images" and config.agent.images_dir is None:
+        # No file is read: any existing folder stands in for the image root.
+        overrides["images_dir"] = data_dir
+        notes.append("no --images given: images are counted by rule (detail low), none is read")
+    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
+    return spec, mapgpt, notes
+
+
+def _step_counts(config: RunConfig, like: LikeRun | None, episodes: Sequence[Episode], stop_after: int) -> Range:
+    """Steps per episode: from --like, else from the annotated paths and the run's own flags."""
+    cap = config.max_steps
+    if like is not None:
+        counts = [min(cap, k) for k in like.steps_per_episode]
+        mean = statistics.fmean(counts)
+        return Range(min(mean, _quantile(counts, LOW_QUANTILE)), mean, max(mean, _quantile(counts, HIGH_QUANTILE)))
+    earliest = min(cap, stop_after + 1)
+    route = statistics.fmean(min(cap, max(earliest, len(ep.gt_path))) for ep in episodes)
+    return Range(float(earliest), route, float(cap))
+
+
+def estimate_run(
+    run: RunConfig,
+    *,
+    like: Path | None = None,
+    latency_guess_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Estimate:
+    """Estimate calls, tokens, cost and wall time of the run `run` describes; nothing is sent or written.
+
+    `like` is a finished run of a similar configuration; `latency_guess_s` the seconds a call takes.
+    """
+    if run.agent.is_baseline or run.agent.llm == "heuristic":
+        raise ConfigError(f"--dry-run estimates model runs; --llm {run.agent.llm} calls no model and costs nothing")
+    if latency_guess_s is not None and not latency_guess_s > 0:
+        raise ConfigError(f"--latency-guess must be a positive number of seconds, got {latency_guess_s:g}")
+    data_dir = resolve_data_dir(run.data_dir, split=run.split)
+    episodes = load_episodes(data_dir, run.dataset.value, run.split, seed=run.subset_seed)
+    episodes = select_episodes(episodes, list(run.episode_ids) or None, run.limit)
+    spec, config, notes = _model_config(run, data_dir)
+    tokenizer = tokenizer_for(spec.model)
+    if tokenizer.note:
+        notes.append(tokenizer.note)
+    like_run = read_like_run(like) if like is not None else None
+    if like_run is not None:
+        differs = sorted(
+            k
+            for k in ("llm", "observations", "output", "map", "planning")
+            if like_run.config.get(k) != run.agent.identity()[k]
+        )
+        if differs:
+            notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")
+    steps = _step_counts(run, like_run, episodes, config.stop_after)
+    output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
+    backend = DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
+    agent = MapGPTAgent(config, backend, spec, image_loader=dry_image)
+    totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
+    calls_low = calls_high = 0.0
+    for number, episode in enumerate(episodes, start=1):
+        scan = load_scan(data_dir, episode.scan)
+        if like_run is not None:
+            ks = [float(min(k, run.max_steps)) for k in like_run.steps_per_episode]
+        else:
+            ks = [float(min(run.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
+        # Each walk is built only as far as it is read: backtrack to the low step count,
+        # explore to the high one, the route to the longest expected episode.
+        lengths = {
+            "backtrack": math.ceil(steps.low),
+            "route": math.ceil(max(*ks, steps.low)),
+            "explore": math.ceil(steps.high),
+        }
+        walks = {walk: walk_tokens(agent, backend, episode, scan, walk, lengths[walk]) for walk in WALKS}
+        inputs = {w: _cumulative(walks[w], "input_tokens") for w in WALKS}
+        cached_sums = {w: _cumulative(walks[w], "cached_tokens") for w in WALKS}
+        route_in, route_cached = inputs["route"], cached_sums["route"]
+        # A walk that had to stop early (a dead end) makes fewer calls than k.
+        totals["in_exp"] += statistics.fmean(_at(route_in, k) for k in ks)
+        totals["cached_exp"] += statistics.fmean(_at(route_cached, k) for k in ks)
+        totals["calls_exp"] += statistics.fmean(min(k, len(route_in) - 1) for k in ks)
+        # No walk bounds every episode: low and high take the extremes of the walks built that far.
+        low_walks = ("backtrack", "route")
+        high_walks = ("explore", "route") if lengths["route"] >= lengths["explore"] else ("explore",)
+        lowest = min(low_walks, key=lambda w: _at(inputs[w], steps.low))
+        totals["in_low"] += _at(inputs[lowest], steps.low)
+        totals["cached_low"] += _at(cached_sums[lowest], steps.low)
+        totals["in_high"] += max(_at(inputs[w], steps.high) for w in high_walks)
+        calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in low_walks)
+        calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in high_walks)
+        if progress is not None:
+            progress(number, len(episodes))
+    calls = Range(calls_low, totals["calls_exp"], calls_high)
+    input_tokens = Range(totals["in_low"], totals["in_exp"], totals["in_high"])
+    cached = Range(totals["cached_low"], totals["cached_exp"], 0.0)
+    output_tokens = Range(
+        calls.low * output_per_step.low, calls.expected * output_per_step.expected, calls.high * output_per_step.high
+    )
+    cost = Range(
+        cost_usd(spec, round(input_tokens.low), round(output_tokens.low), round(cached.low)),
+        cost_usd(spec, round(input_tokens.expected), round(output_tokens.expected), round(cached.expected)),
+        cost_usd(spec, round(input_tokens.high), round(output_tokens.high), 0),
+    )
+    if not spec.price_known:
+        notes.append(f"no price is known for {spec.model}: costs show as 0; give one with --prices FILE")
+    latency = latency_guess_s or (like_run.latency_s if like_run and like_run.latency_s else DEFAULT_LATENCY_S)
+    lanes = max(1, min(run.max_concurrency, len(episodes)))
+
+    def wall_s(n_calls: float, n_tokens: float) -> float:
+        seconds = n_calls * latency / lanes
+        if run.client.rpm:
+            seconds = max(seconds, n_calls / run.client.rpm * 60.0)
+        if run.client.tpm:
+            seconds = max(seconds, n_tokens / run.client.tpm * 60.0)
+        return seconds
+
+    wall = Range(
+        wall_s(calls.low, input_tokens.low + output_tokens.low),
+        wall_s(calls.expected, input_tokens.expected + output_tokens.expected),
+        wall_s(calls.high, input_tokens.high + output_tokens.high),
+    )
+    return Estimate(
+        episodes=len(episodes),
+        model=spec.model,
+        tokenizer=tokenizer.encoding,
+        calls=calls,
+        input_tokens=input_tokens,
+        cached_input_tokens=cached,
+        output_tokens=output_tokens,
+        cost_usd=cost,
+        wall_time_s=wall,
+        steps_per_episode=steps,
+        output_tokens_per_step=output_per_step,
+        max_connections=run.max_concurrency,
+        latency_s=latency,
+        price_known=spec.price_known,
+        source=f"like {like_run.path}" if like_run else "defaults",
+        notes=tuple(notes),
+    )
