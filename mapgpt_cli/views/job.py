@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mapgpt_cli.views.render import Camera, render_discretized
+from mapgpt_cli.views.render import Camera, pack_cubemap, render_discretized
 from mapgpt_cli.views.select import ViewpointViews
 from mapgpt_cli.views.skybox import SkyboxSource, find_source, load_strip
 from mapgpt_cli.views.writer import ViewSettings, encode_view, remove_stale_temps, view_path, write_atomic
@@ -79,7 +79,7 @@ def render_viewpoint(
 ) -> int:
     """Load one viewpoint's strip, render and write its pending views; returns the number written."""
     vp = task.viewpoint
-    strip = load_strip(source, vp.viewpoint)
+    cubemap = pack_cubemap(load_strip(source, vp.viewpoint))  # once per viewpoint, not per view
     rotation = vp.rotation_matrix()
     camera = Camera(settings.width_px, settings.height_px, settings.vfov_rad)
     folder = out_dir / vp.scan / vp.viewpoint
@@ -90,7 +90,7 @@ def render_viewpoint(
     for ix in task.pending:
         if stop is not None and stop.is_set():
             break  # Ctrl-C: the image in hand is finished, the rest waits for the rerun
-        image = render_discretized(strip, rotation, ix, camera, out=buffer)
+        image = render_discretized(cubemap, rotation, ix, camera, out=buffer)
         write_atomic(view_path(out_dir, vp.scan, vp.viewpoint, ix, settings.extension), encode_view(image, settings))
         written += 1
         progress(1)

@@ -4,7 +4,12 @@ One output pixel: camera ray -> skybox direction -> OpenGL face selection -> pla
 filtering on that face with edge clamp (no mipmaps, no seamless filtering), as llvmpipe does
 for the simulator's GL_LINEAR cube map. Directions are float64; filter weights are rounded to
 1/256 like llvmpipe's 8-bit filtering (0.8 % of golden pixels off by one, against 1.5 % with
-exact float weights). The function releases the GIL, so threads render views in parallel.
+exact float weights). The functions release the GIL, so threads render views in parallel.
+
+Speed (scripts/bench_render.py): each image row is done in two passes. The first computes every
+pixel's texel index and four filter weights without a branch (selects only), so LLVM turns it
+into AVX2 code; the second gathers four packed BGRx texels per pixel from faces laid out as
+(6, N, N) uint32 and blends them in integers. Together about twice as fast as one branchy pass.
 """
 
 from __future__ import annotations
@@ -25,89 +30,151 @@ import numba  # noqa: E402
 # Strip slot of each OpenGL face (render/README.md): +X 2, -X 4, +Y 0, -Y 5, +Z 1, -Z 3.
 SLOT_POS_X, SLOT_NEG_X, SLOT_POS_Y, SLOT_NEG_Y, SLOT_POS_Z, SLOT_NEG_Z = 2, 4, 0, 5, 1, 3
 
+# Only the float flags that cannot change a result here: no NaN/inf (every ray is finite and
+# non-zero), no signed zeros, fused multiply-add allowed. Not 'arcp'/'afn'/'reassoc', which
+# could move a texel coordinate across a 1/256 weight step. Measured: the 42 golden images
+# come out byte-identical with and without these flags.
+_FLOAT_FLAGS = {"nnan", "ninf", "nsz", "contract"}
+_JIT = {"cache": True, "nogil": True, "boundscheck": False, "error_model": "numpy", "fastmath": _FLOAT_FLAGS}
 
-def _render_into(
-    strip: np.ndarray,
-    forward: np.ndarray,
-    right: np.ndarray,
-    up: np.ndarray,
-    tan_half_x: float,
-    tan_half_y: float,
-    out: np.ndarray,
-) -> None:
-    """Fill out (H, W, 3) from strip (N, 6N, 3); forward/right/up are already in the skybox frame."""
-    height = out.shape[0]
-    width = out.shape[1]
+
+def _pack_faces(strip: np.ndarray, faces: np.ndarray) -> None:
+    """strip (N, 6N, 3) uint8 -> faces (6, N, N) uint32, texel = B | G << 8 | R << 16 (one load per texel)."""
     n = strip.shape[0]
+    for slot in range(6):
+        for y in range(n):
+            for x in range(n):
+                col = slot * n + x
+                faces[slot, y, x] = (
+                    np.uint32(strip[y, col, 0]) | (np.uint32(strip[y, col, 1]) << 8) | (np.uint32(strip[y, col, 2]) << 16)
+                )
+
+
+def _row_texels(
+    bx: float,
+    by: float,
+    bz: float,
+    right: np.ndarray,
+    a_cols: np.ndarray,
+    n: int,
+    index: np.ndarray,
+    step_x: np.ndarray,
+    step_y: np.ndarray,
+    weights: np.ndarray,
+) -> None:
+    """Pass 1 of one row: top-left texel index, steps to its right/lower neighbours and the 4 weights."""
     last = n - 1
     half_n = 0.5 * n
     centre = half_n - 0.5
+    face = n * n
+    r0, r1, r2 = right[0], right[1], right[2]
+    for j in range(a_cols.shape[0]):
+        a = a_cols[j]
+        vx = bx + a * r0
+        vy = by + a * r1
+        vz = bz + a * r2
+        ax = abs(vx)
+        ay = abs(vy)
+        az = abs(vz)
+        # OpenGL's major axis; ties (exact cube edges) go x, then y, then z. Bitwise & and
+        # conditional expressions, not `and`/`if`, keep the loop free of branches.
+        is_x = (ax >= ay) & (ax >= az)
+        is_y = (~is_x) & (ay >= az)
+        ma = ax if is_x else (ay if is_y else az)
+        pos_x = vx > 0.0
+        pos_y = vy > 0.0
+        pos_z = vz > 0.0
+        slot_x = SLOT_POS_X if pos_x else SLOT_NEG_X
+        slot_y = SLOT_POS_Y if pos_y else SLOT_NEG_Y
+        slot_z = SLOT_POS_Z if pos_z else SLOT_NEG_Z
+        slot = slot_x if is_x else (slot_y if is_y else slot_z)
+        sc = (-vz if pos_x else vz) if is_x else (vx if is_y else (vx if pos_z else -vx))
+        tc = (vz if pos_y else -vz) if is_y else -vy
+        # s = (sc/ma + 1)/2, sampled at column s*N - 0.5 (and the same for t and rows).
+        scale = half_n / ma
+        x = sc * scale + centre
+        y = tc * scale + centre
+        # x, y >= -0.5, so int(x + 1) - 1 is floor(x) without a libm call.
+        x0 = np.int32(x + 1.0) - 1
+        y0 = np.int32(y + 1.0) - 1
+        # Weights in 1/256 steps, as llvmpipe's 8-bit texture filtering (the golden images' rounding).
+        wx = np.int32((x - x0) * 256.0 + 0.5)
+        wy = np.int32((y - y0) * 256.0 + 0.5)
+        x1 = min(x0 + 1, last)
+        y1 = min(y0 + 1, last)
+        x0 = max(x0, 0)
+        y0 = max(y0, 0)
+        index[j] = slot * face + y0 * n + x0
+        step_x[j] = x1 - x0
+        step_y[j] = (y1 - y0) * n
+        ux = 256 - wx
+        uy = 256 - wy
+        weights[j, 0] = uy * ux
+        weights[j, 1] = uy * wx
+        weights[j, 2] = wy * ux
+        weights[j, 3] = wy * wx
+
+
+def _render_into(
+    faces: np.ndarray,
+    a_cols: np.ndarray,
+    b_rows: np.ndarray,
+    forward: np.ndarray,
+    right: np.ndarray,
+    up: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Fill out (H, W, 3) from packed faces (6, N, N); ray of pixel (i, j) = forward + a_cols[j] right + b_rows[i] up.
+
+    forward/right/up are already in the skybox frame; a_cols/b_rows are the pose-independent
+    camera-plane offsets, computed once per camera.
+    """
+    height = out.shape[0]
+    width = out.shape[1]
+    n = faces.shape[1]
+    texels = faces.reshape(-1)
+    index = np.empty(width, np.int32)
+    step_x = np.empty(width, np.int32)
+    step_y = np.empty(width, np.int32)
+    weights = np.empty((width, 4), np.int32)
     for i in range(height):
-        b = (1.0 - 2.0 * (i + 0.5) / height) * tan_half_y
-        bx = forward[0] + b * up[0]
-        by = forward[1] + b * up[1]
-        bz = forward[2] + b * up[2]
+        b = b_rows[i]
+        _row_texels_jit(
+            forward[0] + b * up[0],
+            forward[1] + b * up[1],
+            forward[2] + b * up[2],
+            right,
+            a_cols,
+            n,
+            index,
+            step_x,
+            step_y,
+            weights,
+        )
         for j in range(width):
-            a = (2.0 * (j + 0.5) / width - 1.0) * tan_half_x
-            vx = bx + a * right[0]
-            vy = by + a * right[1]
-            vz = bz + a * right[2]
-            ax = abs(vx)
-            ay = abs(vy)
-            az = abs(vz)
-            # OpenGL's major axis; ties (exact cube edges) go x, then y, then z.
-            if ax >= ay and ax >= az:
-                ma = ax
-                tc = -vy
-                if vx > 0.0:
-                    slot = SLOT_POS_X
-                    sc = -vz
-                else:
-                    slot = SLOT_NEG_X
-                    sc = vz
-            elif ay >= az:
-                ma = ay
-                sc = vx
-                if vy > 0.0:
-                    slot = SLOT_POS_Y
-                    tc = vz
-                else:
-                    slot = SLOT_NEG_Y
-                    tc = -vz
-            else:
-                ma = az
-                tc = -vy
-                if vz > 0.0:
-                    slot = SLOT_POS_Z
-                    sc = vx
-                else:
-                    slot = SLOT_NEG_Z
-                    sc = -vx
-            # s = (sc/ma + 1)/2, sampled at column s*N - 0.5 (and the same for t and rows).
-            scale = half_n / ma
-            x = sc * scale + centre
-            y = tc * scale + centre
-            # x, y >= -0.5, so int(x + 1) - 1 is floor(x) without a libm call.
-            x0 = int(x + 1.0) - 1
-            y0 = int(y + 1.0) - 1
-            # Weights in 1/256 steps, as llvmpipe's 8-bit texture filtering: integer arithmetic is
-            # twice as fast here as float, and its rounding is the one the golden images show.
-            wx = int((x - x0) * 256.0 + 0.5)
-            wy = int((y - y0) * 256.0 + 0.5)
-            x1 = min(x0 + 1, last)
-            y1 = min(y0 + 1, last)
-            x0 = max(x0, 0)
-            y0 = max(y0, 0)
-            left = slot * n + x0
-            right_ = slot * n + x1
-            vx_ = 256 - wx
-            vy_ = 256 - wy
+            k00 = index[j]
+            k10 = k00 + step_y[j]
+            p00 = texels[k00]
+            p01 = texels[k00 + step_x[j]]
+            p10 = texels[k10]
+            p11 = texels[k10 + step_x[j]]
+            w00 = weights[j, 0]
+            w01 = weights[j, 1]
+            w10 = weights[j, 2]
+            w11 = weights[j, 3]
             for c in range(3):
-                top = vx_ * np.int32(strip[y0, left, c]) + wx * np.int32(strip[y0, right_, c])
-                bottom = vx_ * np.int32(strip[y1, left, c]) + wx * np.int32(strip[y1, right_, c])
-                out[i, j, c] = np.uint8((vy_ * top + wy * bottom + 32768) >> 16)
+                shift = 8 * c
+                total = (
+                    w00 * np.int32((p00 >> shift) & 255)
+                    + w01 * np.int32((p01 >> shift) & 255)
+                    + w10 * np.int32((p10 >> shift) & 255)
+                    + w11 * np.int32((p11 >> shift) & 255)
+                )
+                out[i, j, c] = np.uint8((total + 32768) >> 16)
 
 
 # cache=True: compiled once per machine, later processes load it in a fraction of a second.
 # error_model="numpy": no zero-division check per pixel (ma > 0 for any ray).
-render_into = cast(Any, numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")(_render_into))
+pack_faces = cast(Any, numba.njit(**_JIT)(_pack_faces))
+_row_texels_jit = cast(Any, numba.njit(**_JIT)(_row_texels))
+render_into = cast(Any, numba.njit(**_JIT)(_render_into))

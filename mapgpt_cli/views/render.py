@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -62,8 +63,45 @@ def check_strip(strip: np.ndarray, source: str = "skybox strip") -> None:
         )
 
 
+@dataclass(frozen=True)
+class Cubemap:
+    """A strip's six faces packed for the kernel: (6, N, N) uint32 texels B | G << 8 | R << 16."""
+
+    faces: np.ndarray
+
+    @property
+    def face_px(self) -> int:
+        return int(self.faces.shape[1])
+
+
+def pack_cubemap(strip: np.ndarray, source: str = "skybox strip") -> Cubemap:
+    """Check a (N, 6N, 3) uint8 strip and pack it once per viewpoint (about 1 ms for N = 512)."""
+    check_strip(strip, source)
+    from mapgpt_cli.views.kernel import pack_faces  # numba loads on the first render, not on import
+
+    n = strip.shape[0]
+    faces = np.empty((FACE_COUNT, n, n), dtype=np.uint32)
+    pack_faces(np.ascontiguousarray(strip), faces)
+    faces.flags.writeable = False
+    return Cubemap(faces)
+
+
+@lru_cache(maxsize=8)
+def camera_plane(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Pose-independent offsets along right (per column) and up (per row) of each pixel centre's ray."""
+    tan_half_y = math.tan(camera.vfov_rad / 2.0)
+    tan_half_x = tan_half_y * camera.width_px / camera.height_px
+    columns = np.arange(camera.width_px, dtype=np.float64)
+    rows = np.arange(camera.height_px, dtype=np.float64)
+    a_cols = (2.0 * (columns + 0.5) / camera.width_px - 1.0) * tan_half_x
+    b_rows = (1.0 - 2.0 * (rows + 0.5) / camera.height_px) * tan_half_y
+    a_cols.flags.writeable = False
+    b_rows.flags.writeable = False
+    return a_cols, b_rows
+
+
 def render_view(
-    cube: np.ndarray,
+    cube: np.ndarray | Cubemap,
     pose_rotation: np.ndarray,
     heading_rad: float,
     elevation_rad: float,
@@ -72,8 +110,8 @@ def render_view(
     vfov_rad: float = CAMERA_VFOV_RAD,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One (height, width, 3) uint8 view of a strip `cube` at any heading/elevation, channels as in the strip."""
-    check_strip(cube)
+    """One (height, width, 3) uint8 view of a strip or packed `cube` at any heading/elevation, channels as in the strip."""
+    cubemap = cube if isinstance(cube, Cubemap) else pack_cubemap(cube)
     camera = Camera(width, height, vfov_rad)
     rotation = np.asarray(pose_rotation, dtype=np.float64)
     if rotation.shape != (3, 3) or not np.isfinite(rotation).all():
@@ -84,17 +122,15 @@ def render_view(
         raise DataError(f"output buffer must be ({height}, {width}, 3) uint8, got {out.shape} {out.dtype}")
     # v = -R^T (f + a r + b u) = (-R^T f) + a (-R^T r) + b (-R^T u): three vectors per view.
     axes_sky = -(camera_axes(heading_rad, elevation_rad) @ rotation)
-    tan_half_y = math.tan(camera.vfov_rad / 2.0)
-    tan_half_x = tan_half_y * camera.width_px / camera.height_px
-    strip = np.ascontiguousarray(cube)
+    a_cols, b_rows = camera_plane(camera)
     from mapgpt_cli.views.kernel import render_into  # numba loads on the first render, not on import
 
-    render_into(strip, axes_sky[0].copy(), axes_sky[1].copy(), axes_sky[2].copy(), tan_half_x, tan_half_y, out)
+    render_into(cubemap.faces, a_cols, b_rows, axes_sky[0].copy(), axes_sky[1].copy(), axes_sky[2].copy(), out)
     return out
 
 
 def render_discretized(
-    cube: np.ndarray,
+    cube: np.ndarray | Cubemap,
     pose_rotation: np.ndarray,
     view_index: int,
     camera: Camera = Camera(),
