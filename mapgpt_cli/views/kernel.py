@@ -60,7 +60,10 @@ def _row_texels(
     index: np.ndarray,
     step_x: np.ndarray,
     step_y: np.ndarray,
-    weights: np.ndarray,
+    w00s: np.ndarray,
+    w01s: np.ndarray,
+    w10s: np.ndarray,
+    w11s: np.ndarray,
 ) -> None:
     """Pass 1 of one row: top-left texel index, steps to its right/lower neighbours and the 4 weights."""
     last = n - 1
@@ -109,10 +112,10 @@ def _row_texels(
         step_y[j] = (y1 - y0) * n
         ux = 256 - wx
         uy = 256 - wy
-        weights[j, 0] = uy * ux
-        weights[j, 1] = uy * wx
-        weights[j, 2] = wy * ux
-        weights[j, 3] = wy * wx
+        w00s[j] = uy * ux
+        w01s[j] = uy * wx
+        w10s[j] = wy * ux
+        w11s[j] = wy * wx
 
 
 def _render_into(
@@ -136,7 +139,10 @@ def _render_into(
     index = np.empty(width, np.int32)
     step_x = np.empty(width, np.int32)
     step_y = np.empty(width, np.int32)
-    weights = np.empty((width, 4), np.int32)
+    w00s = np.empty(width, np.int32)
+    w01s = np.empty(width, np.int32)
+    w10s = np.empty(width, np.int32)
+    w11s = np.empty(width, np.int32)
     for i in range(height):
         b = b_rows[i]
         _row_texels_jit(
@@ -149,7 +155,10 @@ def _render_into(
             index,
             step_x,
             step_y,
-            weights,
+            w00s,
+            w01s,
+            w10s,
+            w11s,
         )
         for j in range(width):
             k00 = index[j]
@@ -158,10 +167,10 @@ def _render_into(
             p01 = texels[k00 + step_x[j]]
             p10 = texels[k10]
             p11 = texels[k10 + step_x[j]]
-            w00 = weights[j, 0]
-            w01 = weights[j, 1]
-            w10 = weights[j, 2]
-            w11 = weights[j, 3]
+            w00 = w00s[j]
+            w01 = w01s[j]
+            w10 = w10s[j]
+            w11 = w11s[j]
             for c in range(3):
                 shift = 8 * c
                 total = (
