@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from platformdirs import user_cache_dir
@@ -35,7 +35,12 @@ SLOT_POS_X, SLOT_NEG_X, SLOT_POS_Y, SLOT_NEG_Y, SLOT_POS_Z, SLOT_NEG_Z = 2, 4, 0
 # could move a texel coordinate across a 1/256 weight step. Measured: the 42 golden images
 # come out byte-identical with and without these flags.
 _FLOAT_FLAGS = {"nnan", "ninf", "nsz", "contract"}
-_JIT = {"cache": True, "nogil": True, "boundscheck": False, "error_model": "numpy", "fastmath": _FLOAT_FLAGS}
+
+
+def _compile(function: Any) -> Any:
+    """cache=True: compiled once per machine, later processes load it in a fraction of a second;
+    error_model="numpy": no zero-division check per pixel (ma > 0 for any ray)."""
+    return numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy", fastmath=_FLOAT_FLAGS)(function)
 
 
 def _pack_faces(strip: np.ndarray, faces: np.ndarray) -> None:
@@ -46,7 +51,9 @@ def _pack_faces(strip: np.ndarray, faces: np.ndarray) -> None:
             for x in range(n):
                 col = slot * n + x
                 faces[slot, y, x] = (
-                    np.uint32(strip[y, col, 0]) | (np.uint32(strip[y, col, 1]) << 8) | (np.uint32(strip[y, col, 2]) << 16)
+                    np.uint32(strip[y, col, 0])
+                    | (np.uint32(strip[y, col, 1]) << 8)
+                    | (np.uint32(strip[y, col, 2]) << 16)
                 )
 
 
@@ -182,8 +189,6 @@ def _render_into(
                 out[i, j, c] = np.uint8((total + 32768) >> 16)
 
 
-# cache=True: compiled once per machine, later processes load it in a fraction of a second.
-# error_model="numpy": no zero-division check per pixel (ma > 0 for any ray).
-pack_faces = cast(Any, numba.njit(**_JIT)(_pack_faces))
-_row_texels_jit = cast(Any, numba.njit(**_JIT)(_row_texels))
-render_into = cast(Any, numba.njit(**_JIT)(_render_into))
+pack_faces = _compile(_pack_faces)
+_row_texels_jit = _compile(_row_texels)
+render_into = _compile(_render_into)
