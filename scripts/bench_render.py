@@ -8,7 +8,10 @@ last JPEG. The baseline is the obvious vectorised approach: per view, numpy comp
 pixel's ray, face and texel coordinate, cv2.remap filters the strip, cv2.imencode encodes.
 Also prints how far each renderer is from the simulator's golden renders.
 
-    python scripts/bench_render.py [--viewpoints 12] [--jobs N]
+CPU time is time.process_time() (all threads of the process); the load average is printed with
+every round because the machine may be shared, and --repeat runs the whole comparison again.
+
+    python scripts/bench_render.py [--viewpoints 12] [--jobs N] [--repeat 2]
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import shutil
 import tempfile
 import time
@@ -29,7 +31,7 @@ import numpy as np
 from mapgpt_cli.sim.geometry import VIEW_COUNT
 from mapgpt_cli.views.job import default_jobs, plan_render, run_render
 from mapgpt_cli.views.render import camera_axes, render_view, view_angles
-from mapgpt_cli.views.select import select_views
+from mapgpt_cli.views.select import ViewpointViews, select_views
 from mapgpt_cli.views.writer import ViewSettings, encode_view, prepare_out_dir, view_path, write_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -88,8 +90,7 @@ def golden_error(render: str) -> tuple[float, int, int, int]:
 
 
 def _cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+    return time.process_time()
 
 
 def make_inputs(dest: Path, viewpoints: list[str]) -> None:
@@ -101,51 +102,61 @@ def make_inputs(dest: Path, viewpoints: list[str]) -> None:
         cv2.imwrite(str(folder / f"{vp}_skybox_small.jpg"), strip, [cv2.IMWRITE_JPEG_QUALITY, 95])
 
 
+def time_round(selection: list[ViewpointViews], work: Path, jobs: int) -> dict[str, tuple[float, float]]:
+    """(wall ms, CPU ms) per view of ours with 1 and `jobs` threads and of the numpy + cv2.remap renderer."""
+    settings = ViewSettings()
+    timings = {}
+    for label, threads in (("ours, 1 thread", 1), (f"ours, {jobs} threads", jobs)):
+        out = work / f"out{threads}"
+        shutil.rmtree(out, ignore_errors=True)
+        prepare_out_dir(out, settings)
+        start, cpu = time.perf_counter(), _cpu_s()
+        written = run_render(plan_render(selection, out, settings), work / "sky", out, settings, jobs=threads)
+        timings[label] = ((time.perf_counter() - start) * 1000 / written, (_cpu_s() - cpu) * 1000 / written)
+    out = work / "remap"
+    shutil.rmtree(out, ignore_errors=True)
+    views = len(selection) * VIEW_COUNT
+    start, cpu = time.perf_counter(), _cpu_s()
+    for vp in selection:
+        strip = cv2.imread(str(work / "sky" / SCAN / "matterport_skybox_images" / f"{vp.viewpoint}_skybox_small.jpg"))
+        (out / SCAN / vp.viewpoint).mkdir(parents=True)
+        for ix in range(VIEW_COUNT):
+            image = remap_view(strip, vp.rotation_matrix(), *view_angles(ix))
+            write_atomic(view_path(out, SCAN, vp.viewpoint, ix), encode_view(image, settings))
+    timings["numpy + cv2.remap, 1 thread"] = (
+        (time.perf_counter() - start) * 1000 / views,
+        (_cpu_s() - cpu) * 1000 / views,
+    )
+    return timings
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--viewpoints", type=int, default=12)
     parser.add_argument("--jobs", type=int, default=default_jobs())
+    parser.add_argument("--repeat", type=int, default=2)
     args = parser.parse_args()
-    data_dir = SHARED / "data"
-    selection = select_views(data_dir, [SCAN], "all")[: args.viewpoints]
-    views = len(selection) * VIEW_COUNT
-    settings = ViewSettings()
+    selection = select_views(SHARED / "data", [SCAN], "all")[: args.viewpoints]
     work = Path(tempfile.mkdtemp(prefix="bench_render_"))
     try:
         make_inputs(work / "sky", [s.viewpoint for s in selection])
         warm = np.zeros((8, 48, 3), np.uint8)
         render_view(warm, np.eye(3), 0.0, 0.0, 8, 6)  # numba: load the cached machine code outside the timing
-        timings = {}
-        for label, jobs in (("ours, 1 thread", 1), (f"ours, {args.jobs} threads", args.jobs)):
-            out = work / f"out{jobs}"
-            prepare_out_dir(out, settings)
-            start, cpu = time.perf_counter(), _cpu_s()
-            written = run_render(plan_render(selection, out, settings), work / "sky", out, settings, jobs=jobs)
-            timings[label] = ((time.perf_counter() - start) * 1000 / written, (_cpu_s() - cpu) * 1000 / written)
-        out = work / "remap"
-        start, cpu = time.perf_counter(), _cpu_s()
-        for vp in selection:
-            strip = cv2.imread(
-                str(work / "sky" / SCAN / "matterport_skybox_images" / f"{vp.viewpoint}_skybox_small.jpg")
+        for round_ix in range(args.repeat):
+            load_before = os.getloadavg()[0]
+            timings = time_round(selection, work, args.jobs)
+            base_wall, base_cpu = timings["numpy + cv2.remap, 1 thread"]
+            print(
+                f"round {round_ix + 1}: {len(selection) * VIEW_COUNT} views of {len(selection)} viewpoints, 640x480, "
+                f"JPEG q95, strips read from JPEG; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after"
             )
-            (out / SCAN / vp.viewpoint).mkdir(parents=True)
-            for ix in range(VIEW_COUNT):
-                image = remap_view(strip, vp.rotation_matrix(), *view_angles(ix))
-                write_atomic(view_path(out, SCAN, vp.viewpoint, ix), encode_view(image, settings))
-        timings["numpy + cv2.remap, 1 thread"] = (
-            (time.perf_counter() - start) * 1000 / views,
-            (_cpu_s() - cpu) * 1000 / views,
-        )
+            for label, (ms, cpu_ms) in timings.items():
+                print(
+                    f"  {label:30s} {ms:6.2f} ms/view ({cpu_ms:5.2f} ms CPU)  "
+                    f"{base_wall / ms:5.2f}x wall, {base_cpu / cpu_ms:5.2f}x CPU of the numpy + cv2.remap renderer"
+                )
     finally:
         shutil.rmtree(work)
-    base = timings["numpy + cv2.remap, 1 thread"][0]
-    print(
-        f"{views} views of {len(selection)} viewpoints, 640x480, JPEG q95, strips read from JPEG; load {os.getloadavg()[0]:.1f}"
-    )
-    for label, (ms, cpu_ms) in timings.items():
-        print(
-            f"  {label:30s} {ms:6.2f} ms/view ({cpu_ms:5.2f} ms CPU)  {base / ms:5.2f}x the numpy + cv2.remap renderer"
-        )
     for render in ("ours", "remap"):
         psnr, off, differ, pixels = golden_error(render)
         print(
