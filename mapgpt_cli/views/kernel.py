@@ -3,13 +3,14 @@
 One output pixel: camera ray -> skybox direction -> OpenGL face selection -> plain bilinear
 filtering on that face with edge clamp (no mipmaps, no seamless filtering), as llvmpipe does
 for the simulator's GL_LINEAR cube map. Directions are float64; filter weights are rounded to
-1/256 like llvmpipe's 8-bit filtering (0.8 % of golden pixels off by one, against 1.5 % with
-exact float weights). The functions release the GIL, so threads render views in parallel.
+1/256 like llvmpipe's 8-bit filtering (1.9 % of golden pixels off by one, about half of what
+exact float weights give). The functions release the GIL, so threads render views in parallel.
 
 Speed (scripts/bench_render.py): each image row is done in two passes. The first computes every
 pixel's texel index and four filter weights without a branch (selects only), so LLVM turns it
 into AVX2 code; the second gathers four packed BGRx texels per pixel from faces laid out as
-(6, N, N) uint32 and blends them in integers. Together about twice as fast as one branchy pass.
+(6, N, N) uint32 and blends them in integers. Together 1.7-1.9x as fast as one branchy
+pass, with byte-identical images.
 """
 
 from __future__ import annotations
