@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import ast
 import importlib
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from mapgpt_cli._lazy import exported_names
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
 
@@ -85,23 +86,46 @@ def test_every_subpackage_has_a_face() -> None:
     assert packages == set(EXPORTED)
 
 
-@pytest.mark.parametrize(
-    "package", sorted(p for p in EXPORTED if p not in ("mapgpt_cli.testing", "mapgpt_cli.agent.heuristic"))
-)
+LAZY_FACES = sorted(p for p in EXPORTED if p not in ("mapgpt_cli.testing", "mapgpt_cli.agent.heuristic"))
+
+
+@pytest.mark.parametrize("package", LAZY_FACES)
 def test_type_checkers_see_what_runs_resolve(package: str) -> None:
-    # The TYPE_CHECKING imports (for mypy and editors) and the lazy table (at run time) name the same things.
+    # The TYPE_CHECKING block is the one list of a lazy face: what mypy sees is what resolves at run time.
     path = PACKAGE_DIR.parent / Path(*package.split(".")) / "__init__.py"
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    typed: dict[str, str] = {}
-    lazy: dict[str, str] = {}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
-            for imp in node.body:
-                assert isinstance(imp, ast.ImportFrom) and imp.module
-                typed.update({a.asname or a.name: imp.module for a in imp.names})
-        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", None) == "_EXPORTS":
-            lazy = ast.literal_eval(node.value)
-    assert typed == lazy
+    typed = exported_names(path.read_text(encoding="utf-8"))
+    module = importlib.import_module(package)
+    assert sorted(module.__all__) == sorted(typed)
+    for name, source in typed.items():
+        assert source.startswith(package + "."), f"{package}.{name} is re-exported from outside: {source}"
+        assert getattr(module, name) is getattr(importlib.import_module(source), name)
+
+
+def test_a_face_reads_its_names_from_its_type_checking_block() -> None:
+    source = (
+        "from typing import TYPE_CHECKING\n"
+        "if TYPE_CHECKING:\n"
+        "    from pkg.a import X as X\n"
+        "    from pkg.b import Y as Y\n"
+        "    from pkg.b import Z as Z\n"
+        "from pkg.c import W\n"
+    )
+    assert exported_names(source) == {"X": "pkg.a", "Y": "pkg.b", "Z": "pkg.b"}
+
+
+@pytest.mark.parametrize(
+    "line",
+    ["from pkg.a import X", "from pkg.a import X as Y", "from .a import X as X", "import pkg.a", "X = 1"],
+)
+def test_a_face_refuses_what_its_lazy_table_cannot_serve(line: str) -> None:
+    with pytest.raises(ImportError, match="<face>:3"):
+        exported_names(f"from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    {line}\n")
+
+
+def test_an_unknown_name_is_an_attribute_error() -> None:
+    module = importlib.import_module("mapgpt_cli.sim")
+    with pytest.raises(AttributeError, match="'mapgpt_cli.sim' has no attribute 'Nope'"):
+        module.Nope  # noqa: B018
 
 
 def test_importing_the_faces_pulls_no_heavy_dependency() -> None:

@@ -14,14 +14,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.cli.app import app as app
     from mapgpt_cli.cli.app import main as main
 
-_EXPORTS = {
-    "app": "mapgpt_cli.cli.app",
-    "main": "mapgpt_cli.cli.app",
-}
-
-__all__ = [
-    "app",
-    "main",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)

@@ -23,32 +23,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.eval.summary import summarize_lines as summarize_lines
     from mapgpt_cli.eval.summary import summary_frame as summary_frame
 
-_EXPORTS = {
-    "EpisodeMetrics": "mapgpt_cli.eval.metrics",
-    "REVERIE_SPL_MODES": "mapgpt_cli.eval.metrics",
-    "ScoreReport": "mapgpt_cli.eval.submission",
-    "episodes_frame": "mapgpt_cli.eval.summary",
-    "parse_submission": "mapgpt_cli.eval.submission",
-    "read_submission": "mapgpt_cli.eval.submission",
-    "score_episode": "mapgpt_cli.eval.metrics",
-    "score_trajectories": "mapgpt_cli.eval.submission",
-    "summarize": "mapgpt_cli.eval.summary",
-    "summarize_lines": "mapgpt_cli.eval.summary",
-    "summary_frame": "mapgpt_cli.eval.summary",
-}
-
-__all__ = [
-    "EpisodeMetrics",
-    "REVERIE_SPL_MODES",
-    "ScoreReport",
-    "episodes_frame",
-    "parse_submission",
-    "read_submission",
-    "score_episode",
-    "score_trajectories",
-    "summarize",
-    "summarize_lines",
-    "summary_frame",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)

@@ -28,42 +28,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.llm.types import ChatResponse as ChatResponse
     from mapgpt_cli.llm.types import ClientStats as ClientStats
 
-_EXPORTS = {
-    "BUILTIN_MODELS": "mapgpt_cli.llm.models",
-    "CACHE_MODES": "mapgpt_cli.llm.cache",
-    "ChatClient": "mapgpt_cli.llm.client",
-    "ChatRequest": "mapgpt_cli.llm.types",
-    "ChatResponse": "mapgpt_cli.llm.types",
-    "ClientStats": "mapgpt_cli.llm.types",
-    "ModelSpec": "mapgpt_cli.llm.models",
-    "RESPONSE_FORMATS": "mapgpt_cli.llm.types",
-    "RateLimiter": "mapgpt_cli.llm.ratelimit",
-    "ResponseCache": "mapgpt_cli.llm.cache",
-    "cost_usd": "mapgpt_cli.llm.cost",
-    "default_cache_path": "mapgpt_cli.llm.cache",
-    "message_text": "mapgpt_cli.llm.messages",
-    "resolve_api_key": "mapgpt_cli.llm.client",
-    "resolve_base_url": "mapgpt_cli.llm.client",
-    "resolve_model": "mapgpt_cli.llm.models",
-}
-
-__all__ = [
-    "BUILTIN_MODELS",
-    "CACHE_MODES",
-    "ChatClient",
-    "ChatRequest",
-    "ChatResponse",
-    "ClientStats",
-    "ModelSpec",
-    "RESPONSE_FORMATS",
-    "RateLimiter",
-    "ResponseCache",
-    "cost_usd",
-    "default_cache_path",
-    "message_text",
-    "resolve_api_key",
-    "resolve_base_url",
-    "resolve_model",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)

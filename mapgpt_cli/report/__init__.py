@@ -20,26 +20,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.report.tables import render_json as render_json
     from mapgpt_cli.report.tables import render_table as render_table
 
-_EXPORTS = {
-    "FORMATS": "mapgpt_cli.report.tables",
-    "build_replay": "mapgpt_cli.report.replay",
-    "draw_episode_png": "mapgpt_cli.report.plot",
-    "load_replay": "mapgpt_cli.report.replay",
-    "render": "mapgpt_cli.report.tables",
-    "render_json": "mapgpt_cli.report.tables",
-    "render_replay": "mapgpt_cli.report.replay_render",
-    "render_table": "mapgpt_cli.report.tables",
-}
-
-__all__ = [
-    "FORMATS",
-    "build_replay",
-    "draw_episode_png",
-    "load_replay",
-    "render",
-    "render_json",
-    "render_replay",
-    "render_table",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)

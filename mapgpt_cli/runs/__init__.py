@@ -25,36 +25,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.runs.store import load_run as load_run
     from mapgpt_cli.runs.store import read_manifest as read_manifest
 
-_EXPORTS = {
-    "DEFAULT_RUNS_ROOT": "mapgpt_cli.runs.lookup",
-    "LoadedRun": "mapgpt_cli.runs.store",
-    "RunProgress": "mapgpt_cli.runs.runner",
-    "RunResult": "mapgpt_cli.runs.execute",
-    "RunStore": "mapgpt_cli.runs.store",
-    "TornLineWarning": "mapgpt_cli.runs.store",
-    "execute_run": "mapgpt_cli.runs.execute",
-    "find_run_with_episode": "mapgpt_cli.runs.lookup",
-    "load_run": "mapgpt_cli.runs.store",
-    "read_manifest": "mapgpt_cli.runs.store",
-    "run_episodes": "mapgpt_cli.runs.runner",
-    "score_path": "mapgpt_cli.runs.scoring",
-    "score_run": "mapgpt_cli.runs.scoring",
-}
-
-__all__ = [
-    "DEFAULT_RUNS_ROOT",
-    "LoadedRun",
-    "RunProgress",
-    "RunResult",
-    "RunStore",
-    "TornLineWarning",
-    "execute_run",
-    "find_run_with_episode",
-    "load_run",
-    "read_manifest",
-    "run_episodes",
-    "score_path",
-    "score_run",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)

@@ -18,22 +18,4 @@ if TYPE_CHECKING:
     from mapgpt_cli.sim.simulator import NavigableLocation as NavigableLocation
     from mapgpt_cli.sim.simulator import Simulator as Simulator
 
-_EXPORTS = {
-    "Candidate": "mapgpt_cli.sim.simulator",
-    "NavigableLocation": "mapgpt_cli.sim.simulator",
-    "Scan": "mapgpt_cli.sim.scan",
-    "Simulator": "mapgpt_cli.sim.simulator",
-    "VIEW_COUNT": "mapgpt_cli.sim.geometry",
-    "load_scan": "mapgpt_cli.sim.scan",
-}
-
-__all__ = [
-    "Candidate",
-    "NavigableLocation",
-    "Scan",
-    "Simulator",
-    "VIEW_COUNT",
-    "load_scan",
-]
-
-__getattr__ = lazy_exports(__name__, _EXPORTS)
+__getattr__ = lazy_exports(__name__)
