@@ -55,49 +55,13 @@ class ModelSpec:
 
 
 # List prices (USD per 1M tokens) at the time the MapGPT experiments were run; override with
-# --prices FILE when they change.
+# --prices FILE when they change. One row a model, in ModelSpec's field order:
+# alias, model sent, supports images, output, observations, image limit, USD/1M input, USD/1M output.
 _BUILTIN: tuple[ModelSpec, ...] = (
-    ModelSpec(
-        alias="gpt-4v",
-        model="gpt-4-vision-preview",
-        supports_images=True,
-        output="text",
-        observations="images",
-        image_limit=None,
-        input_per_1m_usd=10.0,
-        output_per_1m_usd=30.0,
-    ),
-    ModelSpec(
-        alias="gpt-4o",
-        model="gpt-4o",
-        supports_images=True,
-        output="json",
-        observations="images",
-        image_limit=20,
-        input_per_1m_usd=2.5,
-        output_per_1m_usd=10.0,
-    ),
-    ModelSpec(
-        alias="gpt-4",
-        model="gpt-4",
-        supports_images=False,
-        output="text",
-        observations="text",
-        image_limit=None,
-        input_per_1m_usd=30.0,
-        output_per_1m_usd=60.0,
-        two_stage=True,
-    ),
-    ModelSpec(
-        alias="gpt-3.5",
-        model="gpt-3.5-turbo",
-        supports_images=False,
-        output="text",
-        observations="text",
-        image_limit=None,
-        input_per_1m_usd=0.5,
-        output_per_1m_usd=1.5,
-    ),
+    ModelSpec("gpt-4v", "gpt-4-vision-preview", True, "text", "images", None, 10.0, 30.0),
+    ModelSpec("gpt-4o", "gpt-4o", True, "json", "images", 20, 2.5, 10.0),
+    ModelSpec("gpt-4", "gpt-4", False, "text", "text", None, 30.0, 60.0, two_stage=True),
+    ModelSpec("gpt-3.5", "gpt-3.5-turbo", False, "text", "text", None, 0.5, 1.5),
 )
 BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
 
