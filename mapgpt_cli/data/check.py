@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -139,17 +140,29 @@ def _scans_on_disk(data_dir: Path) -> tuple[list[str], list[str]]:
     return graphs, boxes
 
 
-def _check_graphs(reader: _Reader, data_dir: Path, scans: list[str]) -> list[str]:
+def _check_graph(scan: str, records: Any, source: str) -> None:
+    if not isinstance(records, list) or not records:
+        raise DataError("must hold a non-empty JSON list of viewpoints")
+    parse_connectivity(scan, records, source=source)
+
+
+def _check_bbox(scan: str, content: Any, source: str) -> None:
+    if not isinstance(content, dict) or not all(isinstance(v, dict) for v in content.values()):
+        raise DataError("must map each viewpoint to a JSON object of objects")
+
+
+def _readable_scans(
+    reader: _Reader, scans: list[str], path_of: Callable[[str], Path], check: Callable[[str, Any, str], None]
+) -> list[str]:
+    """The scans whose file parses and passes `check` (which raises DataError); the others become problems."""
     readable = []
     for scan in scans:
-        path = connectivity_file(data_dir, scan)
-        records = reader.json(path)
-        if records is None:
+        path = path_of(scan)
+        content = reader.json(path)
+        if content is None:
             continue
         try:
-            if not isinstance(records, list) or not records:
-                raise DataError("must hold a non-empty JSON list of viewpoints")
-            parse_connectivity(scan, records, source=reader.rel(path))
+            check(scan, content, reader.rel(path))
         except DataError as exc:
             reader.problems.append(Finding(reader.rel(path), str(exc)))
             continue
@@ -157,18 +170,10 @@ def _check_graphs(reader: _Reader, data_dir: Path, scans: list[str]) -> list[str
     return readable
 
 
-def _check_bbox(reader: _Reader, data_dir: Path, scans: list[str]) -> list[str]:
-    readable = []
-    for scan in scans:
-        path = bbox_file(data_dir, scan)
-        content = reader.json(path)
-        if content is None:
-            continue
-        if not isinstance(content, dict) or not all(isinstance(v, dict) for v in content.values()):
-            reader.problems.append(Finding(reader.rel(path), "must map each viewpoint to a JSON object of objects"))
-            continue
-        readable.append(scan)
-    return readable
+def _some_scans(scans: Sequence[str], which: str) -> str:
+    """How many scans `which` (e.g. "listed in scans.txt") and the first five (`...` when there are more)."""
+    more = " ..." if len(scans) > 5 else ""
+    return f"{len(scans)} scan(s) {which}: {', '.join(scans[:5])}{more}"
 
 
 def _check_split(
@@ -194,21 +199,11 @@ def _check_split(
     missing_graphs = tuple(sorted(scans - graphs))
     missing_bbox = tuple(sorted(scans - boxes)) if dataset != "r2r" else ()
     if missing_graphs:
-        more = " ..." if len(missing_graphs) > 5 else ""
-        reader.problems.append(
-            Finding(
-                rel,
-                f"references {len(missing_graphs)} scan(s) without a readable connectivity graph: {', '.join(missing_graphs[:5])}{more}",
-            )
-        )
+        what = _some_scans(missing_graphs, "without a readable connectivity graph")
+        reader.problems.append(Finding(rel, f"references {what}"))
     if missing_bbox:
-        more = " ..." if len(missing_bbox) > 5 else ""
-        reader.problems.append(
-            Finding(
-                rel,
-                f"references {len(missing_bbox)} scan(s) without a readable object file in REVERIE/bbox/: {', '.join(missing_bbox[:5])}{more}",
-            )
-        )
+        what = _some_scans(missing_bbox, "without a readable object file in REVERIE/bbox/")
+        reader.problems.append(Finding(rel, f"references {what}"))
     return SplitReport(
         dataset,
         split,
@@ -251,8 +246,8 @@ def check_data(data_dir: Path, *, strict: bool = False, manifest: dict[str, File
     warnings: list[Finding] = []
 
     graph_files, bbox_files = _scans_on_disk(data_dir)
-    graphs = _check_graphs(reader, data_dir, graph_files)
-    boxes = _check_bbox(reader, data_dir, bbox_files)
+    graphs = _readable_scans(reader, graph_files, lambda scan: connectivity_file(data_dir, scan), _check_graph)
+    boxes = _readable_scans(reader, bbox_files, lambda scan: bbox_file(data_dir, scan), _check_bbox)
     listed: list[str] = []
     scans_txt = data_dir / "connectivity" / "scans.txt"
     if scans_txt.is_file():
@@ -271,13 +266,8 @@ def check_data(data_dir: Path, *, strict: bool = False, manifest: dict[str, File
     missing_bbox = tuple(s for s in listed if s not in set(bbox_files))
     if missing_graphs:
         # Only the scans that present splits reference are needed (checked per split below).
-        more = " ..." if len(missing_graphs) > 5 else ""
-        warnings.append(
-            Finding(
-                "connectivity",
-                f"lacks the graphs of {len(missing_graphs)} scan(s) listed in scans.txt: {', '.join(missing_graphs[:5])}{more}",
-            )
-        )
+        what = _some_scans(missing_graphs, "listed in scans.txt")
+        warnings.append(Finding("connectivity", f"lacks the graphs of {what}"))
 
     splits: list[SplitReport] = []
     for dataset in DATASETS:
