@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -9,9 +10,9 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
+from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, SplitOption, client_options
 from mapgpt_cli.cli.score import render_run_summary
-from mapgpt_cli.config import RunConfig
+from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
 
@@ -23,8 +24,10 @@ def _stats_text(p: RunProgress) -> str:
     return text
 
 
+@client_options
 def run_command(
     ctx: typer.Context,
+    client: ClientConfig,
     split: str = SplitOption,
     dataset: str = DatasetOption,
     llm: str = typer.Option(
@@ -43,14 +46,6 @@ def run_command(
         None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>[-<selection>])."
     ),
     data_dir: Path | None = DataDirOption,
-    base_url: str | None = typer.Option(
-        None,
-        "--base-url",
-        help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI).",
-    ),
-    api_key_env: str = typer.Option(
-        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."
-    ),
     max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
     observations: str | None = typer.Option(
         None, "--observations", help="images (one-stage) or text (two-stage); default from --llm."
@@ -69,33 +64,13 @@ def run_command(
         None, "--captions", help="Scene captions JSON for text observations (see README)."
     ),
     image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
-    cache_mode: str = typer.Option(
-        "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
-    ),
-    cache_dir: Path | None = typer.Option(
-        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."
-    ),
     cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
     ),
-    prices_file: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
-    rpm: int | None = typer.Option(None, "--rpm", help="Requests per minute limit shared by all episodes."),
-    tpm: int | None = typer.Option(None, "--tpm", help="Tokens per minute limit shared by all episodes."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
     subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
     reverie_spl: str = typer.Option(
         "annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."
-    ),
-    timeout_s: float = typer.Option(
-        60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."
-    ),
-    max_attempts: int = typer.Option(
-        6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."
-    ),
-    max_retry_time_s: float = typer.Option(
-        300.0,
-        "--max-retry-time",
-        help="Seconds one request may spend retrying before the episode records an API error.",
     ),
     retry_failed: Path | None = typer.Option(
         None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
@@ -104,8 +79,8 @@ def run_command(
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
     # Each parameter is named after its config field; the config converts and checks the values.
-    flags = {name: value for name, value in ctx.params.items() if name not in ("retry_failed", "quiet")}
-    config = RunConfig.from_flags(flags)
+    skip = ("retry_failed", "quiet", *CLIENT_FLAGS)
+    config = replace(RunConfig.from_flags({k: v for k, v in ctx.params.items() if k not in skip}), client=client)
     if retry_failed is not None:
         config = retry_config(config, retry_failed)
     console = Console(stderr=True)

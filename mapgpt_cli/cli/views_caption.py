@@ -8,6 +8,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from mapgpt_cli.cli.options import DataDirOption, client_options
+from mapgpt_cli.config import ClientConfig
 from mapgpt_cli.views.caption import CaptionProgress
 from mapgpt_cli.views.caption_run import CaptionOptions, CaptionPlan, plan_captions, run_captions
 
@@ -60,7 +62,9 @@ def _run(options: CaptionOptions, plan: CaptionPlan, console: Console, quiet: bo
             raise
 
 
+@client_options
 def caption_command(
+    client: ClientConfig,
     images: Path = typer.Option(..., "--images", help="View images DIR/<scan>/<viewpoint>/<view index>.jpg."),
     llm: str = typer.Option(..., "--llm", help="A vision model: gpt-4o, gpt-4v or openai:<model>."),
     out: Path = typer.Option(..., "--out", help="Captions JSON to write (merged with what it already holds)."),
@@ -68,34 +72,12 @@ def caption_command(
     split: str | None = typer.Option(None, "--split", help="Caption the scans of this split's episodes."),
     scans: str | None = typer.Option(None, "--scans", help="Or caption these scans (comma-separated)."),
     views: str = typer.Option("needed", "--views", help="needed (the views an agent is shown) or all 36."),
-    data_dir: Path | None = typer.Option(
-        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder)."
-    ),
-    base_url: str | None = typer.Option(
-        None, "--base-url", help="OpenAI-compatible server (default: $OPENAI_BASE_URL, else OpenAI)."
-    ),
-    api_key_env: str = typer.Option(
-        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key."
-    ),
+    data_dir: Path | None = DataDirOption,
     max_connections: int = typer.Option(8, "--max-connections", help="Requests in flight at once."),
     max_tokens: int = typer.Option(300, "--max-tokens", help="Completion token limit per view."),
-    timeout: float = typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out."),
-    max_attempts: int = typer.Option(6, "--max-attempts", help="Tries per request on transient failures."),
-    max_retry_time: float = typer.Option(
-        300.0, "--max-retry-time", help="Seconds one request may spend retrying before the view counts as failed."
-    ),
-    cache: str = typer.Option(
-        "read-write", "--cache", help="Response cache: read-write, read-only (misses fail) or off."
-    ),
-    cache_dir: Path | None = typer.Option(
-        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder)."
-    ),
     cost_limit: float | None = typer.Option(
         None, "--cost-limit", help="Stop sending new requests once this many USD are spent."
     ),
-    prices: Path | None = typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
-    rpm: int | None = typer.Option(None, "--rpm", help="Requests per minute limit."),
-    tpm: int | None = typer.Option(None, "--tpm", help="Tokens per minute limit."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Caption view images with a vision model: {"<scan>_<viewpoint>_<ix>": {"scene", "objects"}}."""
@@ -108,19 +90,10 @@ def caption_command(
         scans=tuple(s.strip() for s in scans.split(",") if s.strip()) if scans else (),
         views=views,
         data_dir=data_dir,
-        base_url=base_url,
-        api_key_env=api_key_env,
+        client=client,
         max_connections=max_connections,
         max_tokens=max_tokens,
-        timeout_s=timeout,
-        max_attempts=max_attempts,
-        max_retry_time_s=max_retry_time,
-        cache_mode=cache,
-        cache_dir=cache_dir,
         cost_limit_usd=cost_limit,
-        prices_file=prices,
-        rpm=rpm,
-        tpm=tpm,
     )
     console = Console(stderr=True)
     plan = plan_captions(options)

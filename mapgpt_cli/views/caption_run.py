@@ -9,19 +9,16 @@ request costs nothing and sends nothing.
 from __future__ import annotations
 
 import asyncio
-import math
-import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from mapgpt_cli.config import ClientConfig
 from mapgpt_cli.data.captions import SceneCaption, read_captions
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, default_cache_path
-from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
+from mapgpt_cli.llm.connect import chat_client
 from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
-from mapgpt_cli.llm.ratelimit import RateLimiter
 from mapgpt_cli.views.caption import (
     DEFAULT_SAVE_INTERVAL_S,
     CaptionJob,
@@ -30,9 +27,6 @@ from mapgpt_cli.views.caption import (
     check_images,
 )
 from mapgpt_cli.views.select import VIEW_MODES, scans_of_split, select_views
-
-# The same variable `mapgpt run` reads (agent/llm_setup.py): tests and local servers set it small.
-BACKOFF_ENV = "MAPGPT_BACKOFF_BASE_S"
 
 
 @dataclass(frozen=True)
@@ -47,19 +41,10 @@ class CaptionOptions:
     scans: tuple[str, ...] = ()
     views: str = VIEW_MODES[0]  # needed
     data_dir: Path | None = None
-    base_url: str | None = None
-    api_key_env: str | None = None
+    client: ClientConfig = field(default_factory=ClientConfig)  # server, key, cache, limits, prices, retries
     max_connections: int = 8
     max_tokens: int = 300
-    timeout_s: float = 60.0
-    max_attempts: int = 6
-    max_retry_time_s: float = 300.0
-    cache_mode: str = "read-write"
-    cache_dir: Path | None = None
     cost_limit_usd: float | None = None
-    prices_file: Path | None = None
-    rpm: int | None = None
-    tpm: int | None = None
     save_interval_s: float = DEFAULT_SAVE_INTERVAL_S
 
 
@@ -88,8 +73,6 @@ def _validate(options: CaptionOptions) -> None:
         raise ConfigError(f"--max-tokens must be at least 1, got {options.max_tokens}")
     if options.cost_limit_usd is not None and not options.cost_limit_usd > 0:
         raise ConfigError(f"--cost-limit must be a positive number of US dollars, got {options.cost_limit_usd}")
-    if options.cache_mode not in CACHE_MODES:
-        raise ConfigError(f"--cache must be one of {', '.join(CACHE_MODES)}, not {options.cache_mode!r}")
     if not Path(options.images_dir).is_dir():
         raise ConfigError(
             f"--images {options.images_dir} is not a folder; give the folder of <scan>/<viewpoint>/<ix>.jpg"
@@ -100,7 +83,7 @@ def _validate(options: CaptionOptions) -> None:
 
 def caption_model(options: CaptionOptions) -> ModelSpec:
     """The model alias resolved (prices included); one that cannot read images is refused."""
-    prices = load_prices(options.prices_file) if options.prices_file else None
+    prices = load_prices(options.client.prices_file) if options.client.prices_file else None
     spec = resolve_model(options.llm, prices)
     if not spec.supports_images:
         raise ConfigError(
@@ -131,46 +114,11 @@ def plan_captions(options: CaptionOptions) -> CaptionPlan:
     return plan
 
 
-def _backoff_base_s() -> float:
-    text = os.environ.get(BACKOFF_ENV, "").strip()
-    try:
-        value = float(text) if text else 1.0
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(f"${BACKOFF_ENV} must be a number of seconds of 0 or more, got {text!r}")
-    return value
-
-
-def _cache(options: CaptionOptions) -> ResponseCache | None:
-    if options.cache_mode == "off":
-        return None
-    # The same file as `mapgpt run` uses by default, so both commands share one cache folder.
-    path = (
-        Path(options.cache_dir).expanduser() / default_cache_path().name if options.cache_dir else default_cache_path()
-    )
-    return ResponseCache(path, create=options.cache_mode != "read-only")
-
-
 async def _caption(
     options: CaptionOptions, plan: CaptionPlan, on_view: Callable[[CaptionProgress], None] | None
 ) -> CaptionProgress:
-    base_url = resolve_base_url(options.base_url)
-    api_key = resolve_api_key(options.api_key_env, base_url=base_url)
-    cache = _cache(options)
+    client, cache = chat_client(options.client, max_connections=options.max_connections)
     try:
-        client = ChatClient(
-            base_url,
-            api_key,
-            cache=cache,
-            cache_mode=options.cache_mode,
-            timeout_s=options.timeout_s,
-            max_attempts=options.max_attempts,
-            max_retry_time_s=options.max_retry_time_s,
-            max_connections=options.max_connections,
-            rate_limiter=RateLimiter(rpm=options.rpm, tpm=options.tpm, max_concurrency=options.max_connections),
-            backoff_base_s=_backoff_base_s(),
-        )
         async with client:
             return await caption_views(
                 plan.jobs,
