@@ -8,9 +8,9 @@ from typing import Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, SplitOption, client_options
+from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
@@ -132,16 +132,7 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     # A bar is for a person watching; in a pipe or a log it would only be a stale last frame.
     if quiet or not console.is_terminal:
         return execute_run(config)
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[stats]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    )
+    progress = counting_bar(console, "{task.description}")
     # Shown from the start; its total is known once the episodes are selected.
     task_id = progress.add_task(config.agent.llm, total=None, stats="")
 

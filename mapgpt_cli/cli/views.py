@@ -7,9 +7,9 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from mapgpt_cli.cli.options import DataDirOption, DatasetOption
+from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.views_caption import caption_command
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 
@@ -81,16 +81,7 @@ def render_command(
         f"({plan.views_done} already there), {threads} thread(s) -> {out}"
     )
     started = time.perf_counter()
-    progress = Progress(
-        TextColumn("[bold]views"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    )
+    progress = counting_bar(console, "views", extra="rate")
     written = 0
     with progress:
         bar = progress.add_task("views", total=plan.views_pending, rate="")

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from mapgpt_cli.cli.options import DataDirOption, client_options
+from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.config import ClientConfig
 from mapgpt_cli.views.caption import CaptionProgress
 from mapgpt_cli.views.caption_run import CaptionOptions, CaptionPlan, plan_captions, run_captions
@@ -39,15 +39,7 @@ def _notes(p: CaptionProgress, out: Path) -> list[str]:
 def _run(options: CaptionOptions, plan: CaptionPlan, console: Console, quiet: bool) -> CaptionProgress:
     if quiet or not console.is_terminal:
         return run_captions(options, plan=plan)
-    progress = Progress(
-        TextColumn("[bold]caption"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[stats]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-    )
+    progress = counting_bar(console, "caption")
     task_id = progress.add_task("caption", total=len(plan.jobs), completed=len(plan.jobs) - len(plan.todo), stats="")
 
     def on_view(p: CaptionProgress) -> None:
