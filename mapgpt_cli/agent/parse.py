@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from mapgpt_cli.llm.messages import plain_key, reply_json_object
+
 PARSE_OK = "ok"
 
 
@@ -111,16 +113,8 @@ def parse_reply(text: str | None, options: Sequence[_Option], *, stop_allowed: b
 
 def _json_fields(body: str) -> dict[str, str | None] | None:
     """Normalised keys ('New Planning' -> 'newplanning') of a JSON object reply, or None if not JSON."""
-    start, end = body.find("{"), body.rfind("}")
-    if start < 0 or end <= start:
-        return None
-    try:
-        data = json.loads(body[start : end + 1])
-    except json.JSONDecodeError:
-        return None
-    if not isinstance(data, dict):
-        return None
-    return {re.sub(r"[^a-z]", "", str(k).lower()): _as_text(v) for k, v in data.items()}
+    data = reply_json_object(body)
+    return None if data is None else {plain_key(k): _as_text(v) for k, v in data.items()}
 
 
 def _as_text(value: Any) -> str | None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import base64
+import json
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -30,3 +32,20 @@ def image_data_uri(data: bytes, media_type: str = "image/jpeg") -> str:
 def image_part(data_uri: str, detail: str = "low") -> dict[str, Any]:
     """A Chat Completions image content part (`detail` low: a fixed 85 tokens per image at OpenAI)."""
     return {"type": "image_url", "image_url": {"url": data_uri, "detail": detail}}
+
+
+def reply_json_object(text: str) -> dict[str, Any] | None:
+    """The JSON object a reply holds (from its first `{` to its last `}`, so fences and prose around it pass), or None."""
+    start, end = text.find("{"), text.rfind("}")
+    if start < 0 or end <= start:
+        return None
+    try:
+        data = json.loads(text[start : end + 1])
+    except json.JSONDecodeError:
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def plain_key(key: object) -> str:
+    """A reply's JSON key as letters only, lower case: 'New Planning', 'new_planning' -> 'newplanning'."""
+    return re.sub(r"[^a-z]", "", str(key).lower())

@@ -11,7 +11,6 @@ the run ends, fails or is interrupted, so at most the requests in flight are los
 from __future__ import annotations
 
 import asyncio
-import json
 import re
 import time
 from collections.abc import Callable, Iterable, MutableMapping
@@ -22,7 +21,7 @@ from typing import Any, Protocol
 from mapgpt_cli.data.captions import SceneCaption, view_key, write_captions
 from mapgpt_cli.errors import DataError, FatalLLMError, LLMError
 from mapgpt_cli.llm.cost import response_cost_usd
-from mapgpt_cli.llm.messages import image_data_uri, image_part
+from mapgpt_cli.llm.messages import image_data_uri, image_part, plain_key, reply_json_object
 from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 
@@ -137,19 +136,8 @@ def _clean_objects(raw: object) -> tuple[str, ...]:
     return tuple(seen)[:MAX_OBJECTS]
 
 
-def _json_object(body: str) -> dict[str, Any] | None:
-    start, end = body.find("{"), body.rfind("}")
-    if start < 0 or end <= start:
-        return None
-    try:
-        data = json.loads(body[start : end + 1])
-    except json.JSONDecodeError:
-        return None
-    return data if isinstance(data, dict) else None
-
-
 def _from_fields(data: dict[str, Any]) -> SceneCaption:
-    fields = {re.sub(r"[^a-z]", "", str(k).lower()): v for k, v in data.items()}
+    fields = {plain_key(k): v for k, v in data.items()}
     scene = next((fields[k] for k in _SCENE_KEYS if isinstance(fields.get(k), str)), "")
     objects: object = next((fields[k] for k in _OBJECT_KEYS if k in fields), [])
     return SceneCaption(_clean_scene(str(scene)), _clean_objects(objects))
@@ -160,7 +148,7 @@ def parse_caption_reply(text: str | None) -> SceneCaption | None:
     if text is None or not text.strip():
         return None
     body = _FENCE.sub("", text).strip()
-    data = _json_object(body)
+    data = reply_json_object(body)
     sections: dict[str, str] = {}
     for match in _LINE.finditer(body):
         name = "objects" if match.group(1).lower().startswith("object") else "scene"
