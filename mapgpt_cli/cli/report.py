@@ -29,9 +29,9 @@ def register(app: typer.Typer) -> None:
         """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
         if resamples < 1:
             raise ConfigError(f"--resamples must be at least 1, got {resamples}")
-        from mapgpt_cli.report.html import write_report  # jinja2 and the page builder only when asked
+        from mapgpt_cli.report.html import build_report, write_report  # jinja2 and the page builder only when asked
 
-        result = write_report(
+        built = build_report(
             runs,
             out,
             data_dir=data_dir,
@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             names=display_names(runs),
         )
+        result = write_report(built, out)
         for note in result.notes:
             typer.secho(f"warning: {note}", err=True, fg="yellow")
         typer.echo(

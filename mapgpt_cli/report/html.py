@@ -19,7 +19,7 @@ from typing import Any
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
 from mapgpt_cli import __version__
-from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import sightings_at
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
@@ -27,7 +27,7 @@ from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
 from mapgpt_cli.report.tables import COLUMNS, IntervalSettings, score_cells
-from mapgpt_cli.runs.lookup import run_data_dir
+from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.scoring import score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
@@ -41,6 +41,7 @@ class BuiltReport:
 
     html: str
     episodes: int
+    runs: int
     notes: tuple[str, ...] = ()
 
 
@@ -100,13 +101,8 @@ def _target_name(data_dir: Path, episode: Episode) -> str | None:
 
 
 def _episodes(run: LoadedRun, data_dir: Path | None) -> tuple[Path, dict[str, Episode]]:
-    manifest = run.manifest
-    dataset, split = manifest.get("dataset"), manifest.get("split")
-    if not dataset or not split:
-        raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
-    folder = run_data_dir(manifest, run.path, data_dir)
-    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
-    return folder, {ep.instr_id: ep for ep in load_episodes(folder, dataset, split, seed=seed)}
+    folder, episodes = run_episodes(run, data_dir)
+    return folder, {ep.instr_id: ep for ep in episodes}
 
 
 def _comparison_view(c: NamedComparison) -> dict[str, Any]:
@@ -143,9 +139,11 @@ def build_report(
     seed: int = DEFAULT_SEED,
     names: Sequence[str] | None = None,
 ) -> BuiltReport:
-    """The report page for runs (the first one's episodes are listed); `out` places the image links."""
+    """The report page for runs (the first one's episodes are listed); `out`, where it will be written, places the image links."""
     if not run_paths:
         raise ConfigError("give at least one run directory")
+    if not Path(out).parent.is_dir():
+        raise ConfigError(f"cannot write {out}: folder {Path(out).parent} does not exist")
     names = list(names) if names else [Path(p).resolve().name for p in run_paths]
     loaded = [_load(Path(p)) for p in run_paths]
     runs = [run for run, _ in loaded]
@@ -198,30 +196,18 @@ def build_report(
             generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         )
     )
-    return BuiltReport(html=html, episodes=len(rows), notes=tuple(note for _, notes in loaded for note in notes))
-
-
-def write_report(
-    run_paths: Sequence[Path],
-    out: Path,
-    *,
-    data_dir: Path | None = None,
-    embed_images: bool = False,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
-    names: Sequence[str] | None = None,
-) -> ReportResult:
-    """Build the report and write it to `out` (its folder must exist)."""
-    out = Path(out)
-    if not out.parent.is_dir():
-        raise ConfigError(f"cannot write {out}: folder {out.parent} does not exist")
-    built = build_report(
-        run_paths, out, data_dir=data_dir, embed_images=embed_images, resamples=resamples, seed=seed, names=names
+    return BuiltReport(
+        html=html, episodes=len(rows), runs=len(run_paths), notes=tuple(note for _, notes in loaded for note in notes)
     )
+
+
+def write_report(built: BuiltReport, out: Path) -> ReportResult:
+    """Write a built report to `out`, the path it was built for."""
+    out = Path(out)
     try:
         out.write_text(built.html, encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write {out} ({exc.strerror or exc})") from None
     return ReportResult(
-        path=out, size_bytes=out.stat().st_size, episodes=built.episodes, runs=len(run_paths), notes=built.notes
+        path=out, size_bytes=out.stat().st_size, episodes=built.episodes, runs=built.runs, notes=built.notes
     )

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
+from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import object_name
 from mapgpt_cli.errors import DataError
 from mapgpt_cli.runs.lookup import (
@@ -22,7 +22,7 @@ from mapgpt_cli.runs.lookup import (
     episode_line,
     find_run_with_episode,
     load_run_quietly,
-    run_data_dir,
+    run_episodes,
 )
 from mapgpt_cli.sim.scan import Scan, load_scan
 
@@ -243,15 +243,12 @@ def load_replay(
     run, notes = load_run_quietly(Path(run_dir))
     line = episode_line(run, instr_id)
     manifest = run.manifest
-    dataset, split = manifest.get("dataset"), manifest.get("split")
-    if not dataset or not split:
-        raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
-    folder = run_data_dir(manifest, run.path, data_dir)
-    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
-    episode = next((ep for ep in load_episodes(folder, dataset, split, seed=seed) if ep.instr_id == instr_id), None)
+    folder, episodes = run_episodes(run, data_dir)
+    episode = next((ep for ep in episodes if ep.instr_id == instr_id), None)
     if episode is None:
+        where = f"{manifest['dataset']} {manifest['split']} under {folder}"
         raise DataError(
-            f"episode {instr_id} of run {run.path} is not in {dataset} {split} under {folder}; pass --data-dir with the data the run used"
+            f"episode {instr_id} of run {run.path} is not in {where}; pass --data-dir with the data the run used"
         )
     scan = load_scan(folder, episode.scan)
     return ReplayInputs(

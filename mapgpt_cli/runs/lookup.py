@@ -6,6 +6,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED, Episode, load_episodes
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, TornLineWarning, load_run
@@ -77,3 +78,14 @@ def run_data_dir(manifest: dict[str, Any], run_dir: Path, data_dir: Path | None)
             f"run {run_dir} was made with data folder {recorded}, which does not exist here; pass --data-dir"
         )
     return resolve_data_dir(recorded, split=split)
+
+
+def run_episodes(run: LoadedRun, data_dir: Path | None) -> tuple[Path, list[Episode]]:
+    """The data folder a run used and the episodes of its dataset and split, with its subset seed."""
+    manifest = run.manifest
+    dataset, split = manifest.get("dataset"), manifest.get("split")
+    if not dataset or not split:
+        raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
+    folder = run_data_dir(manifest, run.path, data_dir)
+    seed = int((manifest.get("config") or {}).get("subset_seed", DEFAULT_SUBSET_SEED))
+    return folder, load_episodes(folder, dataset, split, seed=seed)

@@ -145,7 +145,15 @@ def test_bad_inputs(tmp_path: Path, runs: dict[str, Path]) -> None:
     with pytest.raises(ConfigError, match="not a run directory"):
         build_report([tmp_path / "nope"], tmp_path / "r.html")
     with pytest.raises(ConfigError, match="does not exist"):
-        write_report([runs["heuristic"]], tmp_path / "missing" / "r.html")
+        build_report([runs["heuristic"]], tmp_path / "missing" / "r.html")
+
+
+def test_write_report_writes_the_page_it_was_built_for(tmp_path: Path, runs: dict[str, Path]) -> None:
+    out = tmp_path / "r.html"
+    built = build_report([runs["heuristic"]], out)
+    result = write_report(built, out)
+    assert out.read_text(encoding="utf-8") == built.html
+    assert (result.path, result.size_bytes, result.runs) == (out, out.stat().st_size, 1)
 
 
 def test_reverie_episode_names_its_target_and_every_goal(tmp_path: Path, data_dir: Path) -> None:
