@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from mapgpt_cli.cli.options import DataDirOption, client_options
+from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, client_options
 from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.config import ClientConfig
 from mapgpt_cli.views.caption import CaptionProgress
@@ -56,8 +56,9 @@ def _run(options: CaptionOptions, plan: CaptionPlan, console: Console, quiet: bo
 
 @client_options
 def caption_command(
+    ctx: typer.Context,
     client: ClientConfig,
-    images: Path = typer.Option(..., "--images", help="View images DIR/<scan>/<viewpoint>/<view index>.jpg."),
+    images_dir: Path = typer.Option(..., "--images", help="View images DIR/<scan>/<viewpoint>/<view index>.jpg."),
     llm: str = typer.Option(..., "--llm", help="A vision model: gpt-4o, gpt-4v or openai:<model>."),
     out: Path = typer.Option(..., "--out", help="Captions JSON to write (merged with what it already holds)."),
     dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
@@ -67,26 +68,16 @@ def caption_command(
     data_dir: Path | None = DataDirOption,
     max_connections: int = typer.Option(8, "--max-connections", help="Requests in flight at once."),
     max_tokens: int = typer.Option(300, "--max-tokens", help="Completion token limit per view."),
-    cost_limit: float | None = typer.Option(
+    cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop sending new requests once this many USD are spent."
     ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Caption view images with a vision model: {"<scan>_<viewpoint>_<ix>": {"scene", "objects"}}."""
-    options = CaptionOptions(
-        images_dir=images,
-        llm=llm,
-        out=out,
-        dataset=dataset,
-        split=split,
-        scans=tuple(s.strip() for s in scans.split(",") if s.strip()) if scans else (),
-        views=views,
-        data_dir=data_dir,
-        client=client,
-        max_connections=max_connections,
-        max_tokens=max_tokens,
-        cost_limit_usd=cost_limit,
-    )
+    # Each parameter is named after its CaptionOptions field, as `mapgpt run`'s are after RunConfig's.
+    flags = {name: value for name, value in ctx.params.items() if name not in ("quiet", "scans", *CLIENT_FLAGS)}
+    scan_ids = tuple(s.strip() for s in scans.split(",") if s.strip()) if scans else ()
+    options = CaptionOptions(**flags, scans=scan_ids, client=client)
     console = Console(stderr=True)
     plan = plan_captions(options)
     try:
