@@ -13,7 +13,7 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
 from mapgpt_cli.report.compare import FORMATS, compare_reports, render_compare
-from mapgpt_cli.runs.scoring import score_path
+from mapgpt_cli.runs.scoring import ScoreOptions, score_path
 
 _TABLE_WIDTH = 160
 
@@ -45,18 +45,8 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
         paths = [baseline, *runs]
         # Partial runs are compared on the episodes both have; the output says how many only one side has.
-        reports = [
-            score_path(
-                path,
-                dataset=dataset,
-                split=split,
-                data_dir=data_dir,
-                allow_partial=True,
-                reverie_spl=reverie_spl,
-                name=name,
-            )
-            for path, name in zip(paths, display_names(paths), strict=True)
-        ]
+        options = ScoreOptions(dataset, split, data_dir, allow_partial=True, reverie_spl=reverie_spl)
+        reports = [score_path(path, options, name=name) for path, name in zip(paths, display_names(paths), strict=True)]
         comparisons = compare_reports(reports[0], reports[1:], resamples=resamples, seed=seed)
         output = render_compare(comparisons, fmt, list_ids)
         if isinstance(output, str):

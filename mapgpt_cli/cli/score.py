@@ -16,7 +16,7 @@ from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, IntervalSettings, render, render_table
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
-from mapgpt_cli.runs.scoring import score_path, score_run
+from mapgpt_cli.runs.scoring import ScoreOptions, score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 
 _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
@@ -47,7 +47,7 @@ def render_run_summary(run: LoadedRun | Path, *, reverie_spl: str = "annotated")
     """The score table of a run's episodes (in memory, or a run directory), as `mapgpt score RUN` prints it."""
     try:
         loaded = run if isinstance(run, LoadedRun) else load_run(run)
-        report = score_run(loaded, allow_partial=True, reverie_spl=reverie_spl)
+        report = score_run(loaded, ScoreOptions(allow_partial=True, reverie_spl=reverie_spl))
     except DataError as exc:
         # A test split has no ground truth; an empty run has nothing to score yet.
         return Text(f"no scores: {exc}")
@@ -95,30 +95,15 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--resamples must be at least 1, got {resamples}")
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
+        options = ScoreOptions(dataset, split, data_dir, allow_partial, reverie_spl)
         if merge:
             merged = merge_runs(load_shard_runs(paths), allow_partial=allow_partial)
-            report = score_run(
-                merged,
-                dataset=dataset,
-                split=split,
-                data_dir=data_dir,
-                allow_partial=allow_partial,
-                reverie_spl=reverie_spl,
-                name=f"{display_names(paths)[0]} (+{len(paths) - 1} shards)",
-            )
+            report = score_run(merged, options, name=f"{display_names(paths)[0]} (+{len(paths) - 1} shards)")
             _warn(err, report)
             reports.append(report)
             paths = []
         for path, name in zip(paths, display_names(paths), strict=False):
-            report = score_path(
-                path,
-                dataset=dataset,
-                split=split,
-                data_dir=data_dir,
-                allow_partial=allow_partial,
-                reverie_spl=reverie_spl,
-                name=name,
-            )
+            report = score_path(path, options, name=name)
             _warn(err, report)
             reports.append(report)
         output = render(reports, fmt, by, IntervalSettings(resamples, seed) if ci else None)

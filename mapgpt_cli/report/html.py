@@ -28,7 +28,7 @@ from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, 
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
 from mapgpt_cli.report.tables import COLUMNS, IntervalSettings, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
-from mapgpt_cli.runs.scoring import score_run
+from mapgpt_cli.runs.scoring import ScoreOptions, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
 
@@ -85,7 +85,7 @@ def _load(path: Path) -> tuple[LoadedRun, tuple[str, ...]]:
 
 def _score(run: LoadedRun, name: str, data_dir: Path | None) -> ScoreReport | None:
     try:
-        return score_run(run, data_dir=data_dir, allow_partial=True, name=name)
+        return score_run(run, ScoreOptions(data_dir=data_dir, allow_partial=True), name=name)
     except DataError:
         return None  # a test split has no ground truth: the page shows the episodes without scores
 

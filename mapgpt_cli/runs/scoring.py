@@ -5,15 +5,26 @@ It lives above the run store and the evaluation so that eval/ never reads run di
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
-from mapgpt_cli.runs.store import LoadedRun, load_run
+from mapgpt_cli.runs.lookup import load_run_quietly
+from mapgpt_cli.runs.store import LoadedRun
+
+
+@dataclass(frozen=True)
+class ScoreOptions:
+    """How to score: against which dataset and split (a run's manifest sets them), whose data, which SPL."""
+
+    dataset: str | None = None  # None: the run's, or r2r for a submission file
+    split: str | None = None  # None: the run's, or val_unseen for a submission file
+    data_dir: Path | str | None = None
+    allow_partial: bool = False  # score the episodes present instead of refusing an unfinished run
+    reverie_spl: str = "annotated"
 
 
 def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
@@ -26,66 +37,38 @@ def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path 
     return None  # resolve_data_dir: the demo house for split demo, else $MAPGPT_DATA, else the default
 
 
-def score_path(
-    path: Path | str,
-    *,
-    dataset: str | None = None,
-    split: str | None = None,
-    data_dir: Path | str | None = None,
-    allow_partial: bool = False,
-    reverie_spl: str = "annotated",
-    name: str | None = None,
-) -> ScoreReport:
+def score_path(path: Path | str, options: ScoreOptions = ScoreOptions(), *, name: str | None = None) -> ScoreReport:
     """Score a submission JSON file or a run directory.
 
-    A run directory's manifest sets dataset and split; `dataset` / `split` given here must agree
+    A run directory's manifest sets dataset and split; `options.dataset` / `.split` must agree
     with it. For a submission file they default to r2r / val_unseen.
     """
     path = Path(path)
     label = name or path.resolve().name or str(path)
     if path.is_dir():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            run = load_run(path)
-        return score_run(
-            run,
-            dataset=dataset,
-            split=split,
-            data_dir=data_dir,
-            allow_partial=allow_partial,
-            reverie_spl=reverie_spl,
-            name=label,
-            notes=tuple(str(w.message) for w in caught),
-        )
+        run, notes = load_run_quietly(path)
+        return score_run(run, options, name=label, notes=notes)
     if not path.exists():
         raise DataError(f"{path} does not exist; give a submission JSON file or a run directory")
     submission = parse_submission(path)
     report = score_trajectories(
-        data_dir,
-        dataset or "r2r",
-        split or "val_unseen",
+        options.data_dir,
+        options.dataset or "r2r",
+        options.split or "val_unseen",
         submission.trajectories,
-        allow_partial=allow_partial,
-        reverie_spl=reverie_spl,
+        allow_partial=options.allow_partial,
+        reverie_spl=options.reverie_spl,
         name=label,
     )
     return replace(report, duplicate_ids=submission.duplicate_ids)
 
 
 def score_run(
-    run: LoadedRun,
-    *,
-    dataset: str | None = None,
-    split: str | None = None,
-    data_dir: Path | str | None = None,
-    allow_partial: bool = False,
-    reverie_spl: str = "annotated",
-    name: str | None = None,
-    notes: tuple[str, ...] = (),
+    run: LoadedRun, options: ScoreOptions = ScoreOptions(), *, name: str | None = None, notes: tuple[str, ...] = ()
 ) -> ScoreReport:
     """Score the episodes of a run already in memory (read back by load_run, or just written)."""
     manifest = run.manifest
-    for flag, key, given in (("--dataset", "dataset", dataset), ("--split", "split", split)):
+    for flag, key, given in (("--dataset", "dataset", options.dataset), ("--split", "split", options.split)):
         recorded = manifest.get(key)
         if given is not None and recorded is not None and given != recorded:
             raise ConfigError(
@@ -95,12 +78,12 @@ def score_run(
     # A run over --limit / --episodes is expected to hold what it selected, not the whole split.
     selection = manifest.get("selection") or {}
     report = score_trajectories(
-        _run_data_dir(data_dir, manifest),
-        dataset or manifest.get("dataset") or "r2r",
-        split or manifest.get("split") or "val_unseen",
+        _run_data_dir(options.data_dir, manifest),
+        options.dataset or manifest.get("dataset") or "r2r",
+        options.split or manifest.get("split") or "val_unseen",
         submission.trajectories,
-        allow_partial=allow_partial,
-        reverie_spl=reverie_spl,
+        allow_partial=options.allow_partial,
+        reverie_spl=options.reverie_spl,
         name=name or run.path.resolve().name,
         selected_ids=list(selection.get("episodes") or ()),
         limit=selection.get("limit"),
