@@ -35,6 +35,29 @@ AGENT_COLOUR = "#1f5fbf"
 GT_COLOUR = "#2ca02c"
 GOAL_COLOUR = "#d62728"
 
+# How each set of viewpoints is marked on the plan, bottom layer first (zorder): the look lives in one place.
+_MARKS: dict[str, dict[str, Any]] = {
+    "other viewpoints": {"s": 6, "color": "#c8c8c8", "zorder": 1},
+    "seen as candidate": {"s": 45, "facecolors": "white", "linewidths": 1.6, "zorder": 4},
+    "stood on": {"s": 70, "edgecolors": "black", "linewidths": 0.6, "zorder": 5},
+    "start": {"s": 300, "facecolors": "none", "edgecolors": "black", "linewidths": 2.5, "zorder": 7},
+    "goal": {"s": 650, "marker": "*", "color": GOAL_COLOUR, "edgecolors": "black", "linewidths": 0.8, "zorder": 7},
+    "final position": {
+        "s": 110,
+        "marker": "X",
+        "color": AGENT_COLOUR,
+        "edgecolors": "white",
+        "linewidths": 1.0,
+        "zorder": 9,
+    },
+}
+
+
+def _mark(ax: Any, points: np.ndarray, mark: str, label: str | None = None, **extra: Any) -> Any:
+    """Scatter the rows (x, y[, z]) of `points` in the style `mark` names; the legend says `label` (default: `mark`)."""
+    pts = np.atleast_2d(points)
+    return ax.scatter(pts[:, 0], pts[:, 1], label=label or mark, **_MARKS[mark], **extra)
+
 
 @dataclass(frozen=True)
 class ExploredGraph:
@@ -175,7 +198,7 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, 
     ]
     if background:
         ax.add_collection(LineCollection(background, colors="#d0d0d0", linewidths=0.6, zorder=1))
-    ax.scatter(xyz[in_window, 0], xyz[in_window, 1], s=6, color="#c8c8c8", zorder=1, label="other viewpoints")
+    _mark(ax, xyz[in_window], "other viewpoints")
 
     if graph.edges:
         segments = [(scan.position(a)[:2], scan.position(b)[:2]) for a, b in graph.edges]
@@ -197,29 +220,9 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, 
     cmap = "viridis"
     if graph.candidates:
         cand_idx = [scan.idx(vp) for vp in graph.candidates]
-        ax.scatter(
-            xyz[cand_idx, 0],
-            xyz[cand_idx, 1],
-            s=45,
-            facecolors="white",
-            linewidths=1.6,
-            edgecolors=cast(Any, _colours(cmap, norm, xyz[cand_idx, 2])),
-            zorder=4,
-            label="seen as candidate",
-        )
+        _mark(ax, xyz[cand_idx], "seen as candidate", edgecolors=cast(Any, _colours(cmap, norm, xyz[cand_idx, 2])))
     stood_idx = [scan.idx(vp) for vp in graph.stood]
-    dots = ax.scatter(
-        xyz[stood_idx, 0],
-        xyz[stood_idx, 1],
-        s=70,
-        c=xyz[stood_idx, 2],
-        cmap=cmap,
-        norm=norm,
-        edgecolors="black",
-        linewidths=0.6,
-        zorder=5,
-        label="stood on",
-    )
+    dots = _mark(ax, xyz[stood_idx], "stood on", c=xyz[stood_idx, 2], cmap=cmap, norm=norm)
 
     # The agent's walk, one arrow per move so that backtracking shows its direction.
     for a, b in zip(trajectory, trajectory[1:], strict=False):
@@ -231,37 +234,13 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, 
                 zorder=6,
                 arrowprops=dict(arrowstyle="-|>", color=AGENT_COLOUR, lw=2.2, shrinkA=5, shrinkB=5, mutation_scale=16),
             )
-    start = scan.position(trajectory[0])
-    ax.scatter(
-        [start[0]], [start[1]], s=300, facecolors="none", edgecolors="black", linewidths=2.5, zorder=7, label="start"
-    )
+    _mark(ax, scan.position(trajectory[0]), "start")
     if goals:
         pts = xy(goals)
         seen = (target or "target").split(" (object ")[0]
         goal_label = f"goal viewpoints ({seen} visible)" if episode.goal_viewpoints else "goal"
-        ax.scatter(
-            pts[:, 0],
-            pts[:, 1],
-            s=650,
-            marker="*",
-            color=GOAL_COLOUR,
-            edgecolors="black",
-            linewidths=0.8,
-            zorder=7,
-            label=goal_label,
-        )
-    end = scan.position(trajectory[-1])
-    ax.scatter(
-        [end[0]],
-        [end[1]],
-        s=110,
-        marker="X",
-        color=AGENT_COLOUR,
-        edgecolors="white",
-        linewidths=1.0,
-        zorder=9,
-        label="final position",
-    )
+        _mark(ax, pts, "goal", goal_label)
+    _mark(ax, scan.position(trajectory[-1]), "final position")
 
     handles, labels = ax.get_legend_handles_labels()
     handles.insert(
