@@ -11,9 +11,8 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from mapgpt_cli.agent import llm_setup
 from mapgpt_cli.cli.app import app
-from mapgpt_cli.llm import RateLimiter
+from mapgpt_cli.llm import RateLimiter, connect
 from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel
 
@@ -122,7 +121,7 @@ class TracedLimiter(RateLimiter):
 def test_429s_halve_concurrency_which_then_recovers(tmp_path, monkeypatch):
     first_429, burst = 60, 12
     plan = FaultPlan(script=(None,) * first_429 + ("429",) * burst, retry_after_s=0.1)
-    monkeypatch.setattr(llm_setup, "RateLimiter", TracedLimiter)
+    monkeypatch.setattr(connect, "RateLimiter", TracedLimiter)
     TracedLimiter.traces.clear()
     with ScriptedChatServer(HashedModel(), latency_s=0.04, faults=plan) as srv:
         summary = _run(srv.base_url, tmp_path / "run", "--max-steps", "8")
