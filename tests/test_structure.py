@@ -9,8 +9,6 @@ import pytest
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
 MAX_MODULE_LINES = 450
-# The config engineer's cycle (issue 12): agent/factory imports agent/llm_setup at module level and
-# llm_setup imports factory back inside a function. Remove the entry once it is gone.
 
 
 def _module_name(path: Path) -> str:

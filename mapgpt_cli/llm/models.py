@@ -64,49 +64,13 @@ class ModelSpec:
 # has shut down; gpt-4o pins 2024-08-06, the first snapshot with json_schema structured outputs
 # (the paper's gpt-4o-2024-05-13 is `openai:gpt-4o-2024-05-13`). List prices in USD per 1M
 # tokens as OpenAI publishes them for these snapshots; override with --prices FILE.
+# One row a model, in ModelSpec's field order: alias, model sent, supports images, output,
+# observations, image limit, USD/1M input, USD/1M output.
 _BUILTIN: tuple[ModelSpec, ...] = (
-    ModelSpec(
-        alias="gpt-4v",
-        model="gpt-4-vision-preview",
-        supports_images=True,
-        output="text",
-        observations="images",
-        image_limit=None,
-        input_per_1m_usd=10.0,
-        output_per_1m_usd=30.0,
-    ),
-    ModelSpec(
-        alias="gpt-4o",
-        model="gpt-4o-2024-08-06",
-        supports_images=True,
-        output="json",
-        observations="images",
-        image_limit=20,
-        input_per_1m_usd=2.5,
-        output_per_1m_usd=10.0,
-        cached_input_per_1m_usd=1.25,
-    ),
-    ModelSpec(
-        alias="gpt-4",
-        model="gpt-4-0613",
-        supports_images=False,
-        output="text",
-        observations="text",
-        image_limit=None,
-        input_per_1m_usd=30.0,
-        output_per_1m_usd=60.0,
-        two_stage=True,
-    ),
-    ModelSpec(
-        alias="gpt-3.5",
-        model="gpt-3.5-turbo-0125",
-        supports_images=False,
-        output="text",
-        observations="text",
-        image_limit=None,
-        input_per_1m_usd=0.5,
-        output_per_1m_usd=1.5,
-    ),
+    ModelSpec("gpt-4v", "gpt-4-vision-preview", True, "text", "images", None, 10.0, 30.0),
+    ModelSpec("gpt-4o", "gpt-4o-2024-08-06", True, "json", "images", 20, 2.5, 10.0, cached_input_per_1m_usd=1.25),
+    ModelSpec("gpt-4", "gpt-4-0613", False, "text", "text", None, 30.0, 60.0, two_stage=True),
+    ModelSpec("gpt-3.5", "gpt-3.5-turbo-0125", False, "text", "text", None, 0.5, 1.5),
 )
 BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
 

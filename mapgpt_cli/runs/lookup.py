@@ -6,6 +6,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, TornLineWarning, load_run
@@ -77,3 +79,13 @@ def run_data_dir(manifest: dict[str, Any], run_dir: Path, data_dir: Path | None)
             f"run {run_dir} was made with data folder {recorded}, which does not exist here; pass --data-dir"
         )
     return resolve_data_dir(recorded, split=split)
+
+
+def run_episodes(run: LoadedRun, data_dir: Path | None) -> tuple[Path, list[Episode]]:
+    """The data folder a run used and its episodes: its split (with its subset seed) or its --episodes-file."""
+    manifest = run.manifest
+    dataset, split = manifest.get("dataset"), manifest.get("split")
+    if not dataset or not split:
+        raise DataError(f"the manifest of run {run.path} names no dataset or split; it was not written by mapgpt")
+    folder = run_data_dir(manifest, run.path, data_dir)
+    return folder, recorded_episodes(manifest, folder)
