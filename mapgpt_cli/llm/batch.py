@@ -13,7 +13,6 @@ import logging
 import random
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass, field
-from types import TracebackType
 from typing import Any
 
 import httpx
@@ -22,7 +21,7 @@ from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT
-from mapgpt_cli.llm.wire import one_line
+from mapgpt_cli.llm.wire import KeyedHTTPClient, one_line
 
 log = logging.getLogger("mapgpt.llm.batch")
 
@@ -105,7 +104,7 @@ def _message(response: httpx.Response) -> str:
     return one_line(response.text) or "no message"
 
 
-class BatchClient:
+class BatchClient(KeyedHTTPClient):
     """Files and batches on one OpenAI-compatible server; use as `async with BatchClient(...) as c:`."""
 
     def __init__(
@@ -133,20 +132,6 @@ class BatchClient:
         if self._api_key:
             headers["Authorization"] = f"Bearer {self._api_key}"
         self._http = httpx.AsyncClient(headers=headers, timeout=httpx.Timeout(self.timeout_s), follow_redirects=False)
-
-    async def __aenter__(self) -> BatchClient:
-        return self
-
-    async def __aexit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        await self.aclose()
-
-    async def aclose(self) -> None:
-        await self._http.aclose()
-
-    def _redact(self, text: str) -> str:
-        return text.replace(self._api_key, "***") if self._api_key else text
 
     # -- the endpoints
     async def upload_file(self, content: bytes, filename: str = "batch.jsonl", purpose: str = "batch") -> str:

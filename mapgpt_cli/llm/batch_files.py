@@ -13,9 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mapgpt_cli.errors import LLMError
-from mapgpt_cli.llm.messages import message_text
-from mapgpt_cli.llm.types import ChatResponse
-from mapgpt_cli.llm.wire import is_format_complaint, one_line, usage_counts
+from mapgpt_cli.llm.wire import is_format_complaint, one_line
 
 CHAT_ENDPOINT = "/v1/chat/completions"
 
@@ -78,26 +76,6 @@ def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
             )
         )
     return results
-
-
-def response_from_raw(
-    raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
-) -> ChatResponse:
-    """A ChatResponse from a Chat Completions body, as the direct client builds it."""
-    choice = raw["choices"][0]
-    message = choice.get("message") or {}
-    prompt_tokens, completion_tokens = usage_counts(raw)
-    return ChatResponse(
-        text=message_text(message.get("content"), sep=""),
-        prompt_tokens=prompt_tokens,
-        completion_tokens=completion_tokens,
-        cache_hit=cache_hit,
-        latency_s=latency_s,
-        retries=retries,
-        response_format_used=level,
-        raw=raw,
-        finish_reason=choice.get("finish_reason"),
-    )
 
 
 def usable_completion(body: Any) -> bool:

@@ -32,13 +32,12 @@ from mapgpt_cli.llm.batch_files import (
     input_custom_ids,
     input_line,
     parse_result_lines,
-    response_from_raw,
     usable_completion,
 )
 from mapgpt_cli.llm.cache import canonical_request_json, request_key
 from mapgpt_cli.llm.client import ChatClient
 from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse
-from mapgpt_cli.llm.wire import usage_counts
+from mapgpt_cli.llm.wire import response_from_raw, usage_counts
 
 log = logging.getLogger("mapgpt.llm.batching")
 

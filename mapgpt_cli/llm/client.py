@@ -17,7 +17,6 @@ import logging
 import os
 import random
 import time
-from types import TracebackType
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -27,15 +26,16 @@ from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
-from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
 from mapgpt_cli.llm.wire import (
+    KeyedHTTPClient,
     cached_tokens,
     error_message,
     is_format_complaint,
     one_line,
     response_format_body,
+    response_from_raw,
     usage_counts,
 )
 
@@ -91,7 +91,7 @@ class _FormatRejected(Exception):
     """The server refused the response_format level tried."""
 
 
-class ChatClient:
+class ChatClient(KeyedHTTPClient):
     """Sends ChatRequests to one Chat Completions server; use as `async with ChatClient(...) as c:`."""
 
     def __init__(
@@ -167,20 +167,6 @@ class ChatClient:
         """The most structured response format this server has accepted so far."""
         return RESPONSE_FORMATS[self._format_floor]
 
-    async def __aenter__(self) -> ChatClient:
-        return self
-
-    async def __aexit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        await self.aclose()
-
-    async def aclose(self) -> None:
-        await self._http.aclose()
-
-    def _redact(self, text: str) -> str:
-        return text.replace(self._api_key, "***") if self._api_key else text
-
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The reply to one request: from the cache when recorded, else from the server."""
         started = time.monotonic()
@@ -239,20 +225,8 @@ class ChatClient:
     def _response(
         self, raw: dict[str, Any], *, cache_hit: bool, started: float, retries: int, level: str
     ) -> ChatResponse:
-        choice = raw["choices"][0]
-        message = choice.get("message") or {}
-        prompt_tokens, completion_tokens = usage_counts(raw)
-        return ChatResponse(
-            text=message_text(message.get("content"), sep=""),
-            prompt_tokens=prompt_tokens,
-            completion_tokens=completion_tokens,
-            cache_hit=cache_hit,
-            latency_s=time.monotonic() - started,
-            retries=retries,
-            response_format_used=level,
-            raw=raw,
-            finish_reason=choice.get("finish_reason"),
-            cached_prompt_tokens=cached_tokens(raw),
+        return response_from_raw(
+            raw, cache_hit=cache_hit, latency_s=time.monotonic() - started, retries=retries, level=level
         )
 
     def _body(self, request: ChatRequest, level: str) -> dict[str, Any]:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import re
-from typing import Any
+from types import TracebackType
+from typing import Any, TypeVar
 
 import httpx
 
-from mapgpt_cli.llm.types import ChatRequest
+from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 
 _MAX_MESSAGE_CHARS = 300
 
@@ -73,3 +75,48 @@ def response_format_body(request: ChatRequest, level: str) -> dict[str, Any] | N
     schema = request.json_schema or {}
     wrapped = schema if "schema" in schema and "name" in schema else {"name": "reply", "schema": schema}
     return {"type": "json_schema", "json_schema": wrapped}
+
+
+def response_from_raw(
+    raw: dict[str, Any], *, cache_hit: bool, latency_s: float, retries: int, level: str
+) -> ChatResponse:
+    """A ChatResponse from a Chat Completions body, for the direct client and the Batch API alike."""
+    choice = raw["choices"][0]
+    message = choice.get("message") or {}
+    prompt_tokens, completion_tokens = usage_counts(raw)
+    return ChatResponse(
+        text=message_text(message.get("content"), sep=""),
+        prompt_tokens=prompt_tokens,
+        completion_tokens=completion_tokens,
+        cache_hit=cache_hit,
+        latency_s=latency_s,
+        retries=retries,
+        response_format_used=level,
+        raw=raw,
+        finish_reason=choice.get("finish_reason"),
+        cached_prompt_tokens=cached_tokens(raw),
+    )
+
+
+_Client = TypeVar("_Client", bound="KeyedHTTPClient")
+
+
+class KeyedHTTPClient:
+    """What the Chat Completions and Batch API clients share: an httpx client, a key to keep out of messages."""
+
+    _http: httpx.AsyncClient
+    _api_key: str | None
+
+    async def __aenter__(self: _Client) -> _Client:
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    def _redact(self, text: str) -> str:
+        return text.replace(self._api_key, "***") if self._api_key else text

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import signal
 import sys
 import threading
 import time
@@ -26,7 +25,7 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from mapgpt_cli.testing.batch_input import CHAT_ENDPOINT, multipart_fields, validate_input
-from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer
+from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 
 
@@ -344,10 +343,6 @@ class BatchAPIServer(LoopbackServer):
         }
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Serve the Batch API with the first-move responder until interrupted."""
     parser = argparse.ArgumentParser(prog="python -m mapgpt_cli.testing.batch_server", description=__doc__)
@@ -358,22 +353,7 @@ def main(argv: list[str] | None = None) -> int:
     server = BatchAPIServer(
         complete_after_s=args.complete_after, line_faults=LineFaultPlan(rate=args.line_fault_rate), port=args.port
     )
-    try:
-        server.start()
-    except OSError as exc:
-        print(f"error: cannot listen on {LOOPBACK}:{args.port}: {exc.strerror}", file=sys.stderr)
-        return 1
-    print(f"serving the Batch API on {server.base_url} (Ctrl-C to stop)", flush=True)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _interrupt)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
-    return 0
+    return serve_until_interrupted(server, "the Batch API")
 
 
 if __name__ == "__main__":

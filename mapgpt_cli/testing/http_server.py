@@ -9,7 +9,9 @@ its request recorded. The scripted Chat Completions server is built on it.
 from __future__ import annotations
 
 import json
+import signal
 import socket
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -258,3 +260,29 @@ class LoopbackServer:
                     cached_tokens=exchange.usage[2],
                 )
             )
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def serve_until_interrupted(server: LoopbackServer, what: str) -> int:
+    """Start `server`, say where it listens, serve until SIGINT or SIGTERM; the exit status for main()."""
+    try:
+        server.start()
+    except OSError as exc:
+        print(f"error: cannot listen on {LOOPBACK}:{server._port}: {exc.strerror}", file=sys.stderr)
+        return 1
+    url = getattr(server, "base_url", f"http://{LOOPBACK}:{server.port}")  # the API root where a server has one
+    print(f"serving {what} on {url} (Ctrl-C to stop)", flush=True)
+    # Started in the background SIGINT may be ignored; stop cleanly on SIGINT and SIGTERM alike.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0

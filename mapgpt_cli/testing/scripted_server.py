@@ -15,7 +15,6 @@ import argparse
 import json
 import math
 import random
-import signal
 import sys
 import time
 from collections.abc import Callable
@@ -23,7 +22,7 @@ from email.utils import formatdate
 from typing import Any
 
 from mapgpt_cli.testing.faults import FaultPlan
-from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer
+from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.usage import TokenUsage
 
@@ -173,10 +172,6 @@ class ScriptedChatServer(LoopbackServer):
         exchange.send_bytes(404, b"<html><body><h1>404 Not Found</h1></body></html>", "text/html; charset=utf-8")
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     """Serve the built-in first-move responder until interrupted."""
     parser = argparse.ArgumentParser(
@@ -201,23 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         faults=FaultPlan(rate=args.fault_rate, seed=args.seed),
         usage=TokenUsage() if args.real_tokens else None,
     )
-    try:
-        server.start()
-    except OSError as exc:
-        print(f"error: cannot listen on {LOOPBACK}:{args.port}: {exc.strerror}", file=sys.stderr)
-        return 1
-    print(f"serving Chat Completions on {server.base_url} (Ctrl-C to stop)", flush=True)
-    # Started in the background SIGINT may be ignored; stop cleanly on SIGINT and SIGTERM alike.
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _interrupt)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
-    return 0
+    return serve_until_interrupted(server, "Chat Completions")
 
 
 if __name__ == "__main__":
