@@ -88,11 +88,9 @@ def env(data_dir: Path) -> dict[str, str]:
     return {"MAPGPT_DATA": str(data_dir), "OPENAI_BASE_URL": "", "OPENAI_API_KEY": ""}
 
 
-@pytest.fixture(scope="module")
-def r2r_run(server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict[str, Any]:
-    """The first R2R run: every call reaches the server and fills the cache."""
-    before = server.request_count
-    result = invoke(
+def _r2r_args(server: ScriptedChatServer, work: Path, out: str, *extra: str) -> list[str]:
+    """The R2R run of these tests: the first R2R_LIMIT val_unseen episodes, K in flight, one shared cache."""
+    return [
         "run",
         "--split",
         "val_unseen",
@@ -108,11 +106,18 @@ def r2r_run(server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict
         str(K),
         "--cache-dir",
         str(work / "cache"),
+        *extra,
         "--out",
-        str(work / "r2r"),
+        str(work / out),
         "--quiet",
-        env=env,
-    )
+    ]
+
+
+@pytest.fixture(scope="module")
+def r2r_run(server: ScriptedChatServer, work: Path, env: dict[str, str]) -> dict[str, Any]:
+    """The first R2R run: every call reaches the server and fills the cache."""
+    before = server.request_count
+    result = invoke(*_r2r_args(server, work, "r2r"), env=env)
     return {
         "dir": work / "r2r",
         "output": result.output,
@@ -128,26 +133,7 @@ def r2r_replayed(
     """The same run again into a new directory, from the cache alone."""
     before = server.request_count
     invoke(
-        "run",
-        "--split",
-        "val_unseen",
-        "--objects",
-        "annotations",  # these tests are about the LLM path, not captions
-        "--llm",
-        "openai:any",
-        "--base-url",
-        server.base_url,
-        "--limit",
-        str(R2R_LIMIT),
-        "--max-connections",
-        str(K),
-        "--cache-dir",
-        str(work / "cache"),
-        "--cache",
-        "read-only",
-        "--out",
-        str(work / "r2r_cached"),
-        "--quiet",
+        *_r2r_args(server, work, "r2r_cached", "--cache", "read-only"),
         env=env,
     )
     return {"dir": work / "r2r_cached", "calls": server.request_count - before}
