@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import random
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import httpx
-from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
+from tenacity import RetryCallState
 
 from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT
+from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
 from mapgpt_cli.llm.wire import KeyedHTTPClient, one_line
 
 log = logging.getLogger("mapgpt.llm.batch")
@@ -85,14 +85,6 @@ class BatchInfo:
         )
 
 
-class _Transient(Exception):
-    def __init__(self, reason: str, retry_after_s: float | None = None, *, maybe_done: bool = False) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.retry_after_s = retry_after_s
-        self.maybe_done = maybe_done  # the server may have acted on the request before the answer was lost
-
-
 def _message(response: httpx.Response) -> str:
     try:
         body = response.json()
@@ -122,8 +114,7 @@ class BatchClient(KeyedHTTPClient):
         self._api_key = api_key or None
         self.max_attempts = max(1, int(max_attempts))
         self.max_retry_time_s = float(max_retry_time_s)
-        self.backoff_base_s = float(backoff_base_s)
-        self.backoff_max_s = float(backoff_max_s)
+        self.backoff = Backoff(float(backoff_base_s), float(backoff_max_s))
         self.timeout_s = float(timeout_s)
         self.http_calls = 0
         self.retries = 0
@@ -162,12 +153,12 @@ class BatchClient(KeyedHTTPClient):
             try:
                 body = await self._json("POST", "/batches", json=payload, max_attempts=1)
                 return BatchInfo.from_json(body)
-            except _Transient as exc:
+            except TransientError as exc:
                 if attempts >= self.max_attempts:
                     raise LLMError(
                         self._redact(f"Batch API create at {self.base_url}/batches failed: {exc.reason}")
                     ) from None
-                await asyncio.sleep(self._backoff_s(attempts, exc.retry_after_s))
+                await asyncio.sleep(self.backoff.wait_s(attempts, exc.retry_after_s))
                 if exc.maybe_done:
                     found = await self.find_batch(metadata)
                     if found is not None:
@@ -219,43 +210,24 @@ class BatchClient(KeyedHTTPClient):
             raise LLMError(f"Batch API {method} {self.base_url}{path} answered with a body that is not an object")
         return body
 
-    def _backoff_s(self, attempt: int, retry_after_s: float | None) -> float:
-        if retry_after_s is not None:
-            return float(retry_after_s) + random.uniform(0.0, self.backoff_base_s)
-        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2.0 ** (attempt - 1))
-        return float(ceiling / 2 + random.uniform(0.0, ceiling / 2))
-
-    def _wait_s(self, state: RetryCallState) -> float:
-        exc = state.outcome.exception() if state.outcome is not None else None
-        return self._backoff_s(state.attempt_number, exc.retry_after_s if isinstance(exc, _Transient) else None)
-
     def _before_sleep(self, state: RetryCallState) -> None:
         self.retries += 1
-        exc = state.outcome.exception() if state.outcome is not None else None
+        exc = failure(state)
         log.info("Batch API attempt %d failed (%s); retrying", state.attempt_number, self._redact(str(exc)))
 
     async def _send(self, method: str, path: str, *, max_attempts: int | None = None, **kwargs: Any) -> httpx.Response:
-        """One API call with the retry policy; `max_attempts=1` leaves retrying to the caller (raises _Transient)."""
+        """One API call with the retry policy; `max_attempts=1` leaves retrying to the caller (raises TransientError)."""
         limit = max_attempts or self.max_attempts
         url = f"{self.base_url}{path}"
 
         def stop(state: RetryCallState) -> bool:
-            upcoming = float(getattr(state, "upcoming_sleep", 0.0) or 0.0)
-            elapsed = state.seconds_since_start or 0.0
-            return state.attempt_number >= limit or elapsed + upcoming > self.max_retry_time_s
+            return budget_spent(state, limit, self.max_retry_time_s)
 
-        retrying = AsyncRetrying(
-            stop=stop,
-            wait=self._wait_s,
-            retry=retry_if_exception_type(_Transient),
-            before_sleep=self._before_sleep,
-            reraise=True,
-        )
         try:
-            async for attempt in retrying:
+            async for attempt in retrying(self.backoff, stop, self._before_sleep):
                 with attempt:
                     response = await self._send_once(method, url, **kwargs)
-        except _Transient as exc:
+        except TransientError as exc:
             if max_attempts == 1:
                 raise
             raise LLMError(self._redact(f"Batch API {method} {url} failed: {exc.reason}")) from None
@@ -266,22 +238,22 @@ class BatchClient(KeyedHTTPClient):
         try:
             response = await self._http.request(method, url, **kwargs)
         except httpx.TimeoutException:
-            raise _Transient(f"no answer within {self.timeout_s:g} s", maybe_done=True) from None
+            raise TransientError(f"no answer within {self.timeout_s:g} s", maybe_done=True) from None
         except httpx.ConnectError as exc:
             if self._answered:  # it was there a moment ago: a restart or a blip
-                raise _Transient(f"connection refused ({one_line(str(exc))})") from None
+                raise TransientError(f"connection refused ({one_line(str(exc))})") from None
             raise FatalLLMError(
                 self._redact(f"Batch API at {self.base_url} is unreachable ({one_line(str(exc))}); check --base-url")
             ) from None
         except httpx.TransportError as exc:
-            raise _Transient(
+            raise TransientError(
                 f"connection failed ({one_line(str(exc)) or type(exc).__name__})", maybe_done=True
             ) from None
         self._answered = True
         status = response.status_code
         if status == 429 or status >= 500:
             retry_after = retry_after_from(response.headers)
-            raise _Transient(f"HTTP {status}: {_message(response)}", retry_after, maybe_done=status >= 500)
+            raise TransientError(f"HTTP {status}: {_message(response)}", retry_after, maybe_done=status >= 500)
         if status in (401, 403):
             raise FatalLLMError(
                 self._redact(f"Batch API refused the key (HTTP {status}): {_message(response)}; check the API key")

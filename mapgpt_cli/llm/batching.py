@@ -146,8 +146,8 @@ class LockstepBackend:
             timeout_s=client.timeout_s,
             max_attempts=client.max_attempts,
             max_retry_time_s=client.max_retry_time_s,
-            backoff_base_s=client.backoff_base_s,
-            backoff_max_s=client.backoff_max_s,
+            backoff_base_s=client.backoff.base_s,
+            backoff_max_s=client.backoff.max_s,
         )
         return cls(
             client,

@@ -15,18 +15,18 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-import random
 import time
 from typing import Any
 from urllib.parse import urlsplit
 
 import httpx
-from tenacity import AsyncRetrying, RetryCallState, retry_if_exception_type
+from tenacity import RetryCallState
 
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
+from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
 from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
 from mapgpt_cli.llm.wire import (
     KeyedHTTPClient,
@@ -75,16 +75,6 @@ def resolve_api_key(env_name: str | None = None, *, base_url: str = DEFAULT_BASE
     if key is None and requires_api_key(base_url):
         raise ConfigError(f"no API key: set ${name} (the key is read from the environment, never from a flag)")
     return key
-
-
-class _Transient(Exception):
-    """A failure worth retrying."""
-
-    def __init__(self, reason: str, retry_after_s: float | None = None, *, connect: bool = False) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.retry_after_s = retry_after_s
-        self.connect = connect  # no connection could be made at all (refused, unknown host)
 
 
 class _FormatRejected(Exception):
@@ -141,8 +131,7 @@ class ChatClient(KeyedHTTPClient):
         # Ask the server even when a reply is cached (new replies still replace the stored ones).
         self.refresh_cache = bool(refresh_cache)
         self.max_retry_time_s = float(max_retry_time_s)
-        self.backoff_base_s = float(backoff_base_s)
-        self.backoff_max_s = float(backoff_max_s)
+        self.backoff = Backoff(float(backoff_base_s), float(backoff_max_s))
         # Without a shared limiter the client still adapts its concurrency to 429s.
         self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
         self.stats = ClientStats()
@@ -248,26 +237,14 @@ class ChatClient(KeyedHTTPClient):
             level = RESPONSE_FORMATS[max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)]
         return self._body(request, level)
 
-    def _wait_s(self, state: RetryCallState) -> float:
-        exc = state.outcome.exception() if state.outcome is not None else None
-        if isinstance(exc, _Transient) and exc.retry_after_s is not None:
-            # A little jitter keeps many waiting tasks from returning in the same instant.
-            return exc.retry_after_s + random.uniform(0.0, self.backoff_base_s)
-        # Exponential backoff with "equal jitter": half fixed, half random.
-        ceiling = min(self.backoff_max_s, self.backoff_base_s * 2.0 ** (state.attempt_number - 1))
-        return ceiling / 2 + random.uniform(0.0, ceiling / 2)
-
     def _stop(self, state: RetryCallState) -> bool:
-        if state.attempt_number >= self.max_attempts:
-            return True
-        exc = state.outcome.exception() if state.outcome is not None else None
-        if isinstance(exc, _Transient) and exc.connect and not self._answered:
-            return state.attempt_number >= self.max_connect_attempts
-        upcoming = getattr(state, "upcoming_sleep", 0.0) or 0.0
-        return (state.seconds_since_start or 0.0) + upcoming > self.max_retry_time_s
+        exc = failure(state)
+        if isinstance(exc, TransientError) and exc.connect and not self._answered:
+            return state.attempt_number >= min(self.max_connect_attempts, self.max_attempts)
+        return budget_spent(state, self.max_attempts, self.max_retry_time_s)
 
     def _before_sleep(self, state: RetryCallState) -> None:
-        exc = state.outcome.exception() if state.outcome is not None else None
+        exc = failure(state)
         self.stats.retries += 1
         # Info, not warning: the caller reports retries per step, and a progress display owns stderr.
         log.info(
@@ -282,19 +259,12 @@ class ChatClient(KeyedHTTPClient):
         estimate = estimate_request_tokens(body)
         started = time.monotonic()
         attempts = 0
-        retrying = AsyncRetrying(
-            stop=self._stop,
-            wait=self._wait_s,
-            retry=retry_if_exception_type(_Transient),
-            before_sleep=self._before_sleep,
-            reraise=True,
-        )
         try:
-            async for attempt in retrying:
+            async for attempt in retrying(self.backoff, self._stop, self._before_sleep):
                 with attempt:
                     attempts += 1
                     raw = await self._post_once(body, level, estimate)
-        except _Transient as exc:
+        except TransientError as exc:
             elapsed = time.monotonic() - started
             message = (
                 f"model server {self.endpoint} failed after {attempts} attempt{'s' * (attempts != 1)} "
@@ -322,10 +292,12 @@ class ChatClient(KeyedHTTPClient):
             try:
                 response = await asyncio.wait_for(self._http.post(self.endpoint, json=body), self.timeout_s)
             except (asyncio.TimeoutError, httpx.TimeoutException):
-                raise _Transient(f"no answer within {self.timeout_s:g} s") from None
+                raise TransientError(f"no answer within {self.timeout_s:g} s") from None
             except httpx.TransportError as exc:
                 detail = one_line(self._redact(str(exc))) or type(exc).__name__
-                raise _Transient(f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)) from None
+                raise TransientError(
+                    f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)
+                ) from None
             raw = self._check(response, level, permit)
             self._answered = True
             prompt_tokens, completion_tokens = usage_counts(raw)
@@ -344,7 +316,7 @@ class ChatClient(KeyedHTTPClient):
         )
 
     def _check(self, response: httpx.Response, level: str, permit: Any) -> dict[str, Any]:
-        """The parsed body of a usable answer; raises _Transient, _FormatRejected or LLMError otherwise."""
+        """The parsed body of a usable answer; raises TransientError, _FormatRejected or LLMError otherwise."""
         status = response.status_code
         message, param = error_message(response)
         shown = one_line(self._redact(message)) if message else None
@@ -352,9 +324,9 @@ class ChatClient(KeyedHTTPClient):
             retry_after = retry_after_from(response.headers)
             self.stats.rate_limited += 1
             permit.record_rate_limited(retry_after)
-            raise _Transient(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
+            raise TransientError(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
         if status >= 500:
-            raise _Transient(
+            raise TransientError(
                 f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
             )
         if status in (400, 422) and level != "text" and is_format_complaint(message, param):
@@ -388,16 +360,16 @@ class ChatClient(KeyedHTTPClient):
             if "html" in content_type:
                 if self._answered:
                     # It has answered as an API before: a proxy or gateway page in between is transient.
-                    raise _Transient("an HTML page instead of a Chat Completions body") from None
+                    raise TransientError("an HTML page instead of a Chat Completions body") from None
                 raise self._not_chat_completions("it answered with an HTML page") from None
-            raise _Transient("malformed body: not JSON") from None
+            raise TransientError("malformed body: not JSON") from None
         if not isinstance(raw, dict) or "choices" not in raw:
             if shown:
-                raise _Transient(f"malformed body: no choices ({shown})")
-            raise _Transient("malformed body: no choices")
+                raise TransientError(f"malformed body: no choices ({shown})")
+            raise TransientError("malformed body: no choices")
         choices = raw["choices"]
         if not isinstance(choices, list) or not choices:
-            raise _Transient("malformed body: empty choices")
+            raise TransientError("malformed body: empty choices")
         if not isinstance(choices[0], dict) or not isinstance(choices[0].get("message"), dict):
-            raise _Transient("malformed body: a choice without a message")
+            raise TransientError("malformed body: a choice without a message")
         return raw

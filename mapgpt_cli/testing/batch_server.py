@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
@@ -55,17 +55,6 @@ class _Batch:
     cancel_requested: bool = False
 
 
-@dataclass
-class _Counts:
-    creates: int = 0
-    uploads: int = 0
-    retrieves: int = 0
-    lists: int = 0
-    cancels: int = 0
-    contents: int = 0
-    line_attempts: Counter[str] = field(default_factory=Counter)
-
-
 class _Refusal(Exception):
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
@@ -98,11 +87,14 @@ class BatchAPIServer(LoopbackServer):
         self._state = threading.Lock()
         self._files: dict[str, tuple[str, bytes]] = {}  # id -> (purpose, content)
         self._batches: dict[str, _Batch] = {}  # insertion order = creation order
-        self.counts = _Counts()
+        self.calls: Counter[str] = (
+            Counter()
+        )  # answered API calls by kind: create, upload, retrieve, list, cancel, content
+        self.line_attempts: Counter[str] = Counter()  # custom_id -> times the line was answered
         self.http_faults = tuple(http_faults)
         self.api_key = api_key  # when set, every call must carry `Authorization: Bearer <api_key>`
         self.authorizations: list[str] = []  # the Authorization header of every call, as received
-        self._calls = 0
+        self._requests_seen = 0
         self._next_id = 0
 
     @property
@@ -112,7 +104,7 @@ class BatchAPIServer(LoopbackServer):
     @property
     def creates(self) -> int:
         with self._state:
-            return self.counts.creates
+            return self.calls["create"]
 
     def batches(self) -> list[dict[str, Any]]:
         """Every batch object, oldest first, as a retrieve would show it now."""
@@ -128,8 +120,8 @@ class BatchAPIServer(LoopbackServer):
     def respond(self, exchange: Exchange) -> None:
         try:
             with self._state:
-                fault = self.http_faults[self._calls] if self._calls < len(self.http_faults) else None
-                self._calls += 1
+                fault = self.http_faults[self._requests_seen] if self._requests_seen < len(self.http_faults) else None
+                self._requests_seen += 1
                 authorization = exchange.headers.get("authorization", "")
                 self.authorizations.append(authorization)
             if self.api_key is not None and authorization != f"Bearer {self.api_key}":
@@ -158,18 +150,18 @@ class BatchAPIServer(LoopbackServer):
             if method == "POST" and segments[1:] == ["files"]:
                 return 200, self._upload(content_type, payload)
             if method == "GET" and len(segments) == 4 and segments[1] == "files" and segments[3] == "content":
-                self.counts.contents += 1
+                self.calls["content"] += 1
                 return 200, self._file(segments[2])[1]
             if method == "POST" and segments[1:] == ["batches"]:
                 return 200, self._create(payload)
             if method == "GET" and segments[1:] == ["batches"]:
-                self.counts.lists += 1
+                self.calls["list"] += 1
                 return 200, self._list(parse_qs(parts.query))
             if method == "GET" and len(segments) == 3 and segments[1] == "batches":
-                self.counts.retrieves += 1
+                self.calls["retrieve"] += 1
                 return 200, self._advance(self._batch(segments[2]))
             if method == "POST" and len(segments) == 4 and segments[1] == "batches" and segments[3] == "cancel":
-                self.counts.cancels += 1
+                self.calls["cancel"] += 1
                 return 200, self._cancel(self._batch(segments[2]))
         raise _Refusal(404, f"unknown path {method} {path}")
 
@@ -197,7 +189,7 @@ class BatchAPIServer(LoopbackServer):
         purpose = fields["purpose"][1].decode()
         file_id = self._new_id("file")
         self._files[file_id] = (purpose, fields["file"][1])
-        self.counts.uploads += 1
+        self.calls["upload"] += 1
         return {
             "id": file_id,
             "object": "file",
@@ -222,7 +214,7 @@ class BatchAPIServer(LoopbackServer):
         if purpose != "batch":
             raise _Refusal(400, "the input file must be uploaded with purpose 'batch'")
         lines, errors = validate_input(content)
-        self.counts.creates += 1
+        self.calls["create"] += 1
         batch_id = self._new_id("batch")
         now = int(time.time())
         body: dict[str, Any] = {
@@ -314,8 +306,8 @@ class BatchAPIServer(LoopbackServer):
 
     def _answer(self, line: dict[str, Any]) -> tuple[int, dict[str, Any]]:
         custom_id = line["custom_id"]
-        attempt = self.counts.line_attempts[custom_id]
-        self.counts.line_attempts[custom_id] += 1
+        attempt = self.line_attempts[custom_id]
+        self.line_attempts[custom_id] += 1
         body = line["body"]
         if self.line_faults.fails(custom_id, attempt):
             status = self.line_faults.status

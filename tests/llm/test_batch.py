@@ -56,7 +56,7 @@ def test_upload_create_poll_and_download():
 
     with BatchAPIServer(complete_after_s=0.05) as server:
         created, done, lines = run(scenario(server))
-        assert server.counts.uploads == 1 and server.creates == 1 and server.counts.retrieves >= 1
+        assert server.calls["upload"] == 1 and server.creates == 1 and server.calls["retrieve"] >= 1
     assert created.status == "in_progress" and created.metadata == {"mapgpt_run": "r1"}
     assert done.status == "completed" and done.error_file_id is None
     assert (done.counts.total, done.counts.completed, done.counts.failed) == (3, 3, 0)
@@ -90,7 +90,7 @@ def test_listing_pages_through_every_batch_newest_first():
 
     with BatchAPIServer() as server:
         made, listed, found = run(scenario(server))
-        assert server.counts.lists == 3 + 1  # three pages, then find_batch's first page holds n=3
+        assert server.calls["list"] == 3 + 1  # three pages, then find_batch's first page holds n=3
     assert listed == list(reversed(made))
     assert found is not None and found.id == made[3]
 
@@ -131,7 +131,7 @@ def test_transient_answers_are_retried():
 
     with BatchAPIServer(http_faults=(429, 503, None, 500)) as server:
         batch, retries = run(scenario(server))
-        assert server.counts.uploads == 1 and server.creates == 1
+        assert server.calls["upload"] == 1 and server.creates == 1
     assert batch.status == "completed" and retries == 2  # the upload's two, then the create's own loop
     with BatchAPIServer(http_faults=(500,) * 10) as server:
         with pytest.raises(LLMError, match="HTTP 500"):
@@ -146,7 +146,7 @@ def test_a_create_whose_answer_was_lost_is_found_not_repeated():
 
     with BatchAPIServer(http_faults=(None, "lost:502")) as server:
         batch = run(scenario(server))
-        assert server.creates == 1 and server.counts.lists == 1
+        assert server.creates == 1 and server.calls["list"] == 1
         assert batch.id == server.batches()[0]["id"]
 
 

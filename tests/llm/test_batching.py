@@ -181,8 +181,8 @@ def test_failed_lines_are_retried_in_the_next_round(data_dir, episodes, spec, di
     faults = LineFaultPlan(rate=0.3, seed=3, fail_attempts=1)
     with BatchAPIServer(HashedModel(), line_faults=faults) as server:
         backend = asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path))
-        retried = [cid for cid, n in server.counts.line_attempts.items() if n == 2]
-        assert retried and max(server.counts.line_attempts.values()) == 2
+        retried = [cid for cid, n in server.line_attempts.items() if n == 2]
+        assert retried and max(server.line_attempts.values()) == 2
     batched = _lines(tmp_path / "run")
     assert all(_same_behaviour(direct[i], batched[i]) for i in direct)
     assert backend.stats.lines_failed == len(retried)
@@ -193,7 +193,7 @@ def test_a_line_that_keeps_failing_ends_its_episode_with_an_api_error(data_dir, 
     faults = LineFaultPlan(rate=1.0, fail_attempts=99, status=503)
     with BatchAPIServer(HashedModel(), line_faults=faults) as server:
         asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path, max_line_attempts=2))
-        assert set(server.counts.line_attempts.values()) == {2}
+        assert set(server.line_attempts.values()) == {2}
         assert server.creates == 2
     batched = _lines(tmp_path / "run")
     assert len(batched) == EPISODES
@@ -257,7 +257,7 @@ def test_a_batch_created_but_never_recorded_is_found_on_the_server(data_dir, epi
             asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path, journal=journal))
         assert server.creates == 2
         backend = asyncio.run(_batched(data_dir, episodes, spec, server.base_url, tmp_path))
-        assert server.counts.lists >= 1
+        assert server.calls["list"] >= 1
         assert backend.stats.batches_resumed == 1
         longest = max(len(line["steps"]) for line in direct.values())
         assert server.creates == longest

@@ -59,7 +59,7 @@ def test_an_expiring_batch_answers_half_and_a_line_fault_repeats_only_for_its_at
         assert expired["request_counts"] == {"total": 4, "completed": 2, "failed": 2}
         errors = client.get(f"/files/{expired['error_file_id']}/content").text.splitlines()
         assert [json.loads(e)["error"]["code"] for e in errors] == ["batch_expired", "batch_expired"]
-        assert server.counts.line_attempts == {"id-0": 1, "id-1": 1}
+        assert server.line_attempts == {"id-0": 1, "id-1": 1}
 
 
 def test_the_standalone_server_serves_until_interrupted():
