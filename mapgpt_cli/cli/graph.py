@@ -29,11 +29,11 @@ def rows_as_json(rows: list[CandidateRow]) -> str:
     return json.dumps(
         [
             {
-                "viewpoint": r.viewpoint,
-                "view_index": r.view_index,
-                "heading": r.heading,
-                "elevation": r.elevation,
-                "distance_m": r.distance_m,
+                "viewpoint": r.candidate.viewpoint,
+                "view_index": r.candidate.view_index,
+                "heading": r.candidate.heading_rad,
+                "elevation": r.candidate.elevation_rad,
+                "distance_m": r.candidate.distance_m,
                 "direction": r.direction,
                 "objects": list(r.objects),
             }
@@ -57,11 +57,11 @@ def rows_as_table(rows: list[CandidateRow], title: str) -> Table:
         )
         table.add_row(
             str(k),
-            r.viewpoint,
-            str(r.view_index),
-            f"{math.degrees(r.heading):.0f}",
-            f"{math.degrees(r.elevation):+.0f}",
-            f"{r.distance_m:.2f}",
+            r.candidate.viewpoint,
+            str(r.candidate.view_index),
+            f"{math.degrees(r.candidate.heading_rad):.0f}",
+            f"{math.degrees(r.candidate.elevation_rad):+.0f}",
+            f"{r.candidate.distance_m:.2f}",
             r.direction,
             objects or "-",
         )

@@ -64,6 +64,17 @@ class Range:
     expected: float
     high: float
 
+    def __add__(self, other: Range) -> Range:
+        return Range(self.low + other.low, self.expected + other.expected, self.high + other.high)
+
+    def __mul__(self, other: Range) -> Range:
+        return Range(self.low * other.low, self.expected * other.expected, self.high * other.high)
+
+    @staticmethod
+    def apply(fn: Callable[..., float], *ranges: Range) -> Range:
+        """fn of the lows, of the expected values and of the highs."""
+        return Range(fn(*(r.low for r in ranges)), fn(*(r.expected for r in ranges)), fn(*(r.high for r in ranges)))
+
     def as_dict(self, digits: int = 4) -> dict[str, float]:
         return {
             "low": round(self.low, digits),
@@ -281,15 +292,8 @@ def estimate_run(
             progress(number, len(episodes))
     calls = Range(calls_low, totals["calls_exp"], calls_high)
     input_tokens = Range(totals["in_low"], totals["in_exp"], totals["in_high"])
-    cached = Range(totals["cached_low"], totals["cached_exp"], 0.0)
-    output_tokens = Range(
-        calls.low * output_per_step.low, calls.expected * output_per_step.expected, calls.high * output_per_step.high
-    )
-    cost = Range(
-        cost_usd(spec, round(input_tokens.low), round(output_tokens.low), round(cached.low)),
-        cost_usd(spec, round(input_tokens.expected), round(output_tokens.expected), round(cached.expected)),
-        cost_usd(spec, round(input_tokens.high), round(output_tokens.high), 0),
-    )
+    cached = Range(totals["cached_low"], totals["cached_exp"], 0.0)  # the high cost assumes no cache hit
+    output_tokens = calls * output_per_step
     if not spec.price_known:
         notes.append(f"no price is known for {spec.model}: costs show as 0; give one with --prices FILE")
     latency = latency_guess_s or (like_run.latency_s if like_run and like_run.latency_s else DEFAULT_LATENCY_S)
@@ -303,26 +307,25 @@ def estimate_run(
             seconds = max(seconds, n_tokens / run.client.tpm * 60.0)
         return seconds
 
-    wall = Range(
-        wall_s(calls.low, input_tokens.low + output_tokens.low),
-        wall_s(calls.expected, input_tokens.expected + output_tokens.expected),
-        wall_s(calls.high, input_tokens.high + output_tokens.high),
-    )
+    def price_usd(input_: float, output: float, cached_input: float) -> float:
+        return cost_usd(spec, round(input_), round(output), round(cached_input))
+
     return Estimate(
         episodes=len(episodes),
-        model=spec.model,
-        tokenizer=tokenizer.encoding,
         calls=calls,
         input_tokens=input_tokens,
         cached_input_tokens=cached,
         output_tokens=output_tokens,
-        cost_usd=cost,
-        wall_time_s=wall,
+        cost_usd=Range.apply(price_usd, input_tokens, output_tokens, cached),
+        wall_time_s=Range.apply(wall_s, calls, input_tokens + output_tokens),
         steps_per_episode=steps,
         output_tokens_per_step=output_per_step,
+        # What the figures rest on:
+        model=spec.model,
+        tokenizer=tokenizer.encoding,
+        price_known=spec.price_known,
         max_connections=run.max_concurrency,
         latency_s=latency,
-        price_known=spec.price_known,
         source=f"like {like_run.path}" if like_run else "defaults",
         notes=tuple(notes),
     )

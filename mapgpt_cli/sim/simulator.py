@@ -333,11 +333,7 @@ class Simulator:
 class CandidateRow:
     """A candidate as an agent facing a given heading is told about it."""
 
-    viewpoint: str
-    view_index: int
-    heading: float  # rad, absolute heading of the candidate's view
-    elevation: float  # rad, absolute elevation of the candidate's view
-    distance_m: float
+    candidate: Candidate
     direction: str  # MapGPT's action concept, e.g. "turn left" (without the trailing " to")
     objects: tuple[str, ...]  # REVERIE objects annotated in that view, most salient first
 
@@ -351,15 +347,5 @@ def candidate_rows(
     for cand in panorama_candidates(scan, viewpoint):
         phrase = direction_phrase(cand.heading_rad, agent.heading_rad, cand.elevation_rad)
         objects = objects_in_view(data_dir, scan.scan_id, viewpoint, cand.view_index) if data_dir is not None else []
-        rows.append(
-            CandidateRow(
-                viewpoint=cand.viewpoint,
-                view_index=cand.view_index,
-                heading=cand.heading_rad,
-                elevation=cand.elevation_rad,
-                distance_m=cand.distance_m,
-                direction=phrase.removesuffix(" to"),
-                objects=tuple(objects),
-            )
-        )
+        rows.append(CandidateRow(cand, phrase.removesuffix(" to"), tuple(objects)))
     return rows

@@ -192,7 +192,7 @@ def test_make_action_turns_in_place_and_moves(data_dir: Path) -> None:
 
 def test_candidate_rows_name_directions_relative_to_the_agent() -> None:
     scan = _star()
-    ahead = {r.viewpoint: r.direction for r in candidate_rows(scan, "hub", 0.0)}
+    ahead = {r.candidate.viewpoint: r.direction for r in candidate_rows(scan, "hub", 0.0)}
     assert ahead == {
         "ahead_right": "go forward",
         "ahead_left": "turn left",
@@ -200,6 +200,6 @@ def test_candidate_rows_name_directions_relative_to_the_agent() -> None:
         "east_by_south": "turn right",
         "stairs_up": "go up",
     }
-    behind = {r.viewpoint: r.direction for r in candidate_rows(scan, "hub", math.pi)}
+    behind = {r.candidate.viewpoint: r.direction for r in candidate_rows(scan, "hub", math.pi)}
     assert behind["ahead_right"] == "turn around" and behind["east"] == "turn left"
     assert all(r.objects == () for r in candidate_rows(scan, "hub", 0.0))  # no data folder, no objects
