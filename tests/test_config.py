@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from mapgpt_cli import config as config_module
-from mapgpt_cli.agent import prompts
+from mapgpt_cli.agent import task_description
 from mapgpt_cli.agent.baselines import BASELINES
 from mapgpt_cli.agent.mapgpt import MapGPTConfig
 from mapgpt_cli.config import (
@@ -49,8 +49,8 @@ def test_choices_are_declared_once_and_every_layer_reads_them_from_the_enums() -
     assert CACHE_MODES == ("read-write", "read-only", "off") == CacheMode.values()
     assert DATASETS == ("r2r", "reverie", "reverie-v2") == Dataset.values()
     assert REVERIE_SPL_MODES == ReverieSpl.values()
-    assert prompts.MAP_MODES == MapMode.values() and prompts.PLANNING_MODES == Planning.values()
-    assert prompts.OBSERVATION_MODES == Observations.values() and prompts.OUTPUT_MODES == Output.values()
+    assert task_description.MAP_MODES == MapMode.values() and task_description.PLANNING_MODES == Planning.values()
+    assert task_description.OBSERVATION_MODES == Observations.values() and task_description.OUTPUT_MODES == Output.values()
     assert set(BASELINES) == set(BASELINE_LLMS)
 
 

@@ -22,7 +22,8 @@ from mapgpt_cli.agent.observations import (
     missing_captions_message,
 )
 from mapgpt_cli.agent.parse import parse_reply
-from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, PromptConfig, build_prompt
+from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, build_prompt
+from mapgpt_cli.agent.task_description import PromptConfig
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.data.episodes import Episode
@@ -231,14 +232,7 @@ class MapGPTPolicy:
             image_loader=self.agent.image_loader,
         )
         self.last_prompt = prompt
-        request = ChatRequest(
-            model=config.model,
-            messages=prompt.messages,
-            temperature=config.temperature,
-            max_tokens=config.max_tokens,
-            response_format=prompt.response_format,
-            json_schema=prompt.json_schema,
-        )
+        request = prompt.request(config.model, temperature=config.temperature, max_tokens=config.max_tokens)
         response = await self.agent.backend.complete(request)
         parsed = parse_reply(response.text, prompt.options, stop_allowed=prompt.stop_allowed)
         option = prompt.option(parsed.label)

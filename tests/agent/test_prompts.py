@@ -20,11 +20,10 @@ from mapgpt_cli.agent.prompts import (
     INITIAL_PLANNING,
     CandidateView,
     HistoryEntry,
-    PromptConfig,
     build_prompt,
     option_label,
-    task_description,
 )
+from mapgpt_cli.agent.task_description import PromptConfig, task_description
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.data.captions import SceneCaption
 from mapgpt_cli.data.episodes import load_episodes

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mapgpt_cli.agent.prompts import PromptConfig, task_description
+from mapgpt_cli.agent.task_description import PromptConfig, task_description
 from mapgpt_cli.llm.tokens import (
     CL100K,
     O200K,
