@@ -48,30 +48,62 @@ class RecordedRequest:
         return str(fmt.get("type", "text")) if isinstance(fmt, dict) else "text"
 
 
+@dataclass(eq=False)
 class Exchange:
     """One request being answered: what came in, and the calls that send the answer."""
 
-    def __init__(self, server: LoopbackServer, handler: _Handler, index: int, received_at: float) -> None:
-        self._server = server
-        self.handler = handler
-        self.index = index
-        self.received_at = received_at
-        self.method = handler.command
-        self.path = handler.path
-        self.route = handler.path.split("?")[0]
-        self.headers = {k.lower(): v for k, v in handler.headers.items()}
-        self.raw_body = b""
-        self.body: dict[str, Any] | None = None  # the parsed JSON object, once a subclass has read it
-        self.status: int | None = None
-        self.fault: str | None = None
-        self.usage = (0, 0, 0)  # (prompt_tokens, completion_tokens, cached_tokens) for the log
-        self.recorded = False
+    server: LoopbackServer
+    handler: _Handler
+    index: int  # arrival order, from 0
+    received_at: float  # time.monotonic() of this process
+    raw_body: bytes = b""
+    body: dict[str, Any] | None = None  # the parsed JSON object, once a subclass has read it
+    status: int | None = None
+    fault: str | None = None
+    usage: tuple[int, int, int] = (0, 0, 0)  # (prompt_tokens, completion_tokens, cached_tokens) for the log
+    recorded: bool = False
+
+    @property
+    def method(self) -> str:
+        return self.handler.command
+
+    @property
+    def path(self) -> str:
+        return self.handler.path
+
+    @property
+    def route(self) -> str:
+        """The path without its query string."""
+        return self.path.split("?")[0]
+
+    @property
+    def headers(self) -> dict[str, str]:
+        """The request headers, names in lower case."""
+        return {k.lower(): v for k, v in self.handler.headers.items()}
+
+    def log_entry(self, finished_at: float) -> RecordedRequest:
+        """The exchange as the request log keeps it."""
+        prompt_tokens, completion_tokens, cached_tokens = self.usage
+        return RecordedRequest(
+            self.index,
+            self.method,
+            self.path,
+            self.headers,
+            self.body,
+            self.received_at,
+            finished_at,
+            self.status,
+            self.fault,
+            prompt_tokens,
+            completion_tokens,
+            cached_tokens,
+        )
 
     def send_bytes(
         self, status: int, payload: bytes, content_type: str, headers: Mapping[str, str] | None = None
     ) -> None:
         self.status = status
-        self._server._record(self)
+        self.server._record(self)
         handler = self.handler
         handler.send_response(status)
         handler.send_header("Content-Type", content_type)
@@ -101,7 +133,7 @@ class Exchange:
 
     def hang_up(self) -> None:
         """Close the connection without an answer."""
-        self._server._record(self)
+        self.server._record(self)
         self.handler.close_connection = True
         try:
             self.handler.connection.shutdown(socket.SHUT_RDWR)
@@ -244,22 +276,7 @@ class LoopbackServer:
         with self._idle:
             self._in_flight -= 1
             self._idle.notify_all()
-            self._records.append(
-                RecordedRequest(
-                    index=exchange.index,
-                    method=exchange.method,
-                    path=exchange.path,
-                    headers=exchange.headers,
-                    body=exchange.body,
-                    received_at=exchange.received_at,
-                    finished_at=time.monotonic(),
-                    status=exchange.status,
-                    fault=exchange.fault,
-                    prompt_tokens=exchange.usage[0],
-                    completion_tokens=exchange.usage[1],
-                    cached_tokens=exchange.usage[2],
-                )
-            )
+            self._records.append(exchange.log_entry(time.monotonic()))
 
 
 def _interrupt(signum: int, frame: Any) -> None:
