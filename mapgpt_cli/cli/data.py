@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from mapgpt_cli.cli.options import DataDirOption
+from mapgpt_cli.cli.options import DataDirOption, QuietOption
 from mapgpt_cli.data.check import DataReport, SplitReport, check_data
 from mapgpt_cli.data.download import DownloadReport, download_data
 from mapgpt_cli.data.manifest import load_manifest
@@ -164,7 +164,7 @@ def download_command(
         None, "--scans", help="Comma-separated scan ids: fetch graphs and object files of these scans only."
     ),
     workers: int = typer.Option(8, "--workers", help="Parallel requests for the per-viewpoint REVERIE object files."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    quiet: bool = QuietOption,
 ) -> None:
     """Fetch the public data files, verify each against its published sha256, resume interrupted transfers."""
     if workers < 1:

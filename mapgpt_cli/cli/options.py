@@ -17,6 +17,7 @@ DataDirOption: Any = typer.Option(
 )
 DatasetOption: Any = typer.Option(Dataset.R2R.value, "--dataset", help="r2r, reverie (original release) or reverie-v2.")
 FormatOption: Any = typer.Option("table", "--format", help="table, json, csv or markdown.")
+QuietOption: Any = typer.Option(False, "--quiet", help="No progress bar.")
 SplitOption: Any = typer.Option(
     "demo", "--split", help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo."
 )

@@ -14,17 +14,14 @@ from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import object_source_label
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
+_RUN_HELP = f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode)."
 
 
 def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay(
         episode_id: str = typer.Argument(..., metavar="EPISODE_ID", help="Instruction id, e.g. 4332_0."),
-        run: Path | None = typer.Option(
-            None,
-            "--run",
-            help=f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode).",
-        ),
+        run: Path | None = typer.Option(None, "--run", help=_RUN_HELP),
         png: Path | None = typer.Option(
             None, "--png", help="Also draw a top-down map of the episode to this PNG file."
         ),

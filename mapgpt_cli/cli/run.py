@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 from rich.console import Console
 
-from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, SplitOption, client_options
+from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, QuietOption, SplitOption, client_options
 from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
@@ -117,7 +117,7 @@ def run_command(
         False, "--batch", help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds)."
     ),
     batch_poll_s: float = typer.Option(30.0, "--batch-poll", help="Seconds between two looks at a batch in flight."),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    quiet: bool = QuietOption,
     dry_run: bool = typer.Option(
         False, "--dry-run", help="Estimate calls, tokens, cost and time; send nothing, write nothing."
     ),

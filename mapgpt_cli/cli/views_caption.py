@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, client_options
+from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, QuietOption, client_options
 from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.config import ClientConfig
 from mapgpt_cli.views.caption import CaptionProgress
@@ -71,7 +71,7 @@ def caption_command(
     cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop sending new requests once this many USD are spent."
     ),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    quiet: bool = QuietOption,
 ) -> None:
     """Caption view images with a vision model: {"<scan>_<viewpoint>_<ix>": {"scene", "objects"}}."""
     # Each parameter is named after its CaptionOptions field, as `mapgpt run`'s are after RunConfig's.
