@@ -50,7 +50,9 @@ def test_choices_are_declared_once_and_every_layer_reads_them_from_the_enums() -
     assert DATASETS == ("r2r", "reverie", "reverie-v2") == Dataset.values()
     assert REVERIE_SPL_MODES == ReverieSpl.values()
     assert task_description.MAP_MODES == MapMode.values() and task_description.PLANNING_MODES == Planning.values()
-    assert task_description.OBSERVATION_MODES == Observations.values() and task_description.OUTPUT_MODES == Output.values()
+    assert (
+        task_description.OBSERVATION_MODES == Observations.values() and task_description.OUTPUT_MODES == Output.values()
+    )
     assert set(BASELINES) == set(BASELINE_LLMS)
 
 

@@ -40,9 +40,7 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             names=display_names(runs),
         )
-        result = write_report(built, out)
-        for note in result.notes:
+        size_bytes = write_report(built, out)
+        for note in built.notes:
             typer.secho(f"warning: {note}", err=True, fg="yellow")
-        typer.echo(
-            f"wrote {result.path} ({result.size_bytes / 1e6:.1f} MB, {result.episodes} episodes, {result.runs} runs)"
-        )
+        typer.echo(f"wrote {out} ({size_bytes / 1e6:.1f} MB, {built.episodes} episodes, {built.runs} runs)")

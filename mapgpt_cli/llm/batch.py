@@ -28,7 +28,6 @@ log = logging.getLogger("mapgpt.llm.batch")
 COMPLETION_WINDOW = "24h"
 TERMINAL_STATUSES = ("completed", "failed", "expired", "cancelled")
 LIST_PAGE_SIZE = 100
-_USER_AGENT = "mapgpt-cli"
 
 
 @dataclass(frozen=True)
@@ -111,7 +110,6 @@ class BatchClient(KeyedHTTPClient):
         backoff_max_s: float = 30.0,
     ) -> None:
         self.base_url = base_url.rstrip("/")
-        self._api_key = api_key or None
         self.max_attempts = max(1, int(max_attempts))
         self.max_retry_time_s = float(max_retry_time_s)
         self.backoff = Backoff(float(backoff_base_s), float(backoff_max_s))
@@ -119,10 +117,7 @@ class BatchClient(KeyedHTTPClient):
         self.http_calls = 0
         self.retries = 0
         self._answered = False  # has the server answered once? (a refused connection before that is a wrong URL)
-        headers = {"User-Agent": _USER_AGENT}
-        if self._api_key:
-            headers["Authorization"] = f"Bearer {self._api_key}"
-        self._http = httpx.AsyncClient(headers=headers, timeout=httpx.Timeout(self.timeout_s), follow_redirects=False)
+        self._connect(api_key, httpx.Timeout(self.timeout_s))
 
     # -- the endpoints
     async def upload_file(self, content: bytes, filename: str = "batch.jsonl", purpose: str = "batch") -> str:

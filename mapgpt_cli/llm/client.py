@@ -45,7 +45,6 @@ DEFAULT_BASE_URL = "https://api.openai.com/v1"
 BASE_URL_ENV = "OPENAI_BASE_URL"
 API_KEY_ENV = "OPENAI_API_KEY"
 OPENAI_HOST = "api.openai.com"
-_USER_AGENT = "mapgpt-cli"
 
 
 def resolve_base_url(flag: str | None = None) -> str:
@@ -115,7 +114,6 @@ class ChatClient(KeyedHTTPClient):
         self.base_url = base_url.rstrip("/")
         if not api_key and requires_api_key(self.base_url):
             raise ConfigError(f"no API key for {self.base_url}: set ${API_KEY_ENV}")
-        self._api_key = api_key or None
         self.cache = cache if cache_mode != "off" else None
         self.cache_mode = cache_mode
         self.timeout_s = float(timeout_s)
@@ -137,14 +135,10 @@ class ChatClient(KeyedHTTPClient):
         self.stats = ClientStats()
         self._format_floor = 0  # index into RESPONSE_FORMATS of the most structured level that works
         self._answered = False  # has the server given one usable Chat Completions answer yet?
-        headers = {"User-Agent": _USER_AGENT}
-        if self._api_key:
-            headers["Authorization"] = f"Bearer {self._api_key}"
-        self._http = httpx.AsyncClient(
-            headers=headers,
-            timeout=httpx.Timeout(self.timeout_s, pool=None),
-            limits=httpx.Limits(max_connections=max_connections, max_keepalive_connections=max_connections),
-            follow_redirects=False,
+        self._connect(
+            api_key,
+            httpx.Timeout(self.timeout_s, pool=None),
+            httpx.Limits(max_connections=max_connections, max_keepalive_connections=max_connections),
         )
 
     @property

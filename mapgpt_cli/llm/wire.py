@@ -99,6 +99,8 @@ def response_from_raw(
 
 
 _Client = TypeVar("_Client", bound="KeyedHTTPClient")
+USER_AGENT = "mapgpt-cli"
+DEFAULT_POOL = httpx.Limits(max_connections=100, max_keepalive_connections=20)  # httpx's own default
 
 
 class KeyedHTTPClient:
@@ -106,6 +108,14 @@ class KeyedHTTPClient:
 
     _http: httpx.AsyncClient
     _api_key: str | None
+
+    def _connect(self, api_key: str | None, timeout: httpx.Timeout, limits: httpx.Limits = DEFAULT_POOL) -> None:
+        """Keep the key (to redact it) and open the httpx client that sends it as a Bearer token."""
+        self._api_key = api_key or None
+        headers = {"User-Agent": USER_AGENT}
+        if self._api_key:
+            headers["Authorization"] = f"Bearer {self._api_key}"
+        self._http = httpx.AsyncClient(headers=headers, timeout=timeout, limits=limits, follow_redirects=False)
 
     async def __aenter__(self: _Client) -> _Client:
         return self

@@ -45,17 +45,6 @@ class BuiltReport:
     notes: tuple[str, ...] = ()
 
 
-@dataclass(frozen=True)
-class ReportResult:
-    """What was written: the file, its size, and how many episodes and runs it shows."""
-
-    path: Path
-    size_bytes: int
-    episodes: int
-    runs: int
-    notes: tuple[str, ...] = ()
-
-
 def _environment() -> Environment:
     return Environment(
         loader=PackageLoader("mapgpt_cli.report", "templates"),
@@ -201,13 +190,11 @@ def build_report(
     )
 
 
-def write_report(built: BuiltReport, out: Path) -> ReportResult:
-    """Write a built report to `out`, the path it was built for."""
+def write_report(built: BuiltReport, out: Path) -> int:
+    """Write a built report to `out`, the path it was built for; the file's size in bytes."""
     out = Path(out)
     try:
         out.write_text(built.html, encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write {out} ({exc.strerror or exc})") from None
-    return ReportResult(
-        path=out, size_bytes=out.stat().st_size, episodes=built.episodes, runs=built.runs, notes=built.notes
-    )
+    return out.stat().st_size

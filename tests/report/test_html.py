@@ -151,9 +151,9 @@ def test_bad_inputs(tmp_path: Path, runs: dict[str, Path]) -> None:
 def test_write_report_writes_the_page_it_was_built_for(tmp_path: Path, runs: dict[str, Path]) -> None:
     out = tmp_path / "r.html"
     built = build_report([runs["heuristic"]], out)
-    result = write_report(built, out)
+    size_bytes = write_report(built, out)
     assert out.read_text(encoding="utf-8") == built.html
-    assert (result.path, result.size_bytes, result.runs) == (out, out.stat().st_size, 1)
+    assert (size_bytes, built.runs) == (out.stat().st_size, 1)
 
 
 def test_reverie_episode_names_its_target_and_every_goal(tmp_path: Path, data_dir: Path) -> None:
