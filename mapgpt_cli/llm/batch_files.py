@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +16,18 @@ from mapgpt_cli.errors import LLMError
 from mapgpt_cli.llm.wire import is_format_complaint, one_line
 
 CHAT_ENDPOINT = "/v1/chat/completions"
+NOT_JSON: Any = object()  # what jsonl_items gives for a line that does not parse
+
+
+def jsonl_items(content: bytes) -> Iterator[tuple[int, Any]]:
+    """(1-based line number, parsed value or NOT_JSON) of each non-blank line of a JSONL file."""
+    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
+        if not text.strip():
+            continue
+        try:
+            yield number, json.loads(text)
+        except json.JSONDecodeError:
+            yield number, NOT_JSON
 
 
 def input_line(custom_id: str, body: Mapping[str, Any]) -> bytes:
@@ -27,8 +39,7 @@ def input_line(custom_id: str, body: Mapping[str, Any]) -> bytes:
 def input_custom_ids(content: bytes) -> list[str]:
     """The custom ids of an input file, in order."""
     ids = []
-    for text in content.decode("utf-8", errors="replace").splitlines():
-        item = json.loads(text) if text.strip() else None
+    for _, item in jsonl_items(content):
         if isinstance(item, dict) and isinstance(item.get("custom_id"), str):
             ids.append(item["custom_id"])
     return ids
@@ -47,13 +58,9 @@ class BatchResultLine:
 def parse_result_lines(content: bytes, source: str) -> list[BatchResultLine]:
     """The lines of an output or error file; a line without a custom_id is an error naming the file."""
     results: list[BatchResultLine] = []
-    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
-        if not text.strip():
-            continue
-        try:
-            item = json.loads(text)
-        except json.JSONDecodeError:
-            raise LLMError(f"Batch API file {source} line {number} is not JSON") from None
+    for number, item in jsonl_items(content):
+        if item is NOT_JSON:
+            raise LLMError(f"Batch API file {source} line {number} is not JSON")
         if not isinstance(item, dict) or not isinstance(item.get("custom_id"), str):
             raise LLMError(f"Batch API file {source} line {number} has no custom_id")
         response = item.get("response") if isinstance(item.get("response"), dict) else None

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import email.parser
 import email.policy
-import json
 from typing import Any
 
-CHAT_ENDPOINT = "/v1/chat/completions"
+from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT, NOT_JSON, jsonl_items
 
 
 def multipart_fields(content_type: str, payload: bytes) -> dict[str, tuple[str | None, bytes]]:
@@ -30,12 +29,8 @@ def validate_input(content: bytes) -> tuple[list[dict[str, Any]], list[dict[str,
     lines: list[dict[str, Any]] = []
     errors: list[dict[str, Any]] = []
     seen: set[str] = set()
-    for number, text in enumerate(content.decode("utf-8", errors="replace").splitlines(), start=1):
-        if not text.strip():
-            continue
-        try:
-            line = json.loads(text)
-        except json.JSONDecodeError:
+    for number, line in jsonl_items(content):
+        if line is NOT_JSON:
             errors.append({"code": "invalid_json_line", "message": "This line is not valid JSON.", "line": number})
             continue
         problem = None

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from mapgpt_cli.testing.batch_input import CHAT_ENDPOINT, multipart_fields, validate_input
+from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT
+from mapgpt_cli.testing.batch_input import multipart_fields, validate_input
 from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 
