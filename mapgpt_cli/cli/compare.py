@@ -11,7 +11,7 @@ from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.cli.score import display_names
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
-from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.report.compare import FORMATS, compare_reports, render_compare
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path
 
@@ -39,15 +39,14 @@ def register(app: typer.Typer) -> None:
         """Compare runs with a baseline episode by episode: deltas with paired 95 % intervals, exact McNemar on success."""
         if fmt not in FORMATS:
             raise ConfigError(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
-        if resamples < 1:
-            raise ConfigError(f"--resamples must be at least 1, got {resamples}")
+        bootstrap = Bootstrap(resamples, seed)
         if reverie_spl not in REVERIE_SPL_MODES:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
         paths = [baseline, *runs]
         # Partial runs are compared on the episodes both have; the output says how many only one side has.
         options = ScoreOptions(dataset, split, data_dir, allow_partial=True, reverie_spl=reverie_spl)
         reports = [score_path(path, options, name=name) for path, name in zip(paths, display_names(paths), strict=True)]
-        comparisons = compare_reports(reports[0], reports[1:], resamples=resamples, seed=seed)
+        comparisons = compare_reports(reports[0], reports[1:], bootstrap)
         output = render_compare(comparisons, fmt, list_ids)
         if isinstance(output, str):
             typer.echo(output, nl=False)

@@ -8,8 +8,7 @@ import typer
 
 from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.cli.score import display_names
-from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 
 
 def register(app: typer.Typer) -> None:
@@ -27,8 +26,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(DEFAULT_SEED, "--seed", help="Random seed of the bootstrap."),
     ) -> None:
         """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
-        if resamples < 1:
-            raise ConfigError(f"--resamples must be at least 1, got {resamples}")
+        bootstrap = Bootstrap(resamples, seed)
         from mapgpt_cli.report.html import build_report, write_report  # jinja2 and the page builder only when asked
 
         built = build_report(
@@ -36,8 +34,7 @@ def register(app: typer.Typer) -> None:
             out,
             data_dir=data_dir,
             embed_images=embed_images,
-            resamples=resamples,
-            seed=seed,
+            bootstrap=bootstrap,
             names=display_names(runs),
         )
         size_bytes = write_report(built, out)

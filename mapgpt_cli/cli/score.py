@@ -11,10 +11,10 @@ from rich.text import Text
 from mapgpt_cli.cli.options import DataDirOption, FormatOption
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
-from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
-from mapgpt_cli.report.tables import FORMATS, IntervalSettings, render, render_table
+from mapgpt_cli.report.tables import FORMATS, render, render_table
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
@@ -91,8 +91,7 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"unknown --by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
         if reverie_spl not in REVERIE_SPL_MODES:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
-        if resamples < 1:
-            raise ConfigError(f"--resamples must be at least 1, got {resamples}")
+        bootstrap = Bootstrap(resamples, seed)  # checked even without --ci: a bad value is never silently ignored
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
         options = ScoreOptions(dataset, split, data_dir, allow_partial, reverie_spl)
@@ -106,7 +105,7 @@ def register(app: typer.Typer) -> None:
             report = score_path(path, options, name=name)
             _warn(err, report)
             reports.append(report)
-        output = render(reports, fmt, by, IntervalSettings(resamples, seed) if ci else None)
+        output = render(reports, fmt, by, bootstrap if ci else None)
         if isinstance(output, str):
             typer.echo(output, nl=False)
             return

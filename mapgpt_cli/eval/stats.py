@@ -30,6 +30,21 @@ Interval = tuple[float, float]
 
 
 @dataclass(frozen=True)
+class Bootstrap:
+    """How intervals are drawn: `resamples` resamples of the episodes from `seed` (95 % percentile intervals)."""
+
+    resamples: int = DEFAULT_RESAMPLES
+    seed: int = DEFAULT_SEED
+
+    def __post_init__(self) -> None:
+        if self.resamples < 1:
+            raise ConfigError(f"--resamples must be at least 1, got {self.resamples}")
+
+
+DEFAULT_BOOTSTRAP = Bootstrap()
+
+
+@dataclass(frozen=True)
 class Contingency:
     """Paired success outcomes of two runs on the same episodes, and the exact McNemar p-value."""
 
@@ -102,30 +117,24 @@ def percentile_interval(samples: np.ndarray, confidence: float = CONFIDENCE) -> 
 
 
 def bootstrap_intervals(
-    metrics: Sequence[EpisodeMetrics],
-    *,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
-    keys: Sequence[str] = CI_KEYS,
+    metrics: Sequence[EpisodeMetrics], bootstrap: Bootstrap = DEFAULT_BOOTSTRAP, keys: Sequence[str] = CI_KEYS
 ) -> dict[str, Interval]:
     """95 % percentile bootstrap interval of each summary metric, resampling episodes."""
-    means = bootstrap_means(episode_values(metrics, keys), resamples, seed)
+    means = bootstrap_means(episode_values(metrics, keys), bootstrap.resamples, bootstrap.seed)
     return dict(zip(keys, percentile_interval(means), strict=True))
 
 
 def paired_bootstrap_intervals(
     baseline: Sequence[EpisodeMetrics],
     run: Sequence[EpisodeMetrics],
-    *,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
+    bootstrap: Bootstrap = DEFAULT_BOOTSTRAP,
     keys: Sequence[str] = CI_KEYS,
 ) -> dict[str, Interval]:
     """95 % interval of mean(run - baseline) per metric; episodes are paired by position (same ids, same order)."""
     if [m.instr_id for m in baseline] != [m.instr_id for m in run]:
         raise ConfigError("a paired bootstrap needs the same episodes in the same order on both sides")
     deltas = episode_values(run, keys) - episode_values(baseline, keys)
-    means = bootstrap_means(deltas, resamples, seed)
+    means = bootstrap_means(deltas, bootstrap.resamples, bootstrap.seed)
     return dict(zip(keys, percentile_interval(means), strict=True))
 
 
@@ -152,10 +161,10 @@ def success_contingency(baseline: Sequence[EpisodeMetrics], run: Sequence[Episod
 
 
 def intervals_by_group(
-    groups: Mapping[str, Sequence[EpisodeMetrics]], *, resamples: int = DEFAULT_RESAMPLES, seed: int = DEFAULT_SEED
+    groups: Mapping[str, Sequence[EpisodeMetrics]], bootstrap: Bootstrap = DEFAULT_BOOTSTRAP
 ) -> dict[str, dict[str, Interval]]:
     """bootstrap_intervals for every group (e.g. per scan), each with the same seed."""
-    return {name: bootstrap_intervals(items, resamples=resamples, seed=seed) for name, items in groups.items()}
+    return {name: bootstrap_intervals(items, bootstrap) for name, items in groups.items()}
 
 
 @dataclass(frozen=True)
@@ -184,9 +193,7 @@ class PairedComparison:
 def paired_comparison(
     baseline: Sequence[EpisodeMetrics],
     run: Sequence[EpisodeMetrics],
-    *,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
+    bootstrap: Bootstrap = DEFAULT_BOOTSTRAP,
     keys: Sequence[str] = CI_KEYS,
 ) -> PairedComparison:
     """Pair two runs' episodes by instruction id (baseline order) and compare every metric and success."""
@@ -197,7 +204,7 @@ def paired_comparison(
         raise ConfigError("the two runs have no episode in common; compare runs of the same dataset and split")
     right = [run_by_id[m.instr_id] for m in left]
     base_values, run_values = episode_values(left, keys), episode_values(right, keys)
-    intervals = paired_bootstrap_intervals(left, right, resamples=resamples, seed=seed, keys=keys)
+    intervals = paired_bootstrap_intervals(left, right, bootstrap, keys)
     with np.errstate(invalid="ignore"):  # inf - inf when both never reach the goal: shown as not a number
         deltas = {
             key: MetricDelta(

@@ -19,7 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_RESAMPLES, DEFAULT_SEED, PairedComparison, paired_comparison
+from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_BOOTSTRAP, Bootstrap, PairedComparison, paired_comparison
 from mapgpt_cli.eval.submission import ScoreReport
 
 FORMATS = ("table", "json", "markdown", "csv")
@@ -48,9 +48,7 @@ class NamedComparison:
 def compare_reports(
     baseline: ScoreReport,
     runs: Sequence[ScoreReport],
-    *,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
+    bootstrap: Bootstrap = DEFAULT_BOOTSTRAP,
 ) -> list[NamedComparison]:
     """Each run against the baseline; a run of another dataset or split is refused with one line."""
     if not runs:
@@ -65,7 +63,7 @@ def compare_reports(
         NamedComparison(
             baseline.name,
             report.name,
-            paired_comparison(baseline.metrics, report.metrics, resamples=resamples, seed=seed),
+            paired_comparison(baseline.metrics, report.metrics, bootstrap),
         )
         for report in runs
     ]

@@ -22,11 +22,11 @@ from mapgpt_cli import __version__
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import sightings_at
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED
+from mapgpt_cli.eval.stats import DEFAULT_BOOTSTRAP, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
-from mapgpt_cli.report.tables import COLUMNS, IntervalSettings, score_cells
+from mapgpt_cli.report.tables import COLUMNS, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
@@ -124,8 +124,7 @@ def build_report(
     *,
     data_dir: Path | None = None,
     embed_images: bool = False,
-    resamples: int = DEFAULT_RESAMPLES,
-    seed: int = DEFAULT_SEED,
+    bootstrap: Bootstrap = DEFAULT_BOOTSTRAP,
     names: Sequence[str] | None = None,
 ) -> BuiltReport:
     """The report page for runs (the first one's episodes are listed); `out`, where it will be written, places the image links."""
@@ -138,10 +137,9 @@ def build_report(
     runs = [run for run, _ in loaded]
     reports = [_score(run, name, data_dir) for run, name in zip(runs, names, strict=True)]
     scored = [r for r in reports if r is not None]
-    ci = IntervalSettings(resamples, seed)
     comparisons: list[NamedComparison] = []
     if len(scored) > 1 and scored[0] is reports[0]:
-        comparisons = compare_reports(scored[0], scored[1:], resamples=resamples, seed=seed)
+        comparisons = compare_reports(scored[0], scored[1:], bootstrap)
 
     first = runs[0]
     folder, episodes = _episodes(first, data_dir)
@@ -174,9 +172,9 @@ def build_report(
             split=manifest.get("split", "?"),
             agents=[str((run.manifest.get("config") or {}).get("llm", "?")) for run in runs],
             headers=[header for _, header, _ in COLUMNS],
-            score_rows=score_cells(scored, ci) if scored else [],
+            score_rows=score_cells(scored, bootstrap) if scored else [],
             unscored=[name for name, r in zip(names, reports, strict=True) if r is None],
-            ci=ci,
+            ci=bootstrap,
             comparisons=[_comparison_view(c) for c in comparisons],
             rows=rows,
             scans=sorted({row["scan"] for row in rows}),

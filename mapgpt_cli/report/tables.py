@@ -13,7 +13,6 @@ import io
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from rich.cells import cell_len
@@ -22,7 +21,7 @@ from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_RESAMPLES, DEFAULT_SEED, Interval, bootstrap_intervals
+from mapgpt_cli.eval.stats import CI_KEYS, Bootstrap, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import SUMMARY_KEYS, group_metrics
 
@@ -48,24 +47,16 @@ COLUMNS: tuple[tuple[str, str, int], ...] = (
 CI_DIGITS = 1  # with intervals a cell reads "47.7 [41.2, 54.2]": one decimal keeps the table readable
 
 
-@dataclass(frozen=True)
-class IntervalSettings:
-    """`--ci`: percentile bootstrap intervals over episodes, `resamples` draws from `seed`."""
-
-    resamples: int = DEFAULT_RESAMPLES
-    seed: int = DEFAULT_SEED
-
-
 Row = tuple[ScoreReport, str | None, dict[str, Any], dict[str, Interval]]
 
 
-def _rows(reports: Sequence[ScoreReport], by: str | None, ci: IntervalSettings | None = None) -> list[Row]:
+def _rows(reports: Sequence[ScoreReport], by: str | None, ci: Bootstrap | None = None) -> list[Row]:
     """(report, group or None for the whole run, summary, intervals) in display order; no intervals without ci."""
 
     def intervals(metrics: Sequence[Any]) -> dict[str, Interval]:
         if ci is None or not metrics:
             return {}
-        return bootstrap_intervals(metrics, resamples=ci.resamples, seed=ci.seed)
+        return bootstrap_intervals(metrics, ci)
 
     rows: list[Row] = []
     for report in reports:
@@ -89,7 +80,7 @@ def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> lis
     return [_cell(summary[key], digits, intervals.get(key)) for key, _, digits in COLUMNS]
 
 
-def score_cells(reports: Sequence[ScoreReport], ci: IntervalSettings | None = None) -> list[tuple[str, list[str]]]:
+def score_cells(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> list[tuple[str, list[str]]]:
     """(run name, the COLUMNS cells as text) per report, as the table and markdown show them."""
     return [(report.name, _cells(summary, intervals)) for report, _, summary, intervals in _rows(reports, None, ci)]
 
@@ -102,9 +93,7 @@ _RUN_MIN_WIDTH = 10  # a run name wraps rather than pushing metrics off screen
 class ScoreTable:
     """The score rows as one rich table, folded into several when the console is too narrow."""
 
-    def __init__(
-        self, reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None
-    ) -> None:
+    def __init__(self, reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> None:
         self.title = _title(reports, ci)
         self.by = by
         rows = _rows(reports, by, ci)
@@ -166,20 +155,18 @@ def _pack(widths: list[int], room: int) -> list[list[int]]:
     return chunks
 
 
-def render_table(
-    reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None
-) -> ScoreTable:
+def render_table(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> ScoreTable:
     """A rich renderable: one row per report (and per group), the benchmark columns, folded to fit the width."""
     return ScoreTable(reports, by, ci)
 
 
-def _title(reports: Sequence[ScoreReport], ci: IntervalSettings | None = None) -> str:
+def _title(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> str:
     sets = sorted({f"{r.dataset} {r.split}" for r in reports})
     interval = f"; [95 % bootstrap interval, {ci.resamples:,} resamples, seed {ci.seed}]" if ci else ""
     return f"{' / '.join(sets)} (NE, TL in m; rates in %{interval})"
 
 
-def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
+def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """A GitHub-flavoured markdown table with the same rows and columns as the rich table."""
     headers = ["run"] + ([by] if by else []) + [header for _, header, _ in COLUMNS]
     lines = [
@@ -193,7 +180,7 @@ def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: I
     return "\n".join(lines) + "\n"
 
 
-def _csv_keys(ci: IntervalSettings | None) -> list[str]:
+def _csv_keys(ci: Bootstrap | None) -> list[str]:
     """Summary keys, each interval metric followed by its `<key>_ci_lo`, `<key>_ci_hi` columns under --ci."""
     keys: list[str] = []
     for key in SUMMARY_KEYS:
@@ -213,7 +200,7 @@ def _with_intervals(summary: Mapping[str, Any], intervals: Mapping[str, Interval
     return out
 
 
-def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
+def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """One CSV row per report (and per group), full-precision summary values under their summary keys."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
@@ -228,7 +215,7 @@ def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: Interv
     return buffer.getvalue()
 
 
-def report_dict(report: ScoreReport, by: str | None = None, ci: IntervalSettings | None = None) -> dict[str, Any]:
+def report_dict(report: ScoreReport, by: str | None = None, ci: Bootstrap | None = None) -> dict[str, Any]:
     """The JSON object of one report: name, split, summary, optional breakdown, id lists and every episode."""
     rows = _rows([report], by, ci)
     data: dict[str, Any] = {
@@ -267,19 +254,19 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def render_json(reports: Sequence[ScoreReport], by: str | None = None, ci: IntervalSettings | None = None) -> str:
+def render_json(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """One report: its object; several: a list of objects, each with its "name"."""
     objects = [_finite(report_dict(r, by, ci)) for r in reports]
     return json.dumps(objects[0] if len(objects) == 1 else objects, indent=2, allow_nan=False) + "\n"
 
 
 def render(
-    reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None, ci: IntervalSettings | None = None
+    reports: Sequence[ScoreReport], fmt: str = "table", by: str | None = None, ci: Bootstrap | None = None
 ) -> ScoreTable | str:
     """Dispatch on the --format value; `ci` adds bootstrap intervals."""
     if not reports:
         raise ConfigError("nothing to render: no score report was given")
-    renderers: dict[str, Callable[[Sequence[ScoreReport], str | None, IntervalSettings | None], ScoreTable | str]] = {
+    renderers: dict[str, Callable[[Sequence[ScoreReport], str | None, Bootstrap | None], ScoreTable | str]] = {
         "table": render_table,
         "json": render_json,
         "csv": render_csv,

@@ -14,6 +14,7 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import EpisodeMetrics
 from mapgpt_cli.eval.stats import (
     CI_KEYS,
+    Bootstrap,
     bootstrap_intervals,
     bootstrap_means,
     episode_values,
@@ -54,7 +55,7 @@ def _loop_interval(values: list[float], resamples: int, seed: int) -> tuple[floa
 
 
 def test_intervals_equal_a_plain_loop_with_the_same_seed(random_run):
-    intervals = bootstrap_intervals(random_run, resamples=300, seed=7)
+    intervals = bootstrap_intervals(random_run, Bootstrap(300, 7))
     summary = summarize(random_run)
     for key in CI_KEYS:
         values = [float(v) for v in episode_values(random_run, [key])[:, 0]]
@@ -65,7 +66,7 @@ def test_intervals_equal_a_plain_loop_with_the_same_seed(random_run):
 
 def test_intervals_agree_with_an_independent_generator_within_a_point(random_run):
     """Python's own random module, another seed: the interval ends agree within sampling noise (< 1 point)."""
-    intervals = bootstrap_intervals(random_run, resamples=10_000, seed=0)
+    intervals = bootstrap_intervals(random_run, Bootstrap(10_000, 0))
     rnd = random.Random(12345)
     success = [100.0 * m.success for m in random_run]
     n = len(success)
@@ -79,9 +80,9 @@ def test_intervals_agree_with_an_independent_generator_within_a_point(random_run
 
 
 def test_same_seed_same_interval_other_seed_other_draws(random_run):
-    a = bootstrap_intervals(random_run, resamples=2000, seed=1)
-    assert bootstrap_intervals(random_run, resamples=2000, seed=1) == a
-    assert bootstrap_intervals(random_run, resamples=2000, seed=2) != a
+    a = bootstrap_intervals(random_run, Bootstrap(2000, 1))
+    assert bootstrap_intervals(random_run, Bootstrap(2000, 1)) == a
+    assert bootstrap_intervals(random_run, Bootstrap(2000, 2)) != a
 
 
 def test_chunked_draws_equal_one_draw_per_resample():
@@ -93,18 +94,18 @@ def test_chunked_draws_equal_one_draw_per_resample():
 
 
 def test_a_constant_metric_has_a_zero_width_interval(stop_run):
-    intervals = bootstrap_intervals(stop_run, resamples=500)
+    intervals = bootstrap_intervals(stop_run, Bootstrap(500))
     assert intervals["sr"] == (0.0, 0.0)
     assert intervals["osr"] == (0.0, 0.0)
     assert intervals["ne"][0] < summarize(stop_run)["ne"] < intervals["ne"][1]
 
 
 def test_paired_interval_is_the_bootstrap_of_the_differences(random_run, stop_run):
-    paired = paired_bootstrap_intervals(stop_run, random_run, resamples=300, seed=4)
+    paired = paired_bootstrap_intervals(stop_run, random_run, Bootstrap(300, 4))
     deltas = [100.0 * (a.success - b.success) for a, b in zip(random_run, stop_run, strict=True)]
     assert paired["sr"] == pytest.approx(_loop_interval(deltas, 300, 4), abs=1e-9)
     # Stop never succeeds: the paired SR delta is the random run's own SR interval.
-    assert paired["sr"] == pytest.approx(bootstrap_intervals(random_run, resamples=300, seed=4)["sr"])
+    assert paired["sr"] == pytest.approx(bootstrap_intervals(random_run, Bootstrap(300, 4))["sr"])
 
 
 def test_paired_bootstrap_refuses_unpaired_episodes(random_run, stop_run):
@@ -146,7 +147,7 @@ def test_empty_and_bad_arguments(random_run):
     with pytest.raises(ConfigError, match="empty"):
         bootstrap_intervals([])
     with pytest.raises(ConfigError, match="resamples"):
-        bootstrap_intervals(random_run[:5], resamples=0)
+        bootstrap_intervals(random_run[:5], Bootstrap(0))
     with pytest.raises(ConfigError, match="negative"):
         mcnemar_exact(-1, 2)
 
