@@ -88,8 +88,8 @@ def env(data_dir: Path) -> dict[str, str]:
     return {"MAPGPT_DATA": str(data_dir), "OPENAI_BASE_URL": "", "OPENAI_API_KEY": ""}
 
 
-def _r2r_args(server: ScriptedChatServer, work: Path, out: str, *extra: str) -> list[str]:
-    """The R2R run of these tests: the first R2R_LIMIT val_unseen episodes, K in flight, one shared cache."""
+def _r2r_args(server: ScriptedChatServer, work: Path, out: str, *extra: str, limit: int = R2R_LIMIT) -> list[str]:
+    """The R2R run of these tests: the first `limit` val_unseen episodes, K in flight, one shared cache."""
     return [
         "run",
         "--split",
@@ -101,7 +101,7 @@ def _r2r_args(server: ScriptedChatServer, work: Path, out: str, *extra: str) -> 
         "--base-url",
         server.base_url,
         "--limit",
-        str(R2R_LIMIT),
+        str(limit),
         "--max-connections",
         str(K),
         "--cache-dir",
@@ -192,29 +192,7 @@ def test_read_only_miss_stops_the_run_without_calling_the_server(
     """--stop-after 0 changes every prompt, so nothing is in the cache."""
     before = server.request_count
     result = subprocess.run(
-        [
-            MAPGPT,
-            "run",
-            "--split",
-            "val_unseen",
-            "--objects",
-            "annotations",  # these tests are about the LLM path, not captions
-            "--llm",
-            "openai:any",
-            "--base-url",
-            server.base_url,
-            "--limit",
-            "2",
-            "--stop-after",
-            "0",
-            "--cache-dir",
-            str(work / "cache"),
-            "--cache",
-            "read-only",
-            "--out",
-            str(work / "miss"),
-            "--quiet",
-        ],
+        [MAPGPT, *_r2r_args(server, work, "miss", "--stop-after", "0", "--cache", "read-only", limit=2)],
         capture_output=True,
         text=True,
         env={**os.environ, **env},

@@ -22,6 +22,7 @@ from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import summarize
 from mapgpt_cli.report.tables import ScoreTable, render_json
 from mapgpt_cli.sim.scan import load_scan
+from tests.support import trajectories
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 runner = CliRunner()
@@ -39,11 +40,7 @@ def golden_random(golden_dir: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def oracle_entries(data_dir: Path) -> list[dict]:
-    entries = []
-    for ep in load_episodes(data_dir, "r2r", "val_unseen")[:6]:
-        walk = load_scan(data_dir, ep.scan).shortest_path(ep.start_viewpoint, ep.goal_viewpoint)
-        entries.append({"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in walk]})
-    return entries
+    return trajectories.oracle_entries(data_dir, load_episodes(data_dir, "r2r", "val_unseen")[:6])
 
 
 def mapgpt(*args: str, env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:

@@ -16,7 +16,7 @@ from mapgpt_cli.eval.submission import (
     score_trajectories,
 )
 from mapgpt_cli.eval.summary import episodes_frame, summarize_lines, summary_frame
-from mapgpt_cli.sim.scan import load_scan
+from tests.support.trajectories import oracle_entries
 
 
 def write(path: Path, payload) -> Path:
@@ -27,14 +27,6 @@ def write(path: Path, payload) -> Path:
 @pytest.fixture(scope="module")
 def r2r_episodes(data_dir: Path):
     return load_episodes(data_dir, "r2r", "val_unseen")
-
-
-def oracle_entries(data_dir: Path, episodes) -> list[dict]:
-    entries = []
-    for ep in episodes:
-        walk = load_scan(data_dir, ep.scan).shortest_path(ep.start_viewpoint, ep.goal_viewpoint)
-        entries.append({"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in walk]})
-    return entries
 
 
 # -- reading --------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import pytest
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path
-from mapgpt_cli.sim.scan import load_scan
+from tests.support.trajectories import oracle_entries
 
 
 @pytest.fixture(scope="module")
@@ -21,14 +21,6 @@ def r2r_episodes(data_dir: Path):
 def write(path: Path, payload) -> Path:
     path.write_text(json.dumps(payload))
     return path
-
-
-def oracle_entries(data_dir: Path, episodes) -> list[dict]:
-    entries = []
-    for ep in episodes:
-        walk = load_scan(data_dir, ep.scan).shortest_path(ep.start_viewpoint, ep.goal_viewpoint)
-        entries.append({"instr_id": ep.instr_id, "trajectory": [[v, 0.0, 0.0] for v in walk]})
-    return entries
 
 
 def write_run(folder: Path, entries: list[dict], **manifest) -> Path:
