@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -159,25 +160,17 @@ def test_response_cost_counts_cache_hits_only_on_request():
 
 
 def test_model_spec_rejects_inconsistent_entries():
+    valid = ModelSpec(
+        alias="x",
+        model="x",
+        supports_images=True,
+        output="text",
+        observations="images",
+        image_limit=None,
+        input_per_1m_usd=0,
+        output_per_1m_usd=0,
+    )
     with pytest.raises(ValueError, match="image observations"):
-        ModelSpec(
-            alias="x",
-            model="x",
-            supports_images=False,
-            output="text",
-            observations="images",
-            image_limit=None,
-            input_per_1m_usd=0,
-            output_per_1m_usd=0,
-        )
+        dataclasses.replace(valid, supports_images=False)
     with pytest.raises(ValueError, match="output"):
-        ModelSpec(
-            alias="x",
-            model="x",
-            supports_images=True,
-            output="xml",
-            observations="images",
-            image_limit=None,
-            input_per_1m_usd=0,
-            output_per_1m_usd=0,
-        )
+        dataclasses.replace(valid, output="xml")

@@ -28,42 +28,17 @@ REVERIE_EPISODE = "3503_240_0"  # three goal viewpoints; the first listed is not
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, data_dir):
     root = tmp_path_factory.mktemp("runs")
+
+    def run(name: str, dataset: str, ids: list[str], agent: str, **extra) -> Path:
+        return write_run(root / name, data_dir, dataset=dataset, split="val_unseen", ids=ids, agent=agent, **extra)
+
     return {
-        "mapgpt": write_run(
-            root / "mapgpt",
-            data_dir,
-            dataset="r2r",
-            split="val_unseen",
-            ids=[STAIRS_EPISODE],
-            agent="mapgpt",
-            garbled_step=1,
-        ),
-        "clean": write_run(
-            root / "clean", data_dir, dataset="r2r", split="val_unseen", ids=[STAIRS_EPISODE], agent="mapgpt"
-        ),
-        "nomap": write_run(
-            root / "nomap",
-            data_dir,
-            dataset="r2r",
-            split="val_unseen",
-            ids=[STAIRS_EPISODE],
-            agent="mapgpt",
-            map_mode="none",
-        ),
-        "oracle": write_run(
-            root / "oracle", data_dir, dataset="r2r", split="val_unseen", ids=ORACLE_IDS, agent="oracle"
-        ),
-        "reverie": write_run(
-            root / "reverie", data_dir, dataset="reverie", split="val_unseen", ids=[REVERIE_EPISODE], agent="random"
-        ),
-        "reverie_mapgpt": write_run(
-            root / "reverie_mapgpt",
-            data_dir,
-            dataset="reverie",
-            split="val_unseen",
-            ids=[REVERIE_EPISODE],
-            agent="mapgpt",
-        ),
+        "mapgpt": run("mapgpt", "r2r", [STAIRS_EPISODE], "mapgpt", garbled_step=1),
+        "clean": run("clean", "r2r", [STAIRS_EPISODE], "mapgpt"),
+        "nomap": run("nomap", "r2r", [STAIRS_EPISODE], "mapgpt", map_mode="none"),
+        "oracle": run("oracle", "r2r", ORACLE_IDS, "oracle"),
+        "reverie": run("reverie", "reverie", [REVERIE_EPISODE], "random"),
+        "reverie_mapgpt": run("reverie_mapgpt", "reverie", [REVERIE_EPISODE], "mapgpt"),
     }
 
 
