@@ -133,6 +133,15 @@ class ImageOverflow(Choice, flag="--image-overflow"):
     STOP = "stop"  # the official GPT-4o code: end the episode once the map holds more places than the limit
 
 
+class ReasoningEffort(Choice, flag="--reasoning-effort"):
+    """A reasoning model's effort, sent as `reasoning_effort` (gpt-5.x, o-series)."""
+
+    MINIMAL = "minimal"
+    LOW = "low"
+    MEDIUM = "medium"
+    HIGH = "high"
+
+
 class CacheMode(Choice, flag="--cache"):
     READ_WRITE = "read-write"
     READ_ONLY = "read-only"  # a miss fails the run
@@ -265,6 +274,7 @@ class AgentConfig:
     # None until RunConfig resolves it with default_objects; in the identity only when not that default.
     objects: Objects | None = _flag(None, "--objects", key="objects", new=True)
     seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
+    reasoning_effort: ReasoningEffort | None = _flag(None, "--reasoning-effort", key="reasoning_effort", new=True)
 
     def __post_init__(self) -> None:
         _normalise(self)
@@ -291,8 +301,13 @@ class ClientConfig:
     rpm: int | None = _flag(None, "--rpm", check=POSITIVE)
     tpm: int | None = _flag(None, "--tpm", check=POSITIVE)
     prices_file: Path | None = _flag(None, "--prices")
-    timeout_s: float = _flag(
-        60.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    timeout_s: float = _flag(  # waiting for an answer once connected: CPU servers and reasoning models are slow
+        600.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    )
+    connect_timeout_s: float = _flag(
+        10.0,
+        "--connect-timeout",
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
     )
     max_attempts: int = _flag(6, "--max-attempts", check=AT_LEAST_ONE)  # per request, the first try included
     max_retry_time_s: float = _flag(  # per request, across its retries
@@ -420,6 +435,7 @@ __all__ = [
     "Observations",
     "Output",
     "Planning",
+    "ReasoningEffort",
     "ReverieSpl",
     "RunConfig",
     "default_objects",

@@ -61,7 +61,8 @@ EXPORTED = {
     ],
     "mapgpt_cli.testing": [
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
-        "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "TRANSIENT_FAULTS",
+        "PROFILES", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "ServerProfile",
+        "TRANSIENT_FAULTS",
         "TokenUsage", "estimate_usage", "first_move_responder", "parse_action_options",
     ],
 }  # fmt: skip

@@ -39,6 +39,8 @@ class StepRecord:
     completion_tokens: int | None = None
     cached_prompt_tokens: int | None = None  # of prompt_tokens, served from the provider's prompt cache
     cost_usd: float = 0.0
+    # Of completion_tokens, a reasoning model's hidden thinking (logged only when reported).
+    reasoning_tokens: int | None = None
     latency_s: float = 0.0
     cache_hit: bool | None = None
     retries: int = 0

@@ -28,7 +28,7 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
     prices = load_prices(config.client.prices_file) if config.client.prices_file else None
     spec = resolve_model(agent.llm, prices, agents=(*BASELINE_LLMS, "heuristic"))
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **MapGPTConfig.overrides_from(agent))
-    client, cache = chat_client(config.client, max_connections=config.max_concurrency)
+    client, cache = chat_client(config.client, max_connections=config.max_concurrency, spec=spec)
     lockstep = None
     if batch is not None:
         api_key = resolve_api_key(config.client.api_key_env, base_url=client.base_url)

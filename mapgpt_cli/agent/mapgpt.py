@@ -53,6 +53,7 @@ class MapGPTConfig:
     stop_after: int = 3
     max_tokens: int | None = 1000
     temperature: float = 0.0
+    reasoning_effort: str | None = None  # sent as `reasoning_effort` to a reasoning model
     images_dir: Path | None = None
     captions: Path | None = None
     # Where the text's objects come from: captions, annotations (REVERIE ground truth) or none.
@@ -232,7 +233,12 @@ class MapGPTPolicy:
             image_loader=self.agent.image_loader,
         )
         self.last_prompt = prompt
-        request = prompt.request(config.model, temperature=config.temperature, max_tokens=config.max_tokens)
+        request = prompt.request(
+            config.model,
+            temperature=config.temperature,
+            max_tokens=config.max_tokens,
+            reasoning_effort=None if config.reasoning_effort is None else str(config.reasoning_effort),
+        )
         response = await self.agent.backend.complete(request)
         parsed = parse_reply(response.text, prompt.options, stop_allowed=prompt.stop_allowed)
         option = prompt.option(parsed.label)
@@ -254,6 +260,7 @@ class MapGPTPolicy:
             prompt_tokens=response.prompt_tokens,
             completion_tokens=response.completion_tokens,
             cached_prompt_tokens=response.cached_prompt_tokens,
+            reasoning_tokens=response.reasoning_tokens,
             cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
             latency_s=response.latency_s,
             cache_hit=response.cache_hit,

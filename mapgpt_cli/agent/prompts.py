@@ -92,7 +92,9 @@ class Prompt:
     def labels(self) -> tuple[str, ...]:
         return tuple(o.label for o in self.options)
 
-    def request(self, model: str, *, temperature: float, max_tokens: int | None) -> ChatRequest:
+    def request(
+        self, model: str, *, temperature: float, max_tokens: int | None, reasoning_effort: str | None = None
+    ) -> ChatRequest:
         """The Chat Completions request that asks `model` this prompt, in the prompt's reply format."""
         return ChatRequest(
             model,
@@ -101,6 +103,7 @@ class Prompt:
             max_tokens=max_tokens,
             response_format=self.response_format,
             json_schema=self.json_schema,
+            reasoning_effort=reasoning_effort,
         )
 
 

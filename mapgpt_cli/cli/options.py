@@ -52,7 +52,16 @@ _CLIENT_OPTIONS: dict[str, tuple[Any, Any]] = {
     "tpm": (int | None, typer.Option(None, "--tpm", help="Tokens per minute limit shared by all requests.")),
     "timeout_s": (
         float,
-        typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."),
+        typer.Option(
+            600.0,
+            "--timeout",
+            help="Seconds to wait for one answer once connected (then it is retried); CPU servers and reasoning "
+            "models can take minutes.",
+        ),
+    ),
+    "connect_timeout_s": (
+        float,
+        typer.Option(10.0, "--connect-timeout", help="Seconds to wait for the server to accept a connection."),
     ),
     "max_attempts": (
         int,

@@ -30,6 +30,8 @@ def _stats_text(p: RunProgress) -> str:
         text += f"  tok {p.prompt_tokens + p.completion_tokens:,}"
         if p.cached_prompt_tokens:
             text += f" ({100.0 * p.cached_prompt_tokens / max(1, p.prompt_tokens):.0f}% in cached)"
+        if p.reasoning_tokens:
+            text += f" ({p.reasoning_tokens:,} reasoning)"
         text += f"  ${p.cost_usd:.2f}"
     return text
 

@@ -79,6 +79,8 @@ def canonical_request_json(request: ChatRequest, base_url: str) -> str:
         "response_format": request.response_format,
         "json_schema": request.json_schema,
     }
+    if request.reasoning_effort is not None:  # only when set, so keys recorded before it existed stay valid
+        payload["reasoning_effort"] = request.reasoning_effort
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
 
 

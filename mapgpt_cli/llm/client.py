@@ -5,19 +5,22 @@ exponential backoff and jitter, honouring Retry-After, within a bounded number o
 total time. Other 4xx fail at once with the server's message. Failures that every later request
 would repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions
 API, a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a
-run instead of one episode. When a server rejects a response_format, the client steps down
-json_schema -> json_object -> text and remembers the level that worked. The API key is sent in the Authorization header only: it is redacted from
-every error and log line and never reaches the cache.
+run instead of one episode. A refusal that names a request parameter, whatever its status (a
+400, a 422, or a 500 as llama.cpp's server sends), steps that parameter down its ladder for the
+rest of the run (llm/params.py: json_schema -> json_object -> text, max_tokens <->
+max_completion_tokens, temperature -> left out); one with no rung left, or a refusal of image
+input, ends the run in one line. Until the server has answered once, requests go one at a time,
+so each adaptation costs one refused request, not one per request in flight. The API key is sent
+in the Authorization header only: it is redacted from every error and log line and never reaches
+the cache.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import time
 from typing import Any
-from urllib.parse import urlsplit
 
 import httpx
 from tenacity import RetryCallState
@@ -25,59 +28,55 @@ from tenacity import RetryCallState
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
+from mapgpt_cli.llm.endpoint import (
+    API_KEY_ENV,
+    BASE_URL_ENV,
+    DEFAULT_BASE_URL,
+    requires_api_key,
+    resolve_api_key,
+    resolve_base_url,
+)
+
+# Re-exported: callers that reach the server through the client import them from here.
+__all__ = [
+    "API_KEY_ENV",
+    "BASE_URL_ENV",
+    "DEFAULT_BASE_URL",
+    "ChatClient",
+    "ChatRequest",
+    "ChatResponse",
+    "resolve_api_key",
+    "resolve_base_url",
+]
+from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint, refused_parameter
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
-from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse, ClientStats
 from mapgpt_cli.llm.wire import (
     KeyedHTTPClient,
     cached_tokens,
     error_message,
-    is_format_complaint,
     one_line,
-    response_format_body,
+    reasoning_tokens,
     response_from_raw,
     usage_counts,
 )
 
 log = logging.getLogger("mapgpt.llm")
 
-DEFAULT_BASE_URL = "https://api.openai.com/v1"
-BASE_URL_ENV = "OPENAI_BASE_URL"
-API_KEY_ENV = "OPENAI_API_KEY"
-OPENAI_HOST = "api.openai.com"
+# A CPU server or a reasoning model can take minutes for one reply (the OpenAI SDK waits 600 s);
+# a server that does not even accept the connection is found out much sooner.
+DEFAULT_READ_TIMEOUT_S = 600.0
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
 
 
-def resolve_base_url(flag: str | None = None) -> str:
-    """The server: the flag, else $OPENAI_BASE_URL, else the OpenAI API; trailing slash removed."""
-    if flag:
-        url, source = flag, "--base-url"
-    elif os.environ.get(BASE_URL_ENV):
-        url, source = os.environ[BASE_URL_ENV], f"${BASE_URL_ENV}"
-    else:
-        url, source = DEFAULT_BASE_URL, "the default"
-    url = url.strip().rstrip("/")
-    parts = urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.netloc:
-        raise ConfigError(f"base URL {url!r} (from {source}) must look like http://host:port/v1 or https://host/v1")
-    return url
+class _ParameterRefused(Exception):
+    """The server refused one of the request's parameters (or its images)."""
 
-
-def requires_api_key(base_url: str) -> bool:
-    """Only the OpenAI API insists on a key; local servers run without one."""
-    return (urlsplit(base_url).hostname or "").lower() == OPENAI_HOST
-
-
-def resolve_api_key(env_name: str | None = None, *, base_url: str = DEFAULT_BASE_URL) -> str | None:
-    """The API key from $OPENAI_API_KEY (or the named variable); missing is an error only for api.openai.com."""
-    name = env_name or API_KEY_ENV
-    key = os.environ.get(name, "").strip() or None
-    if key is None and requires_api_key(base_url):
-        raise ConfigError(f"no API key: set ${name} (the key is read from the environment, never from a flag)")
-    return key
-
-
-class _FormatRejected(Exception):
-    """The server refused the response_format level tried."""
+    def __init__(self, parameter: str, shown: str) -> None:
+        super().__init__(shown)
+        self.parameter = parameter
+        self.shown = shown
 
 
 class ChatClient(KeyedHTTPClient):
@@ -90,7 +89,8 @@ class ChatClient(KeyedHTTPClient):
         *,
         cache: ResponseCache | None = None,
         cache_mode: str = "read-write",
-        timeout_s: float = 60,
+        timeout_s: float = DEFAULT_READ_TIMEOUT_S,
+        connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
         max_attempts: int = 6,
         max_connect_attempts: int = 3,
         max_consecutive_failures: int = 5,
@@ -100,6 +100,7 @@ class ChatClient(KeyedHTTPClient):
         backoff_base_s: float = 1.0,
         backoff_max_s: float = 30.0,
         refresh_cache: bool = False,
+        shape: RequestShape | None = None,
     ) -> None:
         if cache_mode not in CACHE_MODES:
             raise ConfigError(f"cache mode must be one of {', '.join(CACHE_MODES)}, not {cache_mode!r}")
@@ -111,12 +112,17 @@ class ChatClient(KeyedHTTPClient):
             raise ConfigError(
                 f"the request timeout (--timeout) must be a positive number of seconds, got {timeout_s:g}"
             )
+        if not connect_timeout_s > 0:
+            raise ConfigError(
+                f"the connect timeout (--connect-timeout) must be a positive number of seconds, got {connect_timeout_s:g}"
+            )
         self.base_url = base_url.rstrip("/")
         if not api_key and requires_api_key(self.base_url):
             raise ConfigError(f"no API key for {self.base_url}: set ${API_KEY_ENV}")
         self.cache = cache if cache_mode != "off" else None
         self.cache_mode = cache_mode
-        self.timeout_s = float(timeout_s)
+        self.timeout_s = float(timeout_s)  # waiting for the answer once connected
+        self.connect_timeout_s = float(connect_timeout_s)
         self.max_attempts = int(max_attempts)
         # Before the server has ever answered, a refused connection is most likely a wrong URL or
         # a server that is not running: give up after fewer attempts and stop the run.
@@ -133,11 +139,15 @@ class ChatClient(KeyedHTTPClient):
         # Without a shared limiter the client still adapts its concurrency to 429s.
         self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
         self.stats = ClientStats()
-        self._format_floor = 0  # index into RESPONSE_FORMATS of the most structured level that works
+        # The rung each adaptable parameter stands on (shared with the Batch API backend).
+        self.shape = shape or RequestShape()
         self._answered = False  # has the server given one usable Chat Completions answer yet?
+        self._fatal: FatalLLMError | None = None  # once a refusal ends the run, no request is sent again
+        self._probe: tuple[asyncio.AbstractEventLoop, asyncio.Lock] | None = None
+        self._sent_at: dict[int, float] = {}  # requests on the wire: id -> monotonic start
         self._connect(
             api_key,
-            httpx.Timeout(self.timeout_s, pool=None),
+            httpx.Timeout(self.timeout_s, connect=self.connect_timeout_s, pool=None),
             httpx.Limits(max_connections=max_connections, max_keepalive_connections=max_connections),
         )
 
@@ -148,7 +158,18 @@ class ChatClient(KeyedHTTPClient):
     @property
     def response_format_level(self) -> str:
         """The most structured response format this server has accepted so far."""
-        return RESPONSE_FORMATS[self._format_floor]
+        return self.shape.response_format
+
+    def pending(self) -> tuple[int, float]:
+        """(requests waiting for their answer now, seconds the oldest has waited), for a progress display."""
+        sent = list(self._sent_at.values())
+        return len(sent), (time.monotonic() - min(sent)) if sent else 0.0
+
+    def _probe_lock(self) -> asyncio.Lock:
+        loop = asyncio.get_running_loop()
+        if self._probe is None or self._probe[0] is not loop:
+            self._probe = (loop, asyncio.Lock())
+        return self._probe[1]
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The reply to one request: from the cache when recorded, else from the server."""
@@ -176,24 +197,14 @@ class ChatClient(KeyedHTTPClient):
                     f"cache miss in read-only mode for {request.model} request {key[:12]} "
                     f"(cache {self.cache.path}); record it with cache mode read-write"
                 )
-        level = max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)
-        retries = 0
-        while True:
-            try:
-                raw, attempts = await self._post_with_retries(request, RESPONSE_FORMATS[level])
-                retries += attempts - 1
-                break
-            except _FormatRejected:
-                # Never raised at the text level, so there is always a next level.
-                level += 1
-                self.stats.fallbacks_response_format += 1
-                self._format_floor = max(self._format_floor, level)
-                log.info(
-                    "server refused response_format %s; falling back to %s",
-                    RESPONSE_FORMATS[level - 1],
-                    RESPONSE_FORMATS[level],
-                )
-        used = RESPONSE_FORMATS[level]
+        probe = None
+        if not self._answered:
+            # Until the server has answered once, one request at a time: a refusal every request
+            # would meet is then met once, and answered once, instead of once per request in flight.
+            async with self._probe_lock():
+                if not self._answered:
+                    probe = await self._send(request)
+        raw, used, retries = probe or await self._send(request)
         if self.cache is not None and key is not None and self.cache_mode == "read-write":
             await self.cache.aput(
                 key,
@@ -205,6 +216,38 @@ class ChatClient(KeyedHTTPClient):
             )
         return self._response(raw, cache_hit=False, started=started, retries=retries, level=used)
 
+    async def _send(self, request: ChatRequest) -> tuple[dict[str, Any], str, int]:
+        """(raw answer, response format used, retries) of one request, stepping down refused parameters."""
+        retries = 0
+        while True:
+            if self._fatal is not None:
+                raise self._fatal
+            level = self.shape.level_for(request)
+            body = self.shape.body(request, level)
+            try:
+                raw, attempts = await self._post_with_retries(body, level)
+                return raw, level, retries + attempts - 1
+            except _ParameterRefused as refused:
+                self.stats.refused_requests += 1
+                self._adapt(refused, body, level, request.model)
+
+    def _adapt(self, refused: _ParameterRefused, body: dict[str, Any], level: str, model: str) -> None:
+        """Step the refused parameter down for the rest of the run, or end the run when no rung is left."""
+        adaptation = None if refused.parameter not in body else self.shape.step_down(refused.parameter, body, level)
+        if adaptation is None:
+            self._fatal = FatalLLMError(
+                self._redact(
+                    f"model server refused the request: {refused.shown}; {refusal_hint(refused.parameter, model=model)}"
+                )
+            )
+            raise self._fatal
+        if adaptation.new:
+            self.stats.parameter_adaptations += 1
+            if refused.parameter == RESPONSE_FORMAT:
+                self.stats.fallbacks_response_format += 1
+            # Once per run: the manifest and the closing lines say where each ladder ended.
+            log.warning("the model server refused a request (%s); from now on %s", refused.shown, adaptation.describe())
+
     def _response(
         self, raw: dict[str, Any], *, cache_hit: bool, started: float, retries: int, level: str
     ) -> ChatResponse:
@@ -212,24 +255,9 @@ class ChatClient(KeyedHTTPClient):
             raw, cache_hit=cache_hit, latency_s=time.monotonic() - started, retries=retries, level=level
         )
 
-    def _body(self, request: ChatRequest, level: str) -> dict[str, Any]:
-        body: dict[str, Any] = {
-            "model": request.model,
-            "messages": list(request.messages),
-            "temperature": request.temperature,
-        }
-        if request.max_tokens is not None:
-            body["max_tokens"] = request.max_tokens
-        response_format = response_format_body(request, level)
-        if response_format is not None:
-            body["response_format"] = response_format
-        return body
-
     def request_body(self, request: ChatRequest, level: str | None = None) -> dict[str, Any]:
         """The JSON body complete() would POST for this request (at `level`, else the level that works now)."""
-        if level is None:
-            level = RESPONSE_FORMATS[max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)]
-        return self._body(request, level)
+        return self.shape.body(request, level or self.shape.level_for(request))
 
     def _stop(self, state: RetryCallState) -> bool:
         exc = failure(state)
@@ -248,8 +276,7 @@ class ChatClient(KeyedHTTPClient):
             getattr(state, "upcoming_sleep", 0.0) or 0.0,
         )
 
-    async def _post_with_retries(self, request: ChatRequest, level: str) -> tuple[dict[str, Any], int]:
-        body = self._body(request, level)
+    async def _post_with_retries(self, body: dict[str, Any], level: str) -> tuple[dict[str, Any], int]:
         estimate = estimate_request_tokens(body)
         started = time.monotonic()
         attempts = 0
@@ -258,6 +285,17 @@ class ChatClient(KeyedHTTPClient):
                 with attempt:
                     attempts += 1
                     raw = await self._post_once(body, level, estimate)
+        except FatalLLMError:
+            raise
+        except LLMError as exc:
+            # A refusal that is not about a parameter (e.g. one prompt too long) fails one episode;
+            # the same refusal for request after request ends the run.
+            self._consecutive_failures += 1
+            if self._consecutive_failures >= self.max_consecutive_failures:
+                raise FatalLLMError(
+                    f"{exc}; {self._consecutive_failures} requests in a row were refused, so the run stops"
+                ) from None
+            raise
         except TransientError as exc:
             elapsed = time.monotonic() - started
             message = (
@@ -283,16 +321,27 @@ class ChatClient(KeyedHTTPClient):
     async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict[str, Any]:
         async with self.rate_limiter.permit(estimate) as permit:
             self.stats.http_calls += 1
+            token = object()
+            self._sent_at[id(token)] = time.monotonic()
             try:
-                response = await asyncio.wait_for(self._http.post(self.endpoint, json=body), self.timeout_s)
+                # httpx's timeouts are per phase (connect, each read); this one bounds the whole answer.
+                response = await asyncio.wait_for(
+                    self._http.post(self.endpoint, json=body), self.timeout_s + self.connect_timeout_s
+                )
+            except httpx.ConnectTimeout:
+                raise TransientError(f"no connection within {self.connect_timeout_s:g} s", connect=True) from None
             except (asyncio.TimeoutError, httpx.TimeoutException):
-                raise TransientError(f"no answer within {self.timeout_s:g} s") from None
+                raise TransientError(
+                    f"no answer within {self.timeout_s:g} s (a slow server or a long reasoning model: raise --timeout)"
+                ) from None
             except httpx.TransportError as exc:
                 detail = one_line(self._redact(str(exc))) or type(exc).__name__
                 raise TransientError(
                     f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)
                 ) from None
-            raw = self._check(response, level, permit)
+            finally:
+                del self._sent_at[id(token)]
+            raw = self._check(response, body, permit)
             self._answered = True
             prompt_tokens, completion_tokens = usage_counts(raw)
             if prompt_tokens is not None or completion_tokens is not None:
@@ -300,6 +349,7 @@ class ChatClient(KeyedHTTPClient):
                 self.stats.prompt_tokens += prompt_tokens or 0
                 self.stats.completion_tokens += completion_tokens or 0
                 self.stats.cached_prompt_tokens += cached_tokens(raw) or 0
+                self.stats.reasoning_tokens += reasoning_tokens(raw) or 0
             return raw
 
     def _not_chat_completions(self, what: str) -> LLMError:
@@ -309,8 +359,8 @@ class ChatClient(KeyedHTTPClient):
             )
         )
 
-    def _check(self, response: httpx.Response, level: str, permit: Any) -> dict[str, Any]:
-        """The parsed body of a usable answer; raises TransientError, _FormatRejected or LLMError otherwise."""
+    def _check(self, response: httpx.Response, body: dict[str, Any], permit: Any) -> dict[str, Any]:
+        """The parsed body of a usable answer; raises TransientError, _ParameterRefused or LLMError otherwise."""
         status = response.status_code
         message, param = error_message(response)
         shown = one_line(self._redact(message)) if message else None
@@ -319,12 +369,15 @@ class ChatClient(KeyedHTTPClient):
             self.stats.rate_limited += 1
             permit.record_rate_limited(retry_after)
             raise TransientError(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
+        if status >= 400 and status not in (401, 403):
+            # Whatever the status: llama.cpp's server refuses json_schema with a 500.
+            refused = refused_parameter(message or response.text, param, body)
+            if refused is not None:
+                raise _ParameterRefused(refused, f"HTTP {status}: {shown or one_line(self._redact(response.text))}")
         if status >= 500:
             raise TransientError(
                 f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
             )
-        if status in (400, 422) and level != "text" and is_format_complaint(message, param):
-            raise _FormatRejected(shown or f"{status} about response_format")
         if status in (404, 405) and message is None:
             raise self._not_chat_completions(f"HTTP {status} on POST")
         if 300 <= status < 400:

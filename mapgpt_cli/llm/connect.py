@@ -13,6 +13,8 @@ from mapgpt_cli.config import CacheMode, ClientConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
+from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.llm.params import RequestShape
 from mapgpt_cli.llm.ratelimit import RateLimiter
 
 # Seconds of the first retry's backoff (doubling after each failure). Tests and local servers
@@ -20,7 +22,7 @@ from mapgpt_cli.llm.ratelimit import RateLimiter
 BACKOFF_ENV = "MAPGPT_BACKOFF_BASE_S"
 DEFAULT_BACKOFF_BASE_S = 1.0
 # The cache mode and the retry budget are spelled the same in ClientConfig and ChatClient.
-_SAME_NAMED = ("cache_mode", "timeout_s", "max_attempts", "max_retry_time_s", "refresh_cache")
+_SAME_NAMED = ("cache_mode", "timeout_s", "connect_timeout_s", "max_attempts", "max_retry_time_s", "refresh_cache")
 
 
 def backoff_base_s() -> float:
@@ -42,8 +44,13 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / default_cache_path().name if cache_dir else default_cache_path()
 
 
-def chat_client(config: ClientConfig, *, max_connections: int) -> tuple[ChatClient, ResponseCache | None]:
-    """The client `config` describes with `max_connections` requests in flight, and its cache (to close after it)."""
+def chat_client(
+    config: ClientConfig, *, max_connections: int, spec: ModelSpec | None = None
+) -> tuple[ChatClient, ResponseCache | None]:
+    """The client `config` describes with `max_connections` requests in flight, and its cache (to close after it).
+
+    `spec`: the model, whose table row says which request parameters to start with (llm/params.py).
+    """
     base_url = resolve_base_url(config.base_url)
     api_key = resolve_api_key(config.api_key_env, base_url=base_url)
     backoff_s = backoff_base_s()
@@ -59,6 +66,9 @@ def chat_client(config: ClientConfig, *, max_connections: int) -> tuple[ChatClie
         max_connections=max_connections,
         rate_limiter=limiter,
         backoff_base_s=backoff_s,
+        shape=None
+        if spec is None
+        else RequestShape.starting_at(spec.first_response_format, reasoning_model=spec.reasoning),
         **same,
     )
     return client, cache

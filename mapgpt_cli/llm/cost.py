@@ -29,8 +29,16 @@ def cost_usd(
     ) / TOKENS_PER_PRICE_UNIT
 
 
+def billed_output_tokens(completion_tokens: int | None, reasoning_tokens: int | None) -> int:
+    """Output tokens to bill: OpenAI counts reasoning tokens inside completion_tokens; a server whose
+    reasoning count exceeds its completion count reports them beside it, and both are output."""
+    completion, reasoning = completion_tokens or 0, reasoning_tokens or 0
+    return completion if reasoning <= completion else completion + reasoning
+
+
 def response_cost_usd(spec: ModelSpec, response: ChatResponse, *, count_cache_hits: bool = False) -> float:
     """USD spent on one response: a cache hit costs nothing unless `count_cache_hits` (the cost of recording it)."""
     if response.cache_hit and not count_cache_hits:
         return 0.0
-    return cost_usd(spec, response.prompt_tokens, response.completion_tokens, response.cached_prompt_tokens)
+    output = billed_output_tokens(response.completion_tokens, response.reasoning_tokens)
+    return cost_usd(spec, response.prompt_tokens, output, response.cached_prompt_tokens)

@@ -9,6 +9,7 @@ from typing import Any
 
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.errors import ConfigError, did_you_mean
+from mapgpt_cli.llm.types import RESPONSE_FORMATS
 
 OUTPUTS = ("text", "json")
 OBSERVATIONS = ("images", "text")
@@ -43,6 +44,10 @@ class ModelSpec:
     cached_input_per_1m_usd: float | None = None
     # Text-only models see each view as a description written by a separate captioning stage.
     two_stage: bool = False
+    # A reasoning model (gpt-5.x, o-series): sent max_completion_tokens and no temperature from the start.
+    reasoning: bool = False
+    # The most structured response format to ask for first; older snapshots have no json_schema.
+    first_response_format: str = "json_schema"
 
     def __post_init__(self) -> None:
         if self.output not in OUTPUTS:
@@ -53,6 +58,8 @@ class ModelSpec:
             raise ValueError(f"{self.alias}: image observations need a model that supports images")
         if self.image_limit is not None and self.image_limit < 1:
             raise ValueError(f"{self.alias}: image_limit must be positive or None")
+        if self.first_response_format not in RESPONSE_FORMATS:
+            raise ValueError(f"{self.alias}: first_response_format must be one of {RESPONSE_FORMATS}")
 
     @property
     def price(self) -> ModelPrice:
@@ -66,12 +73,23 @@ class ModelSpec:
 # tokens as OpenAI publishes them for these snapshots; override with --prices FILE.
 # One row a model, in ModelSpec's field order: alias, model sent, supports images, output,
 # observations, image limit, USD/1M input, USD/1M output.
+# The current models' prices are OpenAI's published standard (short-context) rates as its pricing
+# page gave them on 2026-11-05 (gpt-5, gpt-5-mini, gpt-4.1, o3); gpt-5.1's are its launch list
+# prices of 2025-11-13, the same as gpt-5's. Reasoning models bill their hidden reasoning tokens
+# as output tokens (inside completion_tokens).
+# fmt: off
 _BUILTIN: tuple[ModelSpec, ...] = (
     ModelSpec("gpt-4v", "gpt-4-vision-preview", True, "text", "images", None, 10.0, 30.0),
     ModelSpec("gpt-4o", "gpt-4o-2024-08-06", True, "json", "images", 20, 2.5, 10.0, cached_input_per_1m_usd=1.25),
     ModelSpec("gpt-4", "gpt-4-0613", False, "text", "text", None, 30.0, 60.0, two_stage=True),
-    ModelSpec("gpt-3.5", "gpt-3.5-turbo-0125", False, "text", "text", None, 0.5, 1.5),
+    ModelSpec("gpt-3.5", "gpt-3.5-turbo-0125", False, "text", "text", None, 0.5, 1.5, first_response_format="json_object"),
+    ModelSpec("gpt-4.1", "gpt-4.1-2025-04-14", True, "json", "images", None, 2.0, 8.0, cached_input_per_1m_usd=0.5),
+    ModelSpec("gpt-5", "gpt-5-2025-08-07", True, "json", "images", None, 1.25, 10.0, cached_input_per_1m_usd=0.125, reasoning=True),
+    ModelSpec("gpt-5.1", "gpt-5.1-2025-11-13", True, "json", "images", None, 1.25, 10.0, cached_input_per_1m_usd=0.125, reasoning=True),
+    ModelSpec("gpt-5-mini", "gpt-5-mini-2025-08-07", True, "json", "images", None, 0.25, 2.0, cached_input_per_1m_usd=0.025, reasoning=True),
+    ModelSpec("o3", "o3-2025-04-16", True, "json", "images", None, 2.0, 8.0, cached_input_per_1m_usd=0.5, reasoning=True),
 )
+# fmt: on
 BUILTIN_MODELS: dict[str, ModelSpec] = {spec.alias: spec for spec in _BUILTIN}
 
 # Published list prices of OpenAI API model names reachable as `openai:<model>` (USD per 1M:
@@ -90,7 +108,13 @@ PUBLISHED_PRICES: dict[str, ModelPrice] = {
     "gpt-4-0613": ModelPrice(30.0, 60.0, None),
     "gpt-3.5-turbo": ModelPrice(0.5, 1.5, None),
     "gpt-3.5-turbo-0125": ModelPrice(0.5, 1.5, None),
+    **{spec.model: spec.price for spec in _BUILTIN if spec.reasoning or spec.alias == "gpt-4.1"},
 }
+# Snapshots from before structured outputs (json_schema, 2024-08-06): asked for json_object first,
+# as the official MapGPT code asks gpt-4o-2024-05-13, instead of paying for a refused request.
+PREDATES_STRUCTURED_OUTPUTS = frozenset(
+    {"gpt-4o-2024-05-13", "gpt-4-turbo", "gpt-4-turbo-2024-04-09", "gpt-3.5-turbo", "gpt-3.5-turbo-0125"}
+)
 
 
 def known_aliases() -> tuple[str, ...]:
@@ -168,6 +192,7 @@ def resolve_model(
             output_per_1m_usd=published.output_per_1m_usd if published else 0.0,
             price_known=published is not None,
             cached_input_per_1m_usd=published.cached_input_per_1m_usd if published else None,
+            first_response_format="json_object" if model in PREDATES_STRUCTURED_OUTPUTS else "json_schema",
         )
     elif key == "heuristic":
         raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")

@@ -11,6 +11,8 @@ from typing import Any
 
 # Most to least structured; a rejected level falls back to the next one.
 RESPONSE_FORMATS = ("json_schema", "json_object", "text")
+# What OpenAI's reasoning models take as `reasoning_effort`.
+REASONING_EFFORTS = ("minimal", "low", "medium", "high")
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,7 @@ class ChatRequest:
     max_tokens: int | None = None
     response_format: str = "text"  # "text" | "json_schema" | "json_object"
     json_schema: dict[str, Any] | None = None  # the reply's JSON Schema, or a full {"name", "schema", "strict"} object
+    reasoning_effort: str | None = None  # a reasoning model's effort (minimal, low, medium, high); None = not sent
 
     def __post_init__(self) -> None:
         if not isinstance(self.messages, tuple):
@@ -33,6 +36,8 @@ class ChatRequest:
             raise ValueError("response_format json_schema needs a json_schema")
         if self.max_tokens is not None and self.max_tokens <= 0:
             raise ValueError("max_tokens must be positive")
+        if self.reasoning_effort is not None and self.reasoning_effort not in REASONING_EFFORTS:
+            raise ValueError(f"reasoning_effort must be one of {REASONING_EFFORTS}, not {self.reasoning_effort!r}")
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,8 @@ class ChatResponse:
     raw: dict[str, Any]
     finish_reason: str | None = None
     cached_prompt_tokens: int | None = None  # usage.prompt_tokens_details.cached_tokens, when reported
+    # usage.completion_tokens_details.reasoning_tokens, when reported; OpenAI counts them inside completion_tokens.
+    reasoning_tokens: int | None = None
 
 
 @dataclass
@@ -62,3 +69,6 @@ class ClientStats:
     prompt_tokens: int = 0  # as reported by the server, cache hits excluded
     completion_tokens: int = 0
     cached_prompt_tokens: int = 0  # of prompt_tokens, served from the provider's prompt cache
+    reasoning_tokens: int = 0  # of completion_tokens, a reasoning model's hidden thinking
+    refused_requests: int = 0  # answered by a refusal of a request parameter, then sent again adapted
+    parameter_adaptations: int = 0  # steps down a parameter's ladder (response_format ones counted above too)

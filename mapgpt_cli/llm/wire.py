@@ -9,7 +9,7 @@ from typing import Any, TypeVar
 import httpx
 
 from mapgpt_cli.llm.messages import message_text
-from mapgpt_cli.llm.types import ChatRequest, ChatResponse
+from mapgpt_cli.llm.types import ChatResponse
 
 _MAX_MESSAGE_CHARS = 300
 
@@ -35,6 +35,8 @@ def error_message(response: httpx.Response) -> tuple[str | None, str | None]:
         )
     if isinstance(error, str):
         return error, None
+    if isinstance(error, list) and error:  # FastAPI's validation list: [{"loc": [...], "msg": ...}, ...]
+        return str(error), None
     if isinstance(body.get("message"), str):
         return body["message"], None
     return None, None
@@ -59,22 +61,21 @@ def usage_counts(raw: dict[str, Any]) -> tuple[int | None, int | None]:
     return count("prompt_tokens"), count("completion_tokens")
 
 
-def cached_tokens(raw: dict[str, Any]) -> int | None:
-    """usage.prompt_tokens_details.cached_tokens (OpenAI's prompt caching), None when not reported."""
+def _usage_detail(raw: dict[str, Any], details_name: str, name: str) -> int | None:
     usage = raw.get("usage")
-    details = usage.get("prompt_tokens_details") if isinstance(usage, dict) else None
-    value = details.get("cached_tokens") if isinstance(details, dict) else None
+    details = usage.get(details_name) if isinstance(usage, dict) else None
+    value = details.get(name) if isinstance(details, dict) else None
     return int(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
 
 
-def response_format_body(request: ChatRequest, level: str) -> dict[str, Any] | None:
-    if level == "text":
-        return None
-    if level == "json_object":
-        return {"type": "json_object"}
-    schema = request.json_schema or {}
-    wrapped = schema if "schema" in schema and "name" in schema else {"name": "reply", "schema": schema}
-    return {"type": "json_schema", "json_schema": wrapped}
+def cached_tokens(raw: dict[str, Any]) -> int | None:
+    """usage.prompt_tokens_details.cached_tokens (OpenAI's prompt caching), None when not reported."""
+    return _usage_detail(raw, "prompt_tokens_details", "cached_tokens")
+
+
+def reasoning_tokens(raw: dict[str, Any]) -> int | None:
+    """usage.completion_tokens_details.reasoning_tokens (a reasoning model's hidden thinking), None when not reported."""
+    return _usage_detail(raw, "completion_tokens_details", "reasoning_tokens")
 
 
 def response_from_raw(
@@ -95,6 +96,7 @@ def response_from_raw(
         raw=raw,
         finish_reason=choice.get("finish_reason"),
         cached_prompt_tokens=cached_tokens(raw),
+        reasoning_tokens=reasoning_tokens(raw),
     )
 
 

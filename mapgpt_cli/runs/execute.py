@@ -211,6 +211,7 @@ def execute_run(
             "prompt_tokens": counted.prompt_tokens,
             "completion_tokens": counted.completion_tokens,
             "cached_prompt_tokens": counted.cached_prompt_tokens,
+            "reasoning_tokens": counted.reasoning_tokens,
             "cost_usd": counted.cost_usd,
             **handle.stats(),
         }

@@ -36,6 +36,7 @@ class RunProgress:
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cached_prompt_tokens: int = 0
+    reasoning_tokens: int = 0
     cost_usd: float = 0.0
     api_errors: int = 0
     parse_fallbacks: int = 0
@@ -52,6 +53,7 @@ class RunProgress:
         self.prompt_tokens += line["tokens"]["prompt"]
         self.completion_tokens += line["tokens"]["completion"]
         self.cached_prompt_tokens += line["tokens"].get("cached_prompt", 0)
+        self.reasoning_tokens += line["tokens"].get("reasoning", 0)
         self.cost_usd += line["cost_usd"]
         self.api_errors += line["status"] == "api_error"
         self.parse_fallbacks += sum(1 for s in line["steps"] if s["parse_status"].startswith("fallback"))
@@ -86,7 +88,11 @@ def _log_task_once(steps: list[dict[str, Any]]) -> None:
 def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: str, duration_s: float) -> dict[str, Any]:
     """The JSON record of one finished episode in episodes.jsonl."""
     steps = [asdict(s) for s in run.steps]
+    for step in steps:
+        if step.get("reasoning_tokens") is None:  # only where reported: lines of other models stay as they were
+            step.pop("reasoning_tokens", None)
     _log_task_once(steps)
+    reasoning_tokens = sum(s.reasoning_tokens or 0 for s in run.steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
     completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
     cached_prompt_tokens = sum(s.cached_prompt_tokens or 0 for s in run.steps)
@@ -101,7 +107,12 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
         "error": run.error,
         "trajectory": [[vp, heading, elevation] for vp, heading, elevation in run.trajectory],
         "metrics": metrics,
-        "tokens": {"prompt": prompt_tokens, "completion": completion_tokens, "cached_prompt": cached_prompt_tokens},
+        "tokens": {
+            "prompt": prompt_tokens,
+            "completion": completion_tokens,
+            "cached_prompt": cached_prompt_tokens,
+            **({"reasoning": reasoning_tokens} if reasoning_tokens else {}),
+        },
         "cost_usd": sum(s.cost_usd for s in run.steps),
         "retries": sum(s.retries for s in run.steps),
         "duration_s": round(duration_s, 4),

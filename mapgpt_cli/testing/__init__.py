@@ -2,14 +2,16 @@
 
 `http_server` is the reusable HTTP layer (a thread on 127.0.0.1, a request log), `faults` the
 seeded fault plans, `responders` what a scripted server answers, `scripted_server` the
-Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`).
+Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`), `server_profiles`
+what real servers (OpenAI's reasoning models, llama.cpp) refuse and how they say it.
 """
 
 from mapgpt_cli.agent.action_options import parse_action_options
 from mapgpt_cli.testing.faults import FAULT_KINDS, TRANSIENT_FAULTS, FaultPlan
 from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer, RecordedRequest
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
-from mapgpt_cli.testing.scripted_server import CHAT_PATH, MODELS_PATH, ScriptedChatServer
+from mapgpt_cli.testing.scripted_server import CHAT_PATH, MODELS_PATH, PROFILES, ScriptedChatServer
+from mapgpt_cli.testing.server_profiles import ServerProfile
 from mapgpt_cli.testing.usage import TokenUsage
 
 __all__ = [
@@ -17,6 +19,7 @@ __all__ = [
     "FAULT_KINDS",
     "LOOPBACK",
     "MODELS_PATH",
+    "PROFILES",
     "TRANSIENT_FAULTS",
     "Exchange",
     "FaultPlan",
@@ -25,6 +28,7 @@ __all__ = [
     "Responder",
     "ScriptedChatServer",
     "ScriptedHTTPError",
+    "ServerProfile",
     "TokenUsage",
     "estimate_usage",
     "first_move_responder",

@@ -24,6 +24,7 @@ from typing import Any
 from mapgpt_cli.testing.faults import FaultPlan
 from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+from mapgpt_cli.testing.server_profiles import ServerProfile
 from mapgpt_cli.testing.usage import TokenUsage
 
 # (request body, reply) -> the completion's `usage` object; see testing/usage.TokenUsage.
@@ -47,6 +48,7 @@ class ScriptedChatServer(LoopbackServer):
         port: int = 0,
         include_usage: bool = True,
         usage: UsageCounter | None = None,
+        profile: ServerProfile | None = None,
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s cannot be negative")
@@ -56,6 +58,7 @@ class ScriptedChatServer(LoopbackServer):
         self.faults = faults or FaultPlan()
         self.include_usage = include_usage
         self.usage = usage  # None: estimate usage from text length
+        self.profile = profile or ServerProfile()  # what it refuses, as a real server would
 
     @property
     def base_url(self) -> str:
@@ -84,6 +87,11 @@ class ScriptedChatServer(LoopbackServer):
         self._answer(exchange, body)
 
     def _answer(self, exchange: Exchange, body: dict[str, Any]) -> None:
+        refusal = self.profile.refusal(body)
+        if refusal is not None:
+            status, message, param, code = refusal
+            exchange.send_error(status, message, param=param, code=code)
+            return
         fmt = body.get("response_format")
         fmt_type = fmt.get("type") if isinstance(fmt, dict) else None
         if (fmt_type == "json_schema" and self.faults.reject_json_schema) or (
@@ -115,6 +123,10 @@ class ScriptedChatServer(LoopbackServer):
                 "completion_tokens": completion_tokens,
                 "total_tokens": prompt_tokens + completion_tokens,
             }
+        thinking = self.profile.reasoning_usage(int(usage["completion_tokens"]), body)
+        if thinking:
+            usage = {**usage, **thinking}
+            usage["total_tokens"] = usage["prompt_tokens"] + usage["completion_tokens"]
         if exchange is not None:
             cached = (usage.get("prompt_tokens_details") or {}).get("cached_tokens", 0)
             exchange.usage = (usage["prompt_tokens"], usage["completion_tokens"], cached)
@@ -172,6 +184,14 @@ class ScriptedChatServer(LoopbackServer):
         exchange.send_bytes(404, b"<html><body><h1>404 Not Found</h1></body></html>", "text/html; charset=utf-8")
 
 
+PROFILES = {
+    "openai": ServerProfile(),
+    "reasoning": ServerProfile(reasoning_model=True),
+    "llama-cpp-python": ServerProfile(json_schema_500=True),
+    "llama-server-text": ServerProfile(images_500=True),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Serve the built-in first-move responder until interrupted."""
     parser = argparse.ArgumentParser(
@@ -182,6 +202,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--latency", type=float, default=0.0, help="seconds to wait before each answer")
     parser.add_argument("--fault-rate", type=float, default=0.0, help="share of requests that get a transient fault")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draw")
+    parser.add_argument(
+        "--profile",
+        choices=("openai", "reasoning", "llama-cpp-python", "llama-server-text"),
+        default="openai",
+        help="refuse what that server refuses: reasoning (max_tokens, temperature 0), llama-cpp-python "
+        "(json_schema with a 500), llama-server-text (images with a 500)",
+    )
     parser.add_argument(
         "--real-tokens",
         action="store_true",
@@ -195,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         port=args.port,
         faults=FaultPlan(rate=args.fault_rate, seed=args.seed),
         usage=TokenUsage() if args.real_tokens else None,
+        profile=PROFILES[args.profile],
     )
     return serve_until_interrupted(server, "Chat Completions")
 

@@ -117,7 +117,7 @@ def plan_captions(options: CaptionOptions) -> CaptionPlan:
 async def _caption(
     options: CaptionOptions, plan: CaptionPlan, on_view: Callable[[CaptionProgress], None] | None
 ) -> CaptionProgress:
-    client, cache = chat_client(options.client, max_connections=options.max_connections)
+    client, cache = chat_client(options.client, max_connections=options.max_connections, spec=plan.spec)
     try:
         async with client:
             return await caption_views(

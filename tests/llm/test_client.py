@@ -247,20 +247,31 @@ def test_connection_refused_is_retried_then_reported():
     assert "after 2 attempts" in message and "connection failed" in message and base_url in message
 
 
-def test_requests_run_concurrently():
-    k, latency_s = 8, 0.3
+def test_requests_run_concurrently_once_the_server_has_answered():
+    k = 8
 
     async def many(base_url):
         async with fast_client(base_url) as client:
+            # The first request goes alone (a refusal every request would meet is met once).
+            await client.complete(user_request("first"))
             return await asyncio.gather(*(client.complete(user_request(f"{i}")) for i in range(k)))
 
-    with ScriptedChatServer(latency_s=latency_s) as srv:
-        started = time.monotonic()
+    with ScriptedChatServer(latency_s=0.3) as srv:
         responses = run(many(srv.base_url))
-        elapsed = time.monotonic() - started
         assert srv.max_in_flight == k
     assert len(responses) == k
-    assert elapsed < k * latency_s * 0.75  # sequential calls would take k * latency
+
+
+def test_before_the_first_answer_requests_go_one_at_a_time():
+    async def many(base_url):
+        async with fast_client(base_url) as client:
+            return await asyncio.gather(*(client.complete(user_request(f"{i}")) for i in range(4)))
+
+    with ScriptedChatServer(latency_s=0.2) as srv:
+        run(many(srv.base_url))
+        first, second = sorted(srv.requests, key=lambda r: r.received_at)[:2]
+    # The second request arrives only once the first is answered; the others may then overlap.
+    assert second.received_at >= first.finished_at
 
 
 def test_max_connections_caps_requests_in_flight():

@@ -42,8 +42,8 @@ def test_custom_openai_models_default_to_text_with_unknown_price():
 
 
 def test_unknown_alias_lists_the_known_ones():
-    with pytest.raises(ConfigError, match=r"unknown --llm 'gpt-5'.*gpt-4o.*openai:<model>"):
-        resolve_model("gpt-5")
+    with pytest.raises(ConfigError, match=r"unknown --llm 'gpt-6'.*gpt-4o.*openai:<model>"):
+        resolve_model("gpt-6")
     with pytest.raises(ConfigError, match=r"unknown --llm 'gtp-4o' \(did you mean gpt-4o\?\); use one of: gpt-4v"):
         resolve_model("gtp-4o")
     agents = ("oracle", "stop", "random", "heuristic")
