@@ -29,3 +29,7 @@ class AgentHandle:
     stats: Callable[[], dict[str, Any]] = field(default=_no_stats)
     tracker: LockstepBackend | None = None  # a Batch API backend: the runner tells it how many episodes are live
     model: str | None = None  # the model name sent to the server (a pinned snapshot for the aliases)
+    # Where the client's request parameters ended (llm/params.RequestShape.to_json): for the manifest.
+    request_shape: Callable[[], dict[str, Any]] = field(default=_no_stats)
+    # Requests waiting for their answer now and the oldest one's wait in seconds, for a progress display.
+    pending: Callable[[], tuple[int, float]] | None = None

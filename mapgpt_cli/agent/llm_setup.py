@@ -49,10 +49,13 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
             stats=lambda: {"llm": asdict(client.stats), "batch": lockstep.stats_dict()},
             tracker=lockstep,
             model=spec.model,
+            request_shape=client.shape.to_json,
         )
     return AgentHandle(
         agent=MapGPTAgent(mapgpt, client, spec),
         aclose=aclose,
         stats=lambda: {"llm": asdict(client.stats)},
         model=spec.model,
+        request_shape=client.shape.to_json,
+        pending=client.pending,
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -10,7 +11,7 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, QuietOption, SplitOption, client_options
-from mapgpt_cli.cli.progress import counting_bar
+from mapgpt_cli.cli.progress import counting_bar, waiting_text
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
@@ -108,6 +109,12 @@ def run_command(
         None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
     ),
     seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
+    reasoning_effort: str | None = typer.Option(
+        None,
+        "--reasoning-effort",
+        metavar="EFFORT",
+        help="minimal, low, medium or high: sent as reasoning_effort to a reasoning model (gpt-5.x, o-series).",
+    ),
     subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
     reverie_spl: str = typer.Option(
         "annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."
@@ -189,6 +196,7 @@ def run_command(
         notes.append(
             f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`"
         )
+    notes.extend(request_notes(run))
     if run.get("image_limit_episodes"):
         notes.append(f"{run['image_limit_episodes']} episodes ended at the image limit (--image-overflow stop)")
     if run.get("stopped_by_cost_limit"):
@@ -204,16 +212,35 @@ def run_command(
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 
 
+def request_notes(run: dict[str, Any]) -> list[str]:
+    """Closing lines on how the requests were sent: parameters the server refused, greedy or not, reasoning."""
+    notes = []
+    request = run.get("request") or {}
+    if request.get("adapted"):
+        notes.append(f"the model server refused some request parameters; sent instead: {'; '.join(request['adapted'])}")
+    if request.get("temperature") == "omitted":
+        notes.append(
+            "temperature was not sent (the model takes only its default), so this run is not greedy: "
+            "a rerun without the cache may choose differently"
+        )
+    if run.get("reasoning_tokens"):
+        notes.append(f"reasoning tokens: {run['reasoning_tokens']:,} (inside the completion tokens, billed as output)")
+    return notes
+
+
 def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> RunResult:
     # A bar is for a person watching; in a pipe or a log it would only be a stale last frame.
     if quiet or not console.is_terminal:
         return execute_run(config)
-    progress = counting_bar(console, "{task.description}")
+    pending: list[Callable[[], tuple[int, float]]] = []  # the client's, once the run has started
+    progress = counting_bar(console, "{task.description}", live=lambda: waiting_text(pending[0]()) if pending else "")
     # Shown from the start; its total is known once the episodes are selected.
     task_id = progress.add_task(config.agent.llm, total=None, stats="")
 
     def on_start(p: RunProgress, run_dir: Path) -> None:
         progress.update(task_id, total=p.total)
+        if p.pending is not None:
+            pending.append(p.pending)
 
     def on_episode(line: dict[str, Any], p: RunProgress) -> None:
         progress.update(task_id, completed=p.done, stats=_stats_text(p))

@@ -186,7 +186,7 @@ def execute_run(
             retried = sum(1 for ep in episodes if ep.instr_id in failed)
         try:
             if on_start is not None:
-                on_start(RunProgress(total=len(episodes)), run_dir)
+                on_start(RunProgress(total=len(episodes), pending=handle.pending), run_dir)
             outcome = asyncio.run(_run(handle, episodes, store, data_dir, config, on_episode))
         except FatalLLMError as exc:
             saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
@@ -215,6 +215,11 @@ def execute_run(
             "cost_usd": counted.cost_usd,
             **handle.stats(),
         }
+        request = handle.request_shape()
+        if request:
+            # Where each request parameter's ladder ended (e.g. json_object, max_completion_tokens, no temperature).
+            summary["run"]["request"] = request
+            store.manifest["request"] = request
         store.finish(summary, now_iso())
     except BaseException:
         # A run that fails before its first episode (a missing image, a refused key) leaves no

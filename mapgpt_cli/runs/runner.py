@@ -41,6 +41,8 @@ class RunProgress:
     api_errors: int = 0
     parse_fallbacks: int = 0
     stopped_by_cost_limit: bool = False
+    # (requests waiting for an answer, seconds the oldest has waited), when the agent talks to a server.
+    pending: Callable[[], tuple[int, float]] | None = field(default=None, repr=False, compare=False)
 
     def add(self, line: dict[str, Any]) -> None:
         self.done += 1
