@@ -93,6 +93,7 @@ class LikeRun:
     plan: str | None
     latency_s: float | None
     config: dict[str, Any]
+    reasoning_share: float = 0.0  # of its completion tokens, the reasoning tokens the run reported
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,7 @@ def read_like_run(run_dir: Path) -> LikeRun:
         plan=plans[len(plans) // 2] if plans else None,
         latency_s=statistics.fmean(latencies) if latencies else None,
         config=dict(run.manifest.get("config") or {}),
+        reasoning_share=sum(s.get("reasoning_tokens") or 0 for s in steps) / sum(s["completion_tokens"] for s in steps),
     )
 
 
@@ -296,6 +298,13 @@ def estimate_run(
     output_tokens = calls * output_per_step
     if not spec.price_known:
         notes.append(f"no price is known for {spec.model}: costs show as 0; give one with --prices FILE")
+    if (spec.reasoning or run.agent.reasoning_effort is not None) and like_run is None:
+        notes.append(
+            "reasoning tokens are not estimated: a reasoning model's hidden tokens are billed as output and can "
+            "be many times the reply; --like a finished run of this model counts them"
+        )
+    elif like_run is not None and like_run.reasoning_share:
+        notes.append(f"output tokens include reasoning tokens ({like_run.reasoning_share:.0%} of them in --like's run)")
     latency = latency_guess_s or (like_run.latency_s if like_run and like_run.latency_s else DEFAULT_LATENCY_S)
     lanes = max(1, min(run.max_concurrency, len(episodes)))
 

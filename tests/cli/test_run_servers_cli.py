@@ -61,6 +61,14 @@ def test_a_reasoning_model_run_adapts_once_per_parameter_and_bills_reasoning(dat
     assert manifest["request"]["temperature"] == "omitted"
     assert manifest["config"]["reasoning_effort"] == "low"
     assert "not greedy" in result.output and "reasoning tokens" in result.output
+    # A dry run says it cannot guess reasoning tokens, unless --like a run that reported them.
+    dry = ["--split", "val_unseen", "--limit", "20", "--objects", "annotations", "--llm", "gpt-5.1", "--dry-run"]
+    guessed = _run(*dry, "--format", "json", env=_env(data_dir))
+    assert guessed.exit_code == 0, guessed.output
+    assert any("reasoning tokens are not estimated" in n for n in json.loads(guessed.output)["notes"])
+    liked = _run(*dry, "--format", "json", "--like", str(tmp_path / "run"), env=_env(data_dir))
+    assert liked.exit_code == 0, liked.output
+    assert any("output tokens include reasoning tokens" in n for n in json.loads(liked.output)["notes"])
 
 
 def test_a_refusal_with_no_rung_left_stops_the_run_after_one_request(data_dir: Path, tmp_path: Path) -> None:

@@ -1,0 +1,137 @@
+"""mapgpt against a real inference server: llama-cpp-python 0.3.38 serving Gemma 3 270M (GGUF Q4_K_M).
+
+What a user meets on a first local run: the server refuses json_schema with a 500 (the client
+steps down to json_object once), takes no images (it ignores image parts), and reports usage.
+The base model's replies mostly do not parse; that ends in the paper's fallback, never in an
+API error. Runs are module fixtures: each costs a few minutes of CPU.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mapgpt_cli.data.captions import SceneCaption, read_captions, write_captions
+from mapgpt_cli.runs.store import load_run
+from mapgpt_cli.views.select import select_views
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO_IMAGES = REPO / "examples" / "scripted-gpt" / "images"
+MODEL = "openai:gemma3-270m"
+# Two demo episodes of at most four decisions, short replies: the whole module stays within minutes.
+RUN_FLAGS = ("--split", "demo", "--limit", "2", "--max-steps", "4", "--max-tokens", "96", "--observations", "text")
+
+
+def mapgpt(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-m", "mapgpt_cli", *args]
+    return subprocess.run(command, capture_output=True, text=True, env={**os.environ, **env}, timeout=1500)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("llama")
+
+
+@pytest.fixture(scope="module")
+def env() -> dict[str, str]:
+    return {"OPENAI_API_KEY": "", "OPENAI_BASE_URL": ""}
+
+
+def _run(llama_url: str, work: Path, env: dict[str, str], out: str, *extra: str) -> dict[str, Any]:
+    result = mapgpt(
+        "run", *RUN_FLAGS, "--llm", MODEL, "--base-url", llama_url, "--cache-dir", str(work / "cache"),
+        "--out", str(work / out), "--quiet", *extra,
+        env=env,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((work / out / "summary.json").read_text())
+    return {"summary": summary["run"], "run": load_run(work / out), "stdout": result.stdout}
+
+
+@pytest.fixture(scope="module")
+def text_run(llama_url: str, work: Path, env: dict[str, str]) -> dict[str, Any]:
+    return _run(llama_url, work, env, "text", "--output", "text")
+
+
+@pytest.fixture(scope="module")
+def json_run(llama_url: str, work: Path, env: dict[str, str]) -> dict[str, Any]:
+    return _run(llama_url, work, env, "json", "--output", "json")
+
+
+def _requests(run: dict[str, Any]) -> int:
+    return sum(1 for line in run["run"].episodes for step in line["steps"] if step.get("raw_reply") is not None)
+
+
+@pytest.mark.parametrize("mode", ["text_run", "json_run"])
+def test_every_request_is_answered_and_counted(mode: str, request: pytest.FixtureRequest) -> None:
+    run = request.getfixturevalue(mode)
+    lines = run["run"].episodes
+    assert len(lines) == 2
+    assert {line["status"] for line in lines} <= {"ok", "parse_fallback"}, [line["error"] for line in lines]
+    summary = run["summary"]
+    assert summary["api_errors"] == 0
+    # Token counts are the server's own `usage`, step by step.
+    steps = [step for line in lines for step in line["steps"] if step.get("raw_reply") is not None]
+    assert steps and all(step["prompt_tokens"] and step["completion_tokens"] for step in steps)
+    assert summary["prompt_tokens"] == sum(step["prompt_tokens"] for step in steps)
+    assert summary["llm"]["http_calls"] == len(steps) + summary["llm"]["refused_requests"]
+
+
+def test_text_mode_sends_no_response_format_and_nothing_is_refused(text_run: dict[str, Any]) -> None:
+    assert text_run["summary"]["llm"]["refused_requests"] == 0
+    assert "request" not in text_run["summary"]
+
+
+def test_json_mode_costs_exactly_one_refused_json_schema_request(json_run: dict[str, Any]) -> None:
+    summary = json_run["summary"]
+    assert summary["llm"]["refused_requests"] == 1 and summary["llm"]["fallbacks_response_format"] == 1
+    assert summary["request"]["adapted"] == ["response_format: json_schema -> json_object"]
+    steps = [step for line in json_run["run"].episodes for step in line["steps"] if step.get("raw_reply")]
+    # json_object is grammar-constrained by llama.cpp: every reply is a JSON object.
+    assert all(step["raw_reply"].lstrip().startswith("{") for step in steps)
+
+
+def test_read_only_replay_sends_nothing_and_repeats_the_run(
+    json_run: dict[str, Any], llama_url: str, work: Path, env: dict[str, str]
+) -> None:
+    replay = _run(llama_url, work, env, "json-replay", "--output", "json", "--cache", "read-only")
+    assert replay["summary"]["llm"]["http_calls"] == 0
+    assert replay["summary"]["llm"]["cache_hits"] == _requests(json_run)
+    trajectories = {line["instr_id"]: line["trajectory"] for line in json_run["run"].episodes}
+    assert {line["instr_id"]: line["trajectory"] for line in replay["run"].episodes} == trajectories
+
+
+def test_views_caption_on_a_text_only_server_neither_crashes_nor_stops(
+    llama_url: str, work: Path, env: dict[str, str], data_dir: Path
+) -> None:
+    out = work / "captions.json"
+    # Two views are left for the server; the others are already captioned (a rerun asks only what is missing).
+    keys = [
+        (vp.scan, vp.viewpoint, ix)
+        for vp in select_views(data_dir, ("demo_house",), "needed")
+        for ix in vp.view_indices
+    ]
+    present = [k for k in keys if (DEMO_IMAGES / k[0] / k[1] / f"{k[2]}.jpg").is_file()][:2]
+    assert len(present) == 2
+    write_captions(out, {f"{s}_{v}_{i}": SceneCaption("a room", ()) for (s, v, i) in keys if (s, v, i) not in present})
+    result = mapgpt(
+        "views", "caption", "--split", "demo", "--images", str(DEMO_IMAGES), "--llm", MODEL, "--base-url", llama_url,
+        "--max-tokens", "48", "--cache-dir", str(work / "cache"), "--out", str(out), "--quiet",
+        env={**env, "MAPGPT_DATA": str(data_dir)},
+    )  # fmt: skip
+    assert "Traceback" not in result.stderr
+    captions = read_captions(out)
+    asked = [f"{s}_{v}_{i}" for (s, v, i) in present]
+    if result.returncode == 0:
+        assert all(key in captions for key in asked)
+    else:
+        # A view whose reply cannot be read is named in one line; the others are kept.
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and any(key in lines[0] for key in asked), result.stderr
+        assert len(captions) == len(keys) - len(present) + sum(key in captions for key in asked)
