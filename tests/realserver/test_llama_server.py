@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 
+from mapgpt_cli.data import DEMO_DATA_DIR
 from mapgpt_cli.data.captions import SceneCaption, read_captions, write_captions
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.views.select import select_views
@@ -108,13 +109,13 @@ def test_read_only_replay_sends_nothing_and_repeats_the_run(
 
 
 def test_views_caption_on_a_text_only_server_neither_crashes_nor_stops(
-    llama_url: str, work: Path, env: dict[str, str], data_dir: Path
+    llama_url: str, work: Path, env: dict[str, str]
 ) -> None:
     out = work / "captions.json"
     # Two views are left for the server; the others are already captioned (a rerun asks only what is missing).
     keys = [
         (vp.scan, vp.viewpoint, ix)
-        for vp in select_views(data_dir, ("demo_house",), "needed")
+        for vp in select_views(DEMO_DATA_DIR, ("demo_house",), "needed")
         for ix in vp.view_indices
     ]
     present = [k for k in keys if (DEMO_IMAGES / k[0] / k[1] / f"{k[2]}.jpg").is_file()][:2]
@@ -123,7 +124,7 @@ def test_views_caption_on_a_text_only_server_neither_crashes_nor_stops(
     result = mapgpt(
         "views", "caption", "--split", "demo", "--images", str(DEMO_IMAGES), "--llm", MODEL, "--base-url", llama_url,
         "--max-tokens", "48", "--cache-dir", str(work / "cache"), "--out", str(out), "--quiet",
-        env={**env, "MAPGPT_DATA": str(data_dir)},
+        env=env,
     )  # fmt: skip
     assert "Traceback" not in result.stderr
     captions = read_captions(out)
