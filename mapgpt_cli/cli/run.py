@@ -56,7 +56,10 @@ def run_command(
     split: str = SplitOption,
     dataset: str = DatasetOption,
     llm: str = typer.Option(
-        "heuristic", "--llm", help="oracle, stop, random, heuristic, gpt-4v, gpt-4o, gpt-4, gpt-3.5 or openai:<model>."
+        "heuristic",
+        "--llm",
+        help="oracle, stop, random, heuristic, a model alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) "
+        "or openai:<model>.",
     ),
     limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
     episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
