@@ -13,6 +13,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
@@ -24,7 +25,6 @@ from typer.testing import CliRunner
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.errors import ConfigError
 
-MAPGPT = Path("/tmp/venv/bin/mapgpt")
 SCAN = "gZ6f7yhEvPG"
 FILES = (
     "connectivity/README.md",
@@ -48,7 +48,7 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _mapgpt(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    command = [str(MAPGPT)] if MAPGPT.exists() else [shutil.which("mapgpt") or "mapgpt"]
+    command = [sys.executable, "-m", "mapgpt_cli"]  # the mapgpt of this interpreter, whatever is on PATH
     return subprocess.run([*command, *args], capture_output=True, text=True, env=env or _env(), timeout=120)
 
 
