@@ -247,6 +247,11 @@ class LoopbackServer:
         with self._lock:
             return self._max_in_flight
 
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait until no request is being answered (True), or `timeout_s` passes (False)."""
+        with self._idle:
+            return self._idle.wait_for(lambda: self._in_flight == 0, timeout=timeout_s)
+
     def received_times(self) -> list[float]:
         """Arrival times (time.monotonic) of finished requests, sorted."""
         return sorted(r.received_at for r in self.requests)

@@ -19,6 +19,7 @@ import sys
 import time
 from collections.abc import Callable
 from email.utils import formatdate
+from types import TracebackType
 from typing import Any
 
 from mapgpt_cli.testing.faults import FaultPlan
@@ -49,6 +50,7 @@ class ScriptedChatServer(LoopbackServer):
         include_usage: bool = True,
         usage: UsageCounter | None = None,
         profile: ServerProfile | None = None,
+        fail_on_responder_errors: bool = True,
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s cannot be negative")
@@ -59,6 +61,10 @@ class ScriptedChatServer(LoopbackServer):
         self.include_usage = include_usage
         self.usage = usage  # None: estimate usage from text length
         self.profile = profile or ServerProfile()  # what it refuses, as a real server would
+        # A responder that raises (a failed assert in a test's responder, say) answers 500, which a
+        # client retries away; recorded here, they fail the `with` block that ran the server.
+        self.responder_errors: list[str] = []
+        self.fail_on_responder_errors = fail_on_responder_errors
 
     @property
     def base_url(self) -> str:
@@ -109,9 +115,21 @@ class ScriptedChatServer(LoopbackServer):
             exchange.send_error(exc.status, exc.message, param=exc.param, headers=exc.headers)
             return
         except Exception as exc:  # a responder bug shows up as a 500 the test can see
+            with self._lock:
+                self.responder_errors.append(f"{type(exc).__name__}: {exc}")
             exchange.send_error(500, f"responder failed: {type(exc).__name__}: {exc}")
             return
         exchange.send_json(200, self._completion(exchange, body=body, reply=reply))
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        super().__exit__(exc_type, exc, tb)
+        if exc_type is None and self.responder_errors and self.fail_on_responder_errors:
+            raise AssertionError(
+                f"the scripted responder raised {len(self.responder_errors)} times (answered as 500s): "
+                + "; ".join(self.responder_errors[:3])
+            )
 
     def _completion(self, exchange: Exchange | None, *, body: dict[str, Any], reply: str) -> dict[str, Any]:
         if self.usage is not None:

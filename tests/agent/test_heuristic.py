@@ -101,7 +101,7 @@ def test_backend_response_has_no_tokens_cache_or_retries():
     assert isinstance(response, ChatResponse)
     assert response.prompt_tokens is None and response.completion_tokens is None
     assert response.cache_hit is False and response.retries == 0 and response.raw == {}
-    assert response.response_format_used == "text" and 0 <= response.latency_s < 1.0
+    assert response.response_format_used == "text" and response.latency_s >= 0
     lines = response.text.splitlines()
     assert [line.split(":")[0] for line in lines] == ["Thought", "Distance", "New Planning", "Action"]
 

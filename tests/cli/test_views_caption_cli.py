@@ -185,7 +185,7 @@ def test_an_interrupted_run_keeps_what_it_received_and_the_rerun_asks_for_the_re
             time.sleep(0.02)
         os.kill(proc.pid, getattr(signal, how))
         _, stderr = proc.communicate(timeout=30)
-        time.sleep(0.5)  # requests still in the server's hands finish (into a closed connection)
+        assert srv.wait_idle(30)  # requests still in the server's hands finish (into a closed connection)
         answered = len(srv.requests)
         assert answered == srv.request_count
         if how == "SIGINT":

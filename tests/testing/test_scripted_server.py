@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import httpx
 import pytest
@@ -207,14 +206,13 @@ def test_latency_and_in_flight_maximum():
         for thread in threads:
             thread.start()
         ready.wait()
-        started = time.monotonic()
         for thread in threads:
             thread.join()
-        elapsed = time.monotonic() - started
         records = srv.requests
         assert srv.max_in_flight == n and srv.request_count == n
     assert all(r.finished_at - r.received_at >= latency_s for r in records)
-    assert elapsed < n * latency_s  # faster than one after another
+    # All n were being answered at once: each arrived before any had finished.
+    assert max(r.received_at for r in records) < min(r.finished_at for r in records)
 
 
 def test_other_paths_are_not_chat_completions():
@@ -234,9 +232,14 @@ def test_responder_errors_become_500s():
     def broken(_request):
         raise KeyError("messages")
 
-    with ScriptedChatServer(broken) as srv:
+    with ScriptedChatServer(broken, fail_on_responder_errors=False) as srv:
         response = _post(srv)
     assert response.status_code == 500 and "responder failed: KeyError" in response.json()["error"]["message"]
+    assert srv.responder_errors == ["KeyError: 'messages'"]
+    # By default the `with` block that ran the server fails, so a test cannot pass on retried-away 500s.
+    with pytest.raises(AssertionError, match="responder raised 1 times"):
+        with ScriptedChatServer(broken) as srv:
+            _post(srv)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
