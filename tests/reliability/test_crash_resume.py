@@ -94,6 +94,14 @@ def _wait_until_started(proc, manifest_path: Path, resumes_before: int, deadline
         time.sleep(0.01)
 
 
+def _wait_for_requests(proc, server: ScriptedChatServer, count: int, deadline_s: float = 120) -> None:
+    started = time.monotonic()
+    while server.request_count < count:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - started < deadline_s
+        time.sleep(0.005)
+
+
 def _interrupt_then_finish(signum: int, server, work: Path, rng: random.Random) -> list[dict[str, Any]]:
     env = cli_env(**FAST_BACKOFF)
     command = _command(server, work)
@@ -107,7 +115,8 @@ def _interrupt_then_finish(signum: int, server, work: Path, rng: random.Random) 
         else:
             # Ctrl-C is caught from the moment the command runs; before that Python is still importing.
             _wait_until_started(proc, manifest, resumes_before)
-            time.sleep(rng.uniform(0.3, 0.6))
+            # A point inside the run counted in the server's requests, not in seconds of a loaded machine.
+            _wait_for_requests(proc, server, server.request_count + rng.randint(5, 40))
         assert proc.poll() is None, "the run finished before it could be interrupted; raise the server latency"
         proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=30)
