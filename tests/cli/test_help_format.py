@@ -6,17 +6,39 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
+import typer.main
 from typer.testing import CliRunner
 
 from mapgpt_cli import __version__
 from mapgpt_cli.cli.app import app
 
 MAPGPT = Path(sys.executable).with_name("mapgpt")
-COMMANDS = [[], ["run"], ["score"], ["replay"], ["data"], ["data", "check"], ["data", "download"], ["graph"]]
-COMMANDS += [["graph", "candidates"]]
 runner = CliRunner()
+
+
+def _commands() -> list[list[str]]:
+    """Every command and sub-command the app has (read from it, so a new one is covered at once)."""
+    found: list[list[str]] = [[]]
+
+    def walk(command: Any, prefix: list[str]) -> None:
+        for name, sub in sorted(getattr(command, "commands", {}).items()):
+            found.append([*prefix, name])
+            walk(sub, [*prefix, name])
+
+    walk(typer.main.get_command(app), [])
+    return found
+
+
+COMMANDS = _commands()
+
+
+def test_every_command_is_covered() -> None:
+    names = {" ".join(c) for c in COMMANDS}
+    assert {"run", "score", "compare", "report", "replay", "views render", "views caption", "data check"} <= names
+    assert len(COMMANDS) >= 16
 
 
 def _help(args: list[str]) -> str:

@@ -371,8 +371,8 @@ def test_some_episodes_cross_floors_and_say_so(scan, r2r, reverie):
             assert any("stairs" in text for text in texts)
 
 
-@pytest.mark.skipif("demo" not in available_splits("r2r"), reason="episodes.py does not know split 'demo' yet")
 def test_load_episodes_reads_the_demo_split(r2r, reverie):
+    assert "demo" in available_splits("r2r") and "demo" in available_splits("reverie")
     r2r_eps = load_episodes(DEMO, dataset="r2r", split="demo")
     assert len(r2r_eps) == 3 * len(r2r)
     reverie_eps = load_episodes(DEMO, dataset="reverie", split="demo")
