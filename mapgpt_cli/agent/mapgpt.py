@@ -22,7 +22,8 @@ from mapgpt_cli.agent.observations import (
     missing_captions_message,
 )
 from mapgpt_cli.agent.parse import parse_reply
-from mapgpt_cli.agent.prompts import JUMP, NO_PLAN, CandidateView, HistoryEntry, Prompt, build_prompt
+from mapgpt_cli.agent.prompt_template import load_template
+from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, Prompt, build_prompt
 from mapgpt_cli.agent.task_description import PromptConfig
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.config import AgentConfig
@@ -63,6 +64,7 @@ class MapGPTConfig:
     # The current official code measures step-0 directions from the episode's start heading, as
     # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
     start_heading_zero: bool = False
+    prompts_file: Path | None = None  # a prompt template (TOML); None: the built-in wording
 
     def __post_init__(self) -> None:
         if self.observations == "images" and self.images_dir is None:
@@ -110,9 +112,10 @@ class MapGPTConfig:
 
     def prompt_config(self) -> PromptConfig:
         # Both REVERIE releases use the REVERIE prompt; every other prompt field is this config's own.
-        same = {f.name: getattr(self, f.name) for f in fields(PromptConfig) if f.name != "dataset"}
+        same = {f.name: getattr(self, f.name) for f in fields(PromptConfig) if f.name not in ("dataset", "template")}
         if self.image_overflow == "stop":
             same["image_limit"] = None  # every place's image is sent; the episode ends before the limit is passed
+        same["template"] = load_template(self.prompts_file)
         return PromptConfig(dataset="reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset, **same)
 
     def images_overflow(self, places_on_map: int) -> bool:
@@ -237,8 +240,10 @@ class MapGPTPolicy:
         parsed = parse_reply(response.text, prompt.options, stop_allowed=prompt.stop_allowed)
         option = prompt.option(parsed.label)
         assert option is not None  # parse_reply only returns labels of the given options
+        phrases = prompt_config.template.phrases
         if prompt_config.planning == "adaptive":
-            self.plans.append(parsed.plan or NO_PLAN)
+            plan = parsed.plan or phrases.no_plan
+            self.plans.append(prompt_config.template.carried_plan(plan, prompt_config.output))
         spec = self.agent.model_spec
         record = StepRecord(
             step=step,
@@ -270,6 +275,8 @@ class MapGPTPolicy:
         via = tuple(self.topo_map.place_id(vp) for vp in option.path[:-1])
         seen = self.topo_map.observation(option.place_id)
         self.history.append(
-            HistoryEntry(step, option.direction or JUMP, option.place_id, via, seen.text if seen is not None else None)
+            HistoryEntry(
+                step, option.direction or phrases.jump, option.place_id, via, seen.text if seen is not None else None
+            )
         )
         return Decision(stop=False, path=option.path, record=record, extra=extra)

@@ -3,7 +3,9 @@
 D is the task description (system message); the user message holds the instruction I, the
 history H_t, the map M_t (trajectory, connectivity or coordinates, supplementary places), the
 previous planning P_{t-1} and the action options A_t, whose places carry their observations
-O_t (images labelled "Image i" for Place i, or text descriptions).
+O_t (images labelled "Image i" for Place i, or text descriptions). Every word comes from the
+prompt template (PromptConfig.template); the request's layout (system message, then one user
+message of labelled images and the step text) is fixed here whatever the template.
 """
 
 from __future__ import annotations
@@ -20,17 +22,20 @@ from mapgpt_cli.agent.observations import (
     choose_image_places,
     load_image,
 )
+from mapgpt_cli.agent.prompt_template import Phrases, PromptTemplate, builtin_template
 from mapgpt_cli.agent.task_description import PromptConfig, answer_schema, task_description
 from mapgpt_cli.agent.topo_map import TopologicalMap
 from mapgpt_cli.llm.messages import image_part
 from mapgpt_cli.llm.types import ChatRequest
 
-INITIAL_HISTORY = "The navigation has just begun, with no history."
-INITIAL_PLANNING = "Navigation has just started, with no planning yet."
-NO_PLAN = "No plans currently."
-NO_SUPPLEMENTARY = "Nothing yet."
-STOP = "stop"
-JUMP = "go to"  # the direction phrase of a planning jump to a supplementary place
+# The built-in template's phrases, for callers that name them.
+_BUILTIN = builtin_template().phrases
+INITIAL_HISTORY = _BUILTIN.initial_history
+INITIAL_PLANNING = _BUILTIN.initial_planning
+NO_PLAN = _BUILTIN.no_plan
+NO_SUPPLEMENTARY = _BUILTIN.no_supplementary
+STOP = _BUILTIN.stop
+JUMP = _BUILTIN.jump  # the direction phrase of a planning jump to a supplementary place
 
 
 @dataclass(frozen=True)
@@ -117,21 +122,25 @@ def option_label(index: int) -> str:
 class _PlaceText:
     """How a place is referred to in this prompt: by its image or by its text description."""
 
-    def __init__(self, topo_map: TopologicalMap, image_ids: set[int]) -> None:
+    def __init__(self, topo_map: TopologicalMap, image_ids: set[int], phrases: Phrases) -> None:
         self.topo_map = topo_map
         self.image_ids = image_ids
+        self.phrases = phrases
 
-    def _suffix(self, place_id: int, description: str | None = None) -> str:
+    def _seen(self, place_id: int, description: str | None = None) -> tuple[str, str | None]:
+        """('image' | 'text' | 'plain', the text description): what this prompt shows of the place."""
         if place_id in self.image_ids:
-            return f", which is corresponding to Image {place_id}"
+            return "image", None
         if description is not None:
-            return f": {description}"
+            return "text", description
         obs: PlaceObservation | None = self.topo_map.observation(place_id)
-        return "" if obs is None else f": {obs.text or NO_DESCRIPTION}"
+        return ("plain", None) if obs is None else ("text", obs.text or NO_DESCRIPTION)
 
     def describe(self, place_id: int) -> str:
         """'Place 3, which is corresponding to Image 3' or 'Place 3: a hallway, which also includes door'."""
-        return f"Place {place_id}{self._suffix(place_id)}"
+        kind, description = self._seen(place_id)
+        phrase = getattr(self.phrases, f"place_{kind}")
+        return str(phrase.format(place=place_id, description=description))
 
     def move(self, direction: str, place_id: int, via: Sequence[int] = (), description: str | None = None) -> str:
         """'turn left to Place 3: ...'; a planning jump names the places on its way ('via Places 4, 1').
@@ -139,8 +148,13 @@ class _PlaceText:
         `description` (history) keeps the text seen when the action was taken; without an image
         it replaces the place's latest observation.
         """
-        route = f" via Place{'s' if len(via) > 1 else ''} {', '.join(str(i) for i in via)}" if via else ""
-        return f"{direction} Place {place_id}{route}{self._suffix(place_id, description)}"
+        p = self.phrases
+        route = ""
+        if via:
+            route = (p.via_many if len(via) > 1 else p.via_one).format(places=p.via_join.join(str(i) for i in via))
+        kind, seen = self._seen(place_id, description)
+        phrase = getattr(p, f"move_{kind}")
+        return str(phrase.format(direction=direction, place=place_id, via=route, description=seen))
 
 
 def _image_priority(topo_map: TopologicalMap, candidates: Sequence[CandidateView], config: PromptConfig) -> list[int]:
@@ -174,6 +188,7 @@ def _build_options(
 ) -> tuple[list[ActionOption], bool]:
     """Stop (from stop_after on), the candidates, and with action planning the reachable supplementary places."""
     moves: list[tuple[str, str, int, tuple[str, ...]]] = []  # direction, option text, place, path
+    phrases = config.template.phrases
     for cand in candidates:
         moves.append((cand.direction, places.move(cand.direction, cand.place_id), cand.place_id, (cand.viewpoint,)))
     if config.planning == "action":
@@ -183,12 +198,13 @@ def _build_options(
             if route is None or len(route) < 2:
                 continue
             via = [topo_map.place_id(vp) for vp in route[1:-1]]
-            moves.append((JUMP, places.move(JUMP, place_id, via), place_id, tuple(route[1:])))
+            jump = phrases.jump
+            moves.append((jump, places.move(jump, place_id, via), place_id, tuple(route[1:])))
     # With nowhere to go, stopping is the only honest option whatever the step.
     stop_allowed = step >= config.stop_after or not moves
     options: list[ActionOption] = []
     if stop_allowed:
-        options.append(ActionOption(label=option_label(0), text=STOP, action=STOP))
+        options.append(ActionOption(label=option_label(0), text=phrases.stop, action=STOP))
     for direction, text, place_id, path in moves:
         options.append(
             ActionOption(
@@ -206,9 +222,45 @@ def _build_options(
 
 def history_text(entries: Sequence[HistoryEntry], places: _PlaceText) -> str:
     """H_t: 'step 0: turn left to Place 1, ..., step 1: ...'; H_0 says nothing happened yet."""
+    p = places.phrases
     if not entries:
-        return INITIAL_HISTORY
-    return ", ".join(f"step {e.step}: {places.move(e.direction, e.place_id, e.via, e.description)}" for e in entries)
+        return p.initial_history
+    return p.history_join.join(
+        p.history_item.format(step=e.step, action=places.move(e.direction, e.place_id, e.via, e.description))
+        for e in entries
+    )
+
+
+def _map_lines(config: PromptConfig, topo_map: TopologicalMap) -> list[str]:
+    """M_t's lines: each explored place's neighbours (topological) or each place's position (coordinate)."""
+    p = config.template.phrases
+    if config.map_mode == "coordinate":
+        return [
+            p.coordinate.format(place=c.place_id, x=_metres(c.x_m), y=_metres(c.y_m), z=_metres(c.z_m))
+            for c in topo_map.coordinates()
+        ]
+    lines = []
+    for place_id in topo_map.explored_ids():
+        neighbours = topo_map.observed_neighbours(topo_map.viewpoint_of(place_id))
+        if neighbours:
+            ids = p.connectivity_join.join(str(topo_map.place_id(vp)) for vp in neighbours)
+            lines.append(p.connectivity.format(place=place_id, places=ids))
+    return lines
+
+
+def _metres(value: float) -> str:
+    return f"{round(value, 1) + 0.0:.1f}"  # + 0.0 turns -0.0 into 0.0
+
+
+def _listed(items: Sequence[str], item: str, join: str) -> str:
+    return join.join(item.format(item=text) for text in items)
+
+
+def _options_text(template: PromptTemplate, options: Sequence[ActionOption]) -> str:
+    lists = template.lists
+    shown = [lists.option.format(label=o.label, text=o.text) for o in options]
+    # The official code puts the Python list itself into its f-string, so its repr is the text.
+    return repr(shown) if lists.options == "python_list" else lists.options_join.join(shown)
 
 
 def build_prompt(
@@ -224,34 +276,37 @@ def build_prompt(
     image_loader: Callable[..., ImageRef] = load_image,  # (place id, image file); a dry run never reads it
 ) -> Prompt:
     """Build the full prompt for one step; `topo_map` must already hold this step's observations."""
+    template = config.template
+    p, lists = template.phrases, template.lists
     image_ids = _image_priority(topo_map, candidates, config)
     images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)
-    places = _PlaceText(topo_map, set(image_ids))
+    places = _PlaceText(topo_map, set(image_ids), p)
     options, stop_allowed = _build_options(config, topo_map, candidates, step, places)
 
-    sections: dict[str, str] = {"task": task_description(config), "instruction": instruction.strip()}
+    shown_instruction = instruction.strip() if template.strip_instruction else instruction
+    sections: dict[str, str] = {"task": task_description(config), "instruction": shown_instruction}
     sections["history"] = history_text(history, places)
     if config.map_mode != "none":
-        sections["trajectory"] = topo_map.trajectory_text()
-    if config.map_mode == "topological":
-        sections["map"] = "\n".join(topo_map.connectivity_lines())
-    elif config.map_mode == "coordinate":
-        sections["map"] = "\n".join(topo_map.coordinate_lines())
+        places_stood = p.trajectory_join.join(str(i) for i in topo_map.trajectory_ids)
+        sections["trajectory"] = p.trajectory.format(places=places_stood)
+        sections["map"] = _listed(_map_lines(config, topo_map), lists.map_item, lists.map_join)
     if config.map_mode != "none" or config.planning == "action":
         supp = [places.describe(i) for i in topo_map.supplementary_ids()]
-        sections["supplementary"] = "\n".join(supp) if supp else NO_SUPPLEMENTARY
+        sections["supplementary"] = (
+            _listed(supp, lists.supplementary_item, lists.supplementary_join) if supp else p.no_supplementary
+        )
     if config.dataset == "reverie":
         sections["surroundings"] = surroundings if surroundings is not None else NO_OBJECTS
     if config.planning == "adaptive":
-        sections["previous_planning"] = previous_planning or INITIAL_PLANNING
-    sections["action_options"] = "\n".join(f"{o.label}. {o.text}" for o in options)
+        sections["previous_planning"] = previous_planning or p.initial_planning
+    sections["action_options"] = _options_text(template, options)
     if images:
         sections["images"] = "\n".join(f"Image {img.place_id}: {img.path} sha256:{img.sha256}" for img in images)
 
-    user_text = render_user_text(sections, step)
+    user_text = render_user_text(sections, step, template)
     messages = (
         {"role": "system", "content": sections["task"]},
-        {"role": "user", "content": _user_content(user_text, images)},
+        {"role": "user", "content": _user_content(user_text, images, p.image_label)},
     )
     json_mode = config.output == "json"
     return Prompt(
@@ -265,30 +320,19 @@ def build_prompt(
     )
 
 
-_USER_LAYOUT = (
-    ("instruction", "Instruction: {}"),
-    ("history", "History: {}"),
-    ("trajectory", "Trajectory: {}"),
-    ("map", "Map:\n{}"),
-    ("supplementary", "Supplementary Info:\n{}"),
-    ("surroundings", "Surroundings: {}"),
-    ("previous_planning", "Previous Planning:\n{}"),
-)
+def render_user_text(sections: dict[str, str], step: int, template: PromptTemplate | None = None) -> str:
+    """The text part of the user message: the template's line for each section present, in its order."""
+    template = template or builtin_template()
+    lines = [line.format(**{key: sections[key], "step": step}) for key, line in template.layout if key in sections]
+    return template.user_join.join(lines)
 
 
-def render_user_text(sections: dict[str, str], step: int) -> str:
-    """The text part of the user message, sections in the paper's order, options one per line."""
-    lines = [template.format(sections[key]) for key, template in _USER_LAYOUT if key in sections]
-    lines.append(f"Action options (step {step}):\n{sections['action_options']}")
-    return "\n".join(lines)
-
-
-def _user_content(text: str, images: Sequence[ImageRef]) -> str | list[dict[str, Any]]:
+def _user_content(text: str, images: Sequence[ImageRef], image_label: str) -> str | list[dict[str, Any]]:
     if not images:
         return text
     parts: list[dict[str, Any]] = []
     for img in images:
-        parts.append({"type": "text", "text": f"Image {img.place_id}:"})
+        parts.append({"type": "text", "text": image_label.format(place=img.place_id)})
         parts.append(image_part(img.data_uri, "low"))
     parts.append({"type": "text", "text": text})
     return parts

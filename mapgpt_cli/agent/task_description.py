@@ -1,15 +1,17 @@
 """D of the MapGPT prompt: which variant to build (PromptConfig) and the task description.
 
 The task description is the system message: the task, what each input of the user message
-means, and the answer format (text parts or a JSON object, with its json_schema).
+means, and the answer format (text parts or a JSON object, with its json_schema). Its words come
+from the prompt template (agent/prompt_template.py); which parts apply is decided here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+from mapgpt_cli.agent.prompt_template import PromptTemplate, builtin_template
 from mapgpt_cli.config import MapMode, Observations, Output, Planning
 from mapgpt_cli.errors import ConfigError
 
@@ -31,6 +33,7 @@ class PromptConfig:
     planning: str = "adaptive"
     stop_after: int = 3  # stop is offered from this step on (0: from the first step)
     image_limit: int | None = None  # most images one prompt may carry; None = no limit
+    template: PromptTemplate = field(default_factory=builtin_template)  # the wording (built-in: mapgpt's own)
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
@@ -48,117 +51,69 @@ class PromptConfig:
             raise ConfigError(f"image limit must be 0 or more, not {self.image_limit}")
 
 
-def task_description(config: PromptConfig) -> str:
-    """The system message: the task, what each input means, and the answer format."""
-    reverie = config.dataset == "reverie"
-    images = config.observations == "images"
-    lines: list[str] = []
-    goal = (
-        "the place described by the instruction" if not reverie else "a place from which the target object is visible"
-    )
-    lines.append(
-        "You are a robot navigating inside a real building. The places you can move between carry numeric IDs; "
-        f"move from place to place and stop once you have reached {goal}."
-    )
-    if images:
-        lines.append(
-            "At every step you are given pictures of places you have visited or observed: the picture labelled "
-            "'Image i' shows Place i. Places without a picture are described in words."
-        )
-    else:
-        lines.append(
-            "At every step you are given a short description of each place you have observed: the scene in its "
-            "direction and some objects visible there."
-        )
-    if reverie:
-        lines.append(
-            "'Instruction' briefly names a target object and where it is. It may also ask you to do something with "
-            "the object; ignore that part: your task is only to reach a place where the object is visible and stop."
-        )
-    else:
-        lines.append(
-            "'Instruction' gives directions for the whole route, one step after another. You may already have "
-            "carried out some of them, so work out which parts are still left to do."
-        )
-    lines.append(
-        "'History' lists the action you took at each earlier step and the place it led to. It may show landmarks "
-        "from the instruction as well as earlier wrong turns."
-    )
+def prompt_settings(config: PromptConfig) -> dict[str, str]:
+    """The settings a template's `when` tables select on."""
+    return {
+        "dataset": config.dataset,
+        "observations": config.observations,
+        "output": config.output,
+        "map": config.map_mode,
+        "planning": config.planning,
+    }
+
+
+def user_sections(config: PromptConfig) -> list[str]:
+    """The sections the user message of this prompt variant has, in the paper's order."""
+    sections = ["instruction", "history"]
     if config.map_mode != "none":
-        lines.append("'Trajectory' is the sequence of place IDs you have stood on, starting from Place 0.")
-    if config.map_mode == "topological":
-        lines.append("'Map' tells, for each place you have visited, which places are directly connected to it.")
-    elif config.map_mode == "coordinate":
-        lines.append(
-            "'Map' gives the position in metres of every place you have observed, relative to Place 0: x to the right "
-            "of the direction you faced at the start, y ahead of it, z upwards."
-        )
+        sections += ["trajectory", "map"]
     if config.map_mode != "none" or config.planning == "action":
-        supplementary = (
-            "'Supplementary Info' lists places you have seen but neither visited nor can reach in one step from "
-            "here. Turn to them only when you find you went the wrong way and need to go back and explore elsewhere."
-        )
-        if config.planning == "action":
-            supplementary += " Options that go to such a place take you there along the route you already know."
-        lines.append(supplementary)
-    if reverie:
-        lines.append(
-            "'Surroundings' lists the objects visible all around your current place. Before you stop, make sure the "
-            "target object is among them."
-        )
+        sections.append("supplementary")
+    if config.dataset == "reverie":
+        sections.append("surroundings")
     if config.planning == "adaptive":
-        lines.append("'Previous Planning' is the multi-step plan you wrote at the previous step; use it and revise it.")
-    stop_rule = (
-        f" 'stop' ends the navigation and is offered from step {config.stop_after} on." if config.stop_after else ""
-    )
-    lines.append(
-        f"'Action options' are the actions you can take at this step, each marked with a capital letter.{stop_rule}"
-    )
-    lines.append(
-        "Look closely at each place for scene types, landmarks and objects that the instruction mentions. Compare the "
-        "instruction with your history to judge how far along you are"
-        + (", and use the map to plan your route." if config.map_mode != "none" else ".")
-        + " Check the place IDs you have already visited so that you do not walk in circles, unless you deliberately "
-        "go back to a particular place."
-    )
-    if not reverie:
-        lines.append(
-            "When you can see the destination, estimate how far away it is in metres. If it is still far, keep moving; "
-            "try to stop within 1 metre of it."
-        )
-    lines.append(_output_description(config))
-    return "\n".join(lines)
+        sections.append("previous_planning")
+    return [*sections, "action_options"]
+
+
+def task_description(config: PromptConfig) -> str:
+    """The system message: the task, what each input means, and the answer format (the template's wording)."""
+    settings = prompt_settings(config)
+    sections = user_sections(config)
+    answer = _output_description(config)
+    text: str | None = None
+    for part in config.template.system_variant(settings).parts:
+        if not part.when.holds(settings, sections, config.stop_after):
+            continue
+        filled = part.text.format(stop_after=config.stop_after, answer=answer)
+        text = filled if text is None else text + part.join + filled
+    return text or ""
 
 
 def _answer_fields(config: PromptConfig) -> list[tuple[str, str, str]]:
-    """(text header, JSON key, meaning) of each part of the answer, in order."""
-    fields = [("Thought", "thought", "your reasoning about what to do next and why, using all the information above")]
+    """(text header, JSON key, meaning) of each part of the answer, in order.
+
+    The headers and keys are what parse.py reads back, so they are fixed here; the template words
+    only their meanings.
+    """
+    meaning = config.template.answer.meaning_of
+    fields = [("Thought", "thought", meaning("thought"))]
     if config.dataset == "r2r":
-        fields.append(
-            ("Distance", "distance", "your estimate of the distance to the destination in metres, or 'unknown'")
-        )
+        fields.append(("Distance", "distance", meaning("distance")))
     if config.planning == "adaptive":
-        fields.append(
-            (
-                "New Planning",
-                "new_planning",
-                "your updated multi-step plan, based on the map, the previous planning and your thought",
-            )
-        )
-    fields.append(("Action", "action", "the letter of the one option you choose, and nothing else"))
+        fields.append(("New Planning", "new_planning", meaning("new_planning")))
+    fields.append(("Action", "action", meaning("action")))
     return fields
 
 
 def _output_description(config: PromptConfig) -> str:
-    fields = _answer_fields(config)
+    answer = config.template.answer
+    items = _answer_fields(config)
     if config.output == "json":
-        keys = ", ".join(f"'{key}' ({meaning})" for _, key, meaning in fields)
-        return f'Answer with one JSON object with the keys {keys}. For example: "action": "B".'
-    parts = ", ".join(f"'{header}' ({meaning})" for header, _, meaning in fields)
-    return (
-        f"Your answer must have these parts, each starting on a new line with its name and a colon: {parts}. "
-        "'Action' comes last and holds a single letter, for example \"Action: B\"."
-    )
+        listed = answer.field_join.join(answer.json_field.format(header=h, key=k, meaning=m) for h, k, m in items)
+        return answer.json.format(fields=listed)
+    listed = answer.field_join.join(answer.text_field.format(header=h, key=k, meaning=m) for h, k, m in items)
+    return answer.text.format(fields=listed)
 
 
 def answer_schema(config: PromptConfig, labels: Sequence[str]) -> dict[str, Any]:
