@@ -264,6 +264,8 @@ class AgentConfig:
     image_overflow: ImageOverflow = _flag(ImageOverflow.DESCRIBE, "--image-overflow", key="image_overflow", new=True)
     # None until RunConfig resolves it with default_objects; in the identity only when not that default.
     objects: Objects | None = _flag(None, "--objects", key="objects", new=True)
+    # A prompt template (TOML); None = the built-in wording. The manifest also records its sha256.
+    prompts_file: Path | None = _flag(None, "--prompts", key="prompts_file", new=True)
     seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
 
     def __post_init__(self) -> None:

@@ -229,15 +229,24 @@ def load_template(path: Path | None) -> PromptTemplate:
     return _load_file(Path(path).expanduser().resolve())
 
 
-@cache
 def _load_file(path: Path) -> PromptTemplate:
     if not path.is_file():
         raise ConfigError(f"--prompts {path} does not exist; give a prompt template file (TOML)")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise _fail(str(path), f"not valid TOML ({exc})") from None
-    return template_from_data(merged(builtin_data(), data), str(path))
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise _fail(str(path), "not UTF-8 text") from None
+    return _from_text(text, str(path))
+
+
+@cache
+def _from_text(text: str, source: str) -> PromptTemplate:
+    # Keyed by the text, so an edited file is read afresh while every step of a run shares one parse.
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(source, f"not valid TOML ({exc})") from None
+    return template_from_data(merged(builtin_data(), data), source)
 
 
 def template_sha256(path: Path) -> str:

@@ -102,6 +102,11 @@ def run_command(
         help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
         "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
     ),
+    prompts_file: Path | None = typer.Option(
+        None,
+        "--prompts",
+        help="Prompt template (TOML) for the wording; default mapgpt's own (see `mapgpt prompts`).",
+    ),
     cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
     ),

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
+from mapgpt_cli.agent.prompt_template import template_sha256
 from mapgpt_cli.config import CacheMode, RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
@@ -44,7 +45,7 @@ def default_run_dir(config: RunConfig) -> Path:
     The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
     `run` and `score` always agree on what a folder holds).
     """
-    config = resolve_episodes_file(config)  # a list of ids names its folder as --episodes does
+    config = resolve_prompts_file(resolve_episodes_file(config))  # a list of ids names its folder as --episodes does
     agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
     name = f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
     if config.limit is not None:
@@ -55,6 +56,17 @@ def default_run_dir(config: RunConfig) -> Path:
         shard = parse_shard(config.shard)
         name += f"-shard{shard.index}of{shard.count}"
     return Path("runs") / name
+
+
+def resolve_prompts_file(config: RunConfig) -> RunConfig:
+    """--prompts made absolute (the run's identity names one file wherever the command is run from)."""
+    path = config.agent.prompts_file
+    if path is None:
+        return config
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise ConfigError(f"--prompts {path} does not exist; give a prompt template file (TOML)")
+    return replace(config, agent=replace(config.agent, prompts_file=path.resolve()))
 
 
 def run_dir_of(config: RunConfig) -> Path:
@@ -145,7 +157,7 @@ def execute_run(
     line stays as it is.
     """
     check_batch(config)
-    config = resolve_episodes_file(config)
+    config = resolve_prompts_file(resolve_episodes_file(config))
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes, source = select_run_episodes(config, data_dir)
     check_episodes_in_graphs(data_dir, episodes)
@@ -155,6 +167,10 @@ def execute_run(
     if source is not None:
         # In the identity, so a resume with the same path but other contents is refused.
         recorded["config"]["episodes_file_sha256"] = source.sha256
+    prompts = config.agent.prompts_file
+    prompts_sha256 = template_sha256(prompts) if prompts is not None else None
+    if prompts_sha256 is not None:
+        recorded["config"]["prompts_sha256"] = prompts_sha256  # so is an edited prompt template
     manifest = build_manifest(
         recorded["config"],
         selection={**recorded["selection"], "count": len(episodes)},
@@ -163,6 +179,8 @@ def execute_run(
     )
     if source is not None:
         manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
+    if prompts is not None:
+        manifest["prompts"] = {"path": str(prompts), "sha256": prompts_sha256}
     if config.retry_failed:
         config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.

@@ -1,0 +1,80 @@
+"""`mapgpt prompts show` as a function: the request the run's agent would send at step 0 of one episode.
+
+Nothing is sent: the MapGPT agent builds its first prompt against a local backend that keeps
+the request. Without `--images` the images are named, not read (as the dry run counts them).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass
+from pathlib import Path
+
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.observations import load_image
+from mapgpt_cli.agent.prompts import Prompt
+from mapgpt_cli.config import RunConfig
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.paths import resolve_data_dir
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.models import load_prices, resolve_model
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
+from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
+from mapgpt_cli.runs.walks import dry_image
+from mapgpt_cli.sim.scan import load_scan
+from mapgpt_cli.sim.simulator import Simulator
+
+
+@dataclass(frozen=True)
+class PromptPreview:
+    """One episode's first request: what the agent asks, and the prompt it was built from."""
+
+    episode: Episode
+    request: ChatRequest
+    prompt: Prompt
+    images_read: bool  # False: image parts name their files instead of holding them
+    image_root: Path  # the folder image paths start with
+
+
+class _Keeper:
+    """A chat backend that keeps the request and answers nothing useful (the step is never taken)."""
+
+    def __init__(self) -> None:
+        self.request: ChatRequest | None = None
+
+    async def complete(self, request: ChatRequest) -> ChatResponse:
+        self.request = request
+        return ChatResponse("", None, None, False, 0.0, 0, request.response_format, {})
+
+
+def preview_prompt(config: RunConfig) -> PromptPreview:
+    """The step-0 request of the first episode `config` selects, for its model and prompt settings."""
+    agent_config = config.agent
+    if agent_config.is_baseline:
+        raise ConfigError(f"--llm {agent_config.llm} sends no prompt; give a model (gpt-4o, openai:<model>, ...)")
+    config = resolve_episodes_file(config)
+    data_dir = resolve_data_dir(config.data_dir, split=config.split)
+    episodes, _ = select_run_episodes(config, data_dir)
+    if not episodes:
+        raise ConfigError("the selection holds no episode")
+    episode = episodes[0]
+    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
+    spec = resolve_model(agent_config.llm, prices)
+    overrides = MapGPTConfig.overrides_from(agent_config)
+    read_images = agent_config.images_dir is not None
+    if not read_images:
+        overrides["images_dir"] = data_dir  # any folder: no image is read
+    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
+    keeper = _Keeper()
+    agent = MapGPTAgent(mapgpt, keeper, spec, image_loader=load_image if read_images else dry_image)
+    scan = load_scan(data_dir, episode.scan)
+    policy = agent.start_episode(episode, scan)
+    asyncio.run(policy.decide(Simulator(scan, episode.start_viewpoint, episode.start_heading_rad), 0))
+    assert keeper.request is not None and policy.last_prompt is not None
+    return PromptPreview(
+        episode=episode,
+        request=keeper.request,
+        prompt=policy.last_prompt,
+        images_read=read_images,
+        image_root=Path(mapgpt.images_dir or data_dir),
+    )
