@@ -8,6 +8,7 @@ from pathlib import Path
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.config import BASELINE_LLMS, RunConfig
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 from mapgpt_cli.llm.client import resolve_api_key
 from mapgpt_cli.llm.connect import chat_client
@@ -18,6 +19,9 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
     """MapGPT on the model `config.agent.llm` names (through the Batch API with `batch`), or on the heuristic."""
     agent = config.agent
     if agent.llm == "heuristic":
+        if agent.prompts_file is not None:
+            # It reads the prompt's text back, and knows only mapgpt's own wording.
+            raise ConfigError("--prompts applies to model agents; --llm heuristic reads mapgpt's own wording only")
         from mapgpt_cli.agent.heuristic import heuristic_agent  # its tables load only for this agent
 
         # The heuristic reads text and writes text; of the prompt flags it follows these.

@@ -1,0 +1,69 @@
+"""`mapgpt prompts import-official / show / diff` and `mapgpt run --prompts` (its sha256 pins a resume)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from mapgpt_cli.cli.app import app
+from mapgpt_cli.testing import ScriptedChatServer, first_move_responder
+
+runner = CliRunner()
+SHAPE = Path(__file__).parents[1] / "agent" / "official_shape"
+
+
+def _import(tmp_path: Path) -> Path:
+    out = tmp_path / "official.toml"
+    result = runner.invoke(app, ["prompts", "import-official", str(SHAPE), "--out", str(out)], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_import_show_and_diff(tmp_path: Path) -> None:
+    template = _import(tmp_path)
+    assert template.read_text().startswith("# Prompt template imported by `mapgpt prompts import-official`")
+    shown = runner.invoke(
+        app, ["prompts", "show", "--prompts", str(template), "--split", "demo"], catch_exceptions=False
+    )
+    assert shown.exit_code == 0, shown.output
+    assert "## system\nYou are a test robot." in shown.output
+    assert "Words: " in shown.output and "Choices at 0: ['A) " in shown.output
+    assert "[image, detail low: --images/demo_house/" in shown.output
+    builtin = runner.invoke(app, ["prompts", "show", "--split", "demo"], catch_exceptions=False)
+    assert "Action options (step 0):\nA. " in builtin.output
+    diff = runner.invoke(app, ["prompts", "diff", "builtin", str(template)], catch_exceptions=False)
+    assert diff.exit_code == 0 and "phrases.stop:\n  - 'stop'\n  + 'halt'" in diff.output
+    same = runner.invoke(app, ["prompts", "diff", str(template), str(template)], catch_exceptions=False)
+    assert "word every prompt the same" in same.output
+
+
+def test_a_run_records_the_templates_sha256_and_a_resume_refuses_another(tmp_path: Path, data_dir: Path) -> None:
+    template = _import(tmp_path)
+    out = tmp_path / "run"
+    env = {"MAPGPT_DATA": str(data_dir), "OPENAI_BASE_URL": "", "OPENAI_API_KEY": ""}
+    with ScriptedChatServer(first_move_responder) as server:
+        args = [
+            *("run", "--split", "val_unseen", "--limit", "1", "--llm", "openai:any", "--objects", "annotations"),
+            *("--base-url", server.base_url, "--cache", "off", "--max-steps", "2", "--quiet"),
+            *("--prompts", str(template), "--out", str(out)),
+        ]
+        first = runner.invoke(app, args, env=env, catch_exceptions=False)
+        assert first.exit_code == 0, first.output
+        sent = server.requests[0].body
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["prompts"]["path"] == str(template.resolve())
+    assert manifest["config"]["prompts_sha256"] == manifest["prompts"]["sha256"]
+    assert sent is not None and "Choices at 0: ['A) " in sent["messages"][1]["content"]
+    steps = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()][0]["steps"]
+    assert steps[0]["prompt"]["action_options"].startswith("['A) ")
+    template.write_text(template.read_text().replace("halt", "end here"))
+    again = runner.invoke(app, args, env=env)
+    assert again.exit_code != 0 and "prompts_sha256" in str(again.exception)
+
+
+def test_the_heuristic_refuses_a_template(tmp_path: Path) -> None:
+    template = _import(tmp_path)
+    result = runner.invoke(app, ["run", "--split", "demo", "--llm", "heuristic", "--prompts", str(template)])
+    assert result.exit_code != 0 and "--prompts" in str(result.exception)
