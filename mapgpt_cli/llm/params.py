@@ -160,7 +160,9 @@ class RequestShape:
         """The Chat Completions JSON body of `request` at response format `level`, on this shape's rungs."""
         body: dict[str, Any] = {"model": request.model, "messages": list(request.messages)}
         if self.send_temperature:
-            body[TEMPERATURE] = request.temperature
+            # 0, not 0.0: the bytes the OpenAI SDK (and so the official MapGPT code) sends.
+            temperature = request.temperature
+            body[TEMPERATURE] = int(temperature) if float(temperature).is_integer() else temperature
         if request.max_tokens is not None:
             body[self.token_field] = request.max_tokens
         if request.reasoning_effort is not None:
