@@ -94,6 +94,14 @@ def _wait_until_started(proc, manifest_path: Path, resumes_before: int, deadline
         time.sleep(0.01)
 
 
+def _wait_for_lines(proc, run_dir: Path, count: int, deadline_s: float = 120) -> None:
+    started = time.monotonic()
+    while len(raw_lines(run_dir)) < count:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - started < deadline_s
+        time.sleep(0.01)
+
+
 def _wait_for_requests(proc, server: ScriptedChatServer, count: int, deadline_s: float = 120) -> None:
     started = time.monotonic()
     while server.request_count < count:
@@ -115,8 +123,9 @@ def _interrupt_then_finish(signum: int, server, work: Path, rng: random.Random) 
         else:
             # Ctrl-C is caught from the moment the command runs; before that Python is still importing.
             _wait_until_started(proc, manifest, resumes_before)
-            # A point inside the run counted in the server's requests, not in seconds of a loaded machine.
-            _wait_for_requests(proc, server, server.request_count + rng.randint(5, 40))
+            # A point inside the run counted in finished episodes and requests, not in seconds of a loaded machine.
+            _wait_for_lines(proc, work / "run", (attempt + 1) * rng.randint(2, 6))
+            _wait_for_requests(proc, server, server.request_count + rng.randint(0, 12))
         assert proc.poll() is None, "the run finished before it could be interrupted; raise the server latency"
         proc.send_signal(signum)
         stdout, stderr = proc.communicate(timeout=30)
