@@ -208,6 +208,12 @@ def _normalise(part: Any) -> None:
             value = Path(value)
         elif tuple in kinds and isinstance(value, str):  # --episodes a,b,c
             value = tuple(item.strip() for item in value.split(",") if item.strip())
+            if not value:
+                # An empty $IDS in a script would otherwise select the whole split: refuse it.
+                raise ConfigError(
+                    f"{f.metadata['flag']} {getattr(part, f.name)!r} names no instruction id; give comma-separated "
+                    f"ids (e.g. 4332_0,4332_1), or leave {f.metadata['flag']} out to run the whole split"
+                )
         object.__setattr__(part, f.name, value)
         check: Check | None = f.metadata.get("check")
         if check is not None and not _holds(check, value):

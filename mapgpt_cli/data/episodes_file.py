@@ -91,7 +91,7 @@ def read_episodes_file(path: Path, data_dir: Path) -> EpisodesFile:
         )
     digest = file_digest(path)
     if isinstance(records[0], str):  # a list of ids, as its first item says
-        stray = next((k for k, r in enumerate(records) if not isinstance(r, str)), None)
+        stray = next((k for k, r in enumerate(records) if not isinstance(r, str) or not r.strip()), None)
         if stray is not None:
             raise DataError(
                 f'--episodes-file {path}: item {stray} is {records[stray]!r}, expected an instruction id like "4332_0"'

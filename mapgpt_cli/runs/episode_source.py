@@ -27,7 +27,13 @@ def resolve_episodes_file(config: RunConfig) -> RunConfig:
     if not path.is_file():
         raise ConfigError(f"--episodes-file {path} does not exist; give an R2R-format annotation file or a list of ids")
     records = read_json(path, "--episodes-file")
-    if isinstance(records, list) and records and isinstance(records[0], str):
+    if isinstance(records, list) and not records:
+        # Checked before anything else: an empty list must never fall back to the whole split.
+        raise DataError(
+            f"--episodes-file {path} is an empty list; give instruction ids or episodes, "
+            "or leave --episodes-file out to run the whole split"
+        )
+    if isinstance(records, list) and isinstance(records[0], str):
         records = read_episodes_file(path, Path()).instr_ids  # checks that every item is an id
         if config.episode_ids:
             raise ConfigError("--episodes-file holds instruction ids; give them there or in --episodes, not both")

@@ -30,7 +30,7 @@ from typing import Any
 
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.config import RunConfig
-from mapgpt_cli.data.episodes import Episode, load_episodes, select_episodes
+from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.llm.cost import cost_usd
@@ -38,6 +38,7 @@ from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
 from mapgpt_cli.llm.tokens import (
     tokenizer_for,
 )
+from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, walk_tokens
 from mapgpt_cli.sim.scan import load_scan
@@ -236,9 +237,10 @@ def estimate_run(
         raise ConfigError(f"--dry-run estimates model runs; --llm {run.agent.llm} calls no model and costs nothing")
     if latency_guess_s is not None and not latency_guess_s > 0:
         raise ConfigError(f"--latency-guess must be a positive number of seconds, got {latency_guess_s:g}")
+    # The run's own selection (--episodes-file, --episodes, --limit, --shard), so the estimate is of what would run.
+    run = resolve_episodes_file(run)
     data_dir = resolve_data_dir(run.data_dir, split=run.split)
-    episodes = load_episodes(data_dir, run.dataset.value, run.split, seed=run.subset_seed)
-    episodes = select_episodes(episodes, list(run.episode_ids) or None, run.limit)
+    episodes, _ = select_run_episodes(run, data_dir)
     spec, config, notes = _model_config(run, data_dir)
     tokenizer = tokenizer_for(spec.model)
     if tokenizer.note:
