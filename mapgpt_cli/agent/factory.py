@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 from mapgpt_cli.agent.baselines import BASELINES, RandomAgent
 from mapgpt_cli.agent.handle import AgentHandle
-from mapgpt_cli.config import RunConfig
+from mapgpt_cli.config import BASELINE_LLMS, RunConfig
 from mapgpt_cli.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -27,3 +27,18 @@ def build_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | Non
     from mapgpt_cli.agent.llm_setup import build_model_agent
 
     return build_model_agent(config, data_dir=data_dir, batch=batch)
+
+
+def text_captions_file(config: RunConfig) -> Path | None:
+    """The captions file the agent will read its text observations from; None for baselines, image runs, no file."""
+    agent = config.agent
+    if agent.is_baseline or agent.captions_file is None:
+        return None
+    if agent.llm == "heuristic":
+        return agent.captions_file  # it reads text observations only
+    observations = agent.observations.value if agent.observations is not None else None
+    if observations is None:  # the model's default, as MapGPTConfig.for_model resolves it
+        from mapgpt_cli.llm.models import resolve_model
+
+        observations = resolve_model(agent.llm, agents=(*BASELINE_LLMS, "heuristic")).observations
+    return agent.captions_file if observations == "text" else None

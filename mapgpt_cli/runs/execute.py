@@ -16,6 +16,7 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
+from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
@@ -149,6 +150,7 @@ def execute_run(
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes, source = select_run_episodes(config, data_dir)
     check_episodes_in_graphs(data_dir, episodes)
+    captions = check_caption_coverage(config, data_dir, episodes)  # before any request, key or folder
     run_dir = run_dir_of(config)
     splits = [] if source is not None else SUBSET_SOURCES.get(config.split, [config.split])
     recorded = config.to_json()
@@ -161,6 +163,8 @@ def execute_run(
         data_dir=data_dir,
         data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
+    if captions is not None:
+        manifest["captions"] = captions  # how much of what the agent is shown the file describes
     if source is not None:
         manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
     if config.retry_failed:
