@@ -14,8 +14,10 @@ from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
+from mapgpt_cli.runs.execute import RunResult, execute_run, run_dir_of
+from mapgpt_cli.runs.retry import retry_config
 from mapgpt_cli.runs.runner import RunProgress
+from mapgpt_cli.runs.store import has_saved_episodes
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
@@ -152,18 +154,22 @@ def run_command(
     if like is not None or latency_guess is not None:
         raise ConfigError("--like and --latency-guess only go with --dry-run")
     if retry_failed is not None:
-        config = retry_config(config, retry_failed)
+        # A server flag given now overrides the one the run recorded; a default does not.
+        given = [name for name in CLIENT_FLAGS if _from_command_line(ctx, name)]
+        config = retry_config(config, retry_failed, flags_given=given)
     console = Console(stderr=True)
     try:
         result = _execute_with_progress(config, console, quiet)
     except KeyboardInterrupt:
         # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
         run_dir = run_dir_of(config)
-        typer.secho(
-            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
-            err=True,
-            fg="yellow",
+        # A run stopped before its first episode finished leaves no folder behind: say so, not where it is.
+        message = (
+            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume"
+            if has_saved_episodes(run_dir)
+            else "interrupted before any episode finished: nothing was saved; run the same command to start again"
         )
+        typer.secho(message, err=True, fg="yellow")
         raise typer.Exit(130) from None
     Console(highlight=False, width=None if console.is_terminal else 200).print(
         render_run_summary(result.run, reverie_spl=config.reverie_spl.value)
@@ -200,6 +206,11 @@ def run_command(
         )
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
+
+
+def _from_command_line(ctx: typer.Context, name: str) -> bool:
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
 
 
 def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> RunResult:

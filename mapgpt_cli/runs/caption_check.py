@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.factory import text_captions_file
-from mapgpt_cli.agent.observations import NO_DESCRIPTION, load_captions
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import DataError
@@ -28,6 +27,9 @@ def check_caption_coverage(config: RunConfig, data_dir: Path, episodes: Sequence
     path = text_captions_file(config)
     if path is None:
         return None
+    # Deferred: observations pull in the image helpers of llm/, which a baseline run never loads.
+    from mapgpt_cli.agent.observations import NO_DESCRIPTION, load_captions
+
     coverage = caption_coverage(data_dir, (ep.scan for ep in episodes), load_captions(path))
     scans = f"{coverage.scans} scan{'s' if coverage.scans != 1 else ''}"
     # Which views were counted, so the figure can be checked (and the file completed).

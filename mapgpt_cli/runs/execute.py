@@ -13,15 +13,17 @@ from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.config import CacheMode, RunConfig
 from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
+from mapgpt_cli.runs.retry import FAILED_STATUSES, episodes_to_retry, server_record
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.shards import parse_shard
-from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
+from mapgpt_cli.runs.store import SUMMARY, LoadedRun, RunStore, load_run
 from mapgpt_cli.sim.scan import load_scan
 
 if TYPE_CHECKING:
@@ -61,24 +63,6 @@ def default_run_dir(config: RunConfig) -> Path:
 def run_dir_of(config: RunConfig) -> Path:
     """Where the run is written: --out, else the default run directory."""
     return config.out or default_run_dir(config)
-
-
-def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
-    """The configuration that re-runs the failed episodes of `run_dir`: its recorded one, the client from `config`."""
-    if not (run_dir / "manifest.json").exists():
-        raise ConfigError(
-            f"--retry-failed {run_dir}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
-        )
-    if config.out is not None and config.out.resolve() != run_dir.resolve():
-        raise ConfigError("--retry-failed rewrites the run it names; drop --out")
-    try:
-        recorded = RunConfig.from_json(read_manifest(run_dir), base=config)
-    except ConfigError as exc:
-        raise ConfigError(f"{run_dir / 'manifest.json'} records a setting this toolkit refuses: {exc}") from None
-    return replace(recorded, out=run_dir, retry_failed=True)
-
-
-FAILED_STATUSES = ("api_error", "parse_fallback")
 
 
 def check_episodes_in_graphs(data_dir: Path, episodes: list[Episode]) -> None:
@@ -150,8 +134,10 @@ def execute_run(
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes, source = select_run_episodes(config, data_dir)
     check_episodes_in_graphs(data_dir, episodes)
-    captions = check_caption_coverage(config, data_dir, episodes)  # before any request, key or folder
     run_dir = run_dir_of(config)
+    if config.retry_failed and not episodes_to_retry(run_dir, episodes):
+        return _nothing_to_retry(run_dir, episodes)  # no client is built, no key asked for
+    captions = check_caption_coverage(config, data_dir, episodes)  # before any request, key or folder
     splits = [] if source is not None else SUBSET_SOURCES.get(config.split, [config.split])
     recorded = config.to_json()
     if source is not None:
@@ -172,6 +158,8 @@ def execute_run(
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(config, data_dir=data_dir, batch=_batch_settings(config, run_dir, on_batch))
     manifest["model"] = handle.model  # the name sent, e.g. gpt-4o-2024-08-06 for --llm gpt-4o
+    if handle.model is not None:
+        manifest["server"] = server_record(config.client)  # what --retry-failed reconnects to; never a key
     try:
         store = RunStore.open(
             run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
@@ -229,6 +217,17 @@ def execute_run(
         store.close()
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
+
+
+def _nothing_to_retry(run_dir: Path, episodes: list[Episode]) -> RunResult:
+    """The run as it stands, when --retry-failed finds no failed or unfinished episode to run."""
+    loaded = load_run(run_dir)
+    by_id = {line["instr_id"]: line for line in loaded.episodes}
+    lines = [by_id[ep.instr_id] for ep in episodes if ep.instr_id in by_id]
+    summary_path = run_dir / SUMMARY
+    summary = read_json(summary_path, "summary") if summary_path.exists() else summarize_lines(lines)
+    run = LoadedRun(path=run_dir, manifest=loaded.manifest, episodes=lines)
+    return RunResult(run_dir=run_dir, progress=_counters(lines), summary=summary, run=run)
 
 
 async def _run(

@@ -114,6 +114,12 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     return LoadedRun(path=path, manifest=manifest, episodes=_first_per_id(episodes), dropped_torn_line=torn)
 
 
+def has_saved_episodes(run_dir: Path | str) -> bool:
+    """Whether a run directory holds at least one finished episode (what an interrupted run can say it kept)."""
+    path = Path(run_dir) / EPISODES
+    return path.is_file() and path.stat().st_size > 0
+
+
 def _first_per_id(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     seen: set[str] = set()
     unique = []
@@ -186,6 +192,8 @@ class RunStore:
             merged = dict(existing)
             merged["resumed_at"] = existing.get("resumed_at", []) + [manifest.get("started_at")]
             merged["selection"] = manifest.get("selection", existing.get("selection"))
+            if "server" in manifest:  # the server the run was last resumed on is what a retry reconnects to
+                merged["server"] = manifest["server"]
             merged.pop("finished_at", None)
             manifest = merged
         created = not manifest_path.exists()

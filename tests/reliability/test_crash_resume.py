@@ -156,8 +156,13 @@ def test_ctrl_c_three_times_then_the_same_command_completes(server, reference, t
         assert record["returncode"] == 130
         assert "Traceback" not in record["stdout"] + record["stderr"]
         lines = [line for line in record["stderr"].splitlines() if line.strip()]
-        assert len(lines) == 1 and lines[0].startswith("interrupted: finished episodes are saved in "), record["stderr"]
-        assert lines[0].endswith("run the same command to resume")
+        if record["lines"]:
+            assert len(lines) == 1 and lines[0].startswith("interrupted: finished episodes are saved in ")
+            assert lines[0].endswith("run the same command to resume")
+        else:  # stopped before its first episode finished: no folder to point at
+            assert lines == [
+                "interrupted before any episode finished: nothing was saved; run the same command to start again"
+            ], record["stderr"]
         # A graceful stop writes whole lines only.
         data = (tmp_path / "run" / "episodes.jsonl").read_bytes() if record["lines"] else b""
         assert not data or data.endswith(b"\n")

@@ -1,0 +1,78 @@
+"""`mapgpt run --retry-failed RUN`: the recorded configuration and server, and whether anything needs a retry.
+
+A model run's manifest records the server it was made on (`server`: base URL without credentials,
+and the NAME of the key variable, never a key) outside the configuration's identity, so recorded
+runs keep their directory names. A retry uses that server unless --base-url / --api-key-env say
+otherwise, and looks at the run's episodes before it builds a client or asks for a key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Iterable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit, urlunsplit
+
+from mapgpt_cli.config import ClientConfig, RunConfig
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.runs.store import load_run, read_manifest
+
+FAILED_STATUSES = ("api_error", "parse_fallback")
+SERVER_FLAGS = ("base_url", "api_key_env")  # the ClientConfig fields the manifest's `server` records
+
+
+def without_credentials(url: str) -> str:
+    """The URL with any `user:password@` dropped, so a manifest never holds a secret."""
+    parts = urlsplit(url)
+    if parts.username is None and parts.password is None:
+        return url
+    host = parts.hostname or ""
+    netloc = f"{host}:{parts.port}" if parts.port is not None else host
+    return urlunsplit(parts._replace(netloc=netloc))
+
+
+def server_record(client: ClientConfig) -> dict[str, str]:
+    """What the manifest's `server` records of a model run's client: its base URL and key variable name."""
+    from mapgpt_cli.llm.client import resolve_base_url  # only model runs load the HTTP stack
+
+    return {"base_url": without_credentials(resolve_base_url(client.base_url)), "api_key_env": client.api_key_env}
+
+
+def retry_config(config: RunConfig, run_dir: Path, *, flags_given: Collection[str] = ()) -> RunConfig:
+    """The configuration that re-runs the failed episodes of `run_dir`: its recorded one, the client from `config`.
+
+    The recorded server (base URL, key variable) replaces `config`'s unless its flag is in `flags_given`.
+    """
+    if not (run_dir / "manifest.json").exists():
+        raise ConfigError(
+            f"--retry-failed {run_dir}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
+        )
+    if config.out is not None and config.out.resolve() != run_dir.resolve():
+        raise ConfigError("--retry-failed rewrites the run it names; drop --out")
+    manifest = read_manifest(run_dir)
+    try:
+        recorded = RunConfig.from_json(manifest, base=config)
+    except ConfigError as exc:
+        raise ConfigError(f"{run_dir / 'manifest.json'} records a setting this toolkit refuses: {exc}") from None
+    server = manifest.get("server")
+    if isinstance(server, dict):
+        kept: dict[str, Any] = {
+            k: v for k, v in server.items() if k in SERVER_FLAGS and k not in flags_given and isinstance(v, str)
+        }
+        try:
+            recorded = replace(recorded, client=replace(recorded.client, **kept))
+        except ConfigError as exc:
+            raise ConfigError(f"{run_dir / 'manifest.json'} records a server this toolkit refuses: {exc}") from None
+    return replace(recorded, out=run_dir, retry_failed=True)
+
+
+def episodes_to_retry(run_dir: Path, episodes: Iterable[Episode]) -> list[str]:
+    """The selected episodes a retry would run: those that ended failed, and those not finished at all."""
+    finished = {str(line.get("instr_id")): line for line in load_run(run_dir).episodes}
+    return [
+        ep.instr_id
+        for ep in episodes
+        if ep.instr_id not in finished or finished[ep.instr_id].get("status") in FAILED_STATUSES
+    ]
