@@ -14,10 +14,12 @@ from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.report.usage import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, run_dir_of
 from mapgpt_cli.runs.retry import retry_config
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes
+from mapgpt_cli.runs.usage import run_usage
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
@@ -171,9 +173,11 @@ def run_command(
         )
         typer.secho(message, err=True, fg="yellow")
         raise typer.Exit(130) from None
-    Console(highlight=False, width=None if console.is_terminal else 200).print(
-        render_run_summary(result.run, reverie_spl=config.reverie_spl.value)
-    )
+    stdout = Console(highlight=False, width=None if console.is_terminal else 200)
+    stdout.print(render_run_summary(result.run, reverie_spl=config.reverie_spl.value))
+    usage = run_usage(result.summary)
+    for line in usage_lines(usage) if usage is not None else []:
+        stdout.print(line, soft_wrap=True, markup=False)
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
     if not config.agent.is_baseline and config.agent.objects is not None:  # the baselines read no observations

@@ -15,9 +15,11 @@ from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
+from mapgpt_cli.report.usage import usage_lines
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
+from mapgpt_cli.runs.usage import RunUsage
 
 _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
 _CI_TABLE_WIDTH = 260  # the same with "47.7 [41.2, 54.2]" cells
@@ -113,3 +115,8 @@ def register(app: typer.Typer) -> None:
         if not out.is_terminal:
             out = Console(highlight=False, width=_CI_TABLE_WIDTH if ci else _TABLE_WIDTH)
         out.print(output)
+        with_usage = [r for r in reports if r.usage is not None]
+        for report in with_usage:
+            lead = f"{report.name}: " if len(reports) > 1 else ""
+            for line in usage_lines(RunUsage(**report.usage or {})):
+                out.print(f"{lead}{line}", soft_wrap=True, markup=False)

@@ -51,6 +51,7 @@ class ScoreReport:
     duplicate_ids: tuple[str, ...] = ()
     split_size: int = 0  # episodes expected (the split, or the run's selection), scored or not
     notes: tuple[str, ...] = ()  # warnings raised while reading the input (e.g. a torn last line)
+    usage: dict[str, Any] | None = None  # a model run's cost, tokens and requests (runs/usage.py); None otherwise
 
     def by(self, key: str = "scan") -> dict[str, dict[str, float | int | None]]:
         """Summary per group of episodes, e.g. per scan."""

@@ -239,6 +239,8 @@ def report_dict(report: ScoreReport, by: str | None = None, ci: Bootstrap | None
     data["missing_ids"] = list(report.missing_ids)
     data["unknown_ids"] = list(report.unknown_ids)
     data["duplicate_ids"] = list(report.duplicate_ids)
+    if report.usage is not None:
+        data["usage"] = report.usage
     data["episodes"] = [m.as_dict() for m in report.metrics]
     return data
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -179,7 +180,9 @@ def execute_run(
         try:
             if on_start is not None:
                 on_start(RunProgress(total=len(episodes)), run_dir)
+            started = time.monotonic()
             outcome = asyncio.run(_run(handle, episodes, store, data_dir, config, on_episode))
+            wall_time_s = time.monotonic() - started
         except FatalLLMError as exc:
             saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
             if not saved:
@@ -204,6 +207,7 @@ def execute_run(
             "completion_tokens": counted.completion_tokens,
             "cached_prompt_tokens": counted.cached_prompt_tokens,
             "cost_usd": counted.cost_usd,
+            "wall_time_s": round(wall_time_s, 3),  # of this session (a resumed run's earlier ones are not in it)
             **handle.stats(),
         }
         store.finish(summary, now_iso())

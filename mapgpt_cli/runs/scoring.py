@@ -15,7 +15,8 @@ from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
 from mapgpt_cli.runs.lookup import load_run_quietly
-from mapgpt_cli.runs.store import LoadedRun
+from mapgpt_cli.runs.store import LoadedRun, read_summary
+from mapgpt_cli.runs.usage import run_usage
 
 
 @dataclass(frozen=True)
@@ -96,4 +97,8 @@ def score_run(
         selected_ids=list(selection.get("episodes") or ()),
         limit=selection.get("limit"),
     )
-    return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)
+    # Merged shards each have their own summary: their usage is not one run's.
+    usage = None if selection.get("merged_shards") else run_usage(read_summary(run.path))
+    return replace(
+        report, duplicate_ids=submission.duplicate_ids, notes=notes, usage=usage.as_dict() if usage else None
+    )

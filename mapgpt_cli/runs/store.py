@@ -114,6 +114,16 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     return LoadedRun(path=path, manifest=manifest, episodes=_first_per_id(episodes), dropped_torn_line=torn)
 
 
+def read_summary(run_dir: Path | str) -> dict[str, Any] | None:
+    """summary.json of a run directory; None while the run has not written one (or it cannot be read)."""
+    path = Path(run_dir) / SUMMARY
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return summary if isinstance(summary, dict) else None
+
+
 def has_saved_episodes(run_dir: Path | str) -> bool:
     """Whether a run directory holds at least one finished episode (what an interrupted run can say it kept)."""
     path = Path(run_dir) / EPISODES
