@@ -205,9 +205,13 @@ def run_command(
         )
     if result.run.episodes:
         first = result.run.episodes[0]["instr_id"]
-        notes.append(
-            f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`"
+        # A test split has no goals to score against: its results go to the leaderboard.
+        scoring = (
+            f"mapgpt export {result.run_dir} --out submission.json"
+            if config.split == "test"
+            else f"mapgpt score {result.run_dir}"
         )
+        notes.append(f"next: `{scoring}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 

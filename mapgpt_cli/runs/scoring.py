@@ -30,7 +30,7 @@ class ScoreOptions:
     reverie_spl: str = "annotated"
 
 
-def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
+def run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
     """--data-dir, else the folder the run was made with if it exists here, else the usual lookup."""
     if flag is not None:
         return flag
@@ -80,7 +80,7 @@ def score_run(
     submission = trajectories_from_records(run.episodes, f"run {run.path}")
     # A run over --limit / --episodes is expected to hold what it selected, not the whole split.
     selection = manifest.get("selection") or {}
-    folder = _run_data_dir(options.data_dir, manifest)
+    folder = run_data_dir(options.data_dir, manifest)
     own_episodes = None
     if manifest.get("episodes_file"):
         # Scored against the file's own paths, the file checked against the sha256 the run recorded.
