@@ -232,7 +232,15 @@ def test_the_run_commands_defaults_are_the_configs_defaults() -> None:
     from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS
 
     run = get_command(app).commands["run"]  # type: ignore[attr-defined]
-    assert set(NOT_CONFIG_OPTIONS) == {"retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format"}
+    assert set(NOT_CONFIG_OPTIONS) == {
+        "retry_failed",
+        "quiet",
+        "dry_run",
+        "like",
+        "latency_guess",
+        "output_format",
+        "name",
+    }
     defaults = {p.name: p.default for p in run.params if p.name not in NOT_CONFIG_OPTIONS}
     assert RunConfig.from_flags(defaults) == RunConfig()
     known = {f.name for part in (AgentConfig, ClientConfig, RunConfig) for f in fields(part)}

@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.cli.options import DataDirOption
-from mapgpt_cli.cli.score import display_names
+from mapgpt_cli.cli.score import labelled_paths
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
     @app.command("compare")
     def compare(
         baseline: Path = typer.Argument(
-            ..., metavar="BASELINE", help="Run directory or submission file to compare against."
+            ..., metavar="BASELINE", help="Run directory or submission file to compare against (NAME=PATH shows NAME)."
         ),
         runs: list[Path] = typer.Argument(..., metavar="RUN...", help="Run directories or submission files."),
         dataset: str | None = typer.Option(None, "--dataset", help="For submission files: r2r, reverie or reverie-v2."),
@@ -42,10 +42,10 @@ def register(app: typer.Typer) -> None:
         bootstrap = Bootstrap(resamples, seed)
         if reverie_spl not in REVERIE_SPL_MODES:
             raise ConfigError(f"unknown --reverie-spl {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}")
-        paths = [baseline, *runs]
+        paths, names = labelled_paths([baseline, *runs])
         # Partial runs are compared on the episodes both have; the output says how many only one side has.
         options = ScoreOptions(dataset, split, data_dir, allow_partial=True, reverie_spl=reverie_spl)
-        reports = [score_path(path, options, name=name) for path, name in zip(paths, display_names(paths), strict=True)]
+        reports = [score_path(path, options, name=name) for path, name in zip(paths, names, strict=True)]
         comparisons = compare_reports(reports[0], reports[1:], bootstrap)
         output = render_compare(comparisons, fmt, list_ids)
         if isinstance(output, str):

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from mapgpt_cli.cli.options import DataDirOption
-from mapgpt_cli.cli.score import display_names
+from mapgpt_cli.cli.score import labelled_paths
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 
 
@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @app.command("report")
     def report(
         runs: list[Path] = typer.Argument(
-            ..., metavar="RUN...", help="Run directories; the first one's episodes are listed."
+            ..., metavar="RUN...", help="Run directories (NAME=RUN shows NAME); the first one's episodes are listed."
         ),
         out: Path = typer.Option(Path("report.html"), "--out", help="The HTML file to write."),
         data_dir: Path | None = DataDirOption,
@@ -27,6 +27,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
         bootstrap = Bootstrap(resamples, seed)
+        runs, names = labelled_paths(runs)
         from mapgpt_cli.report.html import build_report, write_report  # jinja2 and the page builder only when asked
 
         built = build_report(
@@ -35,7 +36,7 @@ def register(app: typer.Typer) -> None:
             data_dir=data_dir,
             embed_images=embed_images,
             bootstrap=bootstrap,
-            names=display_names(runs),
+            names=names,
         )
         size_bytes = write_report(built, out)
         for note in built.notes:

@@ -15,7 +15,7 @@ from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.report.usage import usage_lines
-from mapgpt_cli.runs.execute import RunResult, execute_run, run_dir_of
+from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
 from mapgpt_cli.runs.retry import retry_config
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes
@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
 
 # Options that say what to do with the configuration rather than being part of it.
-NOT_CONFIG_OPTIONS = ("retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format")
+NOT_CONFIG_OPTIONS = ("retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format", "name")
 
 
 def _stats_text(p: RunProgress) -> str:
@@ -74,8 +74,11 @@ def run_command(
     ),
     max_concurrency: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
     out: Path | None = typer.Option(
-        None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>[-<selection>])."
+        None,
+        "--out",
+        help="Run directory (default: runs/<dataset>-<split>-<llm>[-seed<N>]-<config hash>[-<selection>]).",
     ),
+    name: str | None = typer.Option(None, "--name", help="Name the run directory runs/NAME (instead of --out)."),
     data_dir: Path | None = DataDirOption,
     max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
     observations: str | None = typer.Option(
@@ -137,6 +140,8 @@ def run_command(
     # Each parameter is named after its config field; the config converts and checks the values.
     skip = (*NOT_CONFIG_OPTIONS, *CLIENT_FLAGS)
     config = replace(RunConfig.from_flags({k: v for k, v in ctx.params.items() if k not in skip}), client=client)
+    if name is not None:
+        config = replace(config, out=named_run_dir(name, out=out))
     if dry_run:
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
         from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS

@@ -31,6 +31,27 @@ def display_names(paths: list[Path]) -> list[str]:
     return [s if short.count(s) == 1 else str(p) for s, p in zip(short, paths, strict=False)]
 
 
+def labelled_paths(args: list[Path]) -> tuple[list[Path], list[str]]:
+    """`NAME=RUN` arguments split into paths and the names to show (display_names for those without NAME=)."""
+    paths: list[Path] = []
+    given: list[str | None] = []
+    for arg in args:
+        text = str(arg)
+        name, sep, rest = text.partition("=")
+        # A path that exists as typed wins, so a folder whose name holds "=" still works.
+        if sep and name and rest and "/" not in name and not arg.exists():
+            paths.append(Path(rest))
+            given.append(name)
+        else:
+            paths.append(arg)
+            given.append(None)
+    names = [g if g is not None else d for g, d in zip(given, display_names(paths), strict=True)]
+    twice = next((n for n in names if names.count(n) > 1 and n in given), None)
+    if twice is not None:
+        raise ConfigError(f"the name {twice!r} is given to two runs; give each NAME=RUN its own name")
+    return paths, names
+
+
 def _warn(console: Console, report: ScoreReport) -> None:
     for note in report.notes:
         console.print(f"warning: {note}")
@@ -59,7 +80,9 @@ def render_run_summary(run: LoadedRun | Path, *, reverie_spl: str = "annotated")
 def register(app: typer.Typer) -> None:
     @app.command("score")
     def score(
-        paths: list[Path] = typer.Argument(..., metavar="PATH", help="Submission JSON files or run directories."),
+        paths: list[Path] = typer.Argument(
+            ..., metavar="PATH", help="Submission JSON files or run directories; NAME=PATH shows NAME."
+        ),
         dataset: str | None = typer.Option(
             None, "--dataset", help="r2r, reverie or reverie-v2 (default: the run's, else r2r)."
         ),
@@ -97,13 +120,14 @@ def register(app: typer.Typer) -> None:
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         reports = []
         options = ScoreOptions(dataset, split, data_dir, allow_partial, reverie_spl)
+        paths, names = labelled_paths(paths)
         if merge:
             merged = merge_runs(load_shard_runs(paths), allow_partial=allow_partial)
-            report = score_run(merged, options, name=f"{display_names(paths)[0]} (+{len(paths) - 1} shards)")
+            report = score_run(merged, options, name=f"{names[0]} (+{len(paths) - 1} shards)")
             _warn(err, report)
             reports.append(report)
             paths = []
-        for path, name in zip(paths, display_names(paths), strict=False):
+        for path, name in zip(paths, names, strict=False):
             report = score_path(path, options, name=name)
             _warn(err, report)
             reports.append(report)

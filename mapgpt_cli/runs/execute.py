@@ -20,6 +20,7 @@ from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
+from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.retry import FAILED_STATUSES, episodes_to_retry, server_record
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
@@ -43,14 +44,16 @@ class RunResult:
 
 
 def default_run_dir(config: RunConfig) -> Path:
-    """runs/<dataset>-<split>-<llm>-<hash of the identity>[-<selection>]: one folder per configuration and selection.
+    """runs/<dataset>-<split>-<llm>[-seed<N>]-<hash of the identity>[-<selection>]: one folder per configuration.
 
     The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
     `run` and `score` always agree on what a folder holds).
     """
     config = resolve_episodes_file(config)  # a list of ids names its folder as --episodes does
     agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
-    name = f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
+    # The random baseline's seed is in the name (its other agents have none; their names stay as they were).
+    seed = f"-seed{config.agent.seed}" if config.agent.llm == "random" else ""
+    name = f"{config.dataset.value}-{config.split}-{agent}{seed}-{config_digest(config.identity())}"
     if config.limit is not None:
         name += f"-limit{config.limit}"
     if config.episode_ids:
@@ -58,7 +61,21 @@ def default_run_dir(config: RunConfig) -> Path:
     if config.shard is not None:
         shard = parse_shard(config.shard)
         name += f"-shard{shard.index}of{shard.count}"
-    return Path("runs") / name
+    return DEFAULT_RUNS_ROOT / name
+
+
+_RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+def named_run_dir(name: str, *, out: Path | None = None) -> Path:
+    """runs/NAME for `--name NAME`: one folder name, not a path, and not together with --out."""
+    if out is not None:
+        raise ConfigError("--name names the folder under runs/ and --out gives a path; use one of them")
+    if not _RUN_NAME.fullmatch(name) or name.endswith("."):
+        raise ConfigError(
+            f"--name must be a folder name (letters, digits and . _ + -), got {name!r}; give a path with --out"
+        )
+    return DEFAULT_RUNS_ROOT / name
 
 
 def run_dir_of(config: RunConfig) -> Path:
