@@ -105,6 +105,8 @@ def main() -> None:
         # Not standalone: usage errors reach us and print as one line like every other error.
         result = app(standalone_mode=False)
     except _ClickException as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            sys.exit(0)  # a bare `mapgpt` or `mapgpt views` asked for the help, which is printed already
         command = f" (see `{exc.ctx.command_path} --help`)" if getattr(exc, "ctx", None) is not None else ""
         fail(f"error: {exc.format_message()}{command}", exc.exit_code)
     except typer.Abort:

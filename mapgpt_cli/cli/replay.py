@@ -11,7 +11,7 @@ from mapgpt_cli.cli.options import DataDirOption
 from mapgpt_cli.report.replay import build_replay, load_replay
 from mapgpt_cli.report.replay_render import render_replay
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
-from mapgpt_cli.runs.manifest import object_source_label
+from mapgpt_cli.runs.manifest import agent_label, object_source_label
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
 _RUN_HELP = f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode)."
@@ -43,6 +43,7 @@ def register(app: typer.Typer) -> None:
             inputs.line,
             data_dir=inputs.data_dir,
             objects=object_source_label(inputs.manifest),
+            agent=agent_label(inputs.manifest),
         )
         out = Console(highlight=False)
         if not out.is_terminal:
@@ -51,7 +52,7 @@ def register(app: typer.Typer) -> None:
             from mapgpt_cli.report.plot import draw_episode_png  # pulls in matplotlib only when asked
 
             # Drawn first, so that an unwritable path fails before the long terminal view.
-            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png, target=view.target)
+            draw_episode_png(inputs.scan, inputs.episode, inputs.line, png, target=view.target, agent=view.agent)
         out.print(render_replay(view, full=full))
         if png is not None:
             err.print(f"wrote {png}")

@@ -41,4 +41,7 @@ def register(app: typer.Typer) -> None:
         size_bytes = write_report(built, out)
         for note in built.notes:
             typer.secho(f"warning: {note}", err=True, fg="yellow")
-        typer.echo(f"wrote {out} ({size_bytes / 1e6:.1f} MB, {built.episodes} episodes, {built.runs} runs)")
+        episodes = f"{built.episodes} episode{'' if built.episodes == 1 else 's'}"
+        typer.echo(
+            f"wrote {out} ({size_bytes / 1e6:.1f} MB, {episodes}, {built.runs} run{'' if built.runs == 1 else 's'})"
+        )

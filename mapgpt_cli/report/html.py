@@ -28,6 +28,7 @@ from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, 
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
 from mapgpt_cli.report.tables import COLUMNS, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
+from mapgpt_cli.runs.manifest import agent_label
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
@@ -170,7 +171,7 @@ def build_report(
             names=names,
             dataset=manifest.get("dataset", "?"),
             split=manifest.get("split", "?"),
-            agents=[str((run.manifest.get("config") or {}).get("llm", "?")) for run in runs],
+            agents=[agent_label(run.manifest) for run in runs],
             headers=[header for _, header, _ in COLUMNS],
             score_rows=score_cells(scored, bootstrap) if scored else [],
             unscored=[name for name, r in zip(names, reports, strict=True) if r is None],

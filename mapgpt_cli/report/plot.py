@@ -138,9 +138,9 @@ def _overlap_area(a: Any, b: Any) -> float:
     return float(max(width, 0.0) * max(height, 0.0))
 
 
-def _title(episode: Episode, line: dict[str, Any], target: str | None = None) -> str:
+def _title(episode: Episode, line: dict[str, Any], target: str | None = None, agent: str | None = None) -> str:
     metrics = line.get("metrics") or {}
-    head = f"{line.get('instr_id', episode.instr_id)}   ({episode.scan}, agent {line.get('agent', '?')})"
+    head = f"{line.get('instr_id', episode.instr_id)}   ({episode.scan}, {agent or 'agent ' + str(line.get('agent', '?'))})"
     if target:
         head += f"\ntarget: {target}"
     if "success" in metrics and "nav_error" in metrics:
@@ -161,8 +161,10 @@ def require_matplotlib() -> None:
         ) from None
 
 
-def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, target: str | None = None) -> Figure:
-    """The top-down figure of one episode (not saved); see draw_episode_png."""
+def build_episode_figure(
+    scan: Scan, episode: Episode, line: dict[str, Any], *, target: str | None = None, agent: str | None = None
+) -> Figure:
+    """The top-down figure of one episode (not saved); see draw_episode_png (`agent`: runs.manifest.agent_label)."""
     require_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
@@ -267,7 +269,7 @@ def build_episode_figure(scan: Scan, episode: Episode, line: dict[str, Any], *, 
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, color="#eeeeee", linewidth=0.5, zorder=0)
-    ax.set_title(_title(episode, line, target), fontsize=11)
+    ax.set_title(_title(episode, line, target, agent), fontsize=11)
     # Placed last: label boxes are measured on screen, so limits, aspect and colour bar must be final.
     ax.apply_aspect()
     _place_step_labels(fig, ax, scan, step_labels(line))
@@ -282,7 +284,13 @@ def _colours(cmap: str, norm: Any, values: np.ndarray) -> np.ndarray:
 
 
 def draw_episode_png(
-    scan: Scan, episode: Episode, line: dict[str, Any], path: Path, *, target: str | None = None
+    scan: Scan,
+    episode: Episode,
+    line: dict[str, Any],
+    path: Path,
+    *,
+    target: str | None = None,
+    agent: str | None = None,
 ) -> None:
     """Write a top-down PNG of one episode: explored graph, agent path with step numbers, ground truth, goals.
 
@@ -291,7 +299,7 @@ def draw_episode_png(
     path = Path(path)
     if not path.parent.is_dir():
         raise ConfigError(f"cannot write {path}: folder {path.parent} does not exist")
-    fig = build_episode_figure(scan, episode, line, target=target)
+    fig = build_episode_figure(scan, episode, line, target=target, agent=agent)
     try:
         fig.savefig(path, format="png", bbox_inches="tight")
     except OSError as exc:

@@ -163,7 +163,13 @@ def target_label(data_dir: Path | None, episode: Episode) -> str | None:
 
 
 def build_replay(
-    scan: Scan, episode: Episode, line: dict[str, Any], *, data_dir: Path | None = None, objects: str | None = None
+    scan: Scan,
+    episode: Episode,
+    line: dict[str, Any],
+    *,
+    data_dir: Path | None = None,
+    objects: str | None = None,
+    agent: str | None = None,
 ) -> EpisodeReplay:
     """Join an episode line from episodes.jsonl with its episode and scan, step by step (data_dir: to name a REVERIE target)."""
     records = _require(line, "steps")
@@ -212,7 +218,7 @@ def build_replay(
         instr_id=str(_require(line, "instr_id")),
         scan=str(line.get("scan", episode.scan)),
         dataset=str(line.get("dataset", episode.dataset)),
-        agent=str(line.get("agent", "?")),
+        agent=agent or str(line.get("agent", "?")),  # agent: what ran (runs.manifest.agent_label)
         status=str(line.get("status", "?")),
         error=line.get("error"),
         instruction=str(line.get("instruction") or episode.instruction),

@@ -83,6 +83,10 @@ class Range:
             "high": round(self.high, digits),
         }
 
+    def as_counts(self) -> dict[str, int]:
+        """Whole numbers, for what is counted (calls, tokens): the table shows them so too."""
+        return {"low": round(self.low), "expected": round(self.expected), "high": round(self.high)}
+
 
 @dataclass(frozen=True)
 class LikeRun:
@@ -123,10 +127,10 @@ class Estimate:
             "episodes": self.episodes,
             "model": self.model,
             "tokenizer": self.tokenizer,
-            "calls": self.calls.as_dict(1),
-            "input_tokens": self.input_tokens.as_dict(0),
-            "cached_input_tokens": self.cached_input_tokens.as_dict(0),
-            "output_tokens": self.output_tokens.as_dict(0),
+            "calls": self.calls.as_counts(),
+            "input_tokens": self.input_tokens.as_counts(),
+            "cached_input_tokens": self.cached_input_tokens.as_counts(),
+            "output_tokens": self.output_tokens.as_counts(),
             "cost_usd": self.cost_usd.as_dict(4),
             "wall_time_s": self.wall_time_s.as_dict(1),
             "steps_per_episode": self.steps_per_episode.as_dict(2),

@@ -89,3 +89,20 @@ def object_source_label(manifest: dict[str, Any]) -> str | None:
     except ConfigError:
         return str(recorded)  # a value this version does not know: shown as recorded
     return objects.describe(config.get("captions_file"), split=split)
+
+
+def agent_label(manifest: dict[str, Any]) -> str:
+    """What ran, as titles and headers name it: 'heuristic (no model)', 'random (seed 3)', 'mapgpt on gpt-4o-...'.
+
+    Episode lines say `agent: mapgpt` for the heuristic too (it answers MapGPT's prompts by rule), so
+    the label comes from the configuration and the model the run recorded.
+    """
+    config = manifest.get("config") or {}
+    llm = str(config.get("llm") or "?")
+    if llm == "heuristic":
+        return "heuristic (no model)"
+    if llm == "random":
+        return f"random (seed {config.get('seed', 0)})"
+    if llm in BASELINE_LLMS or llm == "?":
+        return llm
+    return f"mapgpt on {manifest.get('model') or llm}"
