@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import inspect
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -256,5 +258,45 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     return result
 
 
+# `mapgpt run --help` groups its options in these panels (in this order); every option has one.
+RUN_PANELS: dict[str, tuple[str, ...]] = {
+    "Data and episodes": (
+        "split", "dataset", "data_dir", "limit", "episode_ids", "episodes_file", "shard", "subset_seed", "reverie_spl",
+    ),
+    "Agent and prompts": (
+        "llm", "observations", "output", "map_mode", "planning", "stop_after", "max_steps", "images_dir",
+        "captions_file", "image_limit", "image_overflow", "objects", "seed",
+    ),
+    "Model and server": (
+        "base_url", "api_key_env", "max_tokens", "timeout_s", "max_attempts", "max_retry_time_s", "batch",
+        "batch_poll_s",
+    ),
+    "Limits and cost": (
+        "max_concurrency", "rpm", "tpm", "cost_limit_usd", "prices_file", "dry_run", "like", "latency_guess",
+        "output_format",
+    ),
+    "Output and cache": ("out", "name", "cache_mode", "cache_dir", "retry_failed", "quiet"),
+}  # fmt: skip
+
+
+def _set_panels(command: Any) -> None:
+    """Put each option of `command` in its RUN_PANELS panel, the options listed panel by panel."""
+    panel_of = {name: panel for panel, names in RUN_PANELS.items() for name in names}
+    order = {name: k for k, name in enumerate(n for names in RUN_PANELS.values() for n in names)}
+    signature = inspect.signature(command)
+    parameters = []
+    for parameter in signature.parameters.values():
+        if parameter.name in panel_of and hasattr(parameter.default, "rich_help_panel"):
+            # A copy: options shared with other commands (--data-dir, --quiet, the client's) keep their panels.
+            option = copy.copy(parameter.default)
+            option.rich_help_panel = panel_of[parameter.name]
+            parameter = parameter.replace(default=option)
+        parameters.append(parameter)
+    # Rich shows the panels in the order their first option comes; the options are keyword-only after ctx.
+    ranked = sorted(parameters, key=lambda p: order.get(p.name, -1))
+    command.__signature__ = signature.replace(parameters=ranked)
+
+
 def register(app: typer.Typer) -> None:
+    _set_panels(run_command)
     app.command("run")(run_command)
