@@ -189,13 +189,9 @@ class RunStore:
             except (OSError, json.JSONDecodeError) as exc:
                 raise DataError(f"{manifest_path} cannot be read ({exc}); move the run directory away") from None
             if existing.get("config") != manifest.get("config"):
-                diff = sorted(
-                    k
-                    for k in set(existing.get("config", {})) | set(manifest.get("config", {}))
-                    if existing.get("config", {}).get(k) != manifest.get("config", {}).get(k)
-                )
                 raise ConfigError(
-                    f"{path} holds a run with a different configuration (differs in: {', '.join(diff)}); "
+                    f"{path} holds a run with a different configuration (differs in: "
+                    f"{config_differences(existing.get('config') or {}, manifest.get('config') or {})}); "
                     "use another --out or the original flags"
                 )
             # Keep the original start time; record that the run was resumed.
@@ -286,6 +282,29 @@ class RunStore:
         if self._lock is not None:
             self._lock.close()  # closing the descriptor releases the flock
             self._lock = None
+
+
+_ABSENT = object()
+
+
+def config_differences(recorded: dict[str, Any], asked: dict[str, Any]) -> str:
+    """`max_steps 15 -> 9, objects (default) -> none`: only what differs, the run's value first.
+
+    Another kind of agent (a baseline instead of a model) records other fields altogether; those
+    follow from `llm` and are left out, so the line names what the user changed.
+    """
+    keys = [k for k in sorted(set(recorded) | set(asked)) if recorded.get(k, _ABSENT) != asked.get(k, _ABSENT)]
+    if recorded.get("llm") != asked.get("llm"):
+        keys = [k for k in keys if k in recorded and k in asked]
+
+    def shown(key: str, value: Any) -> str:
+        if value is _ABSENT:
+            return "(default)"
+        if key.endswith("_sha256") and isinstance(value, str):
+            return value[:12]  # enough to tell two files apart on one line
+        return json.dumps(value, ensure_ascii=False)
+
+    return ", ".join(f"{k} {shown(k, recorded.get(k, _ABSENT))} -> {shown(k, asked.get(k, _ABSENT))}" for k in keys)
 
 
 def _describe(selection: dict[str, Any] | None) -> str:
