@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import inspect
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -15,14 +17,18 @@ from mapgpt_cli.cli.progress import counting_bar, waiting_text
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
+from mapgpt_cli.report.usage import usage_lines
+from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
+from mapgpt_cli.runs.retry import retry_config
 from mapgpt_cli.runs.runner import RunProgress
+from mapgpt_cli.runs.store import has_saved_episodes
+from mapgpt_cli.runs.usage import run_usage
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
 
 # Options that say what to do with the configuration rather than being part of it.
-NOT_CONFIG_OPTIONS = ("retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format")
+NOT_CONFIG_OPTIONS = ("retry_failed", "quiet", "dry_run", "like", "latency_guess", "output_format", "name")
 
 
 def _stats_text(p: RunProgress) -> str:
@@ -76,8 +82,11 @@ def run_command(
     ),
     max_concurrency: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
     out: Path | None = typer.Option(
-        None, "--out", help="Run directory (default: runs/<dataset>-<split>-<llm>-<config hash>[-<selection>])."
+        None,
+        "--out",
+        help="Run directory (default: runs/<dataset>-<split>-<llm>[-seed<N>]-<config hash>[-<selection>]).",
     ),
+    name: str | None = typer.Option(None, "--name", help="Name the run directory runs/NAME (instead of --out)."),
     data_dir: Path | None = DataDirOption,
     max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
     observations: str | None = typer.Option(
@@ -150,6 +159,8 @@ def run_command(
     # Each parameter is named after its config field; the config converts and checks the values.
     skip = (*NOT_CONFIG_OPTIONS, *CLIENT_FLAGS)
     config = replace(RunConfig.from_flags({k: v for k, v in ctx.params.items() if k not in skip}), client=client)
+    if name is not None:
+        config = replace(config, out=named_run_dir(name, out=out))
     if dry_run:
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
         from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
@@ -169,22 +180,28 @@ def run_command(
     if like is not None or latency_guess is not None:
         raise ConfigError("--like and --latency-guess only go with --dry-run")
     if retry_failed is not None:
-        config = retry_config(config, retry_failed)
+        # A server flag given now overrides the one the run recorded; a default does not.
+        given = [name for name in CLIENT_FLAGS if _from_command_line(ctx, name)]
+        config = retry_config(config, retry_failed, flags_given=given)
     console = Console(stderr=True)
     try:
         result = _execute_with_progress(config, console, quiet)
     except KeyboardInterrupt:
         # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
         run_dir = run_dir_of(config)
-        typer.secho(
-            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume",
-            err=True,
-            fg="yellow",
+        # A run stopped before its first episode finished leaves no folder behind: say so, not where it is.
+        message = (
+            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume"
+            if has_saved_episodes(run_dir)
+            else "interrupted before any episode finished: nothing was saved; run the same command to start again"
         )
+        typer.secho(message, err=True, fg="yellow")
         raise typer.Exit(130) from None
-    Console(highlight=False, width=None if console.is_terminal else 200).print(
-        render_run_summary(result.run, reverie_spl=config.reverie_spl.value)
-    )
+    stdout = Console(highlight=False, width=None if console.is_terminal else 200)
+    stdout.print(render_run_summary(result.run, reverie_spl=config.reverie_spl.value))
+    usage = run_usage(result.summary)
+    for line in usage_lines(usage) if usage is not None else []:
+        stdout.print(line, soft_wrap=True, markup=False)
     run = result.summary.get("run", {})
     notes = [f"run directory: {result.run_dir}"]
     if not config.agent.is_baseline and config.agent.objects is not None:  # the baselines read no observations
@@ -213,15 +230,19 @@ def run_command(
         )
     if result.run.episodes:
         first = result.run.episodes[0]["instr_id"]
-        notes.append(
-            f"next: `mapgpt score {result.run_dir}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`"
+        # A test split has no goals to score against: its results go to the leaderboard.
+        scoring = (
+            f"mapgpt export {result.run_dir} --out submission.json"
+            if config.split == "test"
+            else f"mapgpt score {result.run_dir}"
         )
+        notes.append(f"next: `{scoring}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 
 
 def request_notes(run: dict[str, Any]) -> list[str]:
-    """Closing lines on how the requests were sent: parameters the server refused, greedy or not, reasoning."""
+    """Closing lines on how the requests were sent: parameters the server refused, greedy or not."""
     notes = []
     request = run.get("request") or {}
     if request.get("adapted"):
@@ -231,9 +252,12 @@ def request_notes(run: dict[str, Any]) -> list[str]:
             "temperature was not sent (the model takes only its default), so this run is not greedy: "
             "a rerun without the cache may choose differently"
         )
-    if run.get("reasoning_tokens"):
-        notes.append(f"reasoning tokens: {run['reasoning_tokens']:,} (inside the completion tokens, billed as output)")
     return notes
+
+
+def _from_command_line(ctx: typer.Context, name: str) -> bool:
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
 
 
 def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> RunResult:
@@ -269,5 +293,45 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     return result
 
 
+# `mapgpt run --help` groups its options in these panels (in this order); every option has one.
+RUN_PANELS: dict[str, tuple[str, ...]] = {
+    "Data and episodes": (
+        "split", "dataset", "data_dir", "limit", "episode_ids", "episodes_file", "shard", "subset_seed", "reverie_spl",
+    ),
+    "Agent and prompts": (
+        "llm", "observations", "output", "map_mode", "planning", "stop_after", "max_steps", "images_dir",
+        "captions_file", "image_limit", "image_overflow", "objects", "seed", "prompts_file",
+    ),
+    "Model and server": (
+        "base_url", "api_key_env", "max_tokens", "reasoning_effort", "timeout_s", "connect_timeout_s", "max_attempts",
+        "max_retry_time_s", "batch", "batch_poll_s",
+    ),
+    "Limits and cost": (
+        "max_concurrency", "rpm", "tpm", "cost_limit_usd", "prices_file", "dry_run", "like", "latency_guess",
+        "output_format",
+    ),
+    "Output and cache": ("out", "name", "cache_mode", "cache_dir", "retry_failed", "quiet"),
+}  # fmt: skip
+
+
+def _set_panels(command: Any) -> None:
+    """Put each option of `command` in its RUN_PANELS panel, the options listed panel by panel."""
+    panel_of = {name: panel for panel, names in RUN_PANELS.items() for name in names}
+    order = {name: k for k, name in enumerate(n for names in RUN_PANELS.values() for n in names)}
+    signature = inspect.signature(command)
+    parameters = []
+    for parameter in signature.parameters.values():
+        if parameter.name in panel_of and hasattr(parameter.default, "rich_help_panel"):
+            # A copy: options shared with other commands (--data-dir, --quiet, the client's) keep their panels.
+            option = copy.copy(parameter.default)
+            option.rich_help_panel = panel_of[parameter.name]
+            parameter = parameter.replace(default=option)
+        parameters.append(parameter)
+    # Rich shows the panels in the order their first option comes; the options are keyword-only after ctx.
+    ranked = sorted(parameters, key=lambda p: order.get(p.name, -1))
+    command.__signature__ = signature.replace(parameters=ranked)
+
+
 def register(app: typer.Typer) -> None:
+    _set_panels(run_command)
     app.command("run")(run_command)

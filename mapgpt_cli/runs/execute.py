@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -14,14 +15,18 @@ from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.prompt_template import template_sha256
 from mapgpt_cli.config import CacheMode, RunConfig
 from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
+from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
+from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
+from mapgpt_cli.runs.retry import FAILED_STATUSES, episodes_to_retry, server_record
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.shards import parse_shard
-from mapgpt_cli.runs.store import LoadedRun, RunStore, read_manifest
+from mapgpt_cli.runs.store import SUMMARY, LoadedRun, RunStore, load_run
 from mapgpt_cli.sim.scan import load_scan
 
 if TYPE_CHECKING:
@@ -40,14 +45,16 @@ class RunResult:
 
 
 def default_run_dir(config: RunConfig) -> Path:
-    """runs/<dataset>-<split>-<llm>-<hash of the identity>[-<selection>]: one folder per configuration and selection.
+    """runs/<dataset>-<split>-<llm>[-seed<N>]-<hash of the identity>[-<selection>]: one folder per configuration.
 
     The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
     `run` and `score` always agree on what a folder holds).
     """
     config = resolve_prompts_file(resolve_episodes_file(config))  # a list of ids names its folder as --episodes does
     agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
-    name = f"{config.dataset.value}-{config.split}-{agent}-{config_digest(config.identity())}"
+    # The random baseline's seed is in the name (its other agents have none; their names stay as they were).
+    seed = f"-seed{config.agent.seed}" if config.agent.llm == "random" else ""
+    name = f"{config.dataset.value}-{config.split}-{agent}{seed}-{config_digest(config.identity())}"
     if config.limit is not None:
         name += f"-limit{config.limit}"
     if config.episode_ids:
@@ -55,7 +62,21 @@ def default_run_dir(config: RunConfig) -> Path:
     if config.shard is not None:
         shard = parse_shard(config.shard)
         name += f"-shard{shard.index}of{shard.count}"
-    return Path("runs") / name
+    return DEFAULT_RUNS_ROOT / name
+
+
+_RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+
+
+def named_run_dir(name: str, *, out: Path | None = None) -> Path:
+    """runs/NAME for `--name NAME`: one folder name, not a path, and not together with --out."""
+    if out is not None:
+        raise ConfigError("--name names the folder under runs/ and --out gives a path; use one of them")
+    if not _RUN_NAME.fullmatch(name) or name.endswith("."):
+        raise ConfigError(
+            f"--name must be a folder name (letters, digits and . _ + -), got {name!r}; give a path with --out"
+        )
+    return DEFAULT_RUNS_ROOT / name
 
 
 def resolve_prompts_file(config: RunConfig) -> RunConfig:
@@ -72,24 +93,6 @@ def resolve_prompts_file(config: RunConfig) -> RunConfig:
 def run_dir_of(config: RunConfig) -> Path:
     """Where the run is written: --out, else the default run directory."""
     return config.out or default_run_dir(config)
-
-
-def retry_config(config: RunConfig, run_dir: Path) -> RunConfig:
-    """The configuration that re-runs the failed episodes of `run_dir`: its recorded one, the client from `config`."""
-    if not (run_dir / "manifest.json").exists():
-        raise ConfigError(
-            f"--retry-failed {run_dir}: not a run directory (no manifest.json); give the folder a `mapgpt run` wrote"
-        )
-    if config.out is not None and config.out.resolve() != run_dir.resolve():
-        raise ConfigError("--retry-failed rewrites the run it names; drop --out")
-    try:
-        recorded = RunConfig.from_json(read_manifest(run_dir), base=config)
-    except ConfigError as exc:
-        raise ConfigError(f"{run_dir / 'manifest.json'} records a setting this toolkit refuses: {exc}") from None
-    return replace(recorded, out=run_dir, retry_failed=True)
-
-
-FAILED_STATUSES = ("api_error", "parse_fallback")
 
 
 def check_episodes_in_graphs(data_dir: Path, episodes: list[Episode]) -> None:
@@ -162,6 +165,9 @@ def execute_run(
     episodes, source = select_run_episodes(config, data_dir)
     check_episodes_in_graphs(data_dir, episodes)
     run_dir = run_dir_of(config)
+    if config.retry_failed and not episodes_to_retry(run_dir, episodes):
+        return _nothing_to_retry(run_dir, episodes)  # no client is built, no key asked for
+    captions = check_caption_coverage(config, data_dir, episodes)  # before any request, key or folder
     splits = [] if source is not None else SUBSET_SOURCES.get(config.split, [config.split])
     recorded = config.to_json()
     if source is not None:
@@ -177,6 +183,8 @@ def execute_run(
         data_dir=data_dir,
         data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
+    if captions is not None:
+        manifest["captions"] = captions  # how much of what the agent is shown the file describes
     if source is not None:
         manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
     if prompts is not None:
@@ -186,6 +194,8 @@ def execute_run(
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(config, data_dir=data_dir, batch=_batch_settings(config, run_dir, on_batch))
     manifest["model"] = handle.model  # the name sent, e.g. gpt-4o-2024-08-06 for --llm gpt-4o
+    if handle.model is not None:
+        manifest["server"] = server_record(config.client)  # what --retry-failed reconnects to; never a key
     try:
         store = RunStore.open(
             run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
@@ -205,7 +215,9 @@ def execute_run(
         try:
             if on_start is not None:
                 on_start(RunProgress(total=len(episodes), pending=handle.pending), run_dir)
+            started = time.monotonic()
             outcome = asyncio.run(_run(handle, episodes, store, data_dir, config, on_episode))
+            wall_time_s = time.monotonic() - started
         except FatalLLMError as exc:
             saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
             if not saved:
@@ -231,6 +243,7 @@ def execute_run(
             "cached_prompt_tokens": counted.cached_prompt_tokens,
             "reasoning_tokens": counted.reasoning_tokens,
             "cost_usd": counted.cost_usd,
+            "wall_time_s": round(wall_time_s, 3),  # of this session (a resumed run's earlier ones are not in it)
             **handle.stats(),
         }
         request = handle.request_shape()
@@ -249,6 +262,17 @@ def execute_run(
         store.close()
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
+
+
+def _nothing_to_retry(run_dir: Path, episodes: list[Episode]) -> RunResult:
+    """The run as it stands, when --retry-failed finds no failed or unfinished episode to run."""
+    loaded = load_run(run_dir)
+    by_id = {line["instr_id"]: line for line in loaded.episodes}
+    lines = [by_id[ep.instr_id] for ep in episodes if ep.instr_id in by_id]
+    summary_path = run_dir / SUMMARY
+    summary = read_json(summary_path, "summary") if summary_path.exists() else summarize_lines(lines)
+    run = LoadedRun(path=run_dir, manifest=loaded.manifest, episodes=lines)
+    return RunResult(run_dir=run_dir, progress=_counters(lines), summary=summary, run=run)
 
 
 async def _run(

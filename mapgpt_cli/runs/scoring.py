@@ -15,7 +15,8 @@ from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
 from mapgpt_cli.runs.lookup import load_run_quietly
-from mapgpt_cli.runs.store import LoadedRun
+from mapgpt_cli.runs.store import LoadedRun, read_summary
+from mapgpt_cli.runs.usage import run_usage
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class ScoreOptions:
     reverie_spl: str = "annotated"
 
 
-def _run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
+def run_data_dir(flag: Path | str | None, manifest: Mapping[str, Any]) -> Path | str | None:
     """--data-dir, else the folder the run was made with if it exists here, else the usual lookup."""
     if flag is not None:
         return flag
@@ -79,7 +80,7 @@ def score_run(
     submission = trajectories_from_records(run.episodes, f"run {run.path}")
     # A run over --limit / --episodes is expected to hold what it selected, not the whole split.
     selection = manifest.get("selection") or {}
-    folder = _run_data_dir(options.data_dir, manifest)
+    folder = run_data_dir(options.data_dir, manifest)
     own_episodes = None
     if manifest.get("episodes_file"):
         # Scored against the file's own paths, the file checked against the sha256 the run recorded.
@@ -96,4 +97,8 @@ def score_run(
         selected_ids=list(selection.get("episodes") or ()),
         limit=selection.get("limit"),
     )
-    return replace(report, duplicate_ids=submission.duplicate_ids, notes=notes)
+    # Merged shards each have their own summary: their usage is not one run's.
+    usage = None if selection.get("merged_shards") else run_usage(read_summary(run.path))
+    return replace(
+        report, duplicate_ids=submission.duplicate_ids, notes=notes, usage=usage.as_dict() if usage else None
+    )

@@ -60,7 +60,7 @@ def test_a_reasoning_model_run_adapts_once_per_parameter_and_bills_reasoning(dat
     assert manifest["request"]["token_limit_field"] == "max_completion_tokens"
     assert manifest["request"]["temperature"] == "omitted"
     assert manifest["config"]["reasoning_effort"] == "low"
-    assert "not greedy" in result.output and "reasoning tokens" in result.output
+    assert "not greedy" in result.output and "reasoning, billed as output" in result.output
     # A dry run says it cannot guess reasoning tokens, unless --like a run that reported them.
     dry = ["--split", "val_unseen", "--limit", "20", "--objects", "annotations", "--llm", "gpt-5.1", "--dry-run"]
     guessed = _run(*dry, "--format", "json", env=_env(data_dir))
