@@ -290,6 +290,12 @@ class ClientConfig:
     cache_dir: Path | None = _flag(None, "--cache-dir")
     rpm: int | None = _flag(None, "--rpm", check=POSITIVE)
     tpm: int | None = _flag(None, "--tpm", check=POSITIVE)
+    # Seconds a run may spend waiting out 429s in all before it stops (resumable); pacing waits are not counted.
+    rate_limit_wait_s: float = _flag(
+        3600.0,
+        "--rate-limit-wait",
+        check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}"),
+    )
     prices_file: Path | None = _flag(None, "--prices")
     timeout_s: float = _flag(
         60.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")

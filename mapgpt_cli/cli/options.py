@@ -50,6 +50,14 @@ _CLIENT_OPTIONS: dict[str, tuple[Any, Any]] = {
     ),
     "rpm": (int | None, typer.Option(None, "--rpm", help="Requests per minute limit shared by all requests.")),
     "tpm": (int | None, typer.Option(None, "--tpm", help="Tokens per minute limit shared by all requests.")),
+    "rate_limit_wait_s": (
+        float,
+        typer.Option(
+            3600.0,
+            "--rate-limit-wait",
+            help="Seconds the run may spend waiting out 429s in all before it stops (resumable).",
+        ),
+    ),
     "timeout_s": (
         float,
         typer.Option(60.0, "--timeout", help="Seconds before one HTTP request times out (then it is retried)."),

@@ -1,8 +1,9 @@
 """An async OpenAI Chat Completions client with retries, a response cache and format fallback.
 
-Transient failures (429, 5xx, timeouts, dropped connections, malformed bodies) are retried with
+Transient failures (5xx, timeouts, dropped connections, malformed bodies) are retried with
 exponential backoff and jitter, honouring Retry-After, within a bounded number of attempts and
-total time. Other 4xx fail at once with the server's message. Failures that every later request
+total time. A 429 spends none of that budget: the rate limiter (llm/ratelimit.py) holds the next
+attempt back, and only its run-wide wait budget, or a 429 for an exhausted quota, stops the run. Other 4xx fail at once with the server's message. Failures that every later request
 would repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions
 API, a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a
 run instead of one episode. When a server rejects a response_format, the client steps down
@@ -16,6 +17,7 @@ import asyncio
 import logging
 import os
 import time
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -26,7 +28,8 @@ from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
-from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
+from mapgpt_cli.llm.ratelimit_headers import is_quota_error, limit_headers
+from mapgpt_cli.llm.retry import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
 from mapgpt_cli.llm.types import RESPONSE_FORMATS, ChatRequest, ChatResponse, ClientStats
 from mapgpt_cli.llm.wire import (
     KeyedHTTPClient,
@@ -80,6 +83,14 @@ class _FormatRejected(Exception):
     """The server refused the response_format level tried."""
 
 
+@dataclass
+class _RateHeld:
+    """What one request spent on rate limits (attempts answered 429, seconds held back): not its fault budget."""
+
+    attempts: int = 0
+    seconds: float = 0.0
+
+
 class ChatClient(KeyedHTTPClient):
     """Sends ChatRequests to one Chat Completions server; use as `async with ChatClient(...) as c:`."""
 
@@ -131,7 +142,7 @@ class ChatClient(KeyedHTTPClient):
         self.max_retry_time_s = float(max_retry_time_s)
         self.backoff = Backoff(float(backoff_base_s), float(backoff_max_s))
         # Without a shared limiter the client still adapts its concurrency to 429s.
-        self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
+        self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections, backoff=self.backoff)
         self.stats = ClientStats()
         self._format_floor = 0  # index into RESPONSE_FORMATS of the most structured level that works
         self._answered = False  # has the server given one usable Chat Completions answer yet?
@@ -231,15 +242,21 @@ class ChatClient(KeyedHTTPClient):
             level = RESPONSE_FORMATS[max(RESPONSE_FORMATS.index(request.response_format), self._format_floor)]
         return self._body(request, level)
 
-    def _stop(self, state: RetryCallState) -> bool:
+    def _stop(self, state: RetryCallState, held: _RateHeld) -> bool:
         exc = failure(state)
+        if isinstance(exc, RateLimited):
+            # Waiting out a 429 spends no fault budget; the limiter's wait budget stops the run instead.
+            return False
         if isinstance(exc, TransientError) and exc.connect and not self._answered:
-            return state.attempt_number >= min(self.max_connect_attempts, self.max_attempts)
-        return budget_spent(state, self.max_attempts, self.max_retry_time_s)
+            return state.attempt_number - held.attempts >= min(self.max_connect_attempts, self.max_attempts)
+        return budget_spent(state, self.max_attempts + held.attempts, self.max_retry_time_s + held.seconds)
 
     def _before_sleep(self, state: RetryCallState) -> None:
         exc = failure(state)
         self.stats.retries += 1
+        if isinstance(exc, RateLimited):
+            log.info("model server answered 429 (%s); the rate limiter holds the next attempt back", exc.reason)
+            return
         # Info, not warning: the caller reports retries per step, and a progress display owns stderr.
         log.info(
             "model server attempt %d failed (%s); retrying in %.2f s",
@@ -253,11 +270,12 @@ class ChatClient(KeyedHTTPClient):
         estimate = estimate_request_tokens(body)
         started = time.monotonic()
         attempts = 0
+        held = _RateHeld()
         try:
-            async for attempt in retrying(self.backoff, self._stop, self._before_sleep):
+            async for attempt in retrying(self.backoff, lambda state: self._stop(state, held), self._before_sleep):
                 with attempt:
                     attempts += 1
-                    raw = await self._post_once(body, level, estimate)
+                    raw = await self._post_once(body, level, estimate, held)
         except TransientError as exc:
             elapsed = time.monotonic() - started
             message = (
@@ -280,8 +298,12 @@ class ChatClient(KeyedHTTPClient):
         self._consecutive_failures = 0
         return raw, attempts
 
-    async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict[str, Any]:
+    async def _post_once(self, body: dict[str, Any], level: str, estimate: int, held: _RateHeld) -> dict[str, Any]:
+        asked = time.monotonic()
         async with self.rate_limiter.permit(estimate) as permit:
+            sent = time.monotonic()
+            held.seconds += sent - asked
+            self.stats.rate_limit_wait_s += permit.waited_s
             self.stats.http_calls += 1
             try:
                 response = await asyncio.wait_for(self._http.post(self.endpoint, json=body), self.timeout_s)
@@ -292,7 +314,13 @@ class ChatClient(KeyedHTTPClient):
                 raise TransientError(
                     f"connection failed ({detail})", connect=isinstance(exc, httpx.ConnectError)
                 ) from None
-            raw = self._check(response, level, permit)
+            permit.record_headers(limit_headers(response.headers))
+            try:
+                raw = self._check(response, level, permit)
+            except RateLimited:
+                held.attempts += 1
+                held.seconds += time.monotonic() - sent
+                raise
             self._answered = True
             prompt_tokens, completion_tokens = usage_counts(raw)
             if prompt_tokens is not None or completion_tokens is not None:
@@ -315,10 +343,25 @@ class ChatClient(KeyedHTTPClient):
         message, param = error_message(response)
         shown = one_line(self._redact(message)) if message else None
         if status == 429:
-            retry_after = retry_after_from(response.headers)
             self.stats.rate_limited += 1
-            permit.record_rate_limited(retry_after)
-            raise TransientError(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
+            if is_quota_error(_json_or_none(response)):
+                # Out of credit: every later request would be refused alike, however long the wait.
+                raise FatalLLMError(
+                    self._redact(
+                        f"model server {self.endpoint} answered 429 insufficient_quota "
+                        f"({shown or 'quota exceeded'}); add credit or raise the account's limit, "
+                        "then run the same command to resume"
+                    )
+                )
+            retry_after = retry_after_from(response.headers)
+            stop = permit.record_rate_limited(retry_after, limit_headers(response.headers))
+            if stop is not None:
+                raise FatalLLMError(
+                    self._redact(
+                        f"model server {self.endpoint} answered 429: {stop}; run the same command later to resume"
+                    )
+                )
+            raise RateLimited(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
         if status >= 500:
             raise TransientError(
                 f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
@@ -367,3 +410,10 @@ class ChatClient(KeyedHTTPClient):
         if not isinstance(choices[0], dict) or not isinstance(choices[0].get("message"), dict):
             raise TransientError("malformed body: a choice without a message")
         return raw
+
+
+def _json_or_none(response: httpx.Response) -> Any:
+    try:
+        return response.json()
+    except ValueError:
+        return None

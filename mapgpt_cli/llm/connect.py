@@ -14,6 +14,7 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cache import ResponseCache, default_cache_path
 from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
 from mapgpt_cli.llm.ratelimit import RateLimiter
+from mapgpt_cli.llm.retry import Backoff
 
 # Seconds of the first retry's backoff (doubling after each failure). Tests and local servers
 # set it small; the default suits a hosted API.
@@ -50,7 +51,13 @@ def chat_client(config: ClientConfig, *, max_connections: int) -> tuple[ChatClie
     cache = None
     if config.cache_mode is not CacheMode.OFF:
         cache = ResponseCache(cache_path(config.cache_dir), create=config.cache_mode is not CacheMode.READ_ONLY)
-    limiter = RateLimiter(rpm=config.rpm, tpm=config.tpm, max_concurrency=max_connections)
+    limiter = RateLimiter(
+        rpm=config.rpm,
+        tpm=config.tpm,
+        max_concurrency=max_connections,
+        max_wait_s=config.rate_limit_wait_s,
+        backoff=Backoff(backoff_s),
+    )
     same = {name: getattr(config, name) for name in _SAME_NAMED}
     client = ChatClient(
         base_url,

@@ -1,10 +1,18 @@
-"""A shared async limiter: requests per minute, tokens per minute, and adaptive concurrency.
+"""A shared async limiter: the provider's limits (from its headers or the user's flags) and adaptive concurrency.
 
-Request starts are spaced evenly (60 / rpm seconds apart) and each start books its estimated
-tokens against the token rate, corrected once the server reports usage. A 429 halves the number
-of requests allowed in flight (at most once per wave of requests) and pauses new starts for the
-server's Retry-After; successes win the concurrency back one slot at a time.
-One limiter serves one event loop.
+Every limit is a token bucket holding a minute's worth, as providers keep them (llm/buckets.py):
+--rpm and --tpm give buckets of their own, and the `x-ratelimit-*` headers of each answer give
+the server's, so requests are held back before the server would refuse them even when no flag
+says what the tier allows. Starts are booked one at a time, in arrival order; a request waits
+at the head of the queue until every bucket has room for it.
+
+A 429 is not a fault: new starts pause for its Retry-After (else a backoff), the number of
+requests in flight halves (at most once per wave of 429s) and successes win it back one slot at
+a time (AIMD, never above the cap), which is all there is to go on when a server sends no
+headers. The seconds spent waiting out 429s are counted across the run; a 429 that would take
+them past `max_wait_s` is the end of the run, not of one episode. Until the server has answered
+once, one request at a time is sent, so a wrong URL or an exhausted quota costs one request.
+One limiter serves one event loop at a time.
 """
 
 from __future__ import annotations
@@ -17,14 +25,18 @@ from types import TracebackType
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.buckets import Bucket, ServerBucket
+from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
+from mapgpt_cli.llm.retry import Backoff
 
-SECONDS_PER_MINUTE = 60.0
 CHARS_PER_TOKEN = 4
 TOKENS_PER_MESSAGE = 4
 IMAGE_TOKENS_HIGH_DETAIL = 765  # a 1024x1024 image at high detail in OpenAI's accounting
 IMAGE_TOKENS_LOW_DETAIL = 85
-DEFAULT_COMPLETION_TOKENS = 256  # booked when the request sets no max_tokens
+DEFAULT_COMPLETION_TOKENS = 256  # booked when the request sets no completion limit
 DEFAULT_MAX_CONCURRENCY = 32
+DEFAULT_MAX_WAIT_S = 3600.0
+HOLD_NOTICE_S = 1.0  # shorter holds are not worth telling a person about
 
 
 def _positive_or_none(value: int | None, name: str) -> int | None:
@@ -54,13 +66,14 @@ def _content_tokens(content: Any) -> int:
 
 
 def estimate_request_tokens(body: Mapping[str, Any]) -> int:
-    """Tokens a Chat Completions request will count against the limit: prompt estimate plus max_tokens."""
+    """Tokens a request counts against the limit as OpenAI counts them: prompt estimate plus its completion limit."""
     prompt = 0
     for message in body.get("messages", ()):
         prompt += TOKENS_PER_MESSAGE
         if isinstance(message, Mapping):
             prompt += _content_tokens(message.get("content"))
-    completion = body.get("max_tokens") or DEFAULT_COMPLETION_TOKENS
+    # The provider books the whole completion limit when it admits the request, used or not.
+    completion = body.get("max_completion_tokens") or body.get("max_tokens") or DEFAULT_COMPLETION_TOKENS
     return prompt + int(completion)
 
 
@@ -70,34 +83,44 @@ class RatePermit:
     def __init__(self, limiter: RateLimiter, estimated_tokens: int) -> None:
         self._limiter = limiter
         self.estimated_tokens = max(0, int(estimated_tokens))
+        self.waited_s = 0.0  # seconds this request held the head of the queue waiting for a limit
+        self.sent_at: float | None = None
+        self._booked_after: dict[str, float] = {}  # server bucket -> its bookings right after this one
         self._generation = 0
         self._rate_limited = False
         self._usage_recorded = False
 
+    def cost(self, dimension: str) -> float:
+        return 1.0 if dimension == "requests" else float(self.estimated_tokens)
+
+    def record_headers(self, headers: LimitHeaders | None) -> None:
+        """The server answered (any status); `headers` are its `x-ratelimit-*` values, if it sent them."""
+        self._limiter._observe(self, headers)
+
     def record_usage(self, total_tokens: int | None) -> None:
-        """Correct the booked tokens with what the server reported."""
+        """Book the tokens the server reported beyond the estimate (never less: it counts the completion limit)."""
         if total_tokens is None or self._usage_recorded:
             return
         self._usage_recorded = True
         self._limiter._correct_tokens(int(total_tokens) - self.estimated_tokens)
 
-    def record_rate_limited(self, retry_after_s: float | None) -> None:
-        """The server answered 429: shrink concurrency and pause new starts."""
+    def record_rate_limited(self, retry_after_s: float | None, headers: LimitHeaders | None = None) -> str | None:
+        """The server answered 429: pause new starts, shrink concurrency; the reason to stop the run, if any."""
         self._rate_limited = True
-        self._limiter._on_rate_limited(self._generation, retry_after_s)
+        return self._limiter._on_rate_limited(self, retry_after_s, headers)
 
     async def __aenter__(self) -> RatePermit:
-        self._generation = await self._limiter._acquire(self.estimated_tokens)
+        self._generation = await self._limiter._acquire(self)
         return self
 
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        await self._limiter._release(success=exc_type is None and not self._rate_limited)
+        await self._limiter._release(self, success=exc_type is None and not self._rate_limited)
 
 
 class RateLimiter:
-    """Requests/tokens per minute (None = unlimited) and a concurrency cap that adapts to 429s."""
+    """Token buckets (flags, server headers), 429 pauses within a wait budget, and a concurrency cap that adapts."""
 
     def __init__(
         self,
@@ -105,27 +128,42 @@ class RateLimiter:
         tpm: int | None = None,
         *,
         max_concurrency: int = DEFAULT_MAX_CONCURRENCY,
+        max_wait_s: float = DEFAULT_MAX_WAIT_S,
+        backoff: Backoff | None = None,
         clock: Callable[[], float] = time.monotonic,
+        on_hold: Callable[[float], None] | None = None,
     ) -> None:
         self.rpm = _positive_or_none(rpm, "requests per minute (rpm)")
         self.tpm = _positive_or_none(tpm, "tokens per minute (tpm)")
         cap = _positive_or_none(max_concurrency, "max concurrency")
         if cap is None:
             raise ConfigError("max concurrency must be a positive whole number")
+        if not max_wait_s >= 0:
+            raise ConfigError(f"the rate-limit wait (--rate-limit-wait) must be 0 or more seconds, got {max_wait_s}")
         self.max_concurrency = cap
+        self.max_wait_s = float(max_wait_s)
+        self.backoff = backoff or Backoff()
         self._clock = clock
-        self._seconds_per_request = SECONDS_PER_MINUTE / self.rpm if self.rpm else 0.0
-        self._seconds_per_token = SECONDS_PER_MINUTE / self.tpm if self.tpm else 0.0
-        self._next_request_at = -math.inf
-        self._next_token_at = -math.inf
+        # Told the seconds a request is held back for when a hold starts, and 0 when requests flow again.
+        self.on_hold = on_hold
+        now = clock()
+        flags = {"requests": self.rpm, "tokens": self.tpm}
+        self._flag_buckets = {name: Bucket(limit, now) for name, limit in flags.items() if limit}
+        self._server_buckets: dict[str, ServerBucket] = {}
         self._paused_until = -math.inf
         self._limit = float(cap)  # fractional so that recovery can be gradual
         self._in_flight = 0
+        self._outstanding = {name: 0.0 for name in DIMENSIONS}  # booked by requests still in flight
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
+        self._answered = False
+        self._consecutive_429 = 0
         self._condition: asyncio.Condition | None = None
         self._schedule_lock: asyncio.Lock | None = None
+        self._changed: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self.rate_limited_count = 0
+        self.waited_s = 0.0  # seconds the head of the queue was held back, for any limit
+        self.waited_429_s = 0.0  # of those, seconds spent waiting out 429s (the --rate-limit-wait budget)
 
     @property
     def concurrency_limit(self) -> int:
@@ -136,57 +174,147 @@ class RateLimiter:
     def in_flight(self) -> int:
         return self._in_flight
 
+    @property
+    def server_limits(self) -> dict[str, int]:
+        """The per-minute limits the server's headers reported so far, by dimension."""
+        return {name: int(bucket.capacity) for name, bucket in self._server_buckets.items()}
+
     def permit(self, estimated_tokens: int = 0) -> RatePermit:
         """`async with limiter.permit(tokens) as p:` around one HTTP call."""
         return RatePermit(self, estimated_tokens)
 
-    def _primitives(self) -> tuple[asyncio.Condition, asyncio.Lock]:
+    def _primitives(self) -> tuple[asyncio.Condition, asyncio.Lock, asyncio.Event]:
         # asyncio primitives belong to one loop; a limiter reused by a later asyncio.run (nothing
         # in flight any more) gets fresh ones instead of failing.
         loop = asyncio.get_running_loop()
-        if self._condition is None or self._schedule_lock is None or (self._loop is not loop and not self._in_flight):
+        if (
+            self._condition is None
+            or self._schedule_lock is None
+            or self._changed is None
+            or (self._loop is not loop and not self._in_flight)
+        ):
             self._condition = asyncio.Condition()
             self._schedule_lock = asyncio.Lock()
+            self._changed = asyncio.Event()
             self._loop = loop
-        return self._condition, self._schedule_lock
+        return self._condition, self._schedule_lock, self._changed
 
-    async def _acquire(self, estimated_tokens: int) -> int:
-        condition, schedule_lock = self._primitives()
+    def _buckets(self) -> list[tuple[str, Bucket]]:
+        return [*self._flag_buckets.items(), *self._server_buckets.items()]
+
+    def _open_slots(self) -> bool:
+        return self._in_flight < (self.concurrency_limit if self._answered else 1)
+
+    async def _acquire(self, permit: RatePermit) -> int:
+        condition, schedule_lock, changed = self._primitives()
         async with condition:
-            await condition.wait_for(lambda: self._in_flight < self.concurrency_limit)
+            await condition.wait_for(self._open_slots)
             self._in_flight += 1
         try:
-            # One start is booked at a time, in arrival order, so the spacing is exact.
             async with schedule_lock:
-                while True:
-                    now = self._clock()
-                    start = max(self._next_request_at, self._next_token_at, self._paused_until)
-                    if start <= now:
-                        break
-                    await asyncio.sleep(start - now)
-                self._next_request_at = now + self._seconds_per_request
-                self._next_token_at = max(now, self._next_token_at) + estimated_tokens * self._seconds_per_token
+                await self._wait_for_room(permit, changed)
         except BaseException:
-            await self._release(success=False)
+            await self._release(permit, success=False)
             raise
         return self._generation
 
-    async def _release(self, *, success: bool) -> None:
-        condition, _ = self._primitives()
+    async def _wait_for_room(self, permit: RatePermit, changed: asyncio.Event) -> None:
+        held = False
+        while True:
+            now = self._clock()
+            pause = max(0.0, self._paused_until - now)
+            wait = max([pause, *(bucket.wait_s(permit.cost(name), now) for name, bucket in self._buckets())])
+            if wait <= 0:
+                break
+            if wait >= HOLD_NOTICE_S and self.on_hold is not None:
+                self.on_hold(wait)
+                held = True
+            changed.clear()
+            try:
+                # A fresher answer (its headers, a longer pause) may change the wait: look again then.
+                await asyncio.wait_for(changed.wait(), wait)
+            except asyncio.TimeoutError:
+                pass
+            slept = max(0.0, self._clock() - now)
+            permit.waited_s += slept
+            self.waited_s += slept
+            self.waited_429_s += min(slept, pause)
+        for name, bucket in self._buckets():
+            bucket.take(permit.cost(name), now)
+            if isinstance(bucket, ServerBucket):
+                permit._booked_after[name] = bucket.booked
+        for name in DIMENSIONS:
+            self._outstanding[name] += permit.cost(name)
+        permit.sent_at = now
+        if held and self.on_hold is not None:
+            self.on_hold(0.0)
+
+    async def _release(self, permit: RatePermit, *, success: bool) -> None:
+        condition, _, _ = self._primitives()
         async with condition:
             self._in_flight -= 1
-            if success and self._limit < self.max_concurrency:
-                # Additive increase: one more slot after about `limit` successes.
-                self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
+            if permit.sent_at is not None:
+                for name in DIMENSIONS:
+                    self._outstanding[name] -= permit.cost(name)
+            if success:
+                self._consecutive_429 = 0
+                if self._limit < self.max_concurrency:
+                    # Additive increase: one more slot after about `limit` successes.
+                    self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
             condition.notify_all()
 
-    def _correct_tokens(self, delta_tokens: int) -> None:
-        self._next_token_at += delta_tokens * self._seconds_per_token
+    def _observe(self, permit: RatePermit, headers: LimitHeaders | None) -> None:
+        self._answered = True
+        if headers is None or permit.sent_at is None:
+            return
+        now = self._clock()
+        for name in DIMENSIONS:
+            state = getattr(headers, name)
+            if state is None:
+                continue
+            bucket = self._server_buckets.get(name)
+            if bucket is None:
+                bucket = self._server_buckets[name] = ServerBucket(state, now)
+                # What was sent before the server's limits were known is still to be charged.
+                bucket.level = min(bucket.capacity, state.remaining + (now - permit.sent_at) * bucket.rate) - (
+                    self._outstanding[name] - permit.cost(name)
+                )
+            elif name in permit._booked_after:
+                bucket.observe(state, sent_at=permit.sent_at, booked_after=permit._booked_after[name], now=now)
+        if self._changed is not None:
+            self._changed.set()
 
-    def _on_rate_limited(self, generation: int, retry_after_s: float | None) -> None:
+    def _correct_tokens(self, extra_tokens: int) -> None:
+        bucket = self._flag_buckets.get("tokens")
+        if bucket is not None and extra_tokens > 0:
+            bucket.take(extra_tokens, self._clock())
+
+    def _on_rate_limited(
+        self, permit: RatePermit, retry_after_s: float | None, headers: LimitHeaders | None
+    ) -> str | None:
         self.rate_limited_count += 1
-        if generation == self._generation:
+        self._consecutive_429 += 1
+        if permit._generation == self._generation:
             self._limit = float(max(1, int(self._limit) // 2))
             self._generation += 1
-        if retry_after_s is not None and retry_after_s > 0:
-            self._paused_until = max(self._paused_until, self._clock() + retry_after_s)
+        now = self._clock()
+        if permit.sent_at is not None:
+            # A refused request is not charged: give its booking back to the flags' buckets.
+            for name, bucket in self._flag_buckets.items():
+                bucket.level = min(bucket.capacity, bucket.level + permit.cost(name))
+        if retry_after_s is not None:
+            wait = max(0.0, float(retry_after_s))
+        else:
+            wait = self.backoff.wait_s(self._consecutive_429)
+        pause_end = max(self._paused_until, now + wait)
+        left = self.max_wait_s - self.waited_429_s
+        if pause_end - now > left:
+            return (
+                f"{describe_limit(headers)} was reached and waiting {format_seconds(pause_end - now)} more "
+                f"would pass --rate-limit-wait ({format_seconds(self.max_wait_s)} across the run, "
+                f"{format_seconds(self.waited_429_s)} already spent waiting out 429s)"
+            )
+        self._paused_until = pause_end
+        if self._changed is not None:
+            self._changed.set()
+        return None

@@ -3,6 +3,8 @@
 A failure worth retrying is raised as TransientError; the wait before the next attempt is the
 server's Retry-After when it gave one, else exponential backoff with "equal jitter" (half fixed,
 half random); attempts stop at a count or when the next wait would pass a total time budget.
+A RateLimited (the Chat Completions client's 429) is retried without a wait of its own: the
+client's rate limiter holds the next attempt back instead.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ class TransientError(Exception):
         self.retry_after_s = retry_after_s
         self.connect = connect  # no connection could be made at all (refused, unknown host)
         self.maybe_done = maybe_done  # the server may have acted on the request before the answer was lost
+
+
+class RateLimited(TransientError):
+    """A 429: sent again at once, since the rate limiter holds the next attempt back for the wait the server asked."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,8 @@ def retrying(
 
     def wait(state: RetryCallState) -> float:
         exc = failure(state)
+        if isinstance(exc, RateLimited):
+            return 0.0
         return backoff.wait_s(state.attempt_number, exc.retry_after_s if isinstance(exc, TransientError) else None)
 
     return AsyncRetrying(

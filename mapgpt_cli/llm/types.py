@@ -59,6 +59,7 @@ class ClientStats:
     fallbacks_response_format: int = 0
     errors: int = 0  # complete() calls that raised
     rate_limited: int = 0  # 429 answers
+    rate_limit_wait_s: float = 0.0  # seconds requests were held back by a rate limit (pacing and 429s; not overlapping)
     prompt_tokens: int = 0  # as reported by the server, cache hits excluded
     completion_tokens: int = 0
     cached_prompt_tokens: int = 0  # of prompt_tokens, served from the provider's prompt cache
