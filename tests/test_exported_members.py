@@ -61,8 +61,9 @@ EXPORTED = {
     ],
     "mapgpt_cli.testing": [
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
-        "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "TRANSIENT_FAULTS",
-        "TokenUsage", "estimate_usage", "first_move_responder", "parse_action_options",
+        "ProviderLimits", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError",
+        "TRANSIENT_FAULTS", "TokenUsage", "estimate_usage", "first_move_responder", "parse_action_options",
+        "request_cost",
     ],
 }  # fmt: skip
 

@@ -1,13 +1,14 @@
 """Loopback servers for tests, benchmarks and recorded examples; shipped, never imported by the product.
 
 `http_server` is the reusable HTTP layer (a thread on 127.0.0.1, a request log), `faults` the
-seeded fault plans, `responders` what a scripted server answers, `scripted_server` the
+seeded fault plans, `limits` a provider's rate limits, `responders` what a scripted server answers, `scripted_server` the
 Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`).
 """
 
 from mapgpt_cli.agent.action_options import parse_action_options
 from mapgpt_cli.testing.faults import FAULT_KINDS, TRANSIENT_FAULTS, FaultPlan
 from mapgpt_cli.testing.http_server import LOOPBACK, Exchange, LoopbackServer, RecordedRequest
+from mapgpt_cli.testing.limits import ProviderLimits, request_cost
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.scripted_server import CHAT_PATH, MODELS_PATH, ScriptedChatServer
 from mapgpt_cli.testing.usage import TokenUsage
@@ -21,6 +22,7 @@ __all__ = [
     "Exchange",
     "FaultPlan",
     "LoopbackServer",
+    "ProviderLimits",
     "RecordedRequest",
     "Responder",
     "ScriptedChatServer",
@@ -29,4 +31,5 @@ __all__ = [
     "estimate_usage",
     "first_move_responder",
     "parse_action_options",
+    "request_cost",
 ]

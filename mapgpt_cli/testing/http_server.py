@@ -125,9 +125,11 @@ class Exchange:
         param: str | None = None,
         headers: Mapping[str, str] | None = None,
         code: str | None = None,
+        error_type: str | None = None,
     ) -> None:
         """An OpenAI-style error body: {"error": {"message", "type", "param", "code"}}."""
-        error_type = "invalid_request_error" if status < 500 else "server_error"
+        if error_type is None:
+            error_type = "invalid_request_error" if status < 500 else "server_error"
         body = {"error": {"message": message, "type": error_type, "param": param, "code": code}}
         self.send_json(status, body, headers=headers)
 

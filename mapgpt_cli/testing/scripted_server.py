@@ -4,9 +4,11 @@
 body with estimated `usage`, records every request (timestamps, in-flight maximum), can add a
 fixed latency, can refuse response formats with 400, and injects faults from a seeded plan:
 429 with Retry-After, 500/502/503, dropped connections, timeouts, truncated or non-JSON bodies,
-missing or empty `choices`, an HTML page.
+missing or empty `choices`, an HTML page. With `limits` (testing/limits.ProviderLimits) it
+enforces a provider's rate limits: a token bucket, `x-ratelimit-*` headers, 429s with
+Retry-After, an exhausted quota.
 
-Run standalone: `python -m mapgpt_cli.testing.scripted_server --port 8000 --latency 0.1`.
+Run standalone: `python -m mapgpt_cli.testing.scripted_server --port 8000 --latency 0.1 [--tpm 60000]`.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Any
 
 from mapgpt_cli.testing.faults import FaultPlan
 from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
+from mapgpt_cli.testing.limits import ProviderLimits
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.usage import TokenUsage
 
@@ -47,6 +50,7 @@ class ScriptedChatServer(LoopbackServer):
         port: int = 0,
         include_usage: bool = True,
         usage: UsageCounter | None = None,
+        limits: ProviderLimits | None = None,
     ) -> None:
         if latency_s < 0:
             raise ValueError("latency_s cannot be negative")
@@ -56,6 +60,7 @@ class ScriptedChatServer(LoopbackServer):
         self.faults = faults or FaultPlan()
         self.include_usage = include_usage
         self.usage = usage  # None: estimate usage from text length
+        self.limits = limits
 
     @property
     def base_url(self) -> str:
@@ -74,6 +79,22 @@ class ScriptedChatServer(LoopbackServer):
             exchange.send_error(400, "The request body must be a JSON object.")
             return
         exchange.body = body = parsed
+        limit_headers: dict[str, str] = {}
+        if self.limits is not None:
+            # Booked on arrival, as a provider does, before the model spends any time on it.
+            admission = self.limits.admit(body)
+            if not admission.admitted:
+                exchange.fault = "quota" if admission.quota else "rate_limit"
+                code = "insufficient_quota" if admission.quota else "rate_limit_exceeded"
+                exchange.send_error(
+                    429,
+                    admission.message,
+                    headers=admission.headers,
+                    code=code,
+                    error_type=code if admission.quota else None,
+                )
+                return
+            limit_headers = admission.headers
         if self.latency_s:
             self.stopping.wait(self.latency_s)
         fault = self.faults.fault_for(exchange.index)
@@ -81,9 +102,9 @@ class ScriptedChatServer(LoopbackServer):
             exchange.fault = fault
             self._inject(exchange, fault, body)
             return
-        self._answer(exchange, body)
+        self._answer(exchange, body, limit_headers)
 
-    def _answer(self, exchange: Exchange, body: dict[str, Any]) -> None:
+    def _answer(self, exchange: Exchange, body: dict[str, Any], headers: dict[str, str] | None = None) -> None:
         fmt = body.get("response_format")
         fmt_type = fmt.get("type") if isinstance(fmt, dict) else None
         if (fmt_type == "json_schema" and self.faults.reject_json_schema) or (
@@ -103,7 +124,7 @@ class ScriptedChatServer(LoopbackServer):
         except Exception as exc:  # a responder bug shows up as a 500 the test can see
             exchange.send_error(500, f"responder failed: {type(exc).__name__}: {exc}")
             return
-        exchange.send_json(200, self._completion(exchange, body=body, reply=reply))
+        exchange.send_json(200, self._completion(exchange, body=body, reply=reply), headers=headers)
 
     def _completion(self, exchange: Exchange | None, *, body: dict[str, Any], reply: str) -> dict[str, Any]:
         if self.usage is not None:
@@ -187,14 +208,30 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="report usage counted with the model's real tokenizer, cached prompt tokens included",
     )
+    parser.add_argument("--tpm", type=int, default=None, help="enforce a tokens-per-minute limit as OpenAI does")
+    parser.add_argument("--rpm", type=int, default=None, help="enforce a requests-per-minute limit as OpenAI does")
+    parser.add_argument(
+        "--no-limit-headers",
+        action="store_true",
+        help="with --tpm/--rpm: 429s carry only Retry-After, no x-ratelimit-*",
+    )
+    parser.add_argument("--quota-exhausted", action="store_true", help="answer every request 429 insufficient_quota")
     args = parser.parse_args(argv)
     if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
         parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
+    if (args.tpm is not None and args.tpm <= 0) or (args.rpm is not None and args.rpm <= 0):
+        parser.error("--tpm and --rpm must be positive")
+    limits = None
+    if args.tpm or args.rpm or args.quota_exhausted:
+        limits = ProviderLimits(
+            tpm=args.tpm, rpm=args.rpm, headers=not args.no_limit_headers, quota_exhausted=args.quota_exhausted
+        )
     server = ScriptedChatServer(
         latency_s=args.latency,
         port=args.port,
         faults=FaultPlan(rate=args.fault_rate, seed=args.seed),
         usage=TokenUsage() if args.real_tokens else None,
+        limits=limits,
     )
     return serve_until_interrupted(server, "Chat Completions")
 

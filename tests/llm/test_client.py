@@ -17,7 +17,7 @@ from mapgpt_cli.llm.client import (
     resolve_api_key,
     resolve_base_url,
 )
-from mapgpt_cli.testing import TRANSIENT_FAULTS, FaultPlan, ScriptedChatServer, ScriptedHTTPError
+from mapgpt_cli.testing import TRANSIENT_FAULTS, FaultPlan, ProviderLimits, ScriptedChatServer, ScriptedHTTPError
 from tests.llm._support import API_KEY, fast_client, run, user_request
 
 REPLY_SCHEMA = {
@@ -114,14 +114,50 @@ def test_a_server_that_keeps_failing_stops_the_run():
 
 def test_retries_are_bounded_by_total_time():
     # Retry-After asks for 5 s; a 1 s budget means giving up instead of sleeping past it.
-    plan = FaultPlan(rate=1.0, kinds=("429",), retry_after_s=5.0)
+    plan = FaultPlan(rate=1.0, kinds=("503",), retry_after_s=5.0)
     with ScriptedChatServer(faults=plan) as srv:
         started = time.monotonic()
-        with pytest.raises(LLMError, match="429 rate limited"):
+        with pytest.raises(LLMError, match="503 server error"):
             run(_one(srv.base_url, max_retry_time_s=1.0))
         elapsed = time.monotonic() - started
         assert srv.request_count == 1
     assert elapsed < 1.0
+
+
+def test_429s_spend_no_fault_retry_budget():
+    # Two attempts in all for faults, yet eight 429s in a row are waited out and the request succeeds.
+    plan = FaultPlan(script=("429",) * 8, retry_after_s=0.0)
+    with ScriptedChatServer(faults=plan) as srv:
+        response, stats = run(_one(srv.base_url, max_attempts=2, max_retry_time_s=0.0))
+        assert srv.request_count == 9
+    assert response.text.endswith("Action: B")
+    assert stats.rate_limited == 8 and response.retries == 8 and stats.errors == 0
+
+
+def test_a_fault_after_429s_still_has_its_whole_budget():
+    plan = FaultPlan(script=("429", "429", "429", "503"), retry_after_s=0.0)
+    with ScriptedChatServer(faults=plan) as srv:
+        response, stats = run(_one(srv.base_url, max_attempts=2))
+    assert response.text.endswith("Action: B") and stats.rate_limited == 3
+
+
+def test_a_retry_after_of_hours_stops_the_run_after_one_request_naming_the_limit():
+    plan = FaultPlan(script=("429",), retry_after_s=5 * 3600)
+    with ScriptedChatServer(faults=plan) as srv:
+        with pytest.raises(FatalLLMError) as info:
+            run(_one(srv.base_url))
+        assert srv.request_count == 1
+    message = str(info.value)
+    assert "429" in message and "5.0 h" in message and "--rate-limit-wait" in message and "\n" not in message
+
+
+def test_a_quota_429_stops_at_once_with_the_servers_words():
+    with ScriptedChatServer(limits=ProviderLimits(quota_exhausted=True)) as srv:
+        with pytest.raises(FatalLLMError) as info:
+            run(_one(srv.base_url))
+        assert srv.request_count == 1
+    message = str(info.value)
+    assert "insufficient_quota" in message and "exceeded your current quota" in message and "\n" not in message
 
 
 @pytest.mark.parametrize("fault", ["429", "503"])
@@ -247,19 +283,22 @@ def test_connection_refused_is_retried_then_reported():
     assert "after 2 attempts" in message and "connection failed" in message and base_url in message
 
 
-def test_requests_run_concurrently():
+def test_requests_run_concurrently_once_the_server_has_answered():
     k, latency_s = 8, 0.3
 
     async def many(base_url):
         async with fast_client(base_url) as client:
-            return await asyncio.gather(*(client.complete(user_request(f"{i}")) for i in range(k)))
+            return await asyncio.gather(*(client.complete(user_request(f"{i}")) for i in range(k + 1)))
 
     with ScriptedChatServer(latency_s=latency_s) as srv:
         started = time.monotonic()
         responses = run(many(srv.base_url))
         elapsed = time.monotonic() - started
+        first, *rest = sorted(srv.requests, key=lambda r: r.received_at)
         assert srv.max_in_flight == k
-    assert len(responses) == k
+    assert len(responses) == k + 1
+    # The first request goes alone (a wrong URL or an empty quota costs one request), then k at once.
+    assert all(r.received_at >= first.finished_at for r in rest)
     assert elapsed < k * latency_s * 0.75  # sequential calls would take k * latency
 
 

@@ -1,48 +1,54 @@
-"""--rpm and --tpm hold over real runs, and 429s make concurrency back off, then recover.
+"""Rate limits over real runs: the provider's headers or --tpm keep a limited server from refusing,
+429s never end an episode, a quota stops the run in one line and the same command resumes it.
 
-The limits are measured where they matter, at the server: arrival times and the tokens it
-counted for each request. Runs go through the CLI in-process against a loopback server.
+The limits are enforced where they matter, at the server (testing/limits.ProviderLimits, a
+token bucket as OpenAI keeps one): it counts what it admitted and what it refused. Runs go
+through the CLI against a loopback server. The exact waits are measured on a virtual clock in
+tests/llm/test_ratelimit.py.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.llm import RateLimiter, connect
-from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer
-from tests.reliability._support import FAST_BACKOFF, HashedModel
+from mapgpt_cli.testing import FaultPlan, ProviderLimits, RecordedRequest, ScriptedChatServer
+from tests.reliability._support import FAST_BACKOFF, HashedModel, cli_env, run_cli, stderr_lines
 
-# Arrival times carry loopback and scheduling jitter the limiter cannot see.
-JITTER_S = 0.03
 K = 8
+LIMITED_RUN = ("--limit", str(K), "--max-steps", "3", "--max-tokens", "400")
+# A bucket holds a minute's worth: a limit whose bucket is all but this many seconds of the run's
+# tokens makes the run wait that long, so the limit binds and the test stays short.
+PACED_S = 4.0
+
+
+def _args(base_url: str, out: Path, *extra: str) -> list[str]:
+    return [
+        "run",
+        "--llm",
+        "openai:any",
+        "--base-url",
+        base_url,
+        "--cache",
+        "off",
+        "--out",
+        str(out),
+        "--max-connections",
+        str(K),
+        "--quiet",
+        *extra,
+    ]
 
 
 def _run(base_url: str, out: Path, *extra: str) -> dict:
     env = {"OPENAI_API_KEY": "", "OPENAI_BASE_URL": "", **FAST_BACKOFF}
-    result = CliRunner().invoke(
-        app,
-        [
-            "run",
-            "--llm",
-            "openai:any",
-            "--base-url",
-            base_url,
-            "--cache",
-            "off",
-            "--out",
-            str(out),
-            "--max-connections",
-            str(K),
-            "--quiet",
-            *extra,
-        ],
-        env=env,
-        catch_exceptions=False,
-    )
+    result = CliRunner().invoke(app, _args(base_url, out, *extra), env=env, catch_exceptions=False)
     assert result.exit_code == 0, result.output
     return json.loads((out / "summary.json").read_text())
 
@@ -51,51 +57,94 @@ def _by_arrival(requests: list[RecordedRequest]) -> list[RecordedRequest]:
     return sorted(requests, key=lambda r: r.received_at)
 
 
-def test_rpm_spaces_requests_evenly(tmp_path):
-    rpm = 600  # one request every 0.1 s
-    with ScriptedChatServer(HashedModel()) as srv:
-        summary = _run(srv.base_url, tmp_path / "run", "--rpm", str(rpm), "--limit", str(K), "--max-steps", "3")
-        times = [r.received_at for r in _by_arrival(srv.requests)]
-    gap_s = 60.0 / rpm
-    assert len(times) == summary["run"]["llm"]["http_calls"] >= 2 * K
-    # Without the limit the K episodes would send their first requests in the same instant.
-    for i in range(1, len(times)):
-        assert times[i] - times[0] >= i * gap_s - JITTER_S, i
-        assert times[i] - times[i - 1] >= gap_s - JITTER_S, i
-    # ...and the limiter does not hold back more than it must.
-    assert times[-1] - times[0] < (len(times) - 1) * gap_s + 0.5
+@pytest.fixture(scope="module")
+def tpm(tmp_path_factory: pytest.TempPathFactory) -> int:
+    """A tokens-per-minute limit that the limited run exceeds by PACED_S seconds of its rate."""
+    limits = ProviderLimits(tpm=10**9)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        _run(srv.base_url, tmp_path_factory.mktemp("calibrate") / "run", *LIMITED_RUN)
+    return math.ceil(limits.counters.tokens_admitted * 60 / (60 + PACED_S))
 
 
-def test_tpm_books_tokens_against_the_minute(tmp_path):
-    with ScriptedChatServer(HashedModel()) as srv:
-        # Calibrate: the tokens one request costs at this server, then allow about 6 of them per second.
-        _run(srv.base_url, tmp_path / "probe", "--limit", "1", "--max-steps", "1")
-        per_request = srv.requests[0].prompt_tokens + srv.requests[0].completion_tokens
-        tpm = per_request * 6 * 60
-        before = srv.request_count
-        _run(
-            srv.base_url,
-            tmp_path / "run",
-            "--tpm",
-            str(tpm),
-            "--max-tokens",
-            "200",
-            "--limit",
-            str(K),
-            "--max-steps",
-            "2",
-        )
-        requests = _by_arrival(srv.requests[before:])
-    assert len(requests) >= K + 2
-    tokens = [r.prompt_tokens + r.completion_tokens for r in requests]
-    seconds_per_token = 60.0 / tpm
-    # Between any two arrivals, the tokens of the requests in between fit the rate.
-    for i in range(len(requests)):
-        for j in range(i + 1, len(requests)):
-            spent = sum(tokens[i:j]) * seconds_per_token
-            assert requests[j].received_at - requests[i].received_at >= spent - JITTER_S, (i, j)
-    total_s = requests[-1].received_at - requests[0].received_at
-    assert total_s < sum(tokens) * seconds_per_token * 2.5 + 0.5
+def test_the_servers_headers_pace_a_run_without_flags(tmp_path, tpm):
+    limits = ProviderLimits(tpm=tpm)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        summary = _run(srv.base_url, tmp_path / "run", *LIMITED_RUN)
+    run, counters = summary["run"], limits.counters
+    assert run["api_errors"] == 0 and run["episodes_finished"] == K
+    assert counters.tokens_admitted > tpm  # the bucket alone could not serve the run
+    # Held back before the server would refuse: hardly a 429 (timing at the edge may cost one).
+    assert counters.refused <= max(1, counters.admitted // 20)
+    assert run["llm"]["rate_limited"] == counters.refused
+    assert run["llm"]["rate_limit_wait_s"] > 0
+
+
+def test_tpm_paces_a_server_that_sends_no_headers_loosely_at_the_rate(tmp_path, tpm):
+    limits = ProviderLimits(tpm=tpm, headers=False)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        summary = _run(srv.base_url, tmp_path / "run", *LIMITED_RUN, "--tpm", str(tpm))
+    counters = limits.counters
+    assert summary["run"]["api_errors"] == 0 and counters.refused == 0
+    # The one real-time bound: not much slower than the limit allows (the first minute's bucket is free).
+    assert counters.first_admitted_at is not None and counters.last_admitted_at is not None
+    bound_s = (counters.tokens_admitted - tpm) / (tpm / 60)
+    assert counters.last_admitted_at - counters.first_admitted_at <= 1.2 * bound_s + 1.0
+
+
+def test_429s_with_only_retry_after_end_no_episode(tmp_path, tpm):
+    limits = ProviderLimits(tpm=tpm, headers=False)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        # The usual retry budget would not outlast these waits: 429s must not spend it.
+        summary = _run(srv.base_url, tmp_path / "run", *LIMITED_RUN, "--max-attempts", "2")
+    run = summary["run"]
+    assert run["api_errors"] == 0 and run["episodes_finished"] == K
+    assert limits.counters.refused > 0 and run["llm"]["rate_limited"] == limits.counters.refused
+
+
+def test_a_quota_error_stops_the_run_in_one_line_and_the_same_command_resumes(tmp_path):
+    limits = ProviderLimits(quota_exhausted=True)
+    env = cli_env(**FAST_BACKOFF)
+    run_dir = tmp_path / "run"
+    args = _args("", run_dir, "--limit", str(K), "--max-steps", "3")
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        args[args.index("--base-url") + 1] = srv.base_url
+        refused = run_cli(args, env, tmp_path)
+        assert srv.request_count == 1  # one request, not one per episode in flight
+        # Credit added: the same command runs the whole selection.
+        limits.quota_exhausted = False
+        resumed = run_cli(args, env, tmp_path)
+    assert refused.returncode == 1
+    (line,) = stderr_lines(refused)
+    assert "insufficient_quota" in line and "the same command" in line, line
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((run_dir / "summary.json").read_text())["run"]["episodes_finished"] == K
+
+
+def test_a_quota_mid_run_keeps_the_finished_episodes(tmp_path):
+    limits = ProviderLimits()
+    model = HashedModel()
+    answered = {"n": 0}
+
+    def responder(request):
+        answered["n"] += 1
+        if answered["n"] == 12:  # the account runs dry partway through the run
+            limits.quota_exhausted = True
+        return model(request)
+
+    env = cli_env(**FAST_BACKOFF)
+    run_dir = tmp_path / "run"
+    with ScriptedChatServer(responder, limits=limits) as srv:
+        args = _args(srv.base_url, run_dir, "--limit", str(2 * K), "--max-steps", "3")
+        stopped = run_cli(args, env, tmp_path)
+        limits.quota_exhausted = False
+        resumed = run_cli(args, env, tmp_path)
+    assert stopped.returncode == 1
+    (line,) = stderr_lines(stopped)
+    assert "insufficient_quota" in line and "finished episodes are saved" in line, line
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resumed: " in resumed.stderr
+    summary = json.loads((run_dir / "summary.json").read_text())["run"]
+    assert summary["episodes_finished"] == 2 * K and summary["api_errors"] == 0
 
 
 def _in_flight_at_arrivals(requests: list[RecordedRequest]) -> list[int]:
