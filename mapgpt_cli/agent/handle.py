@@ -14,6 +14,7 @@ from mapgpt_cli.agent.base import Agent
 
 if TYPE_CHECKING:  # the model stack loads only when a model agent is built
     from mapgpt_cli.llm.batching import LockstepBackend
+    from mapgpt_cli.llm.ratelimit import RateLimiter
 
 
 def _no_stats() -> dict[str, Any]:
@@ -29,3 +30,4 @@ class AgentHandle:
     stats: Callable[[], dict[str, Any]] = field(default=_no_stats)
     tracker: LockstepBackend | None = None  # a Batch API backend: the runner tells it how many episodes are live
     model: str | None = None  # the model name sent to the server (a pinned snapshot for the aliases)
+    rate_limiter: RateLimiter | None = None  # the model client's, so a progress display can show its holds

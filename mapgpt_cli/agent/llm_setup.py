@@ -49,10 +49,12 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
             stats=lambda: {"llm": asdict(client.stats), "batch": lockstep.stats_dict()},
             tracker=lockstep,
             model=spec.model,
+            rate_limiter=client.rate_limiter,
         )
     return AgentHandle(
         agent=MapGPTAgent(mapgpt, client, spec),
         aclose=aclose,
         stats=lambda: {"llm": asdict(client.stats)},
         model=spec.model,
+        rate_limiter=client.rate_limiter,
     )

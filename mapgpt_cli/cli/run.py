@@ -14,6 +14,7 @@ from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.llm.ratelimit_headers import format_seconds
 from mapgpt_cli.runs.execute import RunResult, execute_run, retry_config, run_dir_of
 from mapgpt_cli.runs.runner import RunProgress
 
@@ -187,6 +188,13 @@ def run_command(
         notes.append(
             f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`"
         )
+    llm_stats = run.get("llm") or {}
+    if llm_stats.get("rate_limited") or llm_stats.get("rate_limit_wait_s", 0) >= 1:
+        share = llm_stats.get("rate_limited", 0) / max(1, llm_stats.get("http_calls", 0))
+        notes.append(
+            f"rate limits: {llm_stats.get('rate_limited', 0)} answers were 429 ({share:.1%} of the requests); "
+            f"requests were held back {format_seconds(llm_stats.get('rate_limit_wait_s', 0.0))} in all"
+        )
     if run.get("image_limit_episodes"):
         notes.append(f"{run['image_limit_episodes']} episodes ended at the image limit (--image-overflow stop)")
     if run.get("stopped_by_cost_limit"):
@@ -213,8 +221,20 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     def on_start(p: RunProgress, run_dir: Path) -> None:
         progress.update(task_id, total=p.total)
 
+    shown: dict[str, Any] = {"progress": None, "hold": ""}
+
+    def show_stats() -> None:
+        p = shown["progress"]
+        progress.update(task_id, stats=(_stats_text(p) if p is not None else "") + shown["hold"])
+
     def on_episode(line: dict[str, Any], p: RunProgress) -> None:
-        progress.update(task_id, completed=p.done, stats=_stats_text(p))
+        shown["progress"] = p
+        progress.update(task_id, completed=p.done)
+        show_stats()
+
+    def on_hold(wait_s: float) -> None:
+        shown["hold"] = f"  [yellow]rate limit: holding requests {format_seconds(wait_s)}[/]" if wait_s > 0 else ""
+        show_stats()
 
     def on_batch(status: RoundStatus) -> None:
         progress.update(task_id, description=f"{config.agent.llm} {_round_text(status)}")
@@ -222,7 +242,11 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     with progress:
         try:
             result = execute_run(
-                config, on_episode=on_episode, on_start=on_start, on_batch=on_batch if config.batch else None
+                config,
+                on_episode=on_episode,
+                on_start=on_start,
+                on_batch=on_batch if config.batch else None,
+                on_hold=on_hold,
             )
         except BaseException:
             # The one-line error (or "interrupted") says what happened; a stale bar above it is noise.

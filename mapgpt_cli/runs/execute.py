@@ -137,8 +137,11 @@ def execute_run(
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     on_start: Callable[[RunProgress, Path], None] | None = None,
     on_batch: Callable[[RoundStatus], None] | None = None,
+    on_hold: Callable[[float], None] | None = None,
 ) -> RunResult:
     """Run (or resume) an evaluation and write its run directory.
+
+    `on_hold` hears the seconds a rate limit holds the model requests back when a hold starts, 0 when it ends.
 
     With `retry_failed`, the episodes that ended with an API error or a parse fallback are dropped
     and run again, asking the model afresh (as are any the run has not finished yet); every other
@@ -168,6 +171,8 @@ def execute_run(
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
     handle = build_agent(config, data_dir=data_dir, batch=_batch_settings(config, run_dir, on_batch))
     manifest["model"] = handle.model  # the name sent, e.g. gpt-4o-2024-08-06 for --llm gpt-4o
+    if handle.rate_limiter is not None and on_hold is not None:
+        handle.rate_limiter.on_hold = on_hold
     try:
         store = RunStore.open(
             run_dir, manifest, selected_ids=None if config.retry_failed else {ep.instr_id for ep in episodes}
