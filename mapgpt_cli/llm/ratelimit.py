@@ -26,8 +26,10 @@ from typing import Any
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.buckets import Bucket, ServerBucket
+from mapgpt_cli.llm.image_size import data_uri_image_size
 from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
 from mapgpt_cli.llm.retry import Backoff
+from mapgpt_cli.llm.tokens import image_tokens
 
 CHARS_PER_TOKEN = 4
 TOKENS_PER_MESSAGE = 4
@@ -47,6 +49,16 @@ def _positive_or_none(value: int | None, name: str) -> int | None:
     return value
 
 
+def _image_tokens(image: Any) -> int:
+    detail = image.get("detail") if isinstance(image, Mapping) else None
+    if detail == "low":
+        return IMAGE_TOKENS_LOW_DETAIL
+    url = image.get("url") if isinstance(image, Mapping) else image
+    size = data_uri_image_size(url) if isinstance(url, str) else None
+    # OpenAI's tile rule needs the size; without it, a 1024 x 1024 image's count.
+    return image_tokens("high", *size) if size is not None else IMAGE_TOKENS_HIGH_DETAIL
+
+
 def _content_tokens(content: Any) -> int:
     if content is None:
         return 0
@@ -57,9 +69,7 @@ def _content_tokens(content: Any) -> int:
         if not isinstance(part, Mapping):
             tokens += math.ceil(len(str(part)) / CHARS_PER_TOKEN)
         elif part.get("type") == "image_url":
-            image = part.get("image_url")
-            detail = image.get("detail") if isinstance(image, Mapping) else None
-            tokens += IMAGE_TOKENS_LOW_DETAIL if detail == "low" else IMAGE_TOKENS_HIGH_DETAIL
+            tokens += _image_tokens(part.get("image_url"))
         else:
             tokens += math.ceil(len(str(part.get("text", ""))) / CHARS_PER_TOKEN)
     return tokens

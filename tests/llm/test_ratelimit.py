@@ -8,6 +8,7 @@ in tests/reliability/test_rate_limits.py.
 from __future__ import annotations
 
 import asyncio
+import struct
 
 import pytest
 
@@ -291,3 +292,22 @@ def test_a_limiter_serves_successive_event_loops():
 
     assert run(use()) == 0
     assert run(use()) == 0  # a second asyncio.run reuses the same limiter
+
+
+def _png(width: int, height: int) -> bytes:
+    return b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\rIHDR" + struct.pack(">II", width, height) + b"\x08\x02\x00\x00\x00"
+
+
+def _jpeg(width: int, height: int) -> bytes:
+    app0 = b"\xff\xe0" + struct.pack(">H", 16) + b"JFIF\x00" + b"\x00" * 9
+    sof = b"\xff\xc0" + struct.pack(">HBHH", 17, 8, height, width) + b"\x03" + b"\x00" * 9
+    return b"\xff\xd8" + app0 + sof + b"\xff\xd9"
+
+
+@pytest.mark.parametrize("encode", [_png, _jpeg])
+def test_high_detail_images_are_counted_by_their_tiles(encode):
+    body = {"messages": [{"role": "user", "content": [image_part(encode(2048, 1024), detail="high")]}]}
+    # 2048 x 1024 scales to 1536 x 768: 3 x 2 tiles of 170 tokens, plus 85.
+    assert estimate_request_tokens(body) == 4 + 85 + 6 * 170 + DEFAULT_COMPLETION_TOKENS
+    unreadable = {"messages": [{"role": "user", "content": [image_part(b"GIF89a", detail="auto")]}]}
+    assert estimate_request_tokens(unreadable) == 4 + IMAGE_TOKENS_HIGH_DETAIL + DEFAULT_COMPLETION_TOKENS
