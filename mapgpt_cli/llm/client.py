@@ -3,10 +3,11 @@
 Transient failures (5xx, timeouts, dropped connections, malformed bodies) are retried with
 exponential backoff and jitter, honouring Retry-After, within a bounded number of attempts and
 total time. A 429 spends none of that budget: the rate limiter (llm/ratelimit.py) holds the next
-attempt back, and only its run-wide wait budget, or a 429 for an exhausted quota, stops the run. Other 4xx fail at once with the server's message. Failures that every later request
-would repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions
-API, a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a
-run instead of one episode. When a server rejects a response_format, the client steps down
+attempt back, and only its run-wide wait budget, or a 429 for an exhausted quota, stops the run.
+Other 4xx fail at once with the server's message. Failures that every later request would
+repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions API,
+a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a run
+instead of one episode. When a server rejects a response_format, the client steps down
 json_schema -> json_object -> text and remembers the level that worked. The API key is sent in the Authorization header only: it is redacted from
 every error and log line and never reaches the cache.
 """
