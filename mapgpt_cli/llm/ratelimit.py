@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from types import TracebackType
 from typing import Any
@@ -167,7 +168,9 @@ class RateLimiter:
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
         self._answered = False
         self._consecutive_429 = 0
-        self._condition: asyncio.Condition | None = None
+        # Requests waiting for a slot, served in arrival order: a request whose episode just got its
+        # answer must not overtake one that has waited since the concurrency was cut.
+        self._slot_waiters: deque[asyncio.Future[None]] = deque()
         self._schedule_lock: asyncio.Lock | None = None
         self._changed: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -193,21 +196,15 @@ class RateLimiter:
         """`async with limiter.permit(tokens) as p:` around one HTTP call."""
         return RatePermit(self, estimated_tokens)
 
-    def _primitives(self) -> tuple[asyncio.Condition, asyncio.Lock, asyncio.Event]:
+    def _primitives(self) -> tuple[asyncio.Lock, asyncio.Event]:
         # asyncio primitives belong to one loop; a limiter reused by a later asyncio.run (nothing
         # in flight any more) gets fresh ones instead of failing.
         loop = asyncio.get_running_loop()
-        if (
-            self._condition is None
-            or self._schedule_lock is None
-            or self._changed is None
-            or (self._loop is not loop and not self._in_flight)
-        ):
-            self._condition = asyncio.Condition()
+        if self._schedule_lock is None or self._changed is None or (self._loop is not loop and not self._in_flight):
             self._schedule_lock = asyncio.Lock()
             self._changed = asyncio.Event()
             self._loop = loop
-        return self._condition, self._schedule_lock, self._changed
+        return self._schedule_lock, self._changed
 
     def _buckets(self) -> list[tuple[str, Bucket]]:
         return [*self._flag_buckets.items(), *self._server_buckets.items()]
@@ -215,11 +212,32 @@ class RateLimiter:
     def _open_slots(self) -> bool:
         return self._in_flight < (self.concurrency_limit if self._answered else 1)
 
-    async def _acquire(self, permit: RatePermit) -> int:
-        condition, schedule_lock, changed = self._primitives()
-        async with condition:
-            await condition.wait_for(self._open_slots)
+    async def _take_slot(self) -> None:
+        if not self._slot_waiters and self._open_slots():
             self._in_flight += 1
+            return
+        waiter: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._slot_waiters.append(waiter)
+        try:
+            await waiter  # _hand_over counted the slot as ours before waking us
+        except BaseException:
+            if waiter.done() and not waiter.cancelled():
+                self._in_flight -= 1  # handed over, but cancelled before it could be used
+                self._hand_over()
+            elif waiter in self._slot_waiters:
+                self._slot_waiters.remove(waiter)
+            raise
+
+    def _hand_over(self) -> None:
+        while self._slot_waiters and self._open_slots():
+            waiter = self._slot_waiters.popleft()
+            if not waiter.done():
+                self._in_flight += 1
+                waiter.set_result(None)
+
+    async def _acquire(self, permit: RatePermit) -> int:
+        schedule_lock, changed = self._primitives()
+        await self._take_slot()
         try:
             async with schedule_lock:
                 await self._wait_for_room(permit, changed)
@@ -260,18 +278,16 @@ class RateLimiter:
             self.on_hold(0.0)
 
     async def _release(self, permit: RatePermit, *, success: bool) -> None:
-        condition, _, _ = self._primitives()
-        async with condition:
-            self._in_flight -= 1
-            if permit.sent_at is not None:
-                for name in DIMENSIONS:
-                    self._outstanding[name] -= permit.cost(name)
-            if success:
-                self._consecutive_429 = 0
-                if self._limit < self.max_concurrency:
-                    # Additive increase: one more slot after about `limit` successes.
-                    self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
-            condition.notify_all()
+        self._in_flight -= 1
+        if permit.sent_at is not None:
+            for name in DIMENSIONS:
+                self._outstanding[name] -= permit.cost(name)
+        if success:
+            self._consecutive_429 = 0
+            if self._limit < self.max_concurrency:
+                # Additive increase: one more slot after about `limit` successes.
+                self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
+        self._hand_over()
 
     def _observe(self, permit: RatePermit, headers: LimitHeaders | None) -> None:
         self._answered = True

@@ -258,6 +258,44 @@ def test_rate_limited_halves_concurrency_once_per_wave_and_recovers_gradually():
     assert all(b - a <= 1 for a, b in zip(limits, limits[1:], strict=False))
 
 
+def test_slots_go_to_requests_in_arrival_order():
+    async def scenario(loop):
+        limiter = RateLimiter(max_concurrency=1, clock=loop.time)
+        order: list[str] = []
+
+        async def one(name: str) -> None:
+            async with limiter.permit():
+                order.append(name)
+
+        first = limiter.permit()
+        await first.__aenter__()
+        first.record_headers(None)
+        waiting = asyncio.create_task(one("waiting"))
+        await asyncio.sleep(0)  # it queues for the one slot
+        await first.__aexit__(None, None, None)
+        await one("later")  # arrives once the slot is free, before the waiting task has run again
+        await waiting
+        return order
+
+    assert run_virtual(scenario) == ["waiting", "later"]
+
+
+def test_a_cancelled_waiter_gives_up_its_place():
+    async def scenario(loop):
+        limiter = RateLimiter(max_concurrency=1, clock=loop.time)
+        first = limiter.permit()
+        await first.__aenter__()
+        first.record_headers(None)
+        doomed = asyncio.create_task(limiter.permit().__aenter__())
+        await asyncio.sleep(0)
+        doomed.cancel()
+        await first.__aexit__(None, None, None)
+        async with limiter.permit():
+            return limiter.in_flight
+
+    assert run_virtual(scenario) == 1
+
+
 def test_a_reduced_limit_caps_requests_in_flight():
     async def scenario(loop):
         limiter = RateLimiter(max_concurrency=8, clock=loop.time)
