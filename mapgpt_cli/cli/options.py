@@ -48,8 +48,16 @@ _CLIENT_OPTIONS: dict[str, tuple[Any, Any]] = {
         Path | None,
         typer.Option(None, "--prices", help="JSON price table overriding the built-in one."),
     ),
-    "rpm": (int | None, typer.Option(None, "--rpm", help="Requests per minute limit shared by all requests.")),
-    "tpm": (int | None, typer.Option(None, "--tpm", help="Tokens per minute limit shared by all requests.")),
+    "rpm": (
+        int | None,
+        typer.Option(
+            None, "--rpm", help="Requests per minute to stay under (besides the server's x-ratelimit headers)."
+        ),
+    ),
+    "tpm": (
+        int | None,
+        typer.Option(None, "--tpm", help="Tokens per minute to stay under (besides the server's x-ratelimit headers)."),
+    ),
     "rate_limit_wait_s": (
         float,
         typer.Option(
