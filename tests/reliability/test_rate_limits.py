@@ -17,7 +17,9 @@ import pytest
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
+from mapgpt_cli.config import AgentConfig, CacheMode, ClientConfig, RunConfig
 from mapgpt_cli.llm import RateLimiter, connect
+from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.testing import FaultPlan, ProviderLimits, RecordedRequest, ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel, cli_env, run_cli, stderr_lines
 
@@ -46,10 +48,12 @@ def _args(base_url: str, out: Path, *extra: str) -> list[str]:
     ]
 
 
-def _run(base_url: str, out: Path, *extra: str) -> dict:
+def _run(base_url: str, out: Path, *extra: str, printed: list[str] | None = None) -> dict:
     env = {"OPENAI_API_KEY": "", "OPENAI_BASE_URL": "", **FAST_BACKOFF}
     result = CliRunner().invoke(app, _args(base_url, out, *extra), env=env, catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    if printed is not None:
+        printed.extend(result.output.splitlines())
     return json.loads((out / "summary.json").read_text())
 
 
@@ -95,10 +99,13 @@ def test_429s_with_only_retry_after_end_no_episode(tmp_path, tpm):
     limits = ProviderLimits(tpm=tpm, headers=False)
     with ScriptedChatServer(HashedModel(), limits=limits) as srv:
         # The usual retry budget would not outlast these waits: 429s must not spend it.
-        summary = _run(srv.base_url, tmp_path / "run", *LIMITED_RUN, "--max-attempts", "2")
+        printed: list[str] = []
+        summary = _run(srv.base_url, tmp_path / "run", *LIMITED_RUN, "--max-attempts", "2", printed=printed)
     run = summary["run"]
     assert run["api_errors"] == 0 and run["episodes_finished"] == K
     assert limits.counters.refused > 0 and run["llm"]["rate_limited"] == limits.counters.refused
+    (note,) = [line for line in printed if line.startswith("rate limits: ")]
+    assert note.startswith(f"rate limits: {limits.counters.refused} answers were 429 ("), note
 
 
 def test_a_quota_error_stops_the_run_in_one_line_and_the_same_command_resumes(tmp_path):
@@ -199,3 +206,20 @@ def test_429s_halve_concurrency_which_then_recovers(tmp_path, monkeypatch):
     for r in limited:
         retry = next(o for o in requests if o.received_at > r.finished_at and o.body == r.body)
         assert retry.received_at - r.finished_at >= 0.1
+
+
+def test_a_run_reports_when_a_limit_holds_requests_back(tmp_path, tpm):
+    heard: list[float] = []
+    limits = ProviderLimits(tpm=tpm)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        config = RunConfig(
+            agent=AgentConfig(llm="openai:any", max_tokens=400),
+            client=ClientConfig(base_url=srv.base_url, cache_mode=CacheMode.OFF),
+            limit=K,
+            max_steps=3,
+            max_concurrency=K,
+            out=tmp_path / "run",
+        )
+        execute_run(config, on_hold=heard.append)
+    # What the progress bar shows: a hold of a second or more when it starts, 0 once requests flow.
+    assert any(wait >= 1.0 for wait in heard) and heard[-1] == 0.0
