@@ -223,3 +223,14 @@ def test_a_run_reports_when_a_limit_holds_requests_back(tmp_path, tpm):
         execute_run(config, on_hold=heard.append)
     # What the progress bar shows: a hold of a second or more when it starts, 0 once requests flow.
     assert any(wait >= 1.0 for wait in heard) and heard[-1] == 0.0
+
+
+def test_past_rate_limit_wait_the_run_stops_in_one_line(tmp_path):
+    plan = FaultPlan(script=(None,) * 10 + ("429",), retry_after_s=30.0)
+    with ScriptedChatServer(HashedModel(), faults=plan) as srv:
+        args = _args(srv.base_url, tmp_path / "run", "--limit", str(K), "--max-steps", "3")
+        stopped = run_cli([*args, "--rate-limit-wait", "20"], cli_env(**FAST_BACKOFF), tmp_path)
+        assert srv.request_count <= 10 + K  # no request after the 429 but those already in flight
+    assert stopped.returncode == 1
+    (line,) = stderr_lines(stopped)
+    assert "429" in line and "--rate-limit-wait" in line and "30 s" in line, line
