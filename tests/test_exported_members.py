@@ -61,9 +61,9 @@ EXPORTED = {
     ],
     "mapgpt_cli.testing": [
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
-        "PROFILES", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError", "ServerProfile",
-        "TRANSIENT_FAULTS",
-        "TokenUsage", "estimate_usage", "first_move_responder", "parse_action_options",
+        "PROFILES", "ProviderLimits", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError",
+        "ServerProfile", "TRANSIENT_FAULTS", "TokenUsage", "estimate_usage", "first_move_responder",
+        "parse_action_options", "request_cost",
     ],
 }  # fmt: skip
 

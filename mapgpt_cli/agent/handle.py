@@ -14,6 +14,7 @@ from mapgpt_cli.agent.base import Agent
 
 if TYPE_CHECKING:  # the model stack loads only when a model agent is built
     from mapgpt_cli.llm.batching import LockstepBackend
+    from mapgpt_cli.llm.ratelimit import RateLimiter
 
 
 def _no_stats() -> dict[str, Any]:
@@ -33,3 +34,4 @@ class AgentHandle:
     request_shape: Callable[[], dict[str, Any]] = field(default=_no_stats)
     # Requests waiting for their answer now and the oldest one's wait in seconds, for a progress display.
     pending: Callable[[], tuple[int, float]] | None = None
+    rate_limiter: RateLimiter | None = None  # the model client's, so a progress display can show its holds

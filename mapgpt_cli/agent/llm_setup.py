@@ -54,6 +54,7 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
             tracker=lockstep,
             model=spec.model,
             request_shape=client.shape.to_json,
+            rate_limiter=client.rate_limiter,
         )
     return AgentHandle(
         agent=MapGPTAgent(mapgpt, client, spec),
@@ -62,4 +63,5 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
         model=spec.model,
         request_shape=client.shape.to_json,
         pending=client.pending,
+        rate_limiter=client.rate_limiter,
     )

@@ -1,18 +1,19 @@
 """An async OpenAI Chat Completions client with retries, a response cache and format fallback.
 
-Transient failures (429, 5xx, timeouts, dropped connections, malformed bodies) are retried with
+Transient failures (5xx, timeouts, dropped connections, malformed bodies) are retried with
 exponential backoff and jitter, honouring Retry-After, within a bounded number of attempts and
-total time. Other 4xx fail at once with the server's message. Failures that every later request
-would repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions
-API, a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a
-run instead of one episode. A refusal that names a request parameter, whatever its status (a
-400, a 422, or a 500 as llama.cpp's server sends), steps that parameter down its ladder for the
-rest of the run (llm/params.py: json_schema -> json_object -> text, max_tokens <->
-max_completion_tokens, temperature -> left out); one with no rung left, or a refusal of image
-input, ends the run in one line. Until the server has answered once, requests go one at a time,
-so each adaptation costs one refused request, not one per request in flight. The API key is sent
-in the Authorization header only: it is redacted from every error and log line and never reaches
-the cache.
+total time. A 429 spends none of that budget: the rate limiter (llm/ratelimit.py) holds the next
+attempt back, and only its run-wide wait budget, or a 429 for an exhausted quota, stops the run.
+Other 4xx fail at once with the server's message. Failures that every later request would
+repeat (an unreachable server before it ever answered, a URL that is not a Chat Completions API,
+a refused key, an unknown model, a read-only cache miss) raise FatalLLMError, which ends a run
+instead of one episode. A refusal that names a request parameter, whatever its status (a 400, a
+422, or a 500 as llama.cpp's server sends), steps that parameter down its ladder for the rest of
+the run (llm/params.py: json_schema -> json_object -> text, max_tokens <-> max_completion_tokens,
+temperature -> left out); one with no rung left, or a refusal of image input, ends the run in one
+line. Until the server has answered once, requests go one at a time, so each adaptation costs
+one refused request, not one per request in flight. The API key is sent in the Authorization
+header only: it is redacted from every error and log line and never reaches the cache.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import httpx
@@ -36,6 +38,20 @@ from mapgpt_cli.llm.endpoint import (
     resolve_api_key,
     resolve_base_url,
 )
+from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint, refused_parameter
+from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
+from mapgpt_cli.llm.ratelimit_headers import is_quota_error, limit_headers
+from mapgpt_cli.llm.retry import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse, ClientStats
+from mapgpt_cli.llm.wire import (
+    KeyedHTTPClient,
+    cached_tokens,
+    error_message,
+    one_line,
+    reasoning_tokens,
+    response_from_raw,
+    usage_counts,
+)
 
 # Re-exported: callers that reach the server through the client import them from here.
 __all__ = [
@@ -48,19 +64,6 @@ __all__ = [
     "resolve_api_key",
     "resolve_base_url",
 ]
-from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint, refused_parameter
-from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
-from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
-from mapgpt_cli.llm.types import ChatRequest, ChatResponse, ClientStats
-from mapgpt_cli.llm.wire import (
-    KeyedHTTPClient,
-    cached_tokens,
-    error_message,
-    one_line,
-    reasoning_tokens,
-    response_from_raw,
-    usage_counts,
-)
 
 log = logging.getLogger("mapgpt.llm")
 
@@ -77,6 +80,14 @@ class _ParameterRefused(Exception):
         super().__init__(shown)
         self.parameter = parameter
         self.shown = shown
+
+
+@dataclass
+class _RateHeld:
+    """What one request spent on rate limits (attempts answered 429, seconds held back): not its fault budget."""
+
+    attempts: int = 0
+    seconds: float = 0.0
 
 
 class ChatClient(KeyedHTTPClient):
@@ -137,7 +148,7 @@ class ChatClient(KeyedHTTPClient):
         self.max_retry_time_s = float(max_retry_time_s)
         self.backoff = Backoff(float(backoff_base_s), float(backoff_max_s))
         # Without a shared limiter the client still adapts its concurrency to 429s.
-        self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections)
+        self.rate_limiter = rate_limiter or RateLimiter(max_concurrency=max_connections, backoff=self.backoff)
         self.stats = ClientStats()
         # The rung each adaptable parameter stands on (shared with the Batch API backend).
         self.shape = shape or RequestShape()
@@ -259,15 +270,21 @@ class ChatClient(KeyedHTTPClient):
         """The JSON body complete() would POST for this request (at `level`, else the level that works now)."""
         return self.shape.body(request, level or self.shape.level_for(request))
 
-    def _stop(self, state: RetryCallState) -> bool:
+    def _stop(self, state: RetryCallState, held: _RateHeld) -> bool:
         exc = failure(state)
+        if isinstance(exc, RateLimited):
+            # Waiting out a 429 spends no fault budget; the limiter's wait budget stops the run instead.
+            return False
         if isinstance(exc, TransientError) and exc.connect and not self._answered:
-            return state.attempt_number >= min(self.max_connect_attempts, self.max_attempts)
-        return budget_spent(state, self.max_attempts, self.max_retry_time_s)
+            return state.attempt_number - held.attempts >= min(self.max_connect_attempts, self.max_attempts)
+        return budget_spent(state, self.max_attempts + held.attempts, self.max_retry_time_s + held.seconds)
 
     def _before_sleep(self, state: RetryCallState) -> None:
         exc = failure(state)
         self.stats.retries += 1
+        if isinstance(exc, RateLimited):
+            log.info("model server answered 429 (%s); the rate limiter holds the next attempt back", exc.reason)
+            return
         # Info, not warning: the caller reports retries per step, and a progress display owns stderr.
         log.info(
             "model server attempt %d failed (%s); retrying in %.2f s",
@@ -280,11 +297,12 @@ class ChatClient(KeyedHTTPClient):
         estimate = estimate_request_tokens(body)
         started = time.monotonic()
         attempts = 0
+        held = _RateHeld()
         try:
-            async for attempt in retrying(self.backoff, self._stop, self._before_sleep):
+            async for attempt in retrying(self.backoff, lambda state: self._stop(state, held), self._before_sleep):
                 with attempt:
                     attempts += 1
-                    raw = await self._post_once(body, level, estimate)
+                    raw = await self._post_once(body, level, estimate, held)
         except FatalLLMError:
             raise
         except LLMError as exc:
@@ -318,8 +336,12 @@ class ChatClient(KeyedHTTPClient):
         self._consecutive_failures = 0
         return raw, attempts
 
-    async def _post_once(self, body: dict[str, Any], level: str, estimate: int) -> dict[str, Any]:
+    async def _post_once(self, body: dict[str, Any], level: str, estimate: int, held: _RateHeld) -> dict[str, Any]:
+        asked = time.monotonic()
         async with self.rate_limiter.permit(estimate) as permit:
+            sent = time.monotonic()
+            held.seconds += sent - asked
+            self.stats.rate_limit_wait_s += permit.waited_s
             self.stats.http_calls += 1
             token = object()
             self._sent_at[id(token)] = time.monotonic()
@@ -341,7 +363,13 @@ class ChatClient(KeyedHTTPClient):
                 ) from None
             finally:
                 del self._sent_at[id(token)]
-            raw = self._check(response, body, permit)
+            permit.record_headers(limit_headers(response.headers))
+            try:
+                raw = self._check(response, body, permit)
+            except RateLimited:
+                held.attempts += 1
+                held.seconds += time.monotonic() - sent
+                raise
             self._answered = True
             prompt_tokens, completion_tokens = usage_counts(raw)
             if prompt_tokens is not None or completion_tokens is not None:
@@ -365,10 +393,25 @@ class ChatClient(KeyedHTTPClient):
         message, param = error_message(response)
         shown = one_line(self._redact(message)) if message else None
         if status == 429:
-            retry_after = retry_after_from(response.headers)
             self.stats.rate_limited += 1
-            permit.record_rate_limited(retry_after)
-            raise TransientError(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
+            if is_quota_error(_json_or_none(response)):
+                # Out of credit: every later request would be refused alike, however long the wait.
+                raise FatalLLMError(
+                    self._redact(
+                        f"model server {self.endpoint} answered 429 insufficient_quota "
+                        f"({shown or 'quota exceeded'}); add credit or raise the account's limit, "
+                        "then run the same command to resume"
+                    )
+                )
+            retry_after = retry_after_from(response.headers)
+            stop = permit.record_rate_limited(retry_after, limit_headers(response.headers))
+            if stop is not None:
+                raise FatalLLMError(
+                    self._redact(
+                        f"model server {self.endpoint} answered 429: {stop}; run the same command later to resume"
+                    )
+                )
+            raise RateLimited(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
         if status >= 400 and status not in (401, 403):
             # Whatever the status: llama.cpp's server refuses json_schema with a 500.
             refused = refused_parameter(message or response.text, param, body)
@@ -420,3 +463,10 @@ class ChatClient(KeyedHTTPClient):
         if not isinstance(choices[0], dict) or not isinstance(choices[0].get("message"), dict):
             raise TransientError("malformed body: a choice without a message")
         return raw
+
+
+def _json_or_none(response: httpx.Response) -> Any:
+    try:
+        return response.json()
+    except ValueError:
+        return None
