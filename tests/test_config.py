@@ -220,7 +220,8 @@ def _package_imports(path: Path) -> set[str]:
 
 def test_config_is_a_leaf_and_the_agent_factory_has_no_cycle() -> None:
     package = REPO / "mapgpt_cli"
-    assert _package_imports(Path(config_module.__file__)) == {"mapgpt_cli.errors"}
+    assert _package_imports(Path(config_module.__file__)) == {"mapgpt_cli.errors", "mapgpt_cli.choices"}
+    assert _package_imports(package / "choices.py") == {"mapgpt_cli.errors"}
     assert "mapgpt_cli.agent.factory" not in _package_imports(package / "agent" / "llm_setup.py")
 
 

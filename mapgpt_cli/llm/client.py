@@ -21,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import httpx
@@ -29,6 +28,7 @@ from tenacity import RetryCallState
 
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
+from mapgpt_cli.llm.answers import ParameterRefused, read_answer
 from mapgpt_cli.llm.cache import CACHE_MODES, ResponseCache, canonical_request_json, request_key
 from mapgpt_cli.llm.endpoint import (
     API_KEY_ENV,
@@ -38,7 +38,7 @@ from mapgpt_cli.llm.endpoint import (
     resolve_api_key,
     resolve_base_url,
 )
-from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint, refused_parameter
+from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.ratelimit_headers import is_quota_error, limit_headers
 from mapgpt_cli.llm.retry import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
@@ -73,16 +73,6 @@ DEFAULT_READ_TIMEOUT_S = 600.0
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 
 
-class _ParameterRefused(Exception):
-    """The server refused one of the request's parameters (or its images)."""
-
-    def __init__(self, parameter: str, shown: str) -> None:
-        super().__init__(shown)
-        self.parameter = parameter
-        self.shown = shown
-
-
-@dataclass
 class _RateHeld:
     """What one request spent on rate limits (attempts answered 429, seconds held back): not its fault budget."""
 
@@ -238,11 +228,11 @@ class ChatClient(KeyedHTTPClient):
             try:
                 raw, attempts = await self._post_with_retries(body, level)
                 return raw, level, retries + attempts - 1
-            except _ParameterRefused as refused:
+            except ParameterRefused as refused:
                 self.stats.refused_requests += 1
                 self._adapt(refused, body, level, request.model)
 
-    def _adapt(self, refused: _ParameterRefused, body: dict[str, Any], level: str, model: str) -> None:
+    def _adapt(self, refused: ParameterRefused, body: dict[str, Any], level: str, model: str) -> None:
         """Step the refused parameter down for the rest of the run, or end the run when no rung is left."""
         adaptation = None if refused.parameter not in body else self.shape.step_down(refused.parameter, body, level)
         if adaptation is None:
@@ -380,15 +370,8 @@ class ChatClient(KeyedHTTPClient):
                 self.stats.reasoning_tokens += reasoning_tokens(raw) or 0
             return raw
 
-    def _not_chat_completions(self, what: str) -> LLMError:
-        return FatalLLMError(
-            self._redact(
-                f"{self.endpoint} is not a Chat Completions API ({what}); check the base URL (it usually ends in /v1)"
-            )
-        )
-
     def _check(self, response: httpx.Response, body: dict[str, Any], permit: Any) -> dict[str, Any]:
-        """The parsed body of a usable answer; raises TransientError, _ParameterRefused or LLMError otherwise."""
+        """The parsed body of a usable answer; raises TransientError, ParameterRefused or LLMError otherwise."""
         status = response.status_code
         message, param = error_message(response)
         shown = one_line(self._redact(message)) if message else None
@@ -412,57 +395,15 @@ class ChatClient(KeyedHTTPClient):
                     )
                 )
             raise RateLimited(f"429 rate limited{': ' + shown if shown else ''}", retry_after)
-        if status >= 400 and status not in (401, 403):
-            # Whatever the status: llama.cpp's server refuses json_schema with a 500.
-            refused = refused_parameter(message or response.text, param, body)
-            if refused is not None:
-                raise _ParameterRefused(refused, f"HTTP {status}: {shown or one_line(self._redact(response.text))}")
-        if status >= 500:
-            raise TransientError(
-                f"{status} server error{': ' + shown if shown else ''}", retry_after_from(response.headers)
-            )
-        if status in (404, 405) and message is None:
-            raise self._not_chat_completions(f"HTTP {status} on POST")
-        if 300 <= status < 400:
-            raise self._not_chat_completions(f"HTTP {status} redirect to {response.headers.get('location', '?')}")
-        if status in (401, 403, 404):
-            # A refused key or an unknown model fails every request alike.
-            hint = (
-                f"check the API key (${API_KEY_ENV} or --api-key-env)"
-                if status != 404
-                else "check --llm and --base-url"
-            )
-            raise FatalLLMError(
-                self._redact(
-                    f"model server refused the request (HTTP {status}): {shown or one_line(response.text) or 'no message'}; {hint}"
-                )
-            )
-        if status >= 400:
-            raise LLMError(
-                self._redact(
-                    f"model server refused the request (HTTP {status}): {shown or one_line(response.text) or 'no message'}"
-                )
-            )
-        content_type = response.headers.get("content-type", "").lower()
-        try:
-            raw = response.json()
-        except ValueError:
-            if "html" in content_type:
-                if self._answered:
-                    # It has answered as an API before: a proxy or gateway page in between is transient.
-                    raise TransientError("an HTML page instead of a Chat Completions body") from None
-                raise self._not_chat_completions("it answered with an HTML page") from None
-            raise TransientError("malformed body: not JSON") from None
-        if not isinstance(raw, dict) or "choices" not in raw:
-            if shown:
-                raise TransientError(f"malformed body: no choices ({shown})")
-            raise TransientError("malformed body: no choices")
-        choices = raw["choices"]
-        if not isinstance(choices, list) or not choices:
-            raise TransientError("malformed body: empty choices")
-        if not isinstance(choices[0], dict) or not isinstance(choices[0].get("message"), dict):
-            raise TransientError("malformed body: a choice without a message")
-        return raw
+        return read_answer(
+            response,
+            body,
+            message=message,
+            param=param,
+            endpoint=self.endpoint,
+            answered=self._answered,
+            redact=self._redact,
+        )
 
 
 def _json_or_none(response: httpx.Response) -> Any:
