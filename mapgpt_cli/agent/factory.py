@@ -12,10 +12,16 @@ from mapgpt_cli.errors import ConfigError
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import BatchSettings
+    from mapgpt_cli.llm.pool import ClientPool
 
 
-def build_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None) -> AgentHandle:
-    """The agent `config.agent` describes, ready for the episode loop (its model calls batched with `batch`)."""
+def build_agent(
+    config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None, pool: ClientPool | None = None
+) -> AgentHandle:
+    """The agent `config.agent` describes, ready for the episode loop (its model calls batched with `batch`).
+
+    `pool`: the clients a sweep's runs share (one per server and model); without it the agent has its own.
+    """
     agent = config.agent
     if batch is not None and (agent.is_baseline or agent.llm == "heuristic"):
         raise ConfigError(f"--batch needs a model agent (--llm gpt-4o, openai:<model>, ...), not {agent.llm}")
@@ -26,4 +32,4 @@ def build_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | Non
     # Deferred for start-up time only: a baseline run never loads httpx, sqlite or the prompt stack.
     from mapgpt_cli.agent.llm_setup import build_model_agent
 
-    return build_model_agent(config, data_dir=data_dir, batch=batch)
+    return build_model_agent(config, data_dir=data_dir, batch=batch, pool=pool)

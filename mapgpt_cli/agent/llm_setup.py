@@ -12,10 +12,16 @@ from mapgpt_cli.llm.batching import BatchSettings, LockstepBackend
 from mapgpt_cli.llm.client import resolve_api_key
 from mapgpt_cli.llm.connect import chat_client
 from mapgpt_cli.llm.models import batch_priced, load_prices, resolve_model
+from mapgpt_cli.llm.pool import ClientPool
 
 
-def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None) -> AgentHandle:
-    """MapGPT on the model `config.agent.llm` names (through the Batch API with `batch`), or on the heuristic."""
+def build_model_agent(
+    config: RunConfig, *, data_dir: Path, batch: BatchSettings | None = None, pool: ClientPool | None = None
+) -> AgentHandle:
+    """MapGPT on the model `config.agent.llm` names (through the Batch API with `batch`), or on the heuristic.
+
+    With `pool`, the agent talks to the pool's shared client for its server and model, which the pool closes.
+    """
     agent = config.agent
     if agent.llm == "heuristic":
         from mapgpt_cli.agent.heuristic import heuristic_agent  # its tables load only for this agent
@@ -28,6 +34,16 @@ def build_model_agent(config: RunConfig, *, data_dir: Path, batch: BatchSettings
     prices = load_prices(config.client.prices_file) if config.client.prices_file else None
     spec = resolve_model(agent.llm, prices, agents=(*BASELINE_LLMS, "heuristic"))
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **MapGPTConfig.overrides_from(agent))
+    if pool is not None:
+        pooled = pool.get(config.client, spec)
+        return AgentHandle(
+            agent=MapGPTAgent(mapgpt, pooled.backend, spec),
+            # Shared by every run of the pool: its counters are the whole process's.
+            stats=lambda: {"llm": asdict(pooled.client.stats), "llm_shared": True},
+            model=spec.model,
+            request_shape=pooled.client.shape.to_json,
+            pending=pooled.client.pending,
+        )
     client, cache = chat_client(config.client, max_connections=config.max_concurrency, spec=spec)
     lockstep = None
     if batch is not None:

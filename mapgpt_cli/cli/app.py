@@ -46,7 +46,7 @@ def _global_options(
 
 
 # Each module defines register(app); adding a command is adding a name here.
-COMMAND_MODULES = ("run", "score", "compare", "report", "replay", "views", "data", "graph", "cache")
+COMMAND_MODULES = ("run", "sweep", "score", "compare", "report", "replay", "views", "data", "graph", "cache")
 
 
 def _register_all() -> None:

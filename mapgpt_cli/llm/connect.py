@@ -44,20 +44,33 @@ def cache_path(cache_dir: Path | None) -> Path:
     return Path(cache_dir).expanduser() / default_cache_path().name if cache_dir else default_cache_path()
 
 
+def open_cache(config: ClientConfig) -> ResponseCache | None:
+    """The response cache `config` asks for (None with --cache off)."""
+    if config.cache_mode is CacheMode.OFF:
+        return None
+    return ResponseCache(cache_path(config.cache_dir), create=config.cache_mode is not CacheMode.READ_ONLY)
+
+
 def chat_client(
-    config: ClientConfig, *, max_connections: int, spec: ModelSpec | None = None
+    config: ClientConfig,
+    *,
+    max_connections: int,
+    spec: ModelSpec | None = None,
+    shared: tuple[ResponseCache | None, RateLimiter] | None = None,
 ) -> tuple[ChatClient, ResponseCache | None]:
     """The client `config` describes with `max_connections` requests in flight, and its cache (to close after it).
 
     `spec`: the model, whose table row says which request parameters to start with (llm/params.py).
+    `shared`: a cache and a rate limiter other clients use too (a sweep's); then the caller closes the cache.
     """
     base_url = resolve_base_url(config.base_url)
     api_key = resolve_api_key(config.api_key_env, base_url=base_url)
     backoff_s = backoff_base_s()
-    cache = None
-    if config.cache_mode is not CacheMode.OFF:
-        cache = ResponseCache(cache_path(config.cache_dir), create=config.cache_mode is not CacheMode.READ_ONLY)
-    limiter = RateLimiter(rpm=config.rpm, tpm=config.tpm, max_concurrency=max_connections)
+    if shared is None:
+        cache = open_cache(config)
+        limiter = RateLimiter(rpm=config.rpm, tpm=config.tpm, max_concurrency=max_connections)
+    else:
+        cache, limiter = shared
     same = {name: getattr(config, name) for name in _SAME_NAMED}
     client = ChatClient(
         base_url,

@@ -9,6 +9,7 @@ full val_unseen run opens quickly. Templates are package data under `report/temp
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from mapgpt_cli.eval.stats import DEFAULT_BOOTSTRAP, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
+from mapgpt_cli.report.sweep_table import SweepTable, sweep_page_rows
 from mapgpt_cli.report.tables import COLUMNS, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
@@ -33,6 +35,7 @@ from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
 
 TEMPLATE = "report.html.j2"
+SWEEP_TEMPLATE = "sweep.html.j2"
 
 
 @dataclass(frozen=True)
@@ -196,3 +199,30 @@ def write_report(built: BuiltReport, out: Path) -> int:
     except OSError as exc:
         raise ConfigError(f"cannot write {out} ({exc.strerror or exc})") from None
     return out.stat().st_size
+
+
+def build_sweep_report(table: SweepTable, out: Path, *, title: str) -> BuiltReport:
+    """A page with a sweep's table, each cell linked to its run directory (relative to `out`)."""
+    if not Path(out).parent.is_dir():
+        raise ConfigError(f"cannot write {out}: folder {Path(out).parent} does not exist")
+    headers, rows = sweep_page_rows(table)
+    for row in rows:
+        row["href"] = os.path.relpath(Path(row.pop("run_dir")).resolve(), Path(out).resolve().parent)
+    html = (
+        _environment()
+        .get_template(SWEEP_TEMPLATE)
+        .render(
+            title=title,
+            caption=table.title,
+            headers=headers,
+            rows=rows,
+            axes=len(table.axes),
+            baseline=table.baseline,
+            resamples=table.bootstrap.resamples,
+            seed=table.bootstrap.seed,
+            version=__version__,
+            generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        )
+    )
+    scored = [row.report for row in table.rows if row.report is not None]
+    return BuiltReport(html=html, episodes=sum(len(r.metrics) for r in scored), runs=len(table.rows))

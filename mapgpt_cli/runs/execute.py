@@ -132,18 +132,19 @@ def _counters(lines: list[dict[str, Any]]) -> RunProgress:
     return counted
 
 
-def execute_run(
-    config: RunConfig,
-    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
-    on_start: Callable[[RunProgress, Path], None] | None = None,
-    on_batch: Callable[[RoundStatus], None] | None = None,
-) -> RunResult:
-    """Run (or resume) an evaluation and write its run directory.
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run will do, worked out before anything is written: its episodes, folder and manifest."""
 
-    With `retry_failed`, the episodes that ended with an API error or a parse fallback are dropped
-    and run again, asking the model afresh (as are any the run has not finished yet); every other
-    line stays as it is.
-    """
+    config: RunConfig  # with the episodes file resolved
+    data_dir: Path
+    episodes: list[Episode]
+    run_dir: Path
+    manifest: dict[str, Any]
+
+
+def plan_run(config: RunConfig) -> RunPlan:
+    """Resolve the data folder and the episodes of `config`, check them, and build its manifest."""
     check_batch(config)
     config = resolve_episodes_file(config)
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
@@ -163,6 +164,65 @@ def execute_run(
     )
     if source is not None:
         manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
+    return RunPlan(config=config, data_dir=data_dir, episodes=episodes, run_dir=run_dir, manifest=manifest)
+
+
+def finish_run(
+    store: RunStore,
+    episodes: list[Episode],
+    *,
+    stopped_by_cost_limit: bool,
+    stats: dict[str, Any],
+    request: dict[str, Any],
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Write summary.json for the finished episodes of the selection; (their lines, the summary)."""
+    lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
+    counted = _counters(lines)
+    summary = summarize_lines(lines)
+    summary["run"] = {
+        "episodes_requested": len(episodes),
+        "episodes_finished": len(lines),
+        "stopped_by_cost_limit": stopped_by_cost_limit,
+        "api_errors": counted.api_errors,
+        "parse_fallbacks": counted.parse_fallbacks,
+        "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
+        "image_limit_episodes": sum(1 for line in lines if line.get("ended_by") == "image_limit"),
+        "retries": sum(line.get("retries", 0) for line in lines),
+        "prompt_tokens": counted.prompt_tokens,
+        "completion_tokens": counted.completion_tokens,
+        "cached_prompt_tokens": counted.cached_prompt_tokens,
+        "reasoning_tokens": counted.reasoning_tokens,
+        "cost_usd": counted.cost_usd,
+        **stats,
+    }
+    if request:
+        # Where each request parameter's ladder ended (e.g. json_object, max_completion_tokens, no temperature).
+        summary["run"]["request"] = request
+        store.manifest["request"] = request
+    store.finish(summary, now_iso())
+    return lines, summary
+
+
+def execute_run(
+    config: RunConfig,
+    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+    on_start: Callable[[RunProgress, Path], None] | None = None,
+    on_batch: Callable[[RoundStatus], None] | None = None,
+) -> RunResult:
+    """Run (or resume) an evaluation and write its run directory.
+
+    With `retry_failed`, the episodes that ended with an API error or a parse fallback are dropped
+    and run again, asking the model afresh (as are any the run has not finished yet); every other
+    line stays as it is.
+    """
+    plan = plan_run(config)
+    config, data_dir, episodes, run_dir, manifest = (
+        plan.config,
+        plan.data_dir,
+        plan.episodes,
+        plan.run_dir,
+        plan.manifest,
+    )
     if config.retry_failed:
         config = replace(config, client=replace(config.client, refresh_cache=True))
     # Built before the run directory is touched, so a missing key or image folder leaves nothing behind.
@@ -189,38 +249,14 @@ def execute_run(
                 on_start(RunProgress(total=len(episodes), pending=handle.pending), run_dir)
             outcome = asyncio.run(_run(handle, episodes, store, data_dir, config, on_episode))
         except FatalLLMError as exc:
-            saved = sum(1 for ep in episodes if ep.instr_id in store.finished)
-            if not saved:
-                raise
-            # Same class, one line: what failed, then where the finished work is.
-            raise type(exc)(
-                f"{exc} (run stopped; {saved} finished episodes are saved in {run_dir}; the same command resumes)"
-            ) from None
-        lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
-        counted = _counters(lines)
-        summary = summarize_lines(lines)
-        summary["run"] = {
-            "episodes_requested": len(episodes),
-            "episodes_finished": len(lines),
-            "stopped_by_cost_limit": outcome.progress.stopped_by_cost_limit,
-            "api_errors": counted.api_errors,
-            "parse_fallbacks": counted.parse_fallbacks,
-            "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
-            "image_limit_episodes": sum(1 for line in lines if line.get("ended_by") == "image_limit"),
-            "retries": sum(line.get("retries", 0) for line in lines),
-            "prompt_tokens": counted.prompt_tokens,
-            "completion_tokens": counted.completion_tokens,
-            "cached_prompt_tokens": counted.cached_prompt_tokens,
-            "reasoning_tokens": counted.reasoning_tokens,
-            "cost_usd": counted.cost_usd,
-            **handle.stats(),
-        }
-        request = handle.request_shape()
-        if request:
-            # Where each request parameter's ladder ended (e.g. json_object, max_completion_tokens, no temperature).
-            summary["run"]["request"] = request
-            store.manifest["request"] = request
-        store.finish(summary, now_iso())
+            raise stopped_error(exc, sum(1 for ep in episodes if ep.instr_id in store.finished), run_dir) from None
+        lines, summary = finish_run(
+            store,
+            episodes,
+            stopped_by_cost_limit=outcome.progress.stopped_by_cost_limit,
+            stats=handle.stats(),
+            request=handle.request_shape(),
+        )
     except BaseException:
         # A run that fails before its first episode (a missing image, a refused key) leaves no
         # manifest-only folder behind for the user to wonder about.
@@ -231,6 +267,14 @@ def execute_run(
         store.close()
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
     return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
+
+
+def stopped_error(exc: FatalLLMError, saved: int, where: Path) -> FatalLLMError:
+    """The fatal error as it ends a run: unchanged before any episode was saved, else saying where they are."""
+    if not saved:
+        return exc
+    # Same class, one line: what failed, then where the finished work is.
+    return type(exc)(f"{exc} (run stopped; {saved} finished episodes are saved in {where}; the same command resumes)")
 
 
 async def _run(

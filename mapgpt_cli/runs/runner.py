@@ -2,17 +2,18 @@
 
 Steps inside an episode are sequential; episodes run concurrently as asyncio tasks pulled from
 one queue by K workers, so a cost limit can stop new episodes from starting while the ones in
-flight finish and are saved.
+flight finish and are saved. Several runs (a sweep's cells) can share one schedule: their
+episodes are taken in turn from one queue, under one K and one cost limit.
 """
 
 from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeRun, run_episode
@@ -20,6 +21,8 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.eval.metrics import score_episode
 from mapgpt_cli.runs.store import RunStore
 from mapgpt_cli.sim.scan import load_scan
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -156,45 +159,88 @@ async def run_episodes(
     A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
     the cost limit), so it always knows how many are still live.
     """
-    progress = RunProgress(total=len(episodes))
-    for ep in episodes:
-        if ep.instr_id in store.finished:
-            progress.skipped += 1
-            progress.add(store.finished[ep.instr_id])
-    todo: asyncio.Queue[Episode] = asyncio.Queue()
-    for ep in episodes:
-        if ep.instr_id not in store.finished:
-            todo.put_nowait(ep)
-    outcome = RunOutcome(progress=progress)
-    if tracker is not None:
-        tracker.expect(todo.qsize())
+    job = EpisodeJob(agent, episodes, store, data_dir, max_steps, reverie_spl, on_episode, tracker)
+    (outcome,) = await run_schedule([job], max_concurrency=max_concurrency, cost_limit_usd=cost_limit_usd)
+    return outcome
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One run's share of a schedule: its agent, its episodes, the store they are appended to."""
+
+    agent: Agent
+    episodes: list[Episode]
+    store: RunStore
+    data_dir: Path
+    max_steps: int = 15
+    reverie_spl: str = "annotated"
+    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None
+    tracker: EpisodeTracker | None = None
+
+
+def interleave(queues: Sequence[Sequence[T]]) -> list[tuple[int, T]]:
+    """(queue index, item) taking one item of each queue in turn: round-robin, so every queue advances together."""
+    out: list[tuple[int, T]] = []
+    for depth in range(max((len(q) for q in queues), default=0)):
+        out.extend((k, q[depth]) for k, q in enumerate(queues) if depth < len(q))
+    return out
+
+
+async def run_schedule(
+    jobs: Sequence[EpisodeJob], *, max_concurrency: int = 8, cost_limit_usd: float | None = None
+) -> list[RunOutcome]:
+    """Run the unfinished episodes of every job over one pool of `max_concurrency` workers; one outcome per job.
+
+    Episodes of different jobs are taken in turn (round-robin), and the cost limit counts what
+    all jobs together have spent, so several runs (a sweep's cells) share one budget.
+    """
+    outcomes = [RunOutcome(progress=RunProgress(total=len(job.episodes))) for job in jobs]
+    for job, outcome in zip(jobs, outcomes, strict=True):
+        for ep in job.episodes:
+            if ep.instr_id in job.store.finished:
+                outcome.progress.skipped += 1
+                outcome.progress.add(job.store.finished[ep.instr_id])
+    pending = [[ep for ep in job.episodes if ep.instr_id not in job.store.finished] for job in jobs]
+    todo: asyncio.Queue[tuple[int, Episode]] = asyncio.Queue()
+    for item in interleave(pending):
+        todo.put_nowait(item)
+    for job, unfinished in zip(jobs, pending, strict=True):
+        if job.tracker is not None:
+            job.tracker.expect(len(unfinished))
+
+    def spent() -> float:
+        return sum(outcome.progress.cost_usd for outcome in outcomes)
 
     async def worker() -> None:
         while not todo.empty():
-            if cost_limit_usd is not None and progress.cost_usd >= cost_limit_usd:
-                progress.stopped_by_cost_limit = True
+            if cost_limit_usd is not None and spent() >= cost_limit_usd:
+                for outcome in outcomes:
+                    outcome.progress.stopped_by_cost_limit = True
                 # Nobody will start these: they are no longer live.
-                while tracker is not None and not todo.empty():
-                    todo.get_nowait()
-                    tracker.episode_done()
+                while not todo.empty():
+                    owner, _ = todo.get_nowait()
+                    tracker = jobs[owner].tracker
+                    if tracker is not None:
+                        tracker.episode_done()
                 return
-            ep = todo.get_nowait()
+            owner, ep = todo.get_nowait()
+            job, outcome = jobs[owner], outcomes[owner]
             started = time.perf_counter()
-            scan = load_scan(data_dir, ep.scan)
+            scan = load_scan(job.data_dir, ep.scan)
             try:
-                run = await run_episode(agent, ep, scan, max_steps=max_steps)
+                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps)
             finally:
-                if tracker is not None:
-                    tracker.episode_done()
+                if job.tracker is not None:
+                    job.tracker.episode_done()
             metrics = None
             if ep.has_goal:
-                metrics = asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=reverie_spl))
-            line = episode_line(run, metrics, agent.name, time.perf_counter() - started)
-            store.append(line)
-            progress.add(line)
+                metrics = asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
+            line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
+            job.store.append(line)
+            outcome.progress.add(line)
             outcome.new_lines.append(line)
-            if on_episode is not None:
-                on_episode(line, progress)
+            if job.on_episode is not None:
+                job.on_episode(line, outcome.progress)
 
     workers = [asyncio.create_task(worker()) for _ in range(max(1, max_concurrency))]
     try:
@@ -204,4 +250,4 @@ async def run_episodes(
             task.cancel()
         # Let the episodes still in flight unwind before the caller closes the client they use.
         await asyncio.gather(*workers, return_exceptions=True)
-    return outcome
+    return outcomes

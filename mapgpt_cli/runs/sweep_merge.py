@@ -1,0 +1,136 @@
+"""A sweep's state and its shards: `--status` (how far each cell is) and `--merge` (shards -> whole cells).
+
+With `--shard I/N` every cell runs part I of its episodes in `OUT/shards/IofN/<cell>`; `--merge`
+checks each cell's N parts as `score --merge` does (runs/merge.py: one configuration, no overlap,
+no part missing) and writes the whole cell as an ordinary run directory `OUT/<cell>`, as if the
+sweep had run unsharded. Merging again after more shards finished adds their episodes.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.runs.execute import finish_run, plan_run
+from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
+from mapgpt_cli.runs.store import MANIFEST, RunStore, load_run
+from mapgpt_cli.runs.sweep import write_spec_record
+from mapgpt_cli.runs.sweep_spec import SHARDS_DIR, SweepCell, SweepSpec
+
+_SHARD_DIR = re.compile(r"(\d+)of(\d+)")
+
+
+@dataclass(frozen=True)
+class CellStatus:
+    """How far one cell is: episodes selected and finished, successes among those scored, money spent."""
+
+    cell: SweepCell
+    selected: int
+    finished: int
+    scored: int
+    successes: int
+    cost_usd: float
+    complete: bool  # its summary is written for the whole selection
+
+    @property
+    def sr(self) -> float | None:
+        return 100.0 * self.successes / self.scored if self.scored else None
+
+
+def sweep_status(spec: SweepSpec) -> list[CellStatus]:
+    """Each cell's progress, read from its run directory without changing it (a sweep may be writing it)."""
+    out = []
+    for cell in spec.cells():
+        selected = len(plan_run(cell.config).episodes)
+        lines: list[dict[str, Any]] = []
+        complete = False
+        if (cell.run_dir / MANIFEST).is_file():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a line being written now is not a torn line
+                run = load_run(cell.run_dir)
+            lines = run.episodes
+            complete = bool(run.manifest.get("finished_at")) and len(lines) >= selected
+        metrics = [line["metrics"] for line in lines if isinstance(line.get("metrics"), dict)]
+        out.append(
+            CellStatus(
+                cell=cell,
+                selected=selected,
+                finished=len(lines),
+                scored=len(metrics),
+                successes=sum(1 for m in metrics if isinstance(m, dict) and m.get("success")),
+                cost_usd=sum(float(line.get("cost_usd") or 0.0) for line in lines),
+                complete=complete,
+            )
+        )
+    return out
+
+
+def shard_count(spec: SweepSpec) -> int:
+    """N of the shard folders OUT/shards/IofN; a one-line error when there are none or several N."""
+    root = spec.out / SHARDS_DIR
+    found = {int(m.group(2)) for p in (root.iterdir() if root.is_dir() else ()) if (m := _SHARD_DIR.fullmatch(p.name))}
+    if not found:
+        raise ConfigError(f"--merge: {root} holds no shard folder (IofN); run the sweep with --shard I/N first")
+    if len(found) > 1:
+        raise ConfigError(
+            f"--merge: {root} holds shards of different partitions ({', '.join(map(str, sorted(found)))})"
+        )
+    return found.pop()
+
+
+@dataclass(frozen=True)
+class MergedCell:
+    cell: SweepCell
+    episodes: int
+    shards: int
+
+
+def merge_sweep(spec: SweepSpec) -> list[MergedCell]:
+    """Write every whole cell OUT/<cell> from its shards' run directories; refuses a cell with a shard missing."""
+    if spec.shard is not None:
+        raise ConfigError("--merge combines the shards of the sweep; drop --shard")
+    n = shard_count(spec)
+    cells = spec.cells(sharded=False)
+    parts: list[tuple[SweepCell, list[Path]]] = []
+    for cell in cells:
+        paths = [spec.out / SHARDS_DIR / f"{i}of{n}" / cell.name for i in range(1, n + 1)]
+        missing = [f"{i}/{n}" for i, p in enumerate(paths, start=1) if not (p / MANIFEST).is_file()]
+        if missing:
+            raise ConfigError(
+                f"--merge: cell {cell.name} has no run for shard{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+                "run those shards first"
+            )
+        parts.append((cell, paths))
+    merged_cells = []
+    for cell, paths in parts:
+        merged = merge_runs(load_shard_runs(paths))
+        plan = plan_run(cell.config)
+        by_id = {str(line.get("instr_id")): line for line in merged.episodes}
+        stray = sorted(set(by_id) - {ep.instr_id for ep in plan.episodes})
+        if stray:
+            raise ConfigError(
+                f"--merge: the shards of {cell.name} hold episodes the spec does not select (e.g. {stray[0]}); "
+                "merge with the spec the shards were run with"
+            )
+        plan.manifest["model"] = merged.manifest.get("model")
+        store = RunStore.open(plan.run_dir, plan.manifest, selected_ids={ep.instr_id for ep in plan.episodes})
+        try:
+            for ep in plan.episodes:
+                if ep.instr_id in by_id:
+                    store.append(by_id[ep.instr_id])
+            finish_run(
+                store,
+                plan.episodes,
+                stopped_by_cost_limit=False,
+                stats={"merged_shards": [str(p) for p in paths]},
+                request=merged.manifest.get("request") or {},
+            )
+        finally:
+            store.close()
+        merged_cells.append(MergedCell(cell=cell, episodes=len(store.finished), shards=n))
+    write_spec_record(spec, cells)
+    return merged_cells
