@@ -284,17 +284,18 @@ def build_spec(
     for key, value in data.items():
         name = _checked_field(key, where, gridded=False)
         fixed[name] = coerce(name, value, where)
-    for name, value in flags.items():
-        fixed[name] = coerce(_checked_field(name, "command line", gridded=False), value, "command line")
     axes: dict[str, Axis] = {}
-    given = [(key, values, where) for key, values in file_grid.items()]
-    given += [(key, values, "--grid") for key, values in parse_assignments(grid, "--grid")]
-    for key, values, origin in given:
-        if not isinstance(values, list) or not values:
-            raise ConfigError(f"{origin}: grid {key} must be a list of values, got {values!r}")
-        name = _checked_field(key, origin, gridded=True)
-        axes.pop(name, None)  # the command line replaces the file's values of a flag
-        axes[name] = Axis(key=flag_of(name), field=name, values=tuple(coerce(name, v, origin) for v in values))
+    for key, values in file_grid.items():
+        _add_axis(axes, key, values, where)
+    # The command line wins over the file: a flag fixed there leaves the file's grid, a gridded one its fixed value.
+    for name, value in flags.items():
+        name = _checked_field(name, "command line", gridded=False)
+        axes.pop(name, None)
+        fixed[name] = coerce(name, value, "command line")
+    for key, values in parse_assignments(grid, "--grid"):
+        name = _add_axis(axes, key, values, "--grid")
+        if name not in flags:
+            fixed.pop(name, None)
     both = sorted(flag_of(n) for n in set(fixed) & set(axes))
     if both:
         raise ConfigError(f"{', '.join(both)} is both fixed and in the grid; give it one way")
@@ -314,6 +315,15 @@ def build_spec(
         cost_limit_usd=cost_limit_usd,
         shard=shard,
     )
+
+
+def _add_axis(axes: dict[str, Axis], key: str, values: Any, origin: str) -> str:
+    if not isinstance(values, list) or not values:
+        raise ConfigError(f"{origin}: grid {key} must be a list of values, got {values!r}")
+    name = _checked_field(key, origin, gridded=True)
+    axes.pop(name, None)  # a later list of the same flag replaces an earlier one
+    axes[name] = Axis(key=flag_of(name), field=name, values=tuple(coerce(name, v, origin) for v in values))
+    return name
 
 
 def _baseline(

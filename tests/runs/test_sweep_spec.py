@@ -65,7 +65,7 @@ def test_command_line_values_win_over_the_file_and_text_values_are_typed():
         ({}, {}, ["max-connections=2,4"], None, "max-connections is one setting for the whole sweep"),
         ({}, {}, ["rpm=10,20"], None, "rpm is one setting for the whole sweep"),
         ({"batch": True}, {}, [], None, "a sweep does not take batch"),
-        ({"map": "none"}, {}, ["map=none,topological"], None, "map is both fixed and in the grid"),
+        ({"map": "none", "grid": {"map": ["none", "topological"]}}, {}, [], None, "map is both fixed and in the grid"),
         ({}, {}, ["map"], None, "--grid must look like FLAG=VALUE"),
         ({}, {}, ["max-tokens=ten"], None, "max-tokens must be a whole number, got 'ten'"),
         ({}, {}, ["map=none,topological"], "planning=none", "--baseline names planning, which is not in the grid"),
@@ -99,3 +99,10 @@ def test_spec_files_are_read_as_toml(tmp_path):
         read_spec_file(path)
     with pytest.raises(ConfigError, match="does not exist"):
         read_spec_file(tmp_path / "missing.toml")
+
+
+def test_the_command_line_replaces_the_files_fixed_or_gridded_value_of_a_flag():
+    file = {k: v for k, v in TABLE5.items() if k != "baseline"}
+    spec = build_spec(file, {"map_mode": "none"}, ["llm=openai:a,openai:b"])
+    assert [a.key for a in spec.axes] == ["planning", "llm"] and spec.fixed["map_mode"] == "none"
+    assert "llm" not in spec.fixed and len(spec.cells()) == 6
