@@ -48,6 +48,7 @@ def _global_options(
 # Each module defines register(app); adding a command is adding a name here.
 COMMAND_MODULES = (
     "run",
+    "sweep",
     "score",
     "export",
     "compare",
