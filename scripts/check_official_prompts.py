@@ -11,7 +11,7 @@ loopback Chat Completions server, which answers each request from the request it
 choice among the offered options: moves of every kind, backtracking, stops from step 3, letters
 that are not offered; plans containing "new"), so both walk the same episode the same way if and
 only if their prompts agree. The server refuses `json_schema` for gpt-4o-2024-05-13 as OpenAI
-does, so mapgpt steps down to `json_object`. It then compares the accepted request bodies step
+does (mapgpt asks that snapshot for `json_object` from the start). It then compares the accepted request bodies step
 by step (system message, every user content part in order, image bytes, model, temperature,
 max_tokens, response_format) and the trajectories, for the GPT-4V text setting and the GPT-4o
 JSON setting with the 20-image stop. Image files are small JPEGs this script writes, one per view
