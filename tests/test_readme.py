@@ -208,7 +208,8 @@ def test_every_readme_command_is_classified() -> None:
     assert not stale, f"commands listed here that the README no longer has: {stale}"
     assert len(classes) == len(RUN) + len(SERVED) + len(CHECKED) + len(OTHER), "a command in two classes"
     others = [body for info, body in fenced_blocks(README.read_text())[0] if info != "bash"]
-    assert not [b for b in others if "mapgpt " in b], "a fenced block with mapgpt commands must be ```bash"
+    commands_elsewhere = [b for b in others if re.search(r"^\s*(\w+=\S+ )*mapgpt ", b, re.M)]
+    assert not commands_elsewhere, "a fenced block with mapgpt commands must be ```bash"
 
 
 @pytest.mark.parametrize("command", [*RUN, *SERVED, *CHECKED])
