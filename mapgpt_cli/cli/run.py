@@ -104,7 +104,7 @@ def run_command(
         None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."
     ),
     captions_file: Path | None = typer.Option(
-        None, "--captions", help="Scene captions JSON for text observations (see README)."
+        None, "--captions", help="Scene captions JSON for text observations (format: docs/views.md)."
     ),
     image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
     image_overflow: str = typer.Option(
