@@ -15,6 +15,7 @@ from mapgpt_cli.cli.app import app
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.testing import ScriptedChatServer, ServerProfile
 from tests.cli.test_run_llm_cli import hashed_choice_responder
+from tests.reliability._support import stderr_lines
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_IMAGES = REPO / "examples" / "scripted-gpt" / "images"
@@ -82,7 +83,7 @@ def test_a_refusal_with_no_rung_left_stops_the_run_after_one_request(data_dir: P
         )  # fmt: skip
         assert srv.request_count == 1
     assert result.returncode == 1 and "Traceback" not in result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    lines = stderr_lines(result)
     assert len(lines) == 1 and "drop --reasoning-effort" in lines[0], result.stderr
 
 
@@ -96,5 +97,5 @@ def test_images_sent_to_a_text_only_server_stop_the_run_after_one_request(data_d
         )  # fmt: skip
         assert srv.request_count == 1
     assert result.returncode == 1 and "Traceback" not in result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    lines = stderr_lines(result)
     assert len(lines) == 1 and "--observations text" in lines[0], result.stderr
