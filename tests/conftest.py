@@ -7,8 +7,11 @@ with one reason; CI sets MAPGPT_REQUIRE_DATA=1 so that a missing folder fails in
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
+import platformdirs
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -17,6 +20,17 @@ MISSING_REASON = (
     "needs the real data and golden references (../shared beside the repo, or MAPGPT_DATA and "
     "MAPGPT_SHARED; `mapgpt data download` fetches the data)"
 )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Give the session a response cache of its own: a model run without --cache-dir must not read
+    replies an earlier session left in the user's cache (a second run of the suite would see cache
+    hits where the first saw requests), nor leave any there. The compiled render kernels stay in
+    the user's cache, so numba compiles them once per machine, not once per session."""
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(platformdirs.user_cache_dir("mapgpt")) / "numba"))
+    session_cache = tempfile.mkdtemp(prefix="mapgpt-tests-cache-")
+    os.environ["XDG_CACHE_HOME"] = session_cache
+    config.add_cleanup(lambda: shutil.rmtree(session_cache, ignore_errors=True))
 
 
 def _shared() -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import os
 import subprocess
 import sys
 import textwrap
@@ -222,6 +223,12 @@ def test_a_file_that_is_not_sqlite_is_a_data_error(tmp_path):
 def test_default_cache_path_is_per_user():
     path = default_cache_path()
     assert path.name == "responses.sqlite" and path.parent.name == "mapgpt"
+
+
+def test_the_suite_never_touches_the_users_response_cache():
+    # tests/conftest.py points the session at a cache folder of its own (see pytest_configure)
+    assert default_cache_path().is_relative_to(os.environ["XDG_CACHE_HOME"])
+    assert "mapgpt-tests-cache-" in os.environ["XDG_CACHE_HOME"]
 
 
 def test_opening_without_create_needs_an_existing_file(tmp_path):
