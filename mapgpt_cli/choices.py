@@ -10,7 +10,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
-from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.errors import ConfigError, did_you_mean
 
 C = TypeVar("C", bound="Choice")
 
@@ -47,9 +47,12 @@ class Choice(str, Enum):
             pass
         allowed = cls.values()
         if cls.unknown_message:
-            raise ConfigError(cls.unknown_message.format(value=value, choices=", ".join(allowed))) from None
+            message = cls.unknown_message.format(value=value, choices=", ".join(allowed))
+            raise ConfigError(message + did_you_mean(str(value), allowed)) from None
         choices = " or ".join(allowed) if len(allowed) == 2 else f"one of {', '.join(allowed)}"
-        raise ConfigError(f"{cls.flag_name} must be {choices}, got {value!r}") from None
+        raise ConfigError(
+            f"{cls.flag_name} must be {choices}, got {value!r}{did_you_mean(str(value), allowed)}"
+        ) from None
 
 
 class Dataset(Choice, flag="--dataset", unknown="unknown dataset {value!r}; choose one of {choices}"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable
+from pathlib import Path
 
 
 def did_you_mean(value: str, choices: Iterable[str]) -> str:
@@ -36,3 +37,17 @@ class LLMError(MapgptError):
 
 class FatalLLMError(LLMError):
     """A model failure every later request would repeat (refused key, wrong URL, read-only cache miss): the run stops."""
+
+
+def cannot_write(path: Path, exc: OSError) -> ConfigError:
+    """'cannot write PATH: <why>' for a failed write or mkdir, naming the folder or file in the way."""
+    ancestor = Path(path).parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        why = f"{ancestor} is a file, not a folder"
+    elif ancestor != Path(path).parent and isinstance(exc, FileNotFoundError):
+        why = f"folder {Path(path).parent} does not exist"
+    else:
+        why = exc.strerror or str(exc)
+    return ConfigError(f"cannot write {path}: {why}")

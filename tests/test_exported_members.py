@@ -88,7 +88,7 @@ def test_every_subpackage_has_a_face() -> None:
     assert packages == set(EXPORTED)
 
 
-LAZY_FACES = sorted(p for p in EXPORTED if p not in ("mapgpt_cli.testing", "mapgpt_cli.agent.heuristic"))
+LAZY_FACES = sorted(p for p in EXPORTED if p != "mapgpt_cli.agent.heuristic")
 
 
 @pytest.mark.parametrize("package", LAZY_FACES)

@@ -9,6 +9,7 @@ one cannot slip in unchecked. Inline `mapgpt ...` spans outside the blocks are f
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import shutil
@@ -75,9 +76,13 @@ CHECKED = {
     "mapgpt prompts import-official official-mapgpt --out official.toml": "needs a clone of the official code",
     "mapgpt run --llm openai:gpt-4o-2024-05-13 --output json --image-limit 20 --image-overflow stop "
     "--prompts official.toml --images DIR --split 72scenes": "needs an OpenAI key, rendered views and the import",
-    "mapgpt score runs/heuristic-72 runs/random-72 --ci --format markdown": "needs two 216-episode runs",
-    "mapgpt compare runs/random-72 runs/heuristic-72 --list": "needs two 216-episode runs",
 }
+
+# Run after making the two 216-episode runs they read; their figures in the README are checked too.
+RESULTS = [
+    "mapgpt score runs/heuristic-72 runs/random-72 --ci --format markdown",
+    "mapgpt compare runs/random-72 runs/heuristic-72 --list",
+]
 
 OTHER = {
     "python3 -m venv .venv": "makes the venv",
@@ -201,18 +206,18 @@ def check_parses(command_line: str, *, whole: bool = True) -> None:
 
 def test_every_readme_command_is_classified() -> None:
     in_readme = [normalised(c) for c in bash_commands(README.read_text())]
-    classes = {normalised(c) for c in [*RUN, *SERVED, *CHECKED, *OTHER]}
+    classes = {normalised(c) for c in [*RUN, *SERVED, *RESULTS, *CHECKED, *OTHER]}
     unclassified = [c for c in in_readme if c not in classes]
     assert not unclassified, f"README commands this test neither runs nor checks: {unclassified}"
     stale = sorted(classes - set(in_readme))
     assert not stale, f"commands listed here that the README no longer has: {stale}"
-    assert len(classes) == len(RUN) + len(SERVED) + len(CHECKED) + len(OTHER), "a command in two classes"
+    assert len(classes) == len(RUN) + len(SERVED) + len(RESULTS) + len(CHECKED) + len(OTHER), "a command in two classes"
     others = [body for info, body in fenced_blocks(README.read_text())[0] if info != "bash"]
     commands_elsewhere = [b for b in others if re.search(r"^\s*(\w+=\S+ )*mapgpt ", b, re.M)]
     assert not commands_elsewhere, "a fenced block with mapgpt commands must be ```bash"
 
 
-@pytest.mark.parametrize("command", [*RUN, *SERVED, *CHECKED])
+@pytest.mark.parametrize("command", [*RUN, *SERVED, *RESULTS, *CHECKED])
 def test_readme_command_parses(command: str) -> None:
     check_parses(command)
 
@@ -239,10 +244,11 @@ def workdir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     yield tmp_path
 
 
-def invoke(words: list[str], data_dir: Path) -> None:
+def invoke(words: list[str], data_dir: Path) -> str:
     result = runner.invoke(app, words, env={"MAPGPT_DATA": str(data_dir), "OPENAI_API_KEY": None})
     shown = shlex.join(["mapgpt", *words])
     assert result.exit_code == 0, f"{shown} exited {result.exit_code}:\n{result.output}\n{result.exception!r}"
+    return result.stdout
 
 
 def test_runnable_readme_commands_exit_0(workdir: Path, data_dir: Path) -> None:
@@ -265,3 +271,41 @@ def test_served_readme_commands_exit_0(workdir: Path, data_dir: Path) -> None:
             words[words.index("--base-url") + 1] = server.base_url
             invoke([*words, "--cache", "off"], data_dir)
             assert server.request_count > 0
+
+
+def _readme_section(heading: str) -> str:
+    text = README.read_text()
+    start = text.index(heading)
+    return text[start : text.index("\n#", start + len(heading))]
+
+
+def test_the_intervals_example_prints_the_readme_s_figures(workdir: Path, data_dir: Path) -> None:
+    for agent in ("heuristic", "random"):
+        invoke(["run", "--split", "72scenes", "--llm", agent, "--quiet", "--out", f"runs/{agent}-72"], data_dir)
+    score_words, compare_words = (mapgpt_words(c) for c in RESULTS)
+    assert score_words is not None and compare_words is not None
+    printed = invoke(score_words, data_dir)
+    invoke(compare_words, data_dir)
+    section = _readme_section("### Intervals and paired tests")
+    # The README's table keeps SR, SPL and NE of the printed one, under the agent's name.
+    header, *rows = [line for line in printed.splitlines() if line.startswith("| ") and "---" not in line]
+    columns = [cell.strip() for cell in header.strip("|").split("|")]
+    printed_rows = {cells[0]: cells for cells in ([c.strip() for c in r.strip("|").split("|")] for r in rows)}
+    readme_rows = re.findall(r"^\| (heuristic|random) \| (.+?) \| (.+?) \| (.+?) \|$", section, re.M)
+    assert len(readme_rows) == 2
+    for name, sr, spl, ne in readme_rows:
+        cells = printed_rows[f"{name}-72"]
+        assert [cells[columns.index(c)] for c in ("SR↑", "SPL↑", "NE↓")] == [sr, spl, ne], name
+    # The paired sentence: delta, its interval, the discordant counts and McNemar's p.
+    compared = json.loads(invoke([*compare_words, "--format", "json"], data_dir))["comparisons"][0]
+    sr = compared["metrics"]["sr"]
+    lo, hi = sr["ci"]
+    assert f"heuristic {sr['delta']:+.1f} points better" in " ".join(section.split())
+    assert f"(paired 95 % interval [{lo:+.1f}, {hi:+.1f}]" in " ".join(section.split())
+    success = compared["success"]
+    solved = f"the heuristic solves {success['run_only']} and random {success['baseline_only']}"
+    assert solved in " ".join(section.split())
+    assert f"of the {success['run_only'] + success['baseline_only']} episodes only one of them" in " ".join(
+        section.split()
+    )
+    assert f"(exact McNemar p = {success['mcnemar_p']:.4f})" in " ".join(section.split())

@@ -128,6 +128,10 @@ def main() -> None:
         fail(f"error: {exc}", exc.exit_code)
     except KeyboardInterrupt:
         fail("interrupted: finished episodes are saved; run the same command to resume", 130, "yellow")
+    except OSError as exc:
+        # A file-system failure no layer named (a full disk, a permission): its words and its file.
+        where = f": {exc.filename}" if exc.filename else ""
+        fail(f"error: {exc.strerror or exc}{where} (run with --debug for the traceback)")
     except Exception as exc:
         fail(f"error: unexpected {type(exc).__name__}: {exc} (run with --debug for the traceback)")
     sys.exit(result if isinstance(result, int) else 0)

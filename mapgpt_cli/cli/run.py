@@ -183,7 +183,8 @@ def run_command(
     if retry_failed is not None:
         # A server flag given now overrides the one the run recorded; a default does not.
         given = [name for name in CLIENT_FLAGS if _from_command_line(ctx, name)]
-        config = retry_config(config, retry_failed, flags_given=given)
+        run_given = [name for name in ctx.params if name not in skip and _from_command_line(ctx, name)]
+        config = retry_config(config, retry_failed, flags_given=given, run_flags_given=run_given)
     console = Console(stderr=True)
     try:
         result = _execute_with_progress(config, console, quiet)
@@ -219,15 +220,17 @@ def run_command(
     if run.get("parse_fallback_episodes"):
         failed.append(f"{run['parse_fallback_episodes']} with an unparseable reply (the paper's fallback was taken)")
     if failed:
+        first_count = run.get("api_errors") or run["parse_fallback_episodes"]
+        noun = "episode" if first_count == 1 else "episodes"
         notes.append(
-            f"episodes that ended {' and '.join(failed)}: re-run them with `mapgpt run --retry-failed {result.run_dir}`"
+            f"{noun} ended: {' and '.join(failed)}; re-run them with `mapgpt run --retry-failed {result.run_dir}`"
         )
     notes.extend(request_notes(run))
     llm_stats = run.get("llm") or {}
     if llm_stats.get("rate_limited") or llm_stats.get("rate_limit_wait_s", 0) >= 1:
         share = llm_stats.get("rate_limited", 0) / max(1, llm_stats.get("http_calls", 0))
         notes.append(
-            f"rate limits: {llm_stats.get('rate_limited', 0)} answers were 429 ({share:.1%} of the requests); "
+            f"rate limits: {_answers_were_429(llm_stats.get('rate_limited', 0))} ({share:.1%} of the requests); "
             f"requests were held back {format_seconds(llm_stats.get('rate_limit_wait_s', 0.0))} in all"
         )
     if run.get("image_limit_episodes"):
@@ -247,6 +250,10 @@ def run_command(
         notes.append(f"next: `{scoring}` or `mapgpt replay {first} --run {result.run_dir} --png {first}.png`")
     for note in notes:
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
+
+
+def _answers_were_429(count: int) -> str:
+    return "1 answer was 429" if count == 1 else f"{count} answers were 429"
 
 
 def request_notes(run: dict[str, Any]) -> list[str]:

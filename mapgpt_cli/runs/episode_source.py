@@ -15,6 +15,10 @@ from mapgpt_cli.runs.shards import parse_shard
 DEFAULT_SPLIT = "demo"  # RunConfig.split's default: what `--split` is when not given
 
 
+def _json_kind(value: object) -> str:
+    return {dict: "object", str: "string", bool: "boolean", type(None): "null"}.get(type(value), "number")
+
+
 def resolve_episodes_file(config: RunConfig) -> RunConfig:
     """--episodes-file made explicit: a list of ids becomes `episode_ids`; an annotation file sets the split.
 
@@ -24,6 +28,8 @@ def resolve_episodes_file(config: RunConfig) -> RunConfig:
     if config.episodes_file is None:
         return config
     path = Path(config.episodes_file).expanduser()
+    if path.is_dir():
+        raise ConfigError(f"--episodes-file {path} is a folder; give an R2R-format annotation file or a list of ids")
     if not path.is_file():
         raise ConfigError(f"--episodes-file {path} does not exist; give an R2R-format annotation file or a list of ids")
     records = read_json(path, "--episodes-file")
@@ -33,7 +39,15 @@ def resolve_episodes_file(config: RunConfig) -> RunConfig:
             f"--episodes-file {path} is an empty list; give instruction ids or episodes, "
             "or leave --episodes-file out to run the whole split"
         )
-    if isinstance(records, list) and isinstance(records[0], str):
+    if not isinstance(records, list) or not isinstance(records[0], (str, dict)):
+        found = (
+            f"a list of {type(records[0]).__name__}" if isinstance(records, list) else f"a JSON {_json_kind(records)}"
+        )
+        raise DataError(
+            f"--episodes-file {path} holds {found}; give a JSON list of instruction ids or an R2R-format "
+            "annotation file (a list of episodes with scan, path_id, path, heading, instructions)"
+        )
+    if isinstance(records[0], str):
         records = read_episodes_file(path, Path()).instr_ids  # checks that every item is an id
         if config.episode_ids:
             raise ConfigError("--episodes-file holds instruction ids; give them there or in --episodes, not both")

@@ -17,7 +17,7 @@ from urllib.parse import urlsplit, urlunsplit
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.store import load_run, read_manifest
+from mapgpt_cli.runs.store import config_differences, load_run, read_manifest
 
 FAILED_STATUSES = ("api_error", "parse_fallback")
 SERVER_FLAGS = ("base_url", "api_key_env")  # the ClientConfig fields the manifest's `server` records
@@ -40,10 +40,13 @@ def server_record(client: ClientConfig) -> dict[str, str]:
     return {"base_url": without_credentials(resolve_base_url(client.base_url)), "api_key_env": client.api_key_env}
 
 
-def retry_config(config: RunConfig, run_dir: Path, *, flags_given: Collection[str] = ()) -> RunConfig:
+def retry_config(
+    config: RunConfig, run_dir: Path, *, flags_given: Collection[str] = (), run_flags_given: Collection[str] = ()
+) -> RunConfig:
     """The configuration that re-runs the failed episodes of `run_dir`: its recorded one, the client from `config`.
 
     The recorded server (base URL, key variable) replaces `config`'s unless its flag is in `flags_given`.
+    A run flag in `run_flags_given` that would change the recorded configuration is refused, not ignored.
     """
     if not (run_dir / "manifest.json").exists():
         raise ConfigError(
@@ -56,6 +59,13 @@ def retry_config(config: RunConfig, run_dir: Path, *, flags_given: Collection[st
         recorded = RunConfig.from_json(manifest, base=config)
     except ConfigError as exc:
         raise ConfigError(f"{run_dir / 'manifest.json'} records a setting this toolkit refuses: {exc}") from None
+    asked = {k: v for k, v in config.identity().items() if k in run_flags_given}
+    as_recorded = {k: v for k, v in recorded.identity().items() if k in asked}
+    if asked != as_recorded:
+        raise ConfigError(
+            f"--retry-failed re-runs {run_dir} as it was recorded ({config_differences(as_recorded, asked)}); "
+            "drop those flags, or start a new run with --out"
+        )
     server = manifest.get("server")
     if isinstance(server, dict):
         kept: dict[str, Any] = {

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.errors import ConfigError, DataError, cannot_write
 
 try:
     import fcntl
@@ -52,7 +52,11 @@ def atomic_write_json(path: Path, payload: Any) -> None:
     # A name of its own per writer, so two writers never rename each other's file away.
     tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
-        with open(tmp, "w", encoding="utf-8") as handle:
+        handle = open(tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed by the with below)
+    except OSError as exc:
+        raise cannot_write(path, exc) from None
+    try:
+        with handle:
             json.dump(payload, handle, indent=2, sort_keys=True)
             handle.write("\n")
             handle.flush()
@@ -168,7 +172,10 @@ class RunStore:
         manifest_path = path / MANIFEST
         if not manifest_path.exists() and path.exists() and any(not _is_leftover(p.name) for p in path.iterdir()):
             raise ConfigError(f"{path} exists and is not a mapgpt run directory; choose another --out")
-        path.mkdir(parents=True, exist_ok=True)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise cannot_write(path, exc) from None
         lock = _lock_run_dir(path)
         try:
             store = cls._open_locked(path, manifest, lock)

@@ -11,7 +11,8 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from mapgpt_cli.agent.action_options import parse_action_options
+# Re-exported by the testing face: scripts and tests read a prompt's options as the scripted server does.
+from mapgpt_cli.agent.action_options import parse_action_options as parse_action_options
 from mapgpt_cli.llm.messages import message_text
 
 CHARS_PER_TOKEN = 4

@@ -66,3 +66,23 @@ def test_a_retry_with_nothing_to_do_never_asks_for_a_key(tmp_path: Path) -> None
     assert "no API key" not in again.stderr
     assert "no episode had ended with an API error or a parse failure; nothing to re-run" in again.stderr
     assert raw_lines(run_dir) == before and (run_dir / "summary.json").read_bytes() == summary
+
+
+def test_a_retry_refuses_run_flags_that_would_change_the_recorded_configuration(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    made = run_cli(["run", "--llm", "stop", "--limit", "3", "--out", str(run_dir), "--quiet"], cli_env(), tmp_path)
+    assert made.returncode == 0, made.stderr
+    before = raw_lines(run_dir)
+    # `--llm gpt-4o` would otherwise be dropped in silence and the recorded agent asked again.
+    changed = run_cli(["run", "--retry-failed", str(run_dir), "--llm", "gpt-4o"], cli_env(), tmp_path)
+    assert changed.returncode == 1
+    assert changed.stderr == (
+        f'error: --retry-failed re-runs {run_dir} as it was recorded (llm "stop" -> "gpt-4o"); '
+        "drop those flags, or start a new run with --out\n"
+    )
+    # The recorded value itself, or a flag outside the configuration, is no change.
+    same = run_cli(
+        ["run", "--retry-failed", str(run_dir), "--llm", "stop", "--max-connections", "2"], cli_env(), tmp_path
+    )
+    assert same.returncode == 0, same.stderr
+    assert raw_lines(run_dir) == before

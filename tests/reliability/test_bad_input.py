@@ -231,6 +231,31 @@ CASES = [
         ("score", "{work}/nothing.json"),
         ("{work}/nothing.json", "does not exist"),
     ),
+    Case(
+        "--out under a file",
+        _run_args("--llm", "stop", "--out", "{afile}/run"),
+        ("cannot write {afile}/run", "{afile} is a file, not a folder"),
+    ),
+    Case(
+        "export into a folder that does not exist",
+        ("export", "{stop_run}", "--out", "{work}/no/such/folder/submission.json"),
+        ("cannot write {work}/no/such/folder/submission.json", "folder {work}/no/such/folder does not exist"),
+    ),
+    Case(
+        "misspelled --dataset",
+        _run_args("--dataset", "reverei"),
+        ("unknown dataset 'reverei'", "did you mean reverie?"),
+    ),
+    Case(
+        "--episodes-file holding a JSON object",
+        _run_args("--split", "val_unseen", "--episodes-file", "{json_object}"),
+        ("{json_object}", "holds a JSON object", "list of instruction ids"),
+    ),
+    Case(
+        "--episodes-file naming a folder",
+        _run_args("--episodes-file", "{empty}"),
+        ("--episodes-file {empty} is a folder",),
+    ),
     Case("score with an unknown --format", ("score", "{stop_run}", "--format", "xml"), ("--format 'xml'", "markdown")),
     Case(
         "replay of an unknown episode id",
@@ -342,6 +367,10 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, data_dir: Path) -> dict[s
     paths: dict[str, str] = {"work": str(work), "real": str(data_dir)}
     (work / "empty").mkdir()
     paths["empty"] = str(work / "empty")
+    (work / "afile").write_text("not a folder\n")
+    paths["afile"] = str(work / "afile")
+    (work / "object.json").write_text('{"4332_0": true}')
+    paths["json_object"] = str(work / "object.json")
     paths["corrupt"] = str(_tiny_data(work / "corrupt"))
     (work / "corrupt" / "R2R" / "R2R_val_unseen.json").write_text('[{"scan": "tiny", "path": ["a", }]')
     paths["truncated"] = str(_tiny_data(work / "truncated"))

@@ -105,7 +105,9 @@ def test_429s_with_only_retry_after_end_no_episode(tmp_path, tpm):
     assert run["api_errors"] == 0 and run["episodes_finished"] == K
     assert limits.counters.refused > 0 and run["llm"]["rate_limited"] == limits.counters.refused
     (note,) = [line for line in printed if line.startswith("rate limits: ")]
-    assert note.startswith(f"rate limits: {limits.counters.refused} answers were 429 ("), note
+    refused = limits.counters.refused
+    said = "1 answer was 429" if refused == 1 else f"{refused} answers were 429"
+    assert note.startswith(f"rate limits: {said} ("), note
 
 
 def test_a_quota_error_stops_the_run_in_one_line_and_the_same_command_resumes(tmp_path):

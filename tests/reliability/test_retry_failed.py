@@ -93,7 +93,7 @@ def test_the_first_run_records_failures_and_goes_on(story):
     run = story["first_summary"]["run"]
     assert run["api_errors"] == 2 and run["parse_fallback_episodes"] == 2
     assert f"--retry-failed {story['run_dir']}" in first.stderr
-    assert "2 with an API error" in first.stderr and "2 with an unparseable reply" in first.stderr
+    assert "episodes ended: 2 with an API error and 2 with an unparseable reply" in first.stderr
 
 
 def test_retry_reruns_only_the_failed_episodes_and_all_end_ok(story):
