@@ -212,6 +212,9 @@ def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTC
         # No file is read: any existing folder stands in for the image root.
         overrides["images_dir"] = data_dir
         notes.append("no --images given: images are counted by rule (detail low), none is read")
+    if spec.cached_input_per_1m_usd is None and spec.input_per_1m_usd > 0:
+        # The cached row still counts the shared prefix; say that it earns no discount here.
+        notes.append("no cached-input price for this model: cached tokens are billed at the full input price")
     mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
     return spec, mapgpt, notes
 

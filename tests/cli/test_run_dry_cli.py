@@ -43,4 +43,13 @@ def test_table_estimate(env: dict[str, str], tmp_path: Path, monkeypatch: pytest
     assert "gpt-4-0613" in result.stdout and "cl100k_base" in result.stdout
     for word in ("calls", "input tokens", "cost (USD)", "wall time", "expected"):
         assert word in result.stdout
+    # gpt-4-0613 has no cached-input rate: the cached row must not read as a discount.
+    assert "no cached-input price for this model: cached tokens are billed at the full input price" in result.stdout
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_model_with_a_cached_rate_gets_no_full_price_note(env: dict[str, str]) -> None:
+    args = ["run", "--split", "demo", "--llm", "gpt-4o", "--limit", "2", "--dry-run"]
+    result = runner.invoke(app, args, env=env)
+    assert result.exit_code == 0, result.output
+    assert "of which cached" in result.stdout and "no cached-input price" not in result.stdout
