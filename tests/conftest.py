@@ -33,6 +33,12 @@ def pytest_configure(config: pytest.Config) -> None:
     config.add_cleanup(lambda: shutil.rmtree(session_cache, ignore_errors=True))
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The real-server tests first: they wait minutes on a CPU-bound model, so that under pytest-xdist
+    the rest of the suite runs beside them rather than after them. Each file keeps its own order."""
+    items.sort(key=lambda item: not item.nodeid.startswith("tests/realserver/"))
+
+
 def _shared() -> Path:
     return Path(os.environ.get("MAPGPT_SHARED", REPO.parent / "shared"))
 

@@ -17,6 +17,7 @@ from mapgpt_cli.views.job import plan_render, run_render
 from mapgpt_cli.views.select import select_views
 from mapgpt_cli.views.skybox import demo_skybox_dir
 from mapgpt_cli.views.writer import TEMP_MARK, ViewSettings, prepare_out_dir
+from tests.reliability._support import default_sigint
 from tests.views.helpers import run_cli
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
@@ -37,7 +38,7 @@ def _complete_images(out: Path) -> list[Path]:
 
 def _start_and_wait(out: Path, at_least: int) -> subprocess.Popen[bytes]:
     args = [MAPGPT, "views", "render", "--split", "demo", "--out", str(out), "--views", "all", *SMALL, "--jobs", "2"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=default_sigint)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
         if len(list(out.rglob("*.jpg"))) >= at_least:
