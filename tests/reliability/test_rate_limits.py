@@ -181,7 +181,9 @@ def test_429s_halve_concurrency_which_then_recovers(tmp_path, monkeypatch):
     plan = FaultPlan(script=(None,) * first_429 + ("429",) * burst, retry_after_s=0.1)
     monkeypatch.setattr(connect, "RateLimiter", TracedLimiter)
     TracedLimiter.traces.clear()
-    with ScriptedChatServer(HashedModel(), latency_s=0.04, faults=plan) as srv:
+    # A latency far above the client's own time per call, even on a loaded machine, so that the
+    # concurrency the server sees is the limiter's and not how fast this machine builds prompts.
+    with ScriptedChatServer(HashedModel(), latency_s=0.25, faults=plan) as srv:
         summary = _run(srv.base_url, tmp_path / "run", "--max-steps", "8")
         requests = _by_arrival(srv.requests)
     (trace,) = TracedLimiter.traces
