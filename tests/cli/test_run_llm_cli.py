@@ -73,8 +73,9 @@ def without_timing(line: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def server() -> Iterator[ScriptedChatServer]:
-    # Long enough that the K episodes started together are all waiting on the server at once.
-    with ScriptedChatServer(hashed_choice_responder, latency_s=0.05) as srv:
+    # Long enough that the K episodes started together are all waiting on the server at once, even
+    # when a loaded machine takes tens of milliseconds to build each prompt.
+    with ScriptedChatServer(hashed_choice_responder, latency_s=0.15) as srv:
         yield srv
 
 
