@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The whole test suite N times in a row while stress-ng keeps every core busy: a test that leans on
+# the machine's speed (a wall-clock bound, a sleep instead of a barrier) fails here first.
+#
+#   scripts/stress_suite.sh [N] [WORKERS]     # defaults: 10 runs, 4 pytest-xdist workers
+#
+# Needs stress-ng (Debian: apt-get install stress-ng) and the test extra (pytest-xdist). Logs go to
+# $MAPGPT_STRESS_LOGS (default .stress/): run<i>.log per run and summary.txt, one line a run. Stops
+# at the first failing run. The real-server tests run when $MAPGPT_LLAMA_URL names a server.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+runs="${1:-10}"
+workers="${2:-4}"
+logs="${MAPGPT_STRESS_LOGS:-.stress}"
+command -v stress-ng >/dev/null || { echo "stress-ng is not installed (apt-get install stress-ng)" >&2; exit 2; }
+mkdir -p "$logs"
+stress-ng --cpu "$(nproc)" --timeout 12h --quiet &
+stress_pid=$!
+trap 'kill "$stress_pid" 2>/dev/null || true' EXIT
+for i in $(seq 1 "$runs"); do
+  start=$(date +%s)
+  status=0
+  python -m pytest -q -p no:cacheprovider -n "$workers" --dist loadfile >"$logs/run$i.log" 2>&1 || status=$?
+  result=$(grep -E '[0-9]+ (passed|failed)' "$logs/run$i.log" | tail -1)
+  echo "run $i: exit $status, $(( $(date +%s) - start )) s, load $(cut -d' ' -f1 /proc/loadavg): $result" | tee -a "$logs/summary.txt"
+  [ "$status" = 0 ] || exit "$status"
+done
