@@ -22,7 +22,7 @@ for i in $(seq 1 "$runs"); do
   status=0
   # One file per worker, in collection order (tests/conftest.py puts the minutes-long real-server
   # tests first), not largest file first: they then run beside the rest instead of after it.
-  python -m pytest -q -p no:cacheprovider -n "$workers" --dist loadfile --no-loadscope-reorder \
+  python -m pytest -p no:cacheprovider -n "$workers" --dist loadfile --no-loadscope-reorder \
     >"$logs/run$i.log" 2>&1 || status=$?
   result=$(grep -E '[0-9]+ (passed|failed)' "$logs/run$i.log" | tail -1)
   echo "run $i: exit $status, $(( $(date +%s) - start )) s, load $(cut -d' ' -f1 /proc/loadavg): $result" | tee -a "$logs/summary.txt"
