@@ -88,6 +88,12 @@ def _encoding(name: str) -> _Encoding:
     return enc
 
 
+def load_encodings(*names: str) -> None:
+    """Read these BPE tables now (about 1.5 s each, once per process) rather than at their first count."""
+    for name in names or (O200K, CL100K):
+        _encoding(name)
+
+
 @lru_cache(maxsize=4096)
 def _text_ids(encoding: str, text: str) -> tuple[int, ...]:
     # Prompts repeat whole strings (the task description, option lines) across steps and episodes.

@@ -17,6 +17,7 @@ from typing import Any
 from mapgpt_cli.llm.tokens import (
     cached_tokens_for_prefix,
     count_text_tokens,
+    load_encodings,
     request_token_ids,
     shared_prefix_tokens,
     tokenizer_for,
@@ -33,6 +34,9 @@ class TokenUsage:
         self.report_cached = report_cached
         self._seen: deque[list[int]] = deque(maxlen=max(1, remembered_prompts))
         self._lock = threading.Lock()
+        # Read the tables before the server answers anything: a first reply that waits seconds for
+        # them would look like a slow server to a client with a short timeout.
+        load_encodings()
 
     def __call__(self, body: Mapping[str, Any], reply: str) -> dict[str, Any]:
         tokenizer = tokenizer_for(str(body.get("model", "")))
