@@ -46,13 +46,11 @@ class Choice(str, Enum):
         except ValueError:
             pass
         allowed = cls.values()
+        hint = did_you_mean(str(value), allowed)
         if cls.unknown_message:
-            message = cls.unknown_message.format(value=value, choices=", ".join(allowed))
-            raise ConfigError(message + did_you_mean(str(value), allowed)) from None
+            raise ConfigError(cls.unknown_message.format(value=value, choices=", ".join(allowed)) + hint) from None
         choices = " or ".join(allowed) if len(allowed) == 2 else f"one of {', '.join(allowed)}"
-        raise ConfigError(
-            f"{cls.flag_name} must be {choices}, got {value!r}{did_you_mean(str(value), allowed)}"
-        ) from None
+        raise ConfigError(f"{cls.flag_name} must be {choices}, got {value!r}{hint}") from None
 
 
 class Dataset(Choice, flag="--dataset", unknown="unknown dataset {value!r}; choose one of {choices}"):

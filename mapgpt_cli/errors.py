@@ -41,13 +41,13 @@ class FatalLLMError(LLMError):
 
 def cannot_write(path: Path, exc: OSError) -> ConfigError:
     """'cannot write PATH: <why>' for a failed write or mkdir, naming the folder or file in the way."""
-    ancestor = Path(path).parent
+    folder = ancestor = Path(path).parent
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         why = f"{ancestor} is a file, not a folder"
-    elif ancestor != Path(path).parent and isinstance(exc, FileNotFoundError):
-        why = f"folder {Path(path).parent} does not exist"
+    elif ancestor != folder and isinstance(exc, FileNotFoundError):
+        why = f"folder {folder} does not exist"
     else:
         why = exc.strerror or str(exc)
     return ConfigError(f"cannot write {path}: {why}")
