@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import EpisodeMetrics
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 SUMMARY_KEYS = (
     "episodes",
@@ -52,6 +54,8 @@ MEAN_FIELDS = {
 
 def episodes_frame(metrics: Sequence[EpisodeMetrics]) -> pd.DataFrame:
     """One row per episode, one column per EpisodeMetrics field (metres, 0/1 flags, scores in [0, 1])."""
+    import pandas as pd  # loaded by the tables that need it, not by every command
+
     columns = [f.name for f in fields(EpisodeMetrics)]
     return pd.DataFrame([m.as_dict() for m in metrics], columns=columns)
 
@@ -90,12 +94,16 @@ def group_metrics(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> dict[s
     """Episodes per group, sorted by group name, in their original order within a group."""
     if by not in GROUP_KEYS:
         raise ConfigError(f"cannot break down by {by!r}; choose one of {', '.join(GROUP_KEYS)}")
-    keys = pd.Series([str(getattr(m, by)) for m in metrics], dtype=object)
-    return {str(name): [metrics[int(i)] for i in rows] for name, rows in sorted(keys.groupby(keys).indices.items())}
+    groups: dict[str, list[EpisodeMetrics]] = {}
+    for m in metrics:
+        groups.setdefault(str(getattr(m, by)), []).append(m)
+    return dict(sorted(groups.items()))
 
 
 def summary_frame(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> pd.DataFrame:
     """The `summarize_by` breakdown as a DataFrame indexed by group."""
+    import pandas as pd
+
     table = pd.DataFrame.from_dict(summarize_by(metrics, by), orient="index", columns=list(SUMMARY_KEYS))
     table.index.name = by
     return table

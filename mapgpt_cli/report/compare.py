@@ -11,9 +11,8 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
 from rich.console import Group
 from rich.table import Table
 from rich.text import Text
@@ -21,6 +20,9 @@ from rich.text import Text
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_BOOTSTRAP, Bootstrap, PairedComparison, paired_comparison
 from mapgpt_cli.eval.submission import ScoreReport
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 FORMATS = ("table", "json", "markdown", "csv")
 LABELS = {
@@ -71,6 +73,8 @@ def compare_reports(
 
 def comparison_frame(comparisons: Sequence[NamedComparison]) -> pd.DataFrame:
     """One row per (run, metric): baseline, run, delta, ci_lo, ci_hi (full precision)."""
+    import pandas as pd  # loaded by the CSV output alone, not by every command
+
     rows = [
         {
             "run": c.run,
@@ -178,6 +182,8 @@ def render_compare_csv(comparisons: Sequence[NamedComparison], list_ids: bool = 
 
     `list_ids` has no CSV form (the ids are in the table, markdown and JSON outputs).
     """
+    import pandas as pd
+
     frame = comparison_frame(comparisons)
     per_run = pd.DataFrame(
         [

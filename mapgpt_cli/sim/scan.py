@@ -9,15 +9,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file
 from mapgpt_cli.errors import DataError
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 
 @dataclass
@@ -36,6 +37,10 @@ class Scan:
     _pred_rows: dict[int, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
+        # scipy loads with the first scan, not with the package: a command that fails on its
+        # arguments, or never walks a graph, does not pay its ~0.3 s import.
+        from scipy.sparse import csr_matrix
+
         self.index = {vp: i for i, vp in enumerate(self.viewpoints)}
         # Undirected, as the official evaluation's networkx graph is: an edge listed by either
         # end counts both ways. Lengths are computed in one vectorised pass.
@@ -87,6 +92,8 @@ class Scan:
     # -- shortest paths --------------------------------------------------------------
     def _solve(self, source: int) -> None:
         if source not in self._dist_rows:
+            from scipy.sparse.csgraph import dijkstra
+
             dist, pred = dijkstra(self._graph, directed=True, indices=source, return_predecessors=True)
             self._dist_rows[source] = dist
             self._pred_rows[source] = pred

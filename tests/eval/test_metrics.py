@@ -339,8 +339,11 @@ def test_reverie_viewpoint_with_an_empty_visible_pos_entry_is_no_success(data_di
     # The official eval_release.py counts a viewpoint only when the target's entry there lists
     # views; walking to one whose entry is empty fails (SR, OSR 0) and is still metres away.
     checked = 0
+    bboxes: dict[str, dict] = {}  # a scan's file is read once, not once per episode
     for ep in load_episodes(data_dir, "reverie", "val_unseen"):
-        bbox = json.loads((data_dir / "REVERIE" / "bbox" / f"{ep.scan}.json").read_text())
+        if ep.scan not in bboxes:
+            bboxes[ep.scan] = json.loads((data_dir / "REVERIE" / "bbox" / f"{ep.scan}.json").read_text())
+        bbox = bboxes[ep.scan]
         empty = sorted(
             vp
             for vp, objects in bbox.items()

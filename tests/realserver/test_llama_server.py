@@ -25,8 +25,11 @@ from mapgpt_cli.views.select import select_views
 REPO = Path(__file__).resolve().parents[2]
 DEMO_IMAGES = REPO / "examples" / "scripted-gpt" / "images"
 MODEL = "openai:gemma3-270m"
-# Two demo episodes of at most four decisions, short replies: the whole module stays within minutes.
-RUN_FLAGS = ("--split", "demo", "--limit", "2", "--max-steps", "4", "--max-tokens", "96", "--observations", "text")
+# Demo episodes of at most four decisions, short replies: the whole module stays within minutes.
+RUN_FLAGS = ("--split", "demo", "--max-steps", "4", "--max-tokens", "96", "--observations", "text")
+# Two episodes in text mode; one in JSON mode, where llama.cpp's grammar-constrained sampling makes
+# each reply cost about twice as much CPU and one episode already shows every JSON-mode behaviour.
+EPISODES = {"text_run": 2, "json_run": 1}
 
 
 def mapgpt(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
@@ -57,12 +60,12 @@ def _run(llama_url: str, work: Path, env: dict[str, str], out: str, *extra: str)
 
 @pytest.fixture(scope="module")
 def text_run(llama_url: str, work: Path, env: dict[str, str]) -> dict[str, Any]:
-    return _run(llama_url, work, env, "text", "--output", "text")
+    return _run(llama_url, work, env, "text", "--output", "text", "--limit", str(EPISODES["text_run"]))
 
 
 @pytest.fixture(scope="module")
 def json_run(llama_url: str, work: Path, env: dict[str, str]) -> dict[str, Any]:
-    return _run(llama_url, work, env, "json", "--output", "json")
+    return _run(llama_url, work, env, "json", "--output", "json", "--limit", str(EPISODES["json_run"]))
 
 
 def _requests(run: dict[str, Any]) -> int:
@@ -73,7 +76,7 @@ def _requests(run: dict[str, Any]) -> int:
 def test_every_request_is_answered_and_counted(mode: str, request: pytest.FixtureRequest) -> None:
     run = request.getfixturevalue(mode)
     lines = run["run"].episodes
-    assert len(lines) == 2
+    assert len(lines) == EPISODES[mode]
     assert {line["status"] for line in lines} <= {"ok", "parse_fallback"}, [line["error"] for line in lines]
     summary = run["summary"]
     assert summary["api_errors"] == 0
@@ -101,7 +104,10 @@ def test_json_mode_costs_exactly_one_refused_json_schema_request(json_run: dict[
 def test_read_only_replay_sends_nothing_and_repeats_the_run(
     json_run: dict[str, Any], llama_url: str, work: Path, env: dict[str, str]
 ) -> None:
-    replay = _run(llama_url, work, env, "json-replay", "--output", "json", "--cache", "read-only")
+    replay = _run(
+        llama_url, work, env, "json-replay", "--output", "json", "--cache", "read-only",
+        "--limit", str(EPISODES["json_run"]),
+    )  # fmt: skip
     assert replay["summary"]["llm"]["http_calls"] == 0
     assert replay["summary"]["llm"]["cache_hits"] == _requests(json_run)
     trajectories = {line["instr_id"]: line["trajectory"] for line in json_run["run"].episodes}
