@@ -2,8 +2,11 @@
 
 A `Bucket` is a limit the user named (--tpm, --rpm): it starts full and every request takes its
 cost. A `ServerBucket` is a limit the server reports in its `x-ratelimit-*` headers: each answer
-resets the level to what the server said was left when it admitted that request, refilled since,
-less what this client has booked after it (requests the server had not yet counted).
+resets the level to what the server said was left, less every booking the server may not have
+counted yet: those made after that request, and those still unanswered when it was booked (over
+several connections they can reach the server after it). The client cannot see when the server
+counted, so no refill is assumed before the answer arrived: the level errs low, never high, which
+costs a bounded number of tokens once and never a 429.
 """
 
 from __future__ import annotations
@@ -54,11 +57,10 @@ class ServerBucket(Bucket):
         super().take(cost, now)
         self.booked += float(cost)
 
-    def observe(self, state: LimitState, *, sent_at: float, booked_after: float, now: float) -> None:
-        """Adopt what the server reported for the request booked at `sent_at` (bookings then reached `booked_after`)."""
+    def observe(self, state: LimitState, *, booked_after: float, unanswered_before: float, now: float) -> None:
+        """Adopt what the server reported for one request: `booked` was `booked_after` right after it, and
+        `unanswered_before` units booked earlier were still in flight then."""
         self.capacity = float(state.limit)
-        # The server counted its remainder when it admitted that request; since then it has refilled,
-        # and the requests booked after it (in flight, or not yet counted) will still be charged.
-        refilled = min(self.capacity, state.remaining + max(0.0, now - sent_at) * self.rate)
-        self.level = refilled - max(0.0, self.booked - booked_after)
+        uncounted = max(0.0, self.booked - booked_after) + max(0.0, unanswered_before)
+        self.level = min(self.capacity, float(state.remaining)) - uncounted
         self.updated = now

@@ -97,6 +97,7 @@ class RatePermit:
         self.waited_s = 0.0  # seconds this request held the head of the queue waiting for a limit
         self.sent_at: float | None = None
         self._booked_after: dict[str, float] = {}  # server bucket -> its bookings right after this one
+        self._unanswered_before: dict[str, float] = {}  # dimension -> booked earlier, in flight at this booking
         self._generation = 0
         self._rate_limited = False
         self._usage_recorded = False
@@ -267,6 +268,8 @@ class RateLimiter:
             permit.waited_s += slept
             self.waited_s += slept
             self.waited_429_s += min(slept, pause)
+        for name in DIMENSIONS:
+            permit._unanswered_before[name] = self._outstanding[name]
         for name, bucket in self._buckets():
             bucket.take(permit.cost(name), now)
             if isinstance(bucket, ServerBucket):
@@ -301,12 +304,15 @@ class RateLimiter:
             bucket = self._server_buckets.get(name)
             if bucket is None:
                 bucket = self._server_buckets[name] = ServerBucket(state, now)
-                # What was sent before the server's limits were known is still to be charged.
-                bucket.level = min(bucket.capacity, state.remaining + (now - permit.sent_at) * bucket.rate) - (
-                    self._outstanding[name] - permit.cost(name)
-                )
+                # What else was sent before the server's limits were known may not be counted yet.
+                bucket.level = min(bucket.capacity, state.remaining) - (self._outstanding[name] - permit.cost(name))
             elif name in permit._booked_after:
-                bucket.observe(state, sent_at=permit.sent_at, booked_after=permit._booked_after[name], now=now)
+                bucket.observe(
+                    state,
+                    booked_after=permit._booked_after[name],
+                    unanswered_before=permit._unanswered_before.get(name, 0.0),
+                    now=now,
+                )
         if self._changed is not None:
             self._changed.set()
 

@@ -158,6 +158,48 @@ def test_an_answer_for_an_early_request_counts_what_was_sent_after_it():
     assert run_virtual(scenario) == pytest.approx(10.0)
 
 
+def test_no_refill_is_assumed_between_booking_and_answer():
+    async def scenario(loop):
+        limiter = RateLimiter(max_concurrency=8, clock=loop.time)
+        first = limiter.permit(1000)
+        async with first:
+            first.record_headers(_tokens(6000, 5000))
+        slow = limiter.permit(1000)
+        await slow.__aenter__()
+        # Answered 5 s after it was booked; the server may have counted it just before answering.
+        await asyncio.sleep(5.0)
+        slow.record_headers(_tokens(6000, 0))
+        await slow.__aexit__(None, None, None)
+        t0 = loop.time()
+        async with limiter.permit(500):
+            return loop.time() - t0
+
+    # 0 left at the answer (not 0 + 5 s x 100 a second): 500 tokens need 5 s from then.
+    assert run_virtual(scenario) == pytest.approx(5.0)
+
+
+def test_an_answer_counts_what_was_still_in_flight_when_its_request_was_booked():
+    async def scenario(loop):
+        limiter = RateLimiter(max_concurrency=8, clock=loop.time)
+        first = limiter.permit(1000)
+        async with first:
+            first.record_headers(_tokens(6000, 5000))
+        overtaken = limiter.permit(2000)
+        await overtaken.__aenter__()  # booked first, but reaches the server after the next one
+        quick = limiter.permit(1000)
+        await quick.__aenter__()
+        quick.record_headers(_tokens(6000, 4000))  # the server has not counted `overtaken` yet
+        await quick.__aexit__(None, None, None)
+        t0 = loop.time()
+        async with limiter.permit(3000):
+            waited = loop.time() - t0
+        await overtaken.__aexit__(None, None, None)
+        return waited
+
+    # 4000 - 2000 still to be charged = 2000 left: 3000 tokens need 10 s more.
+    assert run_virtual(scenario) == pytest.approx(10.0)
+
+
 def test_a_429_pauses_every_new_start_and_counts_against_the_wait_budget():
     async def scenario(loop):
         limiter = RateLimiter(max_concurrency=8, max_wait_s=100, clock=loop.time)

@@ -77,8 +77,8 @@ def test_the_servers_headers_pace_a_run_without_flags(tmp_path, tpm):
     run, counters = summary["run"], limits.counters
     assert run["api_errors"] == 0 and run["episodes_finished"] == K
     assert counters.tokens_admitted > tpm  # the bucket alone could not serve the run
-    # Held back before the server would refuse: hardly a 429 (timing at the edge may cost one).
-    assert counters.refused <= max(1, counters.admitted // 20)
+    # Held back before the server would refuse, however late each request reaches it: no 429.
+    assert counters.refused == 0
     assert run["llm"]["rate_limited"] == counters.refused
     assert run["llm"]["rate_limit_wait_s"] > 0
 
