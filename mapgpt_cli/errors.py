@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import difflib
+import errno
+import os
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -51,3 +53,9 @@ def cannot_write(path: Path, exc: OSError) -> ConfigError:
     else:
         why = exc.strerror or str(exc)
     return ConfigError(f"cannot write {path}: {why}")
+
+
+def require_folder_of(path: Path) -> None:
+    """Refuse, before any work is done, a path whose folder is missing or is a file (the line `cannot_write` gives)."""
+    if not Path(path).parent.is_dir():
+        raise cannot_write(path, FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path)))

@@ -22,7 +22,7 @@ from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescap
 from mapgpt_cli import __version__
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import sightings_at
-from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.errors import ConfigError, DataError, cannot_write, require_folder_of
 from mapgpt_cli.eval.stats import DEFAULT_BOOTSTRAP, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
@@ -134,8 +134,7 @@ def build_report(
     """The report page for runs (the first one's episodes are listed); `out`, where it will be written, places the image links."""
     if not run_paths:
         raise ConfigError("give at least one run directory")
-    if not Path(out).parent.is_dir():
-        raise ConfigError(f"cannot write {out}: folder {Path(out).parent} does not exist")
+    require_folder_of(Path(out))
     names = list(names) if names else [Path(p).resolve().name for p in run_paths]
     loaded = [_load(Path(p)) for p in run_paths]
     runs = [run for run, _ in loaded]
@@ -198,14 +197,13 @@ def write_report(built: BuiltReport, out: Path) -> int:
     try:
         out.write_text(built.html, encoding="utf-8")
     except OSError as exc:
-        raise ConfigError(f"cannot write {out} ({exc.strerror or exc})") from None
+        raise cannot_write(out, exc) from None
     return out.stat().st_size
 
 
 def build_sweep_report(table: SweepTable, out: Path, *, title: str) -> BuiltReport:
     """A page with a sweep's table, each cell linked to its run directory (relative to `out`)."""
-    if not Path(out).parent.is_dir():
-        raise ConfigError(f"cannot write {out}: folder {Path(out).parent} does not exist")
+    require_folder_of(Path(out))
     headers, rows = sweep_page_rows(table)
     for row in rows:
         row["href"] = os.path.relpath(Path(row.pop("run_dir")).resolve(), Path(out).resolve().parent)

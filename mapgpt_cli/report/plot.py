@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.errors import ConfigError, cannot_write, require_folder_of
 from mapgpt_cli.report.replay import goal_viewpoints
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import panorama_candidates
@@ -297,10 +297,9 @@ def draw_episode_png(
     `target`: the REVERIE target as the title and legend name it (e.g. replay's target_label).
     """
     path = Path(path)
-    if not path.parent.is_dir():
-        raise ConfigError(f"cannot write {path}: folder {path.parent} does not exist")
+    require_folder_of(path)
     fig = build_episode_figure(scan, episode, line, target=target, agent=agent)
     try:
         fig.savefig(path, format="png", bbox_inches="tight")
     except OSError as exc:
-        raise ConfigError(f"cannot write {path} ({exc.strerror or exc})") from None
+        raise cannot_write(path, exc) from None

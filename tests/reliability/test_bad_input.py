@@ -262,6 +262,16 @@ CASES = [
         ("replay", "999_9", "--run", "{stop_run}"),
         ("episode 999_9", "{stop_run}", "9001_0"),
     ),
+    Case(
+        "report page under a file",
+        ("report", "{stop_run}", "--out", "{afile}/page.html"),
+        ("cannot write {afile}/page.html", "{afile} is a file, not a folder"),
+    ),
+    Case(
+        "replay map into a folder that does not exist",
+        ("replay", "9001_0", "--run", "{stop_run}", "--png", "{work}/no/such/folder/map.png"),
+        ("cannot write {work}/no/such/folder/map.png", "folder {work}/no/such/folder does not exist"),
+    ),
     # -- dry-run estimates
     Case("--like without --dry-run", _run_args("--like", "{stop_run}"), ("--like", "--dry-run")),
     Case(
