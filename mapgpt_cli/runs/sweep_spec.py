@@ -13,6 +13,7 @@ its grid values under the sweep's folder.
 from __future__ import annotations
 
 import itertools
+import json
 import re
 import sys
 import types
@@ -230,6 +231,28 @@ def read_spec_file(path: Path) -> dict[str, Any]:
         raise ConfigError(f"sweep spec {path} does not exist; give a TOML file (see examples/sweeps/)") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"sweep spec {path} is not valid TOML ({exc})") from None
+
+
+def recorded_spec(out: Path) -> dict[str, Any] | None:
+    """The spec a sweep recorded in its folder (sweep.json), as a spec file's table; None when there is none."""
+    path = Path(out) / SPEC_FILE
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path} cannot be read ({exc}); give the sweep's spec or --grid instead") from None
+    if not isinstance(record, dict) or not isinstance(record.get("fixed"), dict):
+        raise ConfigError(f"{path} is not a sweep record; give the sweep's spec or --grid instead")
+    data: dict[str, Any] = dict(record["fixed"])
+    data["grid"] = record.get("grid") or {}
+    if record.get("baseline"):
+        data["baseline"] = record["baseline"]
+    if record.get("max_connections") is not None:
+        data["max_concurrency"] = record["max_connections"]
+    if record.get("cost_limit_usd") is not None:
+        data["cost_limit_usd"] = record["cost_limit_usd"]
+    return data
 
 
 def parse_assignments(texts: Sequence[str], what: str) -> list[tuple[str, list[str]]]:

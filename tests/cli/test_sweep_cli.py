@@ -74,6 +74,18 @@ def test_status_counts_each_cells_episodes(sweep):
     assert [(s["finished"], s["selected"], s["complete"]) for s in status] == [(30, 30, True)] * 4
 
 
+def test_the_sweep_folder_alone_gives_the_same_table_and_status(sweep):
+    # The grid, baseline and fixed flags come back from the sweep's own record (sweep.json).
+    work, args = sweep
+    only_out = ["sweep", "--out", str(work / "sweep")]
+    assert _json([*only_out, "--table", "--format", "json", *BOOT], work) == _json(
+        [*args, "--table", "--format", "json", *BOOT], work
+    )
+    assert _json([*only_out, "--status", "--format", "json"], work) == _json(
+        [*args, "--status", "--format", "json"], work
+    )
+
+
 def test_shards_merge_into_the_cells_of_the_unsharded_sweep(sweep, tmp_path):
     work, args = sweep
     sharded = ["sweep", *BASE, "--out", str(tmp_path / "sweep")]
@@ -112,6 +124,8 @@ def test_dry_run_prices_every_cell_and_the_total(tmp_path):
         (["--grid", "map=none", "--table", "--status"], "error: --table and --status do not combine"),
         (["--grid", "map=none", "--table", "--format", "yaml"], "error: --format must be one of"),
         (["--grid", "map=none", "--merge"], "holds no shard folder"),
+        (["--table"], "holds no sweep (sweep.json is missing)"),
+        (["--status"], "give the spec or --grid it was run with"),
     ],
 )
 def test_bad_input_is_one_line(tmp_path, extra, message):
