@@ -22,7 +22,15 @@ from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS, run_command
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.runs.runner import RunProgress
-from mapgpt_cli.runs.sweep_spec import SPEC_FILE, SweepCell, SweepSpec, build_spec, read_spec_file, recorded_spec
+from mapgpt_cli.runs.sweep_spec import (
+    SPEC_FILE,
+    SWEEP_WIDE,
+    SweepCell,
+    SweepSpec,
+    build_spec,
+    read_spec_file,
+    recorded_spec,
+)
 
 # Run flags a sweep has no use for: a retry and the Batch API are per run.
 _NOT_SWEEP_FLAGS = (*NOT_CONFIG_OPTIONS, "batch", "batch_poll_s")
@@ -120,14 +128,17 @@ def sweep_command(
     """Run a grid of configurations at once (one budget, one cache); --table prints it as a paper's ablation."""
     data = read_spec_file(spec_file) if spec_file is not None else None
     where = str(spec_file) if spec_file is not None else "command line"
-    if data is None and not grid and (table or status or merge) and "out" in run_flags:
-        # `sweep --table --out DIR` reads the grid the sweep recorded, not an empty one.
-        data = recorded_spec(Path(run_flags["out"]))
-        if data is None:
+    reading = table or status or merge
+    if data is None and not grid and "out" in run_flags:
+        # `sweep --out DIR --table` (or a resume with only sweep-wide flags) means the sweep already
+        # in DIR, not a new one-cell grid: read the spec it recorded.
+        recorded = recorded_spec(Path(run_flags["out"]))
+        if recorded is not None and (reading or set(run_flags) <= set(SWEEP_WIDE)):
+            data, where = recorded, str(Path(run_flags["out"]) / SPEC_FILE)
+        elif reading:
             raise ConfigError(
                 f"{run_flags['out']} holds no sweep ({SPEC_FILE} is missing); give the spec or --grid it was run with"
             )
-        where = str(Path(run_flags["out"]) / SPEC_FILE)
     spec = build_spec(data, run_flags, grid, baseline, where=where)
     modes = [
         name

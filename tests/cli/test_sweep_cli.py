@@ -86,6 +86,16 @@ def test_the_sweep_folder_alone_gives_the_same_table_and_status(sweep):
     )
 
 
+def test_the_sweep_folder_alone_resumes_the_recorded_sweep(sweep):
+    work, _ = sweep
+    record = (work / "sweep" / "sweep.json").read_text()
+    result = run_cli(["sweep", "--out", str(work / "sweep"), "--quiet"], cli_env(), work, timeout_s=300)
+    assert result.returncode == 0, result.stderr
+    assert "resumed: 120 episodes were already finished" in result.stderr
+    assert not (work / "sweep" / "all").exists()  # not a new one-cell sweep of the defaults
+    assert (work / "sweep" / "sweep.json").read_text() == record
+
+
 def test_shards_merge_into_the_cells_of_the_unsharded_sweep(sweep, tmp_path):
     work, args = sweep
     sharded = ["sweep", *BASE, "--out", str(tmp_path / "sweep")]
