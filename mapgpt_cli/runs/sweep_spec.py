@@ -13,7 +13,6 @@ its grid values under the sweep's folder.
 from __future__ import annotations
 
 import itertools
-import json
 import re
 import sys
 import types
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.config import AgentConfig, Choice, ClientConfig, RunConfig
+from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.shards import parse_shard
 
@@ -236,12 +236,9 @@ def read_spec_file(path: Path) -> dict[str, Any]:
 def recorded_spec(out: Path) -> dict[str, Any] | None:
     """The spec a sweep recorded in its folder (sweep.json), as a spec file's table; None when there is none."""
     path = Path(out) / SPEC_FILE
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    if not path.exists():
         return None
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path} cannot be read ({exc}); give the sweep's spec or --grid instead") from None
+    record = read_json(path, "sweep record")
     if not isinstance(record, dict) or not isinstance(record.get("fixed"), dict):
         raise ConfigError(f"{path} is not a sweep record; give the sweep's spec or --grid instead")
     data: dict[str, Any] = dict(record["fixed"])
