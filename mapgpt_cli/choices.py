@@ -121,6 +121,11 @@ class CacheMode(Choice, flag="--cache"):
     OFF = "off"
 
 
+class SystemMessage(Choice, flag="--system-message"):
+    SYSTEM = "system"  # sent as a system message, as the paper's agent sends it
+    AS_USER = "as-user"  # folded into the first user message, for chat templates without a system role
+
+
 class ReverieSpl(Choice, flag="--reverie-spl"):
     ANNOTATED = "annotated"  # against the annotated path's length (DUET)
     SHORTEST = "shortest"  # against the shortest distance to a goal (the official REVERIE script)

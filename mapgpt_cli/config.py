@@ -49,6 +49,7 @@ from mapgpt_cli.choices import (
     Planning,
     ReasoningEffort,
     ReverieSpl,
+    SystemMessage,
 )
 from mapgpt_cli.errors import ConfigError
 
@@ -227,6 +228,9 @@ class ClientConfig:
     max_retry_time_s: float = _flag(  # per request, across its retries
         300.0, "--max-retry-time", check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}")
     )
+    # Servers whose chat template has no system role get MapGPT's system message in the first user
+    # message; it changes every request, so it is part of the run's identity.
+    system_message: SystemMessage = _flag(SystemMessage.SYSTEM, "--system-message", key="system_message", new=True)
     refresh_cache: bool = False  # ask the model even when a reply is cached (--retry-failed does)
 
     def __post_init__(self) -> None:
@@ -303,7 +307,7 @@ class RunConfig:
         # At its default for this dataset the object source stays out, so runs recorded before it existed match.
         if self.agent.objects == self.default_objects():
             agent.pop("objects", None)
-        return {**_identity(self), **agent}
+        return {**_identity(self), **agent, **_identity(self.client)}
 
     def selection(self) -> dict[str, Any]:
         """Which episodes of the split were asked for (the manifest's `selection`, without its count)."""
@@ -324,7 +328,8 @@ class RunConfig:
         """
         stored = manifest.get("config") or {}
         selection = manifest.get("selection") or {}
-        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, stored)), stored)
+        parts = replace(base, agent=_from_identity(base.agent, stored), client=_from_identity(base.client, stored))
+        config: RunConfig = _from_identity(parts, stored)
         if "objects" not in stored:  # recorded at its default: the default of the recorded dataset, split and agent
             config = replace(config, agent=replace(config.agent, objects=config.default_objects()))
         if base.limit is None and isinstance(selection.get("limit"), int):
@@ -352,5 +357,6 @@ __all__ = [
     "ReasoningEffort",
     "ReverieSpl",
     "RunConfig",
+    "SystemMessage",
     "default_objects",
 ]

@@ -83,6 +83,15 @@ _CLIENT_OPTIONS: dict[str, tuple[Any, Any]] = {
         int,
         typer.Option(6, "--max-attempts", help="Tries per request on 429, 5xx, timeouts and dropped connections."),
     ),
+    "system_message": (
+        str,
+        typer.Option(
+            "system",
+            "--system-message",
+            help="system (as the paper's agent sends it) or as-user: folded into the first user message, for "
+            "servers whose chat template has no system role.",
+        ),
+    ),
     "max_retry_time_s": (
         float,
         typer.Option(

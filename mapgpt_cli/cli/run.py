@@ -335,7 +335,7 @@ RUN_PANELS: dict[str, tuple[str, ...]] = {
     ),
     "Model and server": (
         "base_url", "api_key_env", "max_tokens", "reasoning_effort", "timeout_s", "connect_timeout_s", "max_attempts",
-        "max_retry_time_s", "batch", "batch_poll_s",
+        "max_retry_time_s", "system_message", "batch", "batch_poll_s",
     ),
     "Limits and cost": (
         "max_concurrency", "rpm", "tpm", "rate_limit_wait_s", "cost_limit_usd", "prices_file", "dry_run", "like", "latency_guess",

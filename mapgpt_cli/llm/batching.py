@@ -178,6 +178,7 @@ class LockstepBackend:
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The reply to one request: from the cache at once, else from the next round's batch."""
         started = time.monotonic()
+        request = self.client.prepare(request)
         key = request_key(request, self.client.base_url)
         cache = self.client.cache
         if cache is not None and not (self.client.refresh_cache and self.client.cache_mode == "read-write"):

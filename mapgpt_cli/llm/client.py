@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from dataclasses import replace
 from typing import Any
 
 import httpx
@@ -38,7 +39,9 @@ from mapgpt_cli.llm.endpoint import (
     resolve_api_key,
     resolve_base_url,
 )
+from mapgpt_cli.llm.messages import fold_system_messages
 from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint
+from mapgpt_cli.llm.prompt_check import CHECKED_ANSWERS, dropped_prompt
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.ratelimit_headers import is_quota_error, limit_headers
 from mapgpt_cli.llm.retry import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
@@ -102,7 +105,10 @@ class ChatClient(KeyedHTTPClient):
         backoff_max_s: float = 30.0,
         refresh_cache: bool = False,
         shape: RequestShape | None = None,
+        system_message: str = "system",
     ) -> None:
+        if system_message not in ("system", "as-user"):
+            raise ConfigError(f"system message mode must be system or as-user, not {system_message!r}")
         if cache_mode not in CACHE_MODES:
             raise ConfigError(f"cache mode must be one of {', '.join(CACHE_MODES)}, not {cache_mode!r}")
         if cache_mode == "read-only" and cache is None:
@@ -143,6 +149,8 @@ class ChatClient(KeyedHTTPClient):
         # The rung each adaptable parameter stands on (shared with the Batch API backend).
         self.shape = shape or RequestShape()
         self._answered = False  # has the server given one usable Chat Completions answer yet?
+        self.system_message = str(system_message)
+        self._prompt_checks_left = CHECKED_ANSWERS  # answers whose prompt tokens are still to be compared
         self._fatal: FatalLLMError | None = None  # once a refusal ends the run, no request is sent again
         self._probe: tuple[asyncio.AbstractEventLoop, asyncio.Lock] | None = None
         self._sent_at: dict[int, float] = {}  # requests on the wire: id -> monotonic start
@@ -172,11 +180,18 @@ class ChatClient(KeyedHTTPClient):
             self._probe = (loop, asyncio.Lock())
         return self._probe[1]
 
+    def prepare(self, request: ChatRequest) -> ChatRequest:
+        """The request as this server is sent it (and cached): with `as-user`, no system message of its own."""
+        if self.system_message != "as-user":
+            return request
+        folded = fold_system_messages(request.messages)
+        return request if folded is request.messages else replace(request, messages=folded)
+
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The reply to one request: from the cache when recorded, else from the server."""
         started = time.monotonic()
         try:
-            return await self._complete(request, started)
+            return await self._complete(self.prepare(request), started)
         except Exception:
             self.stats.errors += 1
             raise
@@ -368,7 +383,18 @@ class ChatClient(KeyedHTTPClient):
                 self.stats.completion_tokens += completion_tokens or 0
                 self.stats.cached_prompt_tokens += cached_tokens(raw) or 0
                 self.stats.reasoning_tokens += reasoning_tokens(raw) or 0
+                self._check_prompt_read(body, prompt_tokens)
             return raw
+
+    def _check_prompt_read(self, body: dict[str, Any], prompt_tokens: int | None) -> None:
+        """Stop the run when one of the first answers shows the server read far less than was sent."""
+        if prompt_tokens is None or self._prompt_checks_left <= 0:
+            return
+        self._prompt_checks_left -= 1
+        reason = dropped_prompt(body, prompt_tokens)
+        if reason is not None:
+            self._fatal = FatalLLMError(self._redact(f"model server {self.endpoint}: {reason}"))
+            raise self._fatal
 
     def _check(self, response: httpx.Response, body: dict[str, Any], permit: Any) -> dict[str, Any]:
         """The parsed body of a usable answer; raises TransientError, ParameterRefused or LLMError otherwise."""

@@ -22,8 +22,16 @@ from mapgpt_cli.llm.retry import Backoff
 # set it small; the default suits a hosted API.
 BACKOFF_ENV = "MAPGPT_BACKOFF_BASE_S"
 DEFAULT_BACKOFF_BASE_S = 1.0
-# The cache mode and the retry budget are spelled the same in ClientConfig and ChatClient.
-_SAME_NAMED = ("cache_mode", "timeout_s", "connect_timeout_s", "max_attempts", "max_retry_time_s", "refresh_cache")
+# The cache mode, the retry budget and the system message's place are spelled the same in ClientConfig and ChatClient.
+_SAME_NAMED = (
+    "cache_mode",
+    "timeout_s",
+    "connect_timeout_s",
+    "max_attempts",
+    "max_retry_time_s",
+    "refresh_cache",
+    "system_message",
+)
 
 
 def backoff_base_s() -> float:

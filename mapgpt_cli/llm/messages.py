@@ -49,3 +49,27 @@ def reply_json_object(text: str) -> dict[str, Any] | None:
 def plain_key(key: object) -> str:
     """A reply's JSON key as letters only, lower case: 'New Planning', 'new_planning' -> 'newplanning'."""
     return re.sub(r"[^a-z]", "", str(key).lower())
+
+
+def fold_system_messages(messages: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The messages with every system message's text put before the first user message's content.
+
+    For servers whose chat template has no system role (Gemma's, llama-cpp-python's `--chat_format gemma`),
+    which would otherwise drop it; the texts are joined by a blank line, as Gemma's own template joins them.
+    """
+    system = [m for m in messages if isinstance(m, Mapping) and m.get("role") == "system"]
+    if not system:
+        return messages
+    preamble = "\n\n".join(message_text(m.get("content")) for m in system)
+    rest = [m for m in messages if not (isinstance(m, Mapping) and m.get("role") == "system")]
+    at = next((i for i, m in enumerate(rest) if isinstance(m, Mapping) and m.get("role") == "user"), None)
+    if at is None:
+        return ({"role": "user", "content": preamble}, *rest)
+    first = rest[at]
+    content = first.get("content")
+    if isinstance(content, (list, tuple)):
+        folded: Any = [{"type": "text", "text": preamble + "\n\n"}, *content]
+    else:
+        folded = preamble + "\n\n" + message_text(content)
+    rest[at] = {**first, "content": folded}
+    return tuple(rest)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -162,6 +163,24 @@ def load_prices(path: Path) -> dict[str, ModelPrice]:
     return parse_prices(read_json(Path(path), what="price file"), source=f"price file {path}")
 
 
+# Names of models that providers and local servers serve: `openai:<name>` reaches any of them.
+_PROVIDER_MODEL = re.compile(
+    r"(gpt|chatgpt|o\d|claude|gemini|gemma|llama|qwen|mistral|mixtral|phi|deepseek|glm|internvl|llava)[-.:\d]", re.I
+)
+
+
+def _llm_hint(key: str, agents: Sequence[str]) -> str:
+    """' (did you mean ...?)' for an unknown --llm: `openai:<key>` for a provider's model, else the closest alias."""
+    squeezed = re.sub(r"[^a-z0-9]", "", key.lower())
+    alias = next((a for a in BUILTIN_MODELS if re.sub(r"[^a-z0-9]", "", a) == squeezed), None)
+    if alias is not None:  # gpt4o, GPT-4o: an alias spelled otherwise
+        return f" (did you mean {alias}?)"
+    if key in PUBLISHED_PRICES or _PROVIDER_MODEL.match(key) or "/" in key:
+        # A close alias (gpt-4o-mini ~ gpt-5-mini) would be another model: the name as typed is what was meant.
+        return f" (did you mean {CUSTOM_PREFIX}{key}?)"
+    return did_you_mean(key, (*agents, *BUILTIN_MODELS))
+
+
 def resolve_model(
     name: str, price_overrides: Mapping[str, Any] | None = None, *, agents: Sequence[str] = ()
 ) -> ModelSpec:
@@ -198,8 +217,7 @@ def resolve_model(
         raise ConfigError("heuristic is an agent that uses no model, not a model alias; choose it as the agent instead")
     else:
         choices = (*agents, *known_aliases())
-        hint = did_you_mean(key, (*agents, *BUILTIN_MODELS))
-        raise ConfigError(f"unknown --llm {name!r}{hint}; use one of: {', '.join(choices)}")
+        raise ConfigError(f"unknown --llm {name!r}{_llm_hint(key, agents)}; use one of: {', '.join(choices)}")
     override = prices.get(spec.model) or prices.get(spec.alias)
     if override is not None:
         spec = replace(

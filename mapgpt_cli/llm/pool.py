@@ -40,6 +40,7 @@ class DedupBackend:
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The client's answer; a request equal to one in flight waits for that one's answer instead."""
+        request = self.client.prepare(request)
         key = request_key(request, self.client.base_url)
         waiting = self._in_flight.get(key)
         if waiting is not None:
@@ -78,12 +79,13 @@ class ClientPool:
     def __init__(self, *, max_connections: int) -> None:
         self.max_connections = max_connections
         self._servers: dict[str, tuple[ResponseCache | None, RateLimiter]] = {}
-        self._clients: dict[tuple[str, str], PooledClient] = {}
+        self._clients: dict[tuple[str, str, str], PooledClient] = {}
 
     def get(self, config: ClientConfig, spec: ModelSpec) -> PooledClient:
-        """The client for `config`'s server and `spec`'s model (the first config of a server sets its limits)."""
+        """The client for `config`'s server, `spec`'s model and system-message mode (the first config of a server sets its limits)."""
         base_url = resolve_base_url(config.base_url).rstrip("/")
-        key = (base_url, spec.model)
+        # The system message's place changes the requests: a client per mode, as per model.
+        key = (base_url, spec.model, str(config.system_message))
         if key not in self._clients:
             if base_url not in self._servers:
                 limiter = rate_limiter(config, max_connections=self.max_connections)

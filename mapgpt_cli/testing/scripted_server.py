@@ -153,10 +153,11 @@ class ScriptedChatServer(LoopbackServer):
             )
 
     def _completion(self, exchange: Exchange | None, *, body: dict[str, Any], reply: str) -> dict[str, Any]:
+        read = dict(self.profile.read_by_model(body))
         if self.usage is not None:
-            usage = self.usage(body, reply)
+            usage = self.usage(read, reply)
         else:
-            prompt_tokens, completion_tokens = estimate_usage(body, reply)
+            prompt_tokens, completion_tokens = estimate_usage(read, reply)
             usage = {
                 "prompt_tokens": prompt_tokens,
                 "completion_tokens": completion_tokens,
@@ -227,6 +228,7 @@ PROFILES = {
     "openai": ServerProfile(),
     "reasoning": ServerProfile(reasoning_model=True),
     "llama-cpp-python": ServerProfile(json_schema_500=True),
+    "llama-cpp-python-gemma": ServerProfile(json_schema_500=True, drops_system=True),
     "llama-server-text": ServerProfile(images_500=True),
 }
 
@@ -243,10 +245,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault draw")
     parser.add_argument(
         "--profile",
-        choices=("openai", "reasoning", "llama-cpp-python", "llama-server-text"),
+        choices=tuple(PROFILES),
         default="openai",
         help="refuse what that server refuses: reasoning (max_tokens, temperature 0), llama-cpp-python "
-        "(json_schema with a 500), llama-server-text (images with a 500)",
+        "(json_schema with a 500), llama-cpp-python-gemma (that, and the system message dropped unseen), "
+        "llama-server-text (images with a 500)",
     )
     parser.add_argument(
         "--real-tokens",

@@ -4,7 +4,8 @@ Each profile answers a request body with the refusal a real server gives (status
 or None to let it through: OpenAI's reasoning models (gpt-5.x, o-series) refuse `max_tokens` and a
 temperature other than 1 with HTTP 400; llama-cpp-python's server refuses `json_schema` with a
 500 whose message is its validation error; llama.cpp's `llama-server` without a vision projector
-refuses images with a 500. The wording of each body is what those servers send.
+refuses images with a 500; llama-cpp-python started with `--chat_format gemma` drops the system
+message without a word (its usage shows it). The wording of each body is what those servers send.
 """
 
 from __future__ import annotations
@@ -49,6 +50,16 @@ class ServerProfile:
     json_schema_500: bool = False  # llama-cpp-python: response_format json_schema refused with a 500
     images_500: bool = False  # llama-server without --mmproj: image parts refused with a 500
     refused_parameters: tuple[str, ...] = field(default=())  # any body key refused with a 400 (no rung left)
+    # llama-cpp-python with --chat_format gemma: the chat format has no system role, so the model
+    # never reads the system message (and usage does not count it), with no error.
+    drops_system: bool = False
+
+    def read_by_model(self, body: Mapping[str, Any]) -> Mapping[str, Any]:
+        """The request as the model reads it: without its system messages where the chat format drops them."""
+        if not self.drops_system:
+            return body
+        kept = [m for m in body.get("messages") or () if not (isinstance(m, Mapping) and m.get("role") == "system")]
+        return {**body, "messages": kept}
 
     def refusal(self, body: Mapping[str, Any]) -> Refusal | None:
         """The refusal this server answers `body` with, or None."""

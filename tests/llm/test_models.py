@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -39,6 +40,17 @@ def test_custom_openai_models_default_to_text_with_unknown_price():
     assert not spec.price_known and cost_usd(spec, 1000, 1000) == 0.0
     with pytest.raises(ConfigError, match="needs a model name"):
         resolve_model("openai:")
+
+
+def test_a_providers_model_name_is_pointed_at_openai_prefix_not_at_a_close_alias():
+    # gpt-5-mini is close in spelling to gpt-4o-mini but another model (a non-greedy reasoning one).
+    for name in ("gpt-4o-mini", "gpt-6", "llama3.1:8b", "Qwen/Qwen2.5-VL-7B-Instruct"):
+        with pytest.raises(
+            ConfigError, match=rf"unknown --llm '{re.escape(name)}' \(did you mean openai:{re.escape(name)}\?\)"
+        ):
+            resolve_model(name)
+    with pytest.raises(ConfigError, match=r"\(did you mean gpt-4o\?\)"):
+        resolve_model("GPT4o")
 
 
 def test_unknown_alias_lists_the_known_ones():

@@ -32,3 +32,18 @@ def llama_url() -> str:
             pytest.fail(message)
         pytest.skip(message)
     return url
+
+
+PYTHON_ENV = "MAPGPT_LLAMA_PYTHON"
+
+
+@pytest.fixture(scope="session")
+def llama_python(llama_url: str) -> str:
+    """The Python that has llama-cpp-python (for a second server of the tests' own); .ci/run sets it."""
+    python = os.environ.get(PYTHON_ENV, "").strip()
+    if not python:
+        message = f"${PYTHON_ENV} (the Python scripts/llama_server.sh installed llama-cpp-python into) is not set"
+        if os.environ.get(REQUIRE_ENV, "") not in ("", "0"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return python

@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import sqlite3
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +22,7 @@ import pytest
 
 from mapgpt_cli.data import DEMO_DATA_DIR
 from mapgpt_cli.data.captions import SceneCaption, read_captions, write_captions
+from mapgpt_cli.llm.tokens import count_request_tokens
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.views.select import select_views
 
@@ -142,3 +146,75 @@ def test_views_caption_on_a_text_only_server_neither_crashes_nor_stops(
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and any(key in lines[0] for key in asked), result.stderr
         assert len(captions) == len(keys) - len(present) + sum(key in captions for key in asked)
+
+
+def _prompt_token_ratios(cache_file: Path, *, base_url: str) -> list[float]:
+    """Per cached text answer of `base_url`: its reported prompt tokens over mapgpt's own count of the request."""
+    with sqlite3.connect(cache_file) as db:
+        rows = db.execute(
+            "SELECT request_json, response_json FROM responses WHERE base_url = ?", (base_url.rstrip("/"),)
+        ).fetchall()
+    ratios = []
+    for request_json, response_json in rows:
+        messages = json.loads(request_json)["messages"]
+        if any(isinstance(m["content"], list) for m in messages):
+            continue  # a caption request's image: this server takes no images
+        reported = json.loads(response_json)["usage"]["prompt_tokens"]
+        ratios.append(reported / count_request_tokens(messages))
+    return ratios
+
+
+def test_the_server_reads_the_whole_prompt_system_message_included(
+    text_run: dict[str, Any], llama_url: str, work: Path
+) -> None:
+    # The GGUF's own chat template keeps the system message: the server counts what mapgpt counts.
+    ratios = _prompt_token_ratios(work / "cache" / "responses.sqlite", base_url=llama_url)
+    assert len(ratios) >= _requests(text_run)
+    assert all(0.85 <= r <= 1.15 for r in ratios), ratios
+
+
+@pytest.fixture(scope="module")
+def gemma_format_url(llama_python: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A second server, started with `--chat_format gemma`: a chat format that drops the system message."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = str(sock.getsockname()[1])
+    env = {
+        **os.environ,
+        "PYTHON": llama_python,
+        "MAPGPT_LLAMA_STATE": str(tmp_path_factory.mktemp("gemma-format")),
+        "MAPGPT_LLAMA_CHAT_FORMAT": "gemma",
+    }
+    script = [str(REPO / "scripts" / "llama_server.sh")]
+    started = subprocess.run([*script, "start", port], capture_output=True, text=True, env=env, timeout=600)
+    assert started.returncode == 0, started.stderr
+    try:
+        yield started.stdout.strip()
+    finally:
+        subprocess.run([*script, "stop", port], env=env, timeout=60, check=False)
+
+
+def test_a_chat_format_that_drops_the_system_message_stops_the_run_at_its_first_answer(
+    gemma_format_url: str, work: Path, env: dict[str, str]
+) -> None:
+    result = mapgpt(
+        "run", *RUN_FLAGS, "--llm", MODEL, "--base-url", gemma_format_url, "--cache", "off", "--limit", "1",
+        "--out", str(work / "dropped"), "--quiet",
+        env=env,
+    )  # fmt: skip
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "dropped the system message" in lines[0], result.stderr
+    assert "--system-message as-user" in lines[0]
+
+
+def test_system_message_as_user_makes_that_server_read_the_whole_prompt(
+    gemma_format_url: str, work: Path, env: dict[str, str]
+) -> None:
+    run = _run(
+        gemma_format_url, work, env, "as-user", "--output", "text", "--limit", "1", "--max-steps", "2",
+        "--system-message", "as-user",
+    )  # fmt: skip
+    assert {line["status"] for line in run["run"].episodes} <= {"ok", "parse_fallback"}
+    ratios = _prompt_token_ratios(work / "cache" / "responses.sqlite", base_url=gemma_format_url)
+    assert ratios and all(0.85 <= r <= 1.15 for r in ratios), ratios
