@@ -42,8 +42,8 @@ def dropped_prompt(body: Mapping[str, Any], reported_prompt_tokens: int) -> str 
     if system and reported_prompt_tokens <= 1.5 * without_system:
         return (
             f"{counted}: it dropped the system message (about {own - without_system} tokens), as a chat template "
-            "without a system role does (llama-cpp-python's --chat_format gemma); start the server with the "
-            "model's own chat template, or pass --system-message as-user"
+            "without a system role does (llama-cpp-python's --chat_format gemma); give the server a chat template "
+            "that keeps it (scripts/llama_server.sh does), or pass --system-message as-user"
         )
     return (
         f"{counted}: it dropped or truncated part of the prompt, most likely a context window smaller than the "
