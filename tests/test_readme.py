@@ -90,6 +90,8 @@ OTHER = {
     "pip install .": "installs the package",
     "pip install -e '.[test]'": "installs the package",
     "python -m pytest": "the suite this test is part of",
+    "python3 -m venv ~/.venvs/llama": "makes the llama server's own venv",
+    "export PYTHON=~/.venvs/llama/bin/python": "names it for scripts/llama_server.sh",
     "scripts/llama_server.sh start 8765": "installs and starts llama-cpp-python (tests/realserver runs it)",
     "scripts/llama_server.sh stop 8765": "stops it",
     "git clone https://github.com/chen-judge/MapGPT official-mapgpt": "the network",
@@ -271,6 +273,18 @@ def test_served_readme_commands_exit_0(workdir: Path, data_dir: Path) -> None:
             words[words.index("--base-url") + 1] = server.base_url
             invoke([*words, "--cache", "off"], data_dir)
             assert server.request_count > 0
+
+
+def test_the_keyless_model_run_works_against_the_loopback_server(workdir: Path, data_dir: Path) -> None:
+    row = next(line for line in README.read_text().splitlines() if line.startswith("| a model run with no key"))
+    server_span, run_span = re.findall(r"`([^`]+)`", row)
+    assert server_span.startswith("python -m mapgpt_cli.testing.scripted_server --port ")
+    words = mapgpt_words(run_span)
+    assert words is not None
+    with ScriptedChatServer() as server:  # what `python -m mapgpt_cli.testing.scripted_server` serves
+        words[words.index("--base-url") + 1] = server.base_url
+        invoke([*words, "--limit", "2", "--cache", "off", "--quiet"], data_dir)
+        assert server.request_count > 0
 
 
 def _readme_section(heading: str) -> str:

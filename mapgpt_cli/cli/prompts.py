@@ -81,10 +81,12 @@ def show_command(
             named = Path(url.removeprefix("dry-run:"))
             shown = url[:40] + "..." if preview.images_read else f"--images/{named.relative_to(preview.image_root)}"
             typer.echo(f"[image, detail {part['image_url']['detail']}: {shown}]")
-    typer.echo(
-        f"## temperature {request.temperature:g}, max_tokens {request.max_tokens}, "
-        f"response_format {request.response_format}"
+    # What the run's first request sends: a snapshot older than structured outputs starts at json_object.
+    sent = ", ".join(
+        f"{name} {value:g}" if isinstance(value, float) else f"{name} {value}"
+        for name, value in preview.parameters_sent.items()
     )
+    typer.echo(f"## {sent + ', ' if sent else ''}response_format {preview.response_format_sent}")
 
 
 @prompts_app.command("diff")

@@ -15,7 +15,10 @@ def register(app: typer.Typer) -> None:
     @app.command("report")
     def report(
         runs: list[Path] = typer.Argument(
-            ..., metavar="RUN...", help="Run directories (NAME=RUN shows NAME); the first one's episodes are listed."
+            ...,
+            metavar="RUN...",
+            help="Run directories (NAME=RUN shows NAME); the first is the baseline the others are paired "
+            "against, as in `mapgpt compare`, and its episodes are listed.",
         ),
         out: Path = typer.Option(Path("report.html"), "--out", help="The HTML file to write."),
         data_dir: Path | None = DataDirOption,
@@ -25,7 +28,10 @@ def register(app: typer.Typer) -> None:
         resamples: int = typer.Option(DEFAULT_RESAMPLES, "--resamples", help="Bootstrap resamples of the intervals."),
         seed: int = typer.Option(DEFAULT_SEED, "--seed", help="Random seed of the bootstrap."),
     ) -> None:
-        """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser."""
+        """Write an HTML report that opens from disk: scores with intervals, paired comparison, episode browser.
+
+        With several runs, the first is the baseline: every other run is paired against it.
+        """
         bootstrap = Bootstrap(resamples, seed)
         runs, names = labelled_paths(runs)
         from mapgpt_cli.report.html import build_report, write_report  # jinja2 and the page builder only when asked

@@ -208,10 +208,17 @@ def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTC
     spec = resolve_model(config.agent.llm, prices)
     notes: list[str] = []
     overrides = MapGPTConfig.overrides_from(config.agent)
-    if (config.agent.observations or spec.observations) == "images" and config.agent.images_dir is None:
+    images_dir = config.agent.images_dir
+    if (config.agent.observations or spec.observations) == "images" and (images_dir is None or not images_dir.is_dir()):
         # No file is read: any existing folder stands in for the image root.
         overrides["images_dir"] = data_dir
-        notes.append("no --images given: images are counted by rule (detail low), none is read")
+        if images_dir is None:
+            notes.append("no --images given: images are counted by rule (detail low), none is read")
+        else:
+            notes.append(
+                f"images folder {images_dir} does not exist (yet): images are counted by rule (detail low); "
+                "the run itself needs it"
+            )
     if spec.cached_input_per_1m_usd is None and spec.input_per_1m_usd > 0:
         # The cached row still counts the shared prefix; say that it earns no discount here.
         notes.append("no cached-input price for this model: cached tokens are billed at the full input price")

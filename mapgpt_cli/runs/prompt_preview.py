@@ -18,6 +18,7 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.models import load_prices, resolve_model
+from mapgpt_cli.llm.params import RequestShape
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.walks import dry_image
@@ -34,6 +35,8 @@ class PromptPreview:
     prompt: Prompt
     images_read: bool  # False: image parts name their files instead of holding them
     image_root: Path  # the folder image paths start with
+    response_format_sent: str  # what the run's first request asks for: the model's starting rung (llm/params.py)
+    parameters_sent: dict[str, object]  # temperature and the completion-token field, as the first request sends them
 
 
 class _Keeper:
@@ -71,10 +74,16 @@ def preview_prompt(config: RunConfig) -> PromptPreview:
     policy = agent.start_episode(episode, scan)
     asyncio.run(policy.decide(Simulator(scan, episode.start_viewpoint, episode.start_heading_rad), 0))
     assert keeper.request is not None and policy.last_prompt is not None
+    shape = RequestShape.starting_at(spec.first_response_format, reasoning_model=spec.reasoning)
+    level = shape.level_for(keeper.request)
+    body = shape.body(keeper.request, level)
+    sent = {k: v for k, v in body.items() if k in ("temperature", "max_tokens", "max_completion_tokens")}
     return PromptPreview(
         episode=episode,
         request=keeper.request,
         prompt=policy.last_prompt,
         images_read=read_images,
         image_root=Path(mapgpt.images_dir or data_dir),
+        response_format_sent=level,
+        parameters_sent=sent,
     )

@@ -67,3 +67,17 @@ def test_the_heuristic_refuses_a_template(tmp_path: Path) -> None:
     template = _import(tmp_path)
     result = runner.invoke(app, ["run", "--split", "demo", "--llm", "heuristic", "--prompts", str(template)])
     assert result.exit_code != 0 and "--prompts" in str(result.exception)
+
+
+def test_show_says_what_the_runs_first_request_sends() -> None:
+    # A snapshot older than structured outputs starts at json_object, as its run does; a reasoning
+    # model sends max_completion_tokens and no temperature.
+    expected = {
+        "openai:gpt-4o-2024-05-13": "## temperature 0, max_tokens 1000, response_format json_object",
+        "gpt-4o": "## temperature 0, max_tokens 1000, response_format json_schema",
+        "gpt-5": "## max_completion_tokens 1000, response_format json_schema",
+    }
+    for llm, line in expected.items():
+        result = runner.invoke(app, ["prompts", "show", "--llm", llm, "--output", "json"], catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+        assert result.output.splitlines()[-1] == line

@@ -53,3 +53,18 @@ def test_a_model_with_a_cached_rate_gets_no_full_price_note(env: dict[str, str])
     result = runner.invoke(app, args, env=env)
     assert result.exit_code == 0, result.output
     assert "of which cached" in result.stdout and "no cached-input price" not in result.stdout
+
+
+def test_a_dry_run_needs_no_images_folder(env: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A dry run reads no image: a folder not rendered yet (the sweep spec's `images = "views"`) is noted, not refused.
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "--split", "72scenes", "--llm", "gpt-4o", "--limit", "2", "--images", "views", "--dry-run"]
+    result = runner.invoke(app, args, env=env)
+    assert result.exit_code == 0, result.output
+    assert "images folder views does not exist (yet)" in result.stdout
+    repo = Path(__file__).resolve().parents[2]
+    sweep = ["sweep", str(repo / "examples" / "sweeps" / "table5.toml"), "--dry-run", "--format", "json"]
+    result = runner.invoke(app, [*sweep, "--out", str(tmp_path / "s")], env=env)
+    assert result.exit_code == 0, result.output
+    assert len(json.loads(result.stdout)["cells"]) == 9
+    assert list(tmp_path.iterdir()) == []
