@@ -14,13 +14,14 @@ from rich.console import Console
 
 from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, QuietOption, SplitOption, client_options
 from mapgpt_cli.cli.progress import counting_bar, waiting_text
+from mapgpt_cli.cli.retry_lines import interrupted_retry_message, retry_notes
 from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.ratelimit_headers import format_seconds
 from mapgpt_cli.report.usage import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
-from mapgpt_cli.runs.retry import retry_config
+from mapgpt_cli.runs.retry import RetryInterrupted, retry_config
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes
 from mapgpt_cli.runs.usage import run_usage
@@ -188,12 +189,14 @@ def run_command(
     console = Console(stderr=True)
     try:
         result = _execute_with_progress(config, console, quiet)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         # Typer would turn Ctrl-C into a silent exit 130; say what was kept and how to go on.
         run_dir = run_dir_of(config)
         # A run stopped before its first episode finished leaves no folder behind: say so, not where it is.
         message = (
-            f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume"
+            interrupted_retry_message(exc.tally, run_dir)
+            if isinstance(exc, RetryInterrupted)
+            else f"interrupted: finished episodes are saved in {run_dir}; run the same command to resume"
             if has_saved_episodes(run_dir)
             else "interrupted before any episode finished: nothing was saved; run the same command to start again"
         )
@@ -211,11 +214,7 @@ def run_command(
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
     if config.retry_failed:
-        notes.append(
-            f"re-ran {result.retried} failed episodes"
-            if result.retried
-            else "no episode had ended with an API error or a parse failure; nothing to re-run"
-        )
+        notes.extend(retry_notes(result.retry))
     failed = [f"{run['api_errors']} with an API error"] if run.get("api_errors") else []
     if run.get("parse_fallback_episodes"):
         failed.append(f"{run['parse_fallback_episodes']} with an unparseable reply (the paper's fallback was taken)")

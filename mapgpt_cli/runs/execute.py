@@ -15,7 +15,6 @@ from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.prompt_template import template_sha256
 from mapgpt_cli.config import CacheMode, RunConfig
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
@@ -23,10 +22,17 @@ from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
-from mapgpt_cli.runs.retry import FAILED_STATUSES, episodes_to_retry, server_record
+from mapgpt_cli.runs.retry import (
+    RetryInterrupted,
+    RetryStart,
+    RetryTally,
+    episodes_to_retry,
+    server_record,
+    start_retry,
+)
 from mapgpt_cli.runs.runner import RunOutcome, RunProgress, run_episodes
 from mapgpt_cli.runs.shards import parse_shard
-from mapgpt_cli.runs.store import SUMMARY, LoadedRun, RunStore, load_run
+from mapgpt_cli.runs.store import LoadedRun, RunStore, load_run, read_summary
 from mapgpt_cli.sim.scan import load_scan
 
 if TYPE_CHECKING:
@@ -41,7 +47,8 @@ class RunResult:
     progress: RunProgress
     summary: dict[str, Any]
     run: LoadedRun  # the finished episodes of the selection, in memory, as load_run would read them
-    retried: int = 0
+    retried: int = 0  # failed episodes re-run by --retry-failed
+    retry: RetryTally | None = None  # what --retry-failed did (None: not a retry, or nothing to re-run)
 
 
 def default_run_dir(config: RunConfig) -> Path:
@@ -205,8 +212,12 @@ def finish_run(
     stats: dict[str, Any],
     request: dict[str, Any],
     wall_time_s: float | None = None,
+    interrupted: bool = False,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Write summary.json for the finished episodes of the selection; (their lines, the summary)."""
+    """Write summary.json for the finished episodes of the selection; (their lines, the summary).
+
+    An `interrupted` session writes it too (marked so), but leaves the manifest without `finished_at`.
+    """
     lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
     counted = _counters(lines)
     summary = summarize_lines(lines)
@@ -225,13 +236,14 @@ def finish_run(
         "reasoning_tokens": counted.reasoning_tokens,
         "cost_usd": counted.cost_usd,
         **({"wall_time_s": round(wall_time_s, 3)} if wall_time_s is not None else {}),  # of this session only
+        **({"interrupted": True} if interrupted else {}),
         **stats,
     }
     if request:
         # Where each request parameter's ladder ended (e.g. json_object, max_completion_tokens, no temperature).
         summary["run"]["request"] = request
         store.manifest["request"] = request
-    store.finish(summary, now_iso())
+    store.finish(summary, None if interrupted else now_iso())
     return lines, summary
 
 
@@ -246,13 +258,14 @@ def execute_run(
 
     `on_hold` hears the seconds a rate limit holds the model requests back when a hold starts, 0 when it ends.
 
-    With `retry_failed`, the episodes that ended with an API error or a parse fallback are dropped
-    and run again, asking the model afresh (as are any the run has not finished yet); every other
-    line stays as it is.
+    With `retry_failed`, the episodes that ended with an API error or a parse fallback are run
+    again, asking the model afresh (as are any the run has not finished yet); each old record is
+    kept until its new one is written, and every other line stays as it is. Ctrl-C during a retry
+    writes summary.json for the records as they stand and raises RetryInterrupted.
     """
     plan = plan_run(config)
     if plan.nothing_to_retry:
-        return _nothing_to_retry(plan.run_dir, plan.episodes)  # no client is built, no key asked for
+        return _nothing_to_retry(plan)  # no client is built, no key asked for
     config, data_dir, episodes, run_dir, manifest = (
         plan.config,
         plan.data_dir,
@@ -279,12 +292,8 @@ def execute_run(
         raise
     # The store holds the run directory's lock until the summary is written.
     try:
-        retried = 0
-        if config.retry_failed:
-            failed = {iid for iid, line in store.finished.items() if line.get("status") in FAILED_STATUSES}
-            # Dropped lines are unfinished episodes now, so an interrupted retry resumes like any run.
-            store.rewrite_without(failed)
-            retried = sum(1 for ep in episodes if ep.instr_id in failed)
+        # The failed records stay in the file, each until its successor is appended after it.
+        retry = start_retry(store, episodes) if config.retry_failed else None
         try:
             if on_start is not None:
                 on_start(RunProgress(total=len(episodes), pending=handle.pending), run_dir)
@@ -293,11 +302,16 @@ def execute_run(
             wall_time_s = time.monotonic() - started
         except FatalLLMError as exc:
             raise stopped_error(exc, sum(1 for ep in episodes if ep.instr_id in store.finished), run_dir) from None
+        except KeyboardInterrupt:
+            if retry is None:
+                raise
+            raise _interrupted_retry(store, episodes, retry, handle) from None
+        tally = retry.tally(store) if retry is not None else None
         lines, summary = finish_run(
             store,
             episodes,
             stopped_by_cost_limit=outcome.progress.stopped_by_cost_limit,
-            stats=handle.stats(),
+            stats={**handle.stats(), **({"retry": tally.as_dict()} if tally is not None else {})},
             request=handle.request_shape(),
             wall_time_s=wall_time_s,
         )
@@ -310,17 +324,60 @@ def execute_run(
     finally:
         store.close()
     run = LoadedRun(path=Path(run_dir), manifest=store.manifest, episodes=lines)
-    return RunResult(run_dir=run_dir, progress=outcome.progress, summary=summary, run=run, retried=retried)
+    return RunResult(
+        run_dir=run_dir,
+        progress=outcome.progress,
+        summary=summary,
+        run=run,
+        retried=tally.re_ran if tally is not None else 0,
+        retry=tally,
+    )
 
 
-def _nothing_to_retry(run_dir: Path, episodes: list[Episode]) -> RunResult:
-    """The run as it stands, when --retry-failed finds no failed or unfinished episode to run."""
+def _interrupted_retry(
+    store: RunStore, episodes: list[Episode], retry: RetryStart, handle: AgentHandle
+) -> RetryInterrupted:
+    """Ctrl-C during a retry: summary.json made true for the records as they stand, then the interrupt to raise."""
+    tally = retry.tally(store)
+    finish_run(
+        store,
+        episodes,
+        stopped_by_cost_limit=False,
+        stats={**handle.stats(), "retry": tally.as_dict()},
+        request=handle.request_shape(),
+        interrupted=True,
+    )
+    return RetryInterrupted(tally)
+
+
+def _nothing_to_retry(plan: RunPlan) -> RunResult:
+    """The run as it stands, when --retry-failed finds no failed or unfinished episode to run.
+
+    A session killed before it wrote its summary (kill -9 after its last re-run episode) left the
+    manifest without `finished_at`: the run is finished here from its records, still with no client.
+    """
+    run_dir, episodes = plan.run_dir, plan.episodes
     loaded = load_run(run_dir)
-    by_id = {line["instr_id"]: line for line in loaded.episodes}
-    lines = [by_id[ep.instr_id] for ep in episodes if ep.instr_id in by_id]
-    summary_path = run_dir / SUMMARY
-    summary = read_json(summary_path, "summary") if summary_path.exists() else summarize_lines(lines)
-    run = LoadedRun(path=run_dir, manifest=loaded.manifest, episodes=lines)
+    summary = read_summary(run_dir)
+    if summary is None or not loaded.manifest.get("finished_at"):
+        store = RunStore.open(run_dir, {**loaded.manifest, "started_at": now_iso()})
+        try:
+            earlier = (summary or {}).get("run") or {}
+            lines, summary = finish_run(
+                store,
+                episodes,
+                stopped_by_cost_limit=False,
+                stats={"llm": earlier["llm"]} if isinstance(earlier.get("llm"), dict) else {},
+                request=loaded.manifest.get("request") or {},
+            )
+            manifest = store.manifest
+        finally:
+            store.close()
+    else:
+        by_id = {line["instr_id"]: line for line in loaded.episodes}
+        lines = [by_id[ep.instr_id] for ep in episodes if ep.instr_id in by_id]
+        manifest = loaded.manifest
+    run = LoadedRun(path=run_dir, manifest=manifest, episodes=lines)
     return RunResult(run_dir=run_dir, progress=_counters(lines), summary=summary, run=run)
 
 

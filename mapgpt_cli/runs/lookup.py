@@ -10,17 +10,17 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, TornLineWarning, load_run
+from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, RunFileWarning, load_run
 
 DEFAULT_RUNS_ROOT = Path("runs")  # where `mapgpt run` puts run directories by default, relative to the cwd
 
 
 def load_run_quietly(run_dir: Path) -> tuple[LoadedRun, tuple[str, ...]]:
-    """load_run, with a torn-line warning turned into a note for the CLI to print."""
+    """load_run, with its warnings (a torn last line, unreadable lines) turned into notes for the CLI to print."""
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", TornLineWarning)
+        warnings.simplefilter("always", RunFileWarning)
         run = load_run(run_dir)
-    return run, tuple(str(w.message) for w in caught if issubclass(w.category, TornLineWarning))
+    return run, tuple(str(w.message) for w in caught if issubclass(w.category, RunFileWarning))
 
 
 def _mentions(run_dir: Path, instr_id: str) -> bool:
@@ -56,6 +56,12 @@ def episode_line(run: LoadedRun, instr_id: str) -> dict[str, Any]:
     for line in run.episodes:
         if line.get("instr_id") == instr_id:
             return line
+    bad = next((line for line in run.unreadable if line.instr_id == instr_id), None)
+    if bad is not None:
+        raise DataError(
+            f"episode {instr_id}: line {bad.number} of {run.path / EPISODES} cannot be read; "
+            "`mapgpt run` resuming the run moves it aside and runs the episode again"
+        )
     count = len(run.episodes)
     examples = ", ".join(str(line.get("instr_id")) for line in run.episodes[:3])
     hint = f" (for example {examples})" if examples else ""

@@ -4,12 +4,17 @@ A model run's manifest records the server it was made on (`server`: base URL wit
 and the NAME of the key variable, never a key) outside the configuration's identity, so recorded
 runs keep their directory names. A retry uses that server unless --base-url / --api-key-env say
 otherwise, and looks at the run's episodes before it builds a client or asks for a key.
+
+A retry never drops a record before its replacement exists: the failed episodes are marked in the
+store, each new record is appended after the old one, and a kill at any moment leaves every
+episode in its old state or its new one (the same command then re-runs those still failed).
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Collection, Iterable
-from dataclasses import replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
@@ -17,7 +22,7 @@ from urllib.parse import urlsplit, urlunsplit
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.store import config_differences, load_run, read_manifest
+from mapgpt_cli.runs.store import RunFileWarning, RunStore, config_differences, load_run, read_manifest
 
 FAILED_STATUSES = ("api_error", "parse_fallback")
 SERVER_FLAGS = ("base_url", "api_key_env")  # the ClientConfig fields the manifest's `server` records
@@ -80,9 +85,63 @@ def retry_config(
 
 def episodes_to_retry(run_dir: Path, episodes: Iterable[Episode]) -> list[str]:
     """The selected episodes a retry would run: those that ended failed, and those not finished at all."""
-    finished = {str(line.get("instr_id")): line for line in load_run(run_dir).episodes}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RunFileWarning)  # the store says it once, as it opens the run to repair it
+        finished = {str(line.get("instr_id")): line for line in load_run(run_dir).episodes}
     return [
         ep.instr_id
         for ep in episodes
         if ep.instr_id not in finished or finished[ep.instr_id].get("status") in FAILED_STATUSES
     ]
+
+
+@dataclass(frozen=True)
+class RetryTally:
+    """What one `--retry-failed` session did: the failed episodes it found, re-ran and left, and the unfinished it ran."""
+
+    failed: int  # episodes of the selection whose record had failed when the session started
+    re_ran: int  # of those, re-run and their new record written
+    failed_again: int  # of the re-run ones, the new record failed too
+    left: int  # failed episodes not re-run yet: their earlier record is still the one that counts
+    unfinished_run: int  # episodes without any record that the session ran
+
+    def as_dict(self) -> dict[str, int]:
+        """The `retry` block of summary.json."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RetryStart:
+    """The failed and the unfinished episodes of the selection when a retry session opened the run."""
+
+    failed: frozenset[str]
+    unfinished: frozenset[str]
+
+    def tally(self, store: RunStore) -> RetryTally:
+        """How far the session got, from the records the store holds now."""
+        re_ran = [iid for iid in self.failed if iid not in store.rerun]
+        return RetryTally(
+            failed=len(self.failed),
+            re_ran=len(re_ran),
+            failed_again=sum(1 for iid in re_ran if store.finished[iid].get("status") in FAILED_STATUSES),
+            left=len(self.failed) - len(re_ran),
+            unfinished_run=sum(1 for iid in self.unfinished if iid in store.finished),
+        )
+
+
+def start_retry(store: RunStore, episodes: Iterable[Episode]) -> RetryStart:
+    """Mark the failed episodes of the selection for a re-run (their records stay until replaced)."""
+    ids = [ep.instr_id for ep in episodes]
+    failed = frozenset(
+        iid for iid in ids if iid in store.finished and store.finished[iid].get("status") in FAILED_STATUSES
+    )
+    store.replace_records(failed)
+    return RetryStart(failed=failed, unfinished=frozenset(iid for iid in ids if iid not in store.finished))
+
+
+class RetryInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a retry, after summary.json was written for the records as they stand."""
+
+    def __init__(self, tally: RetryTally) -> None:
+        super().__init__()
+        self.tally = tally

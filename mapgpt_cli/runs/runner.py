@@ -154,7 +154,7 @@ async def run_episodes(
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     tracker: EpisodeTracker | None = None,
 ) -> RunOutcome:
-    """Run every episode not already in the store, at most `max_concurrency` at a time.
+    """Run every episode the store still needs (unfinished, or marked for a re-run), at most `max_concurrency` at a time.
 
     A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
     the cost limit), so it always knows how many are still live.
@@ -197,10 +197,10 @@ async def run_schedule(
     outcomes = [RunOutcome(progress=RunProgress(total=len(job.episodes))) for job in jobs]
     for job, outcome in zip(jobs, outcomes, strict=True):
         for ep in job.episodes:
-            if ep.instr_id in job.store.finished:
+            if not job.store.needs_run(ep.instr_id):
                 outcome.progress.skipped += 1
                 outcome.progress.add(job.store.finished[ep.instr_id])
-    pending = [[ep for ep in job.episodes if ep.instr_id not in job.store.finished] for job in jobs]
+    pending = [[ep for ep in job.episodes if job.store.needs_run(ep.instr_id)] for job in jobs]
     todo: asyncio.Queue[tuple[int, Episode]] = asyncio.Queue()
     for item in interleave(pending):
         todo.put_nowait(item)

@@ -2,7 +2,9 @@
 
 This module is the only writer of a run directory. Every episode is one JSON line written with a
 single append, flushed and fsynced, so a crash loses at most the episode in flight; a torn last
-line left by a crash is detected and dropped when the run is opened again.
+line left by a crash is detected and dropped when the run is opened again. A record is replaced
+(`--retry-failed`) by appending its successor: the last record of an episode counts (records.py),
+and the file is compacted only by an atomic rename of a complete, fsynced copy.
 """
 
 from __future__ import annotations
@@ -11,12 +13,22 @@ import json
 import os
 import threading
 import warnings
-from collections.abc import Collection, Iterable
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError, cannot_write
+from mapgpt_cli.runs.records import (
+    UNREADABLE,
+    EpisodeLines,
+    UnreadableLine,
+    describe_unreadable,
+    encode_record,
+    keep_aside,
+    read_episode_lines,
+    replace_lines,
+)
 
 try:
     import fcntl
@@ -33,8 +45,16 @@ LOCK = ".lock"
 _LEFTOVERS = frozenset(name + ".tmp" for name in (MANIFEST, EPISODES, SUMMARY)) | {LOCK}
 
 
-class TornLineWarning(UserWarning):
+class RunFileWarning(UserWarning):
+    """Something in episodes.jsonl could not be used; the message says what and what happens to it."""
+
+
+class TornLineWarning(RunFileWarning):
     """The last line of episodes.jsonl was cut short by a crash and has been dropped."""
+
+
+class UnreadableLineWarning(RunFileWarning):
+    """A line of episodes.jsonl is not an episode record; its episode is left out (or re-run by a resume)."""
 
 
 @dataclass
@@ -45,6 +65,7 @@ class LoadedRun:
     manifest: dict[str, Any]
     episodes: list[dict[str, Any]]
     dropped_torn_line: bool = False
+    unreadable: tuple[UnreadableLine, ...] = ()  # lines left out because they are not episode records
 
 
 def atomic_write_json(path: Path, payload: Any) -> None:
@@ -66,33 +87,38 @@ def atomic_write_json(path: Path, payload: Any) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _read_episode_lines(path: Path, *, repair: bool) -> tuple[list[dict[str, Any]], bool]:
-    """Parse episodes.jsonl; a torn final line is dropped (and cut off the file when repair)."""
-    if not path.exists():
-        return [], False
-    data = path.read_bytes()
-    lines = data.split(b"\n")
-    tail = lines.pop()  # bytes after the last newline: empty unless a write was cut short
-    episodes: list[dict[str, Any]] = []
-    good_end, torn = 0, bool(tail.strip())
-    for number, raw in enumerate(lines, start=1):
-        if raw.strip():
-            try:
-                episodes.append(json.loads(raw))
-            except json.JSONDecodeError:
-                if number < len(lines):
-                    raise DataError(f"{path} line {number} is corrupt; this file was not written by mapgpt") from None
-                torn = True  # a crash can leave a garbled last line even with its newline
-                break
-        good_end += len(raw) + 1
-    if torn:
+def _read_episode_lines(path: Path, *, repair: bool) -> EpisodeLines:
+    """Parse episodes.jsonl, warning of a torn last line and of unreadable lines.
+
+    With `repair` (a run resuming), a torn tail is cut off, and unreadable lines are moved to the
+    side file and older records of an episode dropped, by one atomic rewrite.
+    """
+    read = read_episode_lines(path)
+    if read.unreadable:
+        what = describe_unreadable(path, read.unreadable)
+        side = path.with_name(UNREADABLE)
+        one = len(read.unreadable) == 1
         if repair:
-            with open(path, "r+b") as handle:
-                handle.truncate(good_end)
-                handle.flush()
-                os.fsync(handle.fileno())
+            keep_aside(side, read.unreadable)  # kept first, so a crash between the two steps loses nothing
+            message = f"{what} could not be read; moved to {side}, and " + (
+                "its episode counts as unfinished and runs again" if one else "their episodes run again"
+            )
+        else:
+            message = (
+                f"{what} cannot be read and {'is' if one else 'are'} left out; `mapgpt run` resuming "
+                f"{path.parent} moves {'it' if one else 'them'} to {side.name} and runs the episode{'' if one else 's'} again"
+            )
+        warnings.warn(message, UnreadableLineWarning, stacklevel=3)
+    if repair and read.needs_rewrite:
+        replace_lines(path, read.raw.values())
+    elif repair and read.torn:
+        with open(path, "r+b") as handle:
+            handle.truncate(read.good_end)
+            handle.flush()
+            os.fsync(handle.fileno())
+    if read.torn:
         warnings.warn(f"{path}: dropped a torn last line left by an interrupted run", TornLineWarning, stacklevel=3)
-    return episodes, torn
+    return read
 
 
 def read_manifest(run_dir: Path | str) -> dict[str, Any]:
@@ -114,8 +140,14 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     """Read a run directory without changing it (for `score` and `replay`)."""
     path = Path(run_dir)
     manifest = read_manifest(path)
-    episodes, torn = _read_episode_lines(path / EPISODES, repair=False)
-    return LoadedRun(path=path, manifest=manifest, episodes=_first_per_id(episodes), dropped_torn_line=torn)
+    read = _read_episode_lines(path / EPISODES, repair=False)
+    return LoadedRun(
+        path=path,
+        manifest=manifest,
+        episodes=list(read.records.values()),
+        dropped_torn_line=read.torn,
+        unreadable=read.unreadable,
+    )
 
 
 def read_summary(run_dir: Path | str) -> dict[str, Any] | None:
@@ -134,24 +166,16 @@ def has_saved_episodes(run_dir: Path | str) -> bool:
     return path.is_file() and path.stat().st_size > 0
 
 
-def _first_per_id(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    seen: set[str] = set()
-    unique = []
-    for ep in episodes:
-        instr_id = str(ep.get("instr_id"))
-        if instr_id not in seen:
-            seen.add(instr_id)
-            unique.append(ep)
-    return unique
-
-
 @dataclass
 class RunStore:
     """An open run directory that a runner appends finished episodes to."""
 
     path: Path
     manifest: dict[str, Any]
-    finished: dict[str, dict[str, Any]] = field(default_factory=dict)
+    finished: dict[str, dict[str, Any]] = field(default_factory=dict)  # the record that counts, per episode
+    rerun: set[str] = field(default_factory=set)  # finished episodes whose record this session replaces
+    _raw: dict[str, bytes] = field(default_factory=dict, repr=False)  # each counted record's line as written
+    _superseded: int = field(default=0, repr=False)  # lines in the file an appended record replaced
     _handle: Any = field(default=None, repr=False)
     _lock: Any = field(default=None, repr=False)
     created: bool = False  # this open made the directory's manifest
@@ -211,11 +235,12 @@ class RunStore:
             manifest = merged
         created = not manifest_path.exists()
         previous_selection = None if created else existing.get("selection")
-        episodes, _ = _read_episode_lines(path / EPISODES, repair=True)
+        read = _read_episode_lines(path / EPISODES, repair=True)
         store = cls(
             path=path,
             manifest=manifest,
-            finished={ep["instr_id"]: ep for ep in _first_per_id(episodes)},
+            finished=dict(read.records),
+            _raw=dict(read.raw),
             _lock=lock,
             created=created,
             previous_selection=previous_selection,
@@ -247,36 +272,50 @@ class RunStore:
         except OSError:
             pass  # something else was put there meanwhile: leave it
 
+    def needs_run(self, instr_id: str) -> bool:
+        """Whether this session still has to run the episode: not finished, or finished but to be replaced."""
+        return instr_id not in self.finished or instr_id in self.rerun
+
+    def replace_records(self, instr_ids: Collection[str]) -> None:
+        """Mark finished episodes to be run again; each old record stays in the file until its successor is written."""
+        self.rerun |= {iid for iid in instr_ids if iid in self.finished}
+
     def append(self, episode: dict[str, Any]) -> None:
-        """Durably append one finished episode (one write of one line, then fsync)."""
-        if episode["instr_id"] in self.finished:
+        """Durably append one finished episode (one write of one line, then fsync).
+
+        An episode already finished is written again only when marked by `replace_records`: the
+        new record is appended after the old one, which from then on no longer counts.
+        """
+        iid = episode["instr_id"]
+        if not self.needs_run(iid):
             return
         if self._handle is None:
             self._handle = open(self.path / EPISODES, "ab", buffering=0)
-        line = (json.dumps(episode, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8")
-        self._handle.write(line)
+        line = encode_record(episode)
+        self._handle.write(line + b"\n")
         os.fsync(self._handle.fileno())
-        self.finished[episode["instr_id"]] = episode
+        if iid in self.finished:
+            self._superseded += 1
+            del self.finished[iid], self._raw[iid]  # the record counts at its new place, as a reader sees it
+        self.finished[iid], self._raw[iid] = episode, line
+        self.rerun.discard(iid)
 
-    def rewrite_without(self, instr_ids: set[str]) -> None:
-        """Drop some finished episodes (for --retry-failed) by atomically rewriting episodes.jsonl."""
-        self._close_file()
-        kept = [ep for iid, ep in self.finished.items() if iid not in instr_ids]
-        tmp = self.path / (EPISODES + ".tmp")
-        with open(tmp, "wb") as handle:
-            for ep in kept:
-                handle.write((json.dumps(ep, ensure_ascii=False, separators=(",", ":")) + "\n").encode("utf-8"))
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, self.path / EPISODES)
-        self.finished = {ep["instr_id"]: ep for ep in kept}
+    def compact(self) -> None:
+        """Drop the records later ones replaced: an atomic rename of a complete copy, so a crash changes nothing."""
+        if not self._superseded:
+            return
+        self._close_file()  # the append handle would go on writing to the replaced file
+        replace_lines(self.path / EPISODES, self._raw.values())
+        self._superseded = 0
 
-    def finish(self, summary: dict[str, Any], finished_at: str) -> None:
-        """Write summary.json and stamp the manifest with the end time."""
+    def finish(self, summary: dict[str, Any], finished_at: str | None) -> None:
+        """Compact episodes.jsonl, write summary.json and stamp the manifest with the end time (None: interrupted)."""
+        self.compact()
         self._close_file()
         atomic_write_json(self.path / SUMMARY, summary)
-        self.manifest["finished_at"] = finished_at
-        atomic_write_json(self.path / MANIFEST, self.manifest)
+        if finished_at is not None:
+            self.manifest["finished_at"] = finished_at
+            atomic_write_json(self.path / MANIFEST, self.manifest)
 
     def _close_file(self) -> None:
         if self._handle is not None:

@@ -169,7 +169,7 @@ def test_episodes_whose_lines_kept_failing_are_re_run_with_retry_failed(data_dir
         retry = [*_batch_command(data_dir, tmp_path, server.base_url), "--retry-failed", str(tmp_path / "run")]
         again = run_cli(retry, cli_env(), tmp_path)
         assert again.returncode == 0, again.stderr
-        assert f"re-ran {len(failed)} failed episodes" in again.stderr
+        assert f"re-ran {len(failed)} failed episode" in again.stderr
     batched = lines_by_id(tmp_path / "run")
     assert all(_without_cost(batched[i]) == _without_cost(direct[i]) for i in direct)
 

@@ -46,7 +46,7 @@ def test_a_retry_uses_the_recorded_server_and_key_variable_unless_flags_override
         assert second.request_count > 0 and first.request_count == before + len(retried)
         second_url = second.base_url
     assert {json.loads(raw)["status"] for raw in raw_lines(run_dir)} == {"ok"}
-    assert "re-ran 1 failed episodes" in fixed.stderr
+    assert "re-ran 1 failed episode: it now ends cleanly" in fixed.stderr
     assert read_manifest(run_dir)["server"]["base_url"] == second_url  # where the run was last resumed
 
 
