@@ -59,7 +59,8 @@ def _warn(console: Console, report: ScoreReport) -> None:
         console.print(
             f"warning: {report.name}: {len(report.duplicate_ids)} instruction id(s) appear more than once; only the first entry counts"
         )
-    if report.missing_ids or report.unknown_ids:
+    # Episodes left out because their line is unreadable are named by that note already.
+    if len(report.missing_ids) > len(report.unreadable_ids) or report.unknown_ids:
         console.print(
             f"warning: {report.name}: scored {len(report.metrics)} of {report.split_size} episodes "
             f"({len(report.missing_ids)} missing, {len(report.unknown_ids)} ids not in {report.dataset} {report.split} ignored)"

@@ -85,20 +85,33 @@ def score_run(
     if manifest.get("episodes_file"):
         # Scored against the file's own paths, the file checked against the sha256 the run recorded.
         own_episodes = recorded_episodes(manifest, resolve_data_dir(folder, split=manifest.get("split")))
-    report = score_trajectories(
-        folder,
-        options.dataset or manifest.get("dataset") or "r2r",
-        options.split or manifest.get("split") or "val_unseen",
-        submission.trajectories,
-        episodes=own_episodes,
-        allow_partial=options.allow_partial,
-        reverie_spl=options.reverie_spl,
-        name=name or run.path.resolve().name,
-        selected_ids=list(selection.get("episodes") or ()),
-        limit=selection.get("limit"),
-    )
+
+    def scored(allow_partial: bool) -> ScoreReport:
+        return score_trajectories(
+            folder,
+            options.dataset or manifest.get("dataset") or "r2r",
+            options.split or manifest.get("split") or "val_unseen",
+            submission.trajectories,
+            episodes=own_episodes,
+            allow_partial=allow_partial,
+            reverie_spl=options.reverie_spl,
+            name=name or run.path.resolve().name,
+            selected_ids=list(selection.get("episodes") or ()),
+            limit=selection.get("limit"),
+        )
+
+    # The episodes of unreadable lines are left out with a note; any other gap is refused as usual.
+    report = scored(options.allow_partial or bool(run.unreadable))
+    unreadable = tuple(i for i in report.missing_ids if i in {line.instr_id for line in run.unreadable})
+    unexplained = len(report.missing_ids) - len(unreadable)
+    if not options.allow_partial and (report.unknown_ids or unexplained > sum(not x.instr_id for x in run.unreadable)):
+        report = scored(False)  # raises the usual one-line error
     # Merged shards each have their own summary: their usage is not one run's.
     usage = None if selection.get("merged_shards") else run_usage(read_summary(run.path))
     return replace(
-        report, duplicate_ids=submission.duplicate_ids, notes=notes, usage=usage.as_dict() if usage else None
+        report,
+        duplicate_ids=submission.duplicate_ids,
+        notes=notes,
+        usage=usage.as_dict() if usage else None,
+        unreadable_ids=unreadable,
     )
