@@ -3,7 +3,8 @@
 With `--shard I/N` every cell runs part I of its episodes in `OUT/shards/IofN/<cell>`; `--merge`
 checks each cell's N parts as `score --merge` does (runs/merge.py: one configuration, no overlap,
 no part missing) and writes the whole cell as an ordinary run directory `OUT/<cell>`, as if the
-sweep had run unsharded. Merging again after more shards finished adds their episodes.
+sweep had run unsharded. Merging again after more shards finished adds their episodes, and replaces
+the records of episodes a shard has re-run since (appended, so a crash leaves the old or the new one).
 """
 
 from __future__ import annotations
@@ -119,6 +120,8 @@ def merge_sweep(spec: SweepSpec) -> list[MergedCell]:
         plan.manifest["model"] = merged.manifest.get("model")
         store = RunStore.open(plan.run_dir, plan.manifest, selected_ids={ep.instr_id for ep in plan.episodes})
         try:
+            # A shard re-run since the last merge (--retry-failed) replaces its records, each old one kept until then.
+            store.replace_records([iid for iid, line in by_id.items() if store.finished.get(iid, line) != line])
             for ep in plan.episodes:
                 if ep.instr_id in by_id:
                     store.append(by_id[ep.instr_id])

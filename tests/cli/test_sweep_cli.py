@@ -111,6 +111,17 @@ def test_shards_merge_into_the_cells_of_the_unsharded_sweep(sweep, tmp_path):
         assert {k: behaviour(v) for k, v in whole.items()} == {k: behaviour(v) for k, v in parts.items()}
         manifest = json.loads((tmp_path / "sweep" / cell / "manifest.json").read_text())
         assert "shard" not in manifest["selection"] and manifest["selection"]["count"] == 30
+    # A shard re-run since (as --retry-failed on it would): merging again replaces that record, once.
+    cell = "llm-random__seed-1"
+    shard_file = tmp_path / "sweep" / "shards" / "1of2" / cell / "episodes.jsonl"
+    records = [json.loads(raw) for raw in shard_file.read_bytes().splitlines()]
+    records[0]["duration_s"] = 123.0
+    shard_file.write_text("".join(json.dumps(r) + "\n" for r in records))
+    again = run_cli([*sharded, "--merge"], cli_env(), tmp_path)
+    assert again.returncode == 0, again.stderr
+    merged_lines = lines_by_id(tmp_path / "sweep" / cell)
+    assert len((tmp_path / "sweep" / cell / "episodes.jsonl").read_bytes().splitlines()) == len(merged_lines) == 30
+    assert merged_lines[records[0]["instr_id"]]["duration_s"] == 123.0
 
 
 def test_dry_run_prices_every_cell_and_the_total(tmp_path):

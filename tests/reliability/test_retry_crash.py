@@ -13,9 +13,11 @@ import json
 import random
 import shutil
 import signal
+import subprocess
 import threading
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +92,11 @@ def _replaced(run_dir: Path, before: dict[str, bytes]) -> set[str]:
     return {iid for iid in now if now[iid] != before[iid]}
 
 
+def _wait_until(proc: subprocess.Popen, condition: Callable[[], bool]) -> None:
+    while not condition() and proc.poll() is None:
+        time.sleep(0.005)
+
+
 def test_kill_9_during_a_retry_keeps_every_episode_and_the_same_command_finishes(failed_run, tmp_path):
     run_dir = _copy(failed_run, tmp_path)
     before = _current(run_dir)
@@ -100,15 +107,11 @@ def test_kill_9_during_a_retry_keeps_every_episode_and_the_same_command_finishes
         command = _retry_command(run_dir, slow, connections=2)
         for kill in range(KILLS):
             proc = start_cli(command, cli_env(**FAST_BACKOFF), tmp_path)
-
-            def wait_until(condition: Any) -> None:
-                while not condition() and proc.poll() is None:
-                    time.sleep(0.005)
-
             if kill % 2:  # every other kill lands just after a new record, the rest anywhere from start-up on
-                wait_until(lambda: len(_replaced(run_dir, before)) > len(replaced_so_far))
+                done = len(replaced_so_far)
+                _wait_until(proc, lambda: len(_replaced(run_dir, before)) > done)  # noqa: B023 (called at once)
             target = slow.request_count + rng.randint(0, 8)
-            wait_until(lambda: slow.request_count >= target)
+            _wait_until(proc, lambda: slow.request_count >= target)  # noqa: B023 (called at once)
             assert proc.poll() is None, "the retry finished before it was killed; lower the randint bounds"
             proc.kill()
             proc.communicate(timeout=30)
