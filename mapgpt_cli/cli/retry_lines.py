@@ -37,7 +37,7 @@ def interrupted_retry_message(tally: RetryTally, run_dir: Path) -> str:
     """The line Ctrl-C during a retry prints: how many failed episodes were re-run, and that the rest are kept."""
     done = f"re-ran {tally.re_ran} of the {_episodes(tally.failed, 'failed episodes')}"
     if tally.unfinished_run:
-        done += f" and {_episodes(tally.unfinished_run, 'unfinished episodes')}"
+        done += f", ran {_episodes(tally.unfinished_run, 'unfinished episodes')}"
     return (
         f"interrupted: {done}; every other episode keeps its earlier record in {run_dir}; "
         "run the same command to finish the retry"
