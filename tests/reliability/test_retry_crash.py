@@ -27,6 +27,7 @@ from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.runs.execute import execute_run
+from mapgpt_cli.runs.retry import retry_config
 from mapgpt_cli.runs.scoring import score_path
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import (
@@ -209,3 +210,30 @@ def test_the_closing_lines_of_a_retry_that_fails_again_agree(failed_run, episode
     assert not any("nothing to re-run" in line for line in lines)
     summary = json.loads((run_dir / "summary.json").read_text())["run"]
     assert summary["retry"] == {"failed": 6, "re_ran": 6, "failed_again": 2, "left": 0, "unfinished_run": 0}
+
+
+def test_a_retry_killed_before_its_summary_is_finished_by_the_same_command_without_a_server(
+    failed_run, episodes, tmp_path
+):
+    # The state kill -9 leaves after the last re-run record was appended, before compaction and summary.json.
+    run_dir = _copy(failed_run, tmp_path)
+    redone = tmp_path / "redone"
+    shutil.copytree(failed_run, redone)
+    with ScriptedChatServer(HashedModel()) as server:
+        execute_run(
+            retry_config(RunConfig(client=ClientConfig(base_url=server.base_url)), redone, flags_given=["base_url"])
+        )
+    new = [raw for raw in raw_lines(redone) if raw not in raw_lines(failed_run)]
+    assert len(new) == 6
+    with open(run_dir / "episodes.jsonl", "ab") as handle:
+        handle.write(b"".join(new))
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    del manifest["finished_at"]
+    (run_dir / "manifest.json").write_text(json.dumps(manifest))
+    assert json.loads((run_dir / "summary.json").read_text())["run"]["parse_fallback_episodes"] == 6  # stale
+    # Nothing is left to re-run, so no request is sent (the server is a closed port) and no key is needed.
+    result = execute_run(retry_config(RunConfig(client=ClientConfig(base_url="http://127.0.0.1:9/v1")), run_dir))
+    assert result.retry is None and result.summary["run"]["parse_fallback_episodes"] == 0
+    assert json.loads((run_dir / "summary.json").read_text()) == result.summary
+    assert "finished_at" in json.loads((run_dir / "manifest.json").read_text())
+    assert sorted(raw_lines(run_dir)) == sorted(raw_lines(redone))  # compacted: one record per episode
