@@ -50,23 +50,21 @@ from mapgpt_cli.choices import (
     ReasoningEffort,
     ReverieSpl,
 )
+from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.plugins import DEFAULT_AGENT, AgentTraits, agent_traits, legacy_agent
 
 
-def default_objects(dataset: str, split: str, llm: str) -> Objects:
+def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
     """Where objects come from when --objects is not given.
 
     REVERIE's per-view annotations are that benchmark's standard input; the demo house's labels are the
-    project's own; the heuristic is a no-model baseline that reads them. For R2R they are privileged
+    project's own; an agent without a model (the heuristic) reads them. For R2R they are privileged
     ground truth the paper did not use, so R2R takes its objects from the captions.
     """
-    if str(dataset) != Dataset.R2R.value or str(split) == "demo" or llm == "heuristic":
+    if str(dataset) != Dataset.R2R.value or str(split) == "demo" or model_free:
         return Objects.ANNOTATIONS
     return Objects.CAPTIONS
-
-
-# `--llm` names that are calibration baselines, not models (agent/baselines.py implements them).
-BASELINE_LLMS = ("oracle", "stop", "random")
 
 
 @dataclass(frozen=True)
@@ -164,8 +162,13 @@ def _from_identity(part: Any, stored: Mapping[str, Any]) -> Any:
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """What defines the agent's behaviour; `None` for observations, output and image limit = the model's default."""
+    """What defines the agent's behaviour; `None` for observations, output and image limit = the model's default.
 
+    `agent` None means mapgpt, or the agent an old-style `--llm NAME` names (`--llm heuristic`, the
+    default, is the heuristic agent); `llm` is the model, read only by agents that need one.
+    """
+
+    agent: str | None = _flag(None, "--agent", key="agent")
     llm: str = _flag("heuristic", "--llm", key="llm")
     observations: Observations | None = _flag(None, "--observations", key="observations")
     output: Output | None = _flag(None, "--output", key="output")
@@ -183,19 +186,86 @@ class AgentConfig:
     prompts_file: Path | None = _flag(None, "--prompts", key="prompts_file", new=True)
     seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
     reasoning_effort: ReasoningEffort | None = _flag(None, "--reasoning-effort", key="reasoning_effort", new=True)
+    # The agent's own options (its spec's options class), sorted (key, value) pairs; in the identity when not default.
+    agent_options: tuple[tuple[str, Any], ...] = _flag((), "--agent-option", key="agent_options")
 
     def __post_init__(self) -> None:
+        spec = self.spec  # an unknown agent fails here, in one line
+        if spec.needs_model and legacy_agent(self.llm) is not None:
+            raise ConfigError(
+                f"--agent {spec.name} needs a model, and --llm {self.llm} is an agent, not a model; "
+                "give --llm gpt-4o, openai:<model>, ..."
+            )
+        options = self.agent_options
+        given = dict(options) if isinstance(options, Mapping) else _option_pairs(options)
+        checked = check_options(spec.options, spec.name, given)
+        object.__setattr__(self, "agent_options", tuple(sorted(checked.items())))
         _normalise(self)
 
     @property
-    def is_baseline(self) -> bool:
-        return self.llm in BASELINE_LLMS
+    def agent_name(self) -> str:
+        """The agent that runs: `--agent`, else the one a legacy `--llm NAME` names, else mapgpt."""
+        if self.agent is not None:
+            return self.agent.strip()
+        return legacy_agent(self.llm) or DEFAULT_AGENT
+
+    @property
+    def spec(self) -> AgentTraits:
+        """The agent's spec from the registry (mapgpt_cli/plugins.py)."""
+        return agent_traits(self.agent_name)
+
+    @property
+    def model(self) -> str | None:
+        """The `--llm` model the agent talks to; None for an agent that needs no model."""
+        return self.llm if self.spec.needs_model else None
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The agent's options: its options class's defaults with what `--agent-option` set."""
+        return {**{f.name: f.default for f in fields(self.spec.options)}, **dict(self.agent_options)}
+
+    def run_label(self) -> str:
+        """What names the run (folders, progress): the model for mapgpt, `agent-model` or the agent otherwise."""
+        spec = self.spec
+        if not spec.needs_model:
+            return spec.name
+        return self.llm if spec.name == DEFAULT_AGENT else f"{spec.name}-{self.llm}"
 
     def identity(self) -> dict[str, Any]:
-        """What defines the agent's behaviour, for the run directory's configuration check."""
-        if self.is_baseline:
-            return {"llm": self.llm, **({"seed": self.seed} if self.llm == "random" else {})}
-        return {k: v for k, v in _identity(self).items() if k != "seed"}
+        """What defines the agent's behaviour, for the run directory's configuration check.
+
+        The old format holds: `llm` is the model, or the name of a built-in agent that needs none;
+        `agent` is there only when that does not imply it, `agent_options` only when not at their defaults.
+        """
+        spec = self.spec
+        out: dict[str, Any] = {}
+        if spec.needs_model:
+            out["llm"] = self.llm
+        elif spec.legacy_llm:
+            out["llm"] = spec.name
+        implied = (DEFAULT_AGENT if spec.needs_model else legacy_agent(out.get("llm"))) if out else None
+        if spec.name != implied:
+            out["agent"] = spec.name
+        keys = {f.metadata["key"] for f in fields(self) if f.name in spec.run_flags}
+        out.update({k: v for k, v in _identity(self).items() if k in keys})
+        options = non_default(spec.options, dict(self.agent_options))
+        if options:
+            out["agent_options"] = options
+        return out
+
+
+def _option_pairs(options: Any) -> dict[str, Any]:
+    """Agent options given as pairs, as KEY=VALUE texts (`--agent-option`) or as one such text."""
+    if isinstance(options, str):
+        options = [options]
+    pairs: dict[str, Any] = {}
+    texts = []
+    for item in options or ():
+        if isinstance(item, tuple | list) and len(item) == 2:
+            pairs[str(item[0])] = item[1]
+        else:
+            texts.append(str(item))
+    return {**pairs, **parse_assignments(texts)}
 
 
 @dataclass(frozen=True)
@@ -281,7 +351,7 @@ class RunConfig:
 
     def default_objects(self) -> Objects:
         """The object source of this dataset, split and agent when --objects is not given."""
-        return default_objects(self.dataset.value, self.split, self.agent.llm)
+        return default_objects(self.dataset.value, self.split, not self.agent.spec.needs_model)
 
     @classmethod
     def from_flags(cls, flags: Mapping[str, Any]) -> RunConfig:
@@ -324,7 +394,9 @@ class RunConfig:
         """
         stored = manifest.get("config") or {}
         selection = manifest.get("selection") or {}
-        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, stored)), stored)
+        # The record names its agent and options whole: absent, they are what the old format implies.
+        whole = {"agent": stored.get("agent"), "agent_options": stored.get("agent_options") or (), **stored}
+        config: RunConfig = _from_identity(replace(base, agent=_from_identity(base.agent, whole)), stored)
         if "objects" not in stored:  # recorded at its default: the default of the recorded dataset, split and agent
             config = replace(config, agent=replace(config.agent, objects=config.default_objects()))
         if base.limit is None and isinstance(selection.get("limit"), int):
@@ -337,7 +409,6 @@ class RunConfig:
 
 
 __all__ = [
-    "BASELINE_LLMS",
     "AgentConfig",
     "CacheMode",
     "Choice",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass
 
-from mapgpt_cli.agent.base import Agent, Decision, StepRecord
+from mapgpt_cli.agent.base import Decision, StepRecord
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.sim.geometry import HEADING_INCREMENT_RAD, discretize_heading
 from mapgpt_cli.sim.scan import Scan
@@ -104,15 +104,17 @@ class RandomAgent:
 
     name = "random"
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int = 0, *, moves: int = 5, actions: int = 30) -> None:
         self.seed = seed
+        self.moves = moves  # the official code's budgets: 5 forward moves within 30 simulator actions
+        self.actions = actions
 
     def start_episode(self, episode: Episode, scan: Scan) -> _RandomPolicy:
         rng = random.Random(f"random-agent:{self.seed}:{episode.instr_id}")
         return _RandomPolicy(
-            scan=scan, heading_rad=discretize_heading(episode.start_heading_rad), turns_left=rng.randrange(12)
+            scan=scan,
+            heading_rad=discretize_heading(episode.start_heading_rad),
+            turns_left=rng.randrange(12),
+            moves_left=self.moves,
+            iterations_left=self.actions,
         )
-
-
-# Keyed by mapgpt_cli.config.BASELINE_LLMS (a test keeps the two in step).
-BASELINES: dict[str, type[Agent]] = {"oracle": OracleAgent, "stop": StopAgent, "random": RandomAgent}

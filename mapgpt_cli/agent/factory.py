@@ -1,13 +1,14 @@
-"""Build the agent a `--llm` name asks for: a calibration baseline, the heuristic, or MapGPT on a model."""
+"""Build the agent a run configuration names, through its registry spec: options, model handle, then the agent."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mapgpt_cli.agent.baselines import BASELINES, RandomAgent
 from mapgpt_cli.agent.handle import AgentHandle
-from mapgpt_cli.config import BASELINE_LLMS, RunConfig
+from mapgpt_cli.agent.registry import options_of, spec_of
+from mapgpt_cli.agent.spec import BuildContext
+from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -22,29 +23,32 @@ def build_agent(
 
     `pool`: the clients a sweep's runs share (one per server and model); without it the agent has its own.
     """
-    agent = config.agent
-    if batch is not None and (agent.is_baseline or agent.llm == "heuristic"):
-        raise ConfigError(f"--batch needs a model agent (--llm gpt-4o, openai:<model>, ...), not {agent.llm}")
-    if agent.llm == "random":
-        return AgentHandle(agent=RandomAgent(seed=agent.seed))
-    if agent.is_baseline:
-        return AgentHandle(agent=BASELINES[agent.llm]())
-    # Deferred for start-up time only: a baseline run never loads httpx, sqlite or the prompt stack.
-    from mapgpt_cli.agent.llm_setup import build_model_agent
+    spec = spec_of(config.agent)
+    options = options_of(config.agent)
+    if not spec.needs_model:
+        if batch is not None:
+            raise ConfigError(f"--batch needs a model agent (--agent mapgpt --llm gpt-4o, ...), not {spec.name}")
+        return AgentHandle(agent=spec.build(BuildContext(config, options, data_dir, None)))
+    # Deferred for start-up time only: an agent without a model never loads httpx, sqlite or the model table.
+    from mapgpt_cli.agent.llm_setup import connect_model, model_for
 
-    return build_model_agent(config, data_dir=data_dir, batch=batch, pool=pool)
+    model = model_for(config, batch=batch is not None)
+    # Built before the client opens: a configuration error leaves nothing to close.
+    agent = spec.build(BuildContext(config, options, data_dir, model))
+    return connect_model(agent, model, config, batch=batch, pool=pool)
 
 
 def text_captions_file(config: RunConfig) -> Path | None:
-    """The captions file the agent will read its text observations from; None for baselines, image runs, no file."""
+    """The captions file the agent will read its text observations from; None for graph-only agents, image runs, no file."""
     agent = config.agent
-    if agent.is_baseline or agent.captions_file is None:
+    spec = spec_of(agent)
+    if spec.observations in ("graph", "images") or agent.captions_file is None:
         return None
-    if agent.llm == "heuristic":
-        return agent.captions_file  # it reads text observations only
+    if spec.observations == "text":
+        return agent.captions_file
     observations = agent.observations.value if agent.observations is not None else None
     if observations is None:  # the model's default, as MapGPTConfig.for_model resolves it
-        from mapgpt_cli.llm.models import resolve_model
+        from mapgpt_cli.agent.llm_setup import model_spec
 
-        observations = resolve_model(agent.llm, agents=(*BASELINE_LLMS, "heuristic")).observations
+        observations = model_spec(config).observations
     return agent.captions_file if observations == "text" else None

@@ -183,6 +183,11 @@ class MapGPTPolicy:
         self.last_prompt: Prompt | None = None
         self._synced = 0  # simulator trajectory entries already on the map
 
+    @property
+    def walked(self) -> list[str]:
+        """The viewpoints stood on so far, in order (the dry run's walks read it)."""
+        return self.topo_map.trajectory if self.topo_map is not None else []
+
     def _sightings(self, viewpoint: str) -> tuple[list[Candidate], list[Sighting]]:
         cands = panorama_candidates(self.scan, viewpoint)
         return cands, [

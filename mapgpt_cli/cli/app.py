@@ -59,6 +59,7 @@ COMMAND_MODULES = (
     "graph",
     "cache",
     "prompts",
+    "agents",
 )
 
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 from rich.console import Console
 
+from mapgpt_cli.agent.registry import legacy_llm_note
 from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, QuietOption, SplitOption, client_options
 from mapgpt_cli.cli.progress import counting_bar, waiting_text
 from mapgpt_cli.cli.score import render_run_summary
@@ -62,11 +63,24 @@ def run_command(
     client: ClientConfig,
     split: str = SplitOption,
     dataset: str = DatasetOption,
+    agent: str | None = typer.Option(
+        None,
+        "--agent",
+        metavar="NAME",
+        help="The agent: mapgpt (needs --llm), heuristic, oracle, random, stop, or an installed plug-in "
+        "(`mapgpt agents`); default mapgpt, or the agent an old-style --llm NAME names.",
+    ),
+    agent_options: list[str] | None = typer.Option(
+        None,
+        "--agent-option",
+        metavar="KEY=VALUE",
+        help="One of the agent's own options (repeatable; `mapgpt agents show NAME` lists them).",
+    ),
     llm: str = typer.Option(
         "heuristic",
         "--llm",
-        help="oracle, stop, random, heuristic, a model alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) "
-        "or openai:<model>.",
+        help="The model: an alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) or openai:<model>. "
+        "heuristic (the default), oracle, random and stop still name those agents: use --agent.",
     ),
     limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
     episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
@@ -205,8 +219,8 @@ def run_command(
     for line in usage_lines(usage) if usage is not None else []:
         stdout.print(line, soft_wrap=True, markup=False)
     run = result.summary.get("run", {})
-    notes = [f"run directory: {result.run_dir}"]
-    if not config.agent.is_baseline and config.agent.objects is not None:  # the baselines read no observations
+    notes = [*agent_notes(config, llm_given=_from_command_line(ctx, "llm")), f"run directory: {result.run_dir}"]
+    if "objects" in config.agent.spec.run_flags and config.agent.objects is not None:  # graph-only agents see none
         notes.append(f"objects: {config.agent.objects.describe(config.agent.captions_file, split=config.split)}")
     if result.progress.skipped:
         notes.append(f"resumed: {result.progress.skipped} episodes were already finished")
@@ -252,6 +266,18 @@ def run_command(
         console.print(note, soft_wrap=True, markup=False, highlight=False)  # paths stay whole and literal
 
 
+def agent_notes(config: RunConfig, *, llm_given: bool) -> list[str]:
+    """Notes on how --llm was read: an agent's name given as the model, or a model an agent without one ignores."""
+    if not llm_given:
+        return []
+    note = legacy_llm_note(config.agent.llm)
+    if note is not None:
+        return [note]
+    if config.agent.model is None:
+        return [f"note: --agent {config.agent.agent_name} needs no model; --llm {config.agent.llm} is not used"]
+    return []
+
+
 def _answers_were_429(count: int) -> str:
     return "1 answer was 429" if count == 1 else f"{count} answers were 429"
 
@@ -282,7 +308,7 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     pending: list[Callable[[], tuple[int, float]]] = []  # the client's, once the run has started
     progress = counting_bar(console, "{task.description}", live=lambda: waiting_text(pending[0]()) if pending else "")
     # Shown from the start; its total is known once the episodes are selected.
-    task_id = progress.add_task(config.agent.llm, total=None, stats="")
+    task_id = progress.add_task(config.agent.run_label(), total=None, stats="")
 
     def on_start(p: RunProgress, run_dir: Path) -> None:
         progress.update(task_id, total=p.total)
@@ -305,7 +331,7 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
         show_stats()
 
     def on_batch(status: RoundStatus) -> None:
-        progress.update(task_id, description=f"{config.agent.llm} {_round_text(status)}")
+        progress.update(task_id, description=f"{config.agent.run_label()} {_round_text(status)}")
 
     with progress:
         try:
@@ -330,7 +356,7 @@ RUN_PANELS: dict[str, tuple[str, ...]] = {
         "split", "dataset", "data_dir", "limit", "episode_ids", "episodes_file", "shard", "subset_seed", "reverie_spl",
     ),
     "Agent and prompts": (
-        "llm", "observations", "output", "map_mode", "planning", "stop_after", "max_steps", "images_dir",
+        "agent", "agent_options", "llm", "observations", "output", "map_mode", "planning", "stop_after", "max_steps", "images_dir",
         "captions_file", "image_limit", "image_overflow", "objects", "seed", "prompts_file",
     ),
     "Model and server": (

@@ -28,13 +28,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.offline import offline_agent, offline_model
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.llm.cost import cost_usd
-from mapgpt_cli.llm.models import ModelSpec, load_prices, resolve_model
+from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.tokens import (
     tokenizer_for,
 )
@@ -202,21 +202,11 @@ def _at(sums: Sequence[float], k: float) -> float:
 # -- putting it together ---------------------------------------------------------------
 
 
-def _model_config(config: RunConfig, data_dir: Path) -> tuple[ModelSpec, MapGPTConfig, list[str]]:
-    """The model and the agent's prompt settings, as llm_setup builds them for the run itself."""
-    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
-    spec = resolve_model(config.agent.llm, prices)
-    notes: list[str] = []
-    overrides = MapGPTConfig.overrides_from(config.agent)
-    if (config.agent.observations or spec.observations) == "images" and config.agent.images_dir is None:
-        # No file is read: any existing folder stands in for the image root.
-        overrides["images_dir"] = data_dir
-        notes.append("no --images given: images are counted by rule (detail low), none is read")
+def _price_notes(spec: ModelSpec) -> list[str]:
     if spec.cached_input_per_1m_usd is None and spec.input_per_1m_usd > 0:
         # The cached row still counts the shared prefix; say that it earns no discount here.
-        notes.append("no cached-input price for this model: cached tokens are billed at the full input price")
-    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
-    return spec, mapgpt, notes
+        return ["no cached-input price for this model: cached tokens are billed at the full input price"]
+    return []
 
 
 def _step_counts(config: RunConfig, like: LikeRun | None, episodes: Sequence[Episode], stop_after: int) -> Range:
@@ -242,19 +232,19 @@ def estimate_run(
 
     `like` is a finished run of a similar configuration; `latency_guess_s` the seconds a call takes.
     """
-    if run.agent.is_baseline or run.agent.llm == "heuristic":
-        raise ConfigError(f"--dry-run estimates model runs; --llm {run.agent.llm} calls no model and costs nothing")
     if latency_guess_s is not None and not latency_guess_s > 0:
         raise ConfigError(f"--latency-guess must be a positive number of seconds, got {latency_guess_s:g}")
+    spec = offline_model(run, purpose="--dry-run estimates")
     # The run's own selection (--episodes-file, --episodes, --limit, --shard), so the estimate is of what would run.
     run = resolve_episodes_file(run)
     data_dir = resolve_data_dir(run.data_dir, split=run.split)
     episodes, _ = select_run_episodes(run, data_dir)
-    spec, config, notes = _model_config(run, data_dir)
     tokenizer = tokenizer_for(spec.model)
-    if tokenizer.note:
-        notes.append(tokenizer.note)
     like_run = read_like_run(like) if like is not None else None
+    backend = DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
+    built = offline_agent(run, spec, data_dir, backend, dry_image, read_images=False)
+    agent, stop_after = built.agent, built.stop_after
+    notes = [*built.notes, *_price_notes(spec), *([tokenizer.note] if tokenizer.note else [])]
     if like_run is not None:
         differs = sorted(
             k
@@ -263,10 +253,8 @@ def estimate_run(
         )
         if differs:
             notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")
-    steps = _step_counts(run, like_run, episodes, config.stop_after)
+    steps = _step_counts(run, like_run, episodes, stop_after)
     output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
-    backend = DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
-    agent = MapGPTAgent(config, backend, spec, image_loader=dry_image)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0
     for number, episode in enumerate(episodes, start=1):
@@ -274,7 +262,7 @@ def estimate_run(
         if like_run is not None:
             ks = [float(min(k, run.max_steps)) for k in like_run.steps_per_episode]
         else:
-            ks = [float(min(run.max_steps, max(config.stop_after + 1, len(episode.gt_path))))]
+            ks = [float(min(run.max_steps, max(stop_after + 1, len(episode.gt_path))))]
         # Each walk is built only as far as it is read: backtrack to the low step count,
         # explore to the high one, the route to the longest expected episode.
         lengths = {

@@ -18,6 +18,7 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
+from mapgpt_cli.plugins import agent_entries
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
@@ -45,15 +46,15 @@ class RunResult:
 
 
 def default_run_dir(config: RunConfig) -> Path:
-    """runs/<dataset>-<split>-<llm>[-seed<N>]-<hash of the identity>[-<selection>]: one folder per configuration.
+    """runs/<dataset>-<split>-<model or agent>[-seed<N>]-<hash of the identity>[-<selection>]: one per configuration.
 
     The selection is in the name so that `--limit 50` and `--limit 100` never share a folder (and
     `run` and `score` always agree on what a folder holds).
     """
     config = resolve_prompts_file(resolve_episodes_file(config))  # a list of ids names its folder as --episodes does
-    agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.llm)
-    # The random baseline's seed is in the name (its other agents have none; their names stay as they were).
-    seed = f"-seed{config.agent.seed}" if config.agent.llm == "random" else ""
+    agent = re.sub(r"[^A-Za-z0-9_.-]+", "-", config.agent.run_label())
+    # The seed of an agent that reads --seed (random) is in the name; the other names stay as they were.
+    seed = f"-seed{config.agent.seed}" if "seed" in config.agent.spec.run_flags else ""
     name = f"{config.dataset.value}-{config.split}-{agent}{seed}-{config_digest(config.identity())}"
     if config.limit is not None:
         name += f"-limit{config.limit}"
@@ -188,6 +189,7 @@ def plan_run(config: RunConfig) -> RunPlan:
         data_dir=data_dir,
         data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
+    manifest["agent"] = agent_record(config)
     if captions is not None:
         manifest["captions"] = captions  # how much of what the agent is shown the file describes
     if source is not None:
@@ -195,6 +197,18 @@ def plan_run(config: RunConfig) -> RunPlan:
     if prompts is not None:
         manifest["prompts"] = {"path": str(prompts), "sha256": prompts_sha256}
     return RunPlan(config=config, data_dir=data_dir, episodes=episodes, run_dir=run_dir, manifest=manifest)
+
+
+def agent_record(config: RunConfig) -> dict[str, Any]:
+    """What the manifest records of the agent apart from the model: its name, all its options, its package."""
+    name = config.agent.agent_name
+    entry = agent_entries().get(name)
+    return {
+        "name": name,
+        "options": dict(config.agent.options),
+        "package": entry.package if entry is not None else "?",
+        "version": entry.version if entry is not None else "?",
+    }
 
 
 def finish_run(

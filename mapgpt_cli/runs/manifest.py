@@ -11,10 +11,13 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli import __version__
-from mapgpt_cli.config import BASELINE_LLMS, Objects, default_objects
+from mapgpt_cli.agent.registry import agent_spec
+from mapgpt_cli.agent.spec import AgentSpec
+from mapgpt_cli.config import Objects, default_objects
 from mapgpt_cli.data.episodes import Episode, split_file
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.plugins import DEFAULT_AGENT, legacy_agent
 
 
 def now_iso() -> str:
@@ -72,11 +75,27 @@ def build_manifest(
     }
 
 
-def object_source_label(manifest: dict[str, Any]) -> str | None:
-    """The run's object source as `mapgpt run` showed it; None for the baselines, which observe nothing."""
+def recorded_agent(manifest: dict[str, Any]) -> str:
+    """The agent a manifest's configuration names: `agent`, else the one an old-style `llm` names, else mapgpt."""
     config = manifest.get("config") or {}
+    if config.get("agent"):
+        return str(config["agent"])
     llm = str(config.get("llm") or "")
-    if not llm or llm in BASELINE_LLMS:
+    return legacy_agent(llm) or (DEFAULT_AGENT if llm else "?")
+
+
+def _recorded_spec(manifest: dict[str, Any]) -> AgentSpec[Any] | None:
+    try:
+        return agent_spec(recorded_agent(manifest))
+    except ConfigError:  # an agent no longer installed: its run still scores and replays
+        return None
+
+
+def object_source_label(manifest: dict[str, Any]) -> str | None:
+    """The run's object source as `mapgpt run` showed it; None for agents that observe nothing but the graph."""
+    config = manifest.get("config") or {}
+    spec = _recorded_spec(manifest)
+    if spec is None or "objects" not in spec.run_flags:
         return None
     recorded = config.get("objects")
     split = str(manifest.get("split") or config.get("split") or "")
@@ -84,7 +103,9 @@ def object_source_label(manifest: dict[str, Any]) -> str | None:
         objects = (
             Objects.parse(str(recorded))
             if recorded is not None
-            else default_objects(str(manifest.get("dataset") or config.get("dataset") or ""), split, llm)
+            else default_objects(
+                str(manifest.get("dataset") or config.get("dataset") or ""), split, not spec.needs_model
+            )
         )
     except ConfigError:
         return str(recorded)  # a value this version does not know: shown as recorded
@@ -98,11 +119,12 @@ def agent_label(manifest: dict[str, Any]) -> str:
     the label comes from the configuration and the model the run recorded.
     """
     config = manifest.get("config") or {}
-    llm = str(config.get("llm") or "?")
-    if llm == "heuristic":
-        return "heuristic (no model)"
-    if llm == "random":
-        return f"random (seed {config.get('seed', 0)})"
-    if llm in BASELINE_LLMS or llm == "?":
-        return llm
-    return f"mapgpt on {manifest.get('model') or llm}"
+    name = recorded_agent(manifest)
+    spec = _recorded_spec(manifest)
+    if spec is None:
+        return name if not config.get("llm") or name == config.get("llm") else f"{name} on {config['llm']}"
+    if spec.needs_model:
+        return f"{name} on {manifest.get('model') or config.get('llm')}"
+    if "seed" in spec.run_flags:
+        return f"{name} (seed {config.get('seed', 0)})"
+    return f"{name} (no model)" if spec.observations != "graph" else name

@@ -1,7 +1,7 @@
 """`mapgpt prompts show` as a function: the request the run's agent would send at step 0 of one episode.
 
-Nothing is sent: the MapGPT agent builds its first prompt against a local backend that keeps
-the request. Without `--images` the images are named, not read (as the dry run counts them).
+Nothing is sent: the run's agent (its spec's offline hook) builds its first prompt against a
+local backend that keeps the request. Without `--images` the images are named, not read (as the dry run counts them).
 """
 
 from __future__ import annotations
@@ -10,14 +10,13 @@ import asyncio
 from dataclasses import dataclass
 from pathlib import Path
 
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.agent.observations import load_image
+from mapgpt_cli.agent.offline import offline_agent, offline_model
 from mapgpt_cli.agent.prompts import Prompt
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.models import load_prices, resolve_model
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.walks import dry_image
@@ -49,26 +48,19 @@ class _Keeper:
 
 def preview_prompt(config: RunConfig) -> PromptPreview:
     """The step-0 request of the first episode `config` selects, for its model and prompt settings."""
-    agent_config = config.agent
-    if agent_config.is_baseline:
-        raise ConfigError(f"--llm {agent_config.llm} sends no prompt; give a model (gpt-4o, openai:<model>, ...)")
+    spec = offline_model(config, purpose="`prompts show` shows the prompts of")
     config = resolve_episodes_file(config)
     data_dir = resolve_data_dir(config.data_dir, split=config.split)
     episodes, _ = select_run_episodes(config, data_dir)
     if not episodes:
         raise ConfigError("the selection holds no episode")
     episode = episodes[0]
-    prices = load_prices(config.client.prices_file) if config.client.prices_file else None
-    spec = resolve_model(agent_config.llm, prices)
-    overrides = MapGPTConfig.overrides_from(agent_config)
-    read_images = agent_config.images_dir is not None
-    if not read_images:
-        overrides["images_dir"] = data_dir  # any folder: no image is read
-    mapgpt = MapGPTConfig.for_model(spec, data_dir, dataset=config.dataset.value, **overrides)
+    read_images = config.agent.images_dir is not None
     keeper = _Keeper()
-    agent = MapGPTAgent(mapgpt, keeper, spec, image_loader=load_image if read_images else dry_image)
+    loader = load_image if read_images else dry_image
+    built = offline_agent(config, spec, data_dir, keeper, loader, read_images=read_images)
     scan = load_scan(data_dir, episode.scan)
-    policy = agent.start_episode(episode, scan)
+    policy = built.agent.start_episode(episode, scan)
     asyncio.run(policy.decide(Simulator(scan, episode.start_viewpoint, episode.start_heading_rad), 0))
     assert keeper.request is not None and policy.last_prompt is not None
     return PromptPreview(
@@ -76,5 +68,5 @@ def preview_prompt(config: RunConfig) -> PromptPreview:
         request=keeper.request,
         prompt=policy.last_prompt,
         images_read=read_images,
-        image_root=Path(mapgpt.images_dir or data_dir),
+        image_root=built.image_root,
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from mapgpt_cli.agent.registry import spec_of
 from mapgpt_cli.runs.estimate import Estimate, Range, estimate_run
 from mapgpt_cli.runs.sweep_spec import SweepCell, SweepSpec
 
@@ -13,7 +14,7 @@ ZERO = Range(0.0, 0.0, 0.0)
 
 @dataclass(frozen=True)
 class CellEstimate:
-    """One cell's estimate; None for a cell that calls no model (a baseline, the heuristic)."""
+    """One cell's estimate; None for a cell whose agent calls no model (a baseline, the heuristic)."""
 
     cell: SweepCell
     estimate: Estimate | None
@@ -34,7 +35,7 @@ def estimate_sweep(spec: SweepSpec, *, like: Path | None = None, latency_guess_s
     """Price every cell of the sweep as its own dry run would, then add them up; nothing is sent or written."""
     cells = []
     for cell in spec.cells():
-        model = not (cell.config.agent.is_baseline or cell.config.agent.llm == "heuristic")
+        model = spec_of(cell.config.agent).needs_model
         estimate = estimate_run(cell.config, like=like, latency_guess_s=latency_guess_s) if model else None
         cells.append(CellEstimate(cell, estimate))
     priced = [c.estimate for c in cells if c.estimate is not None]

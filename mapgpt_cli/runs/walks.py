@@ -1,6 +1,6 @@
-"""The offline walks of the dry-run estimate: the MapGPT agent answered at once by a local backend.
+"""The offline walks of the dry-run estimate: the run's agent (its spec's offline hook) answered by a local backend.
 
-Each walk drives the real agent (map, history, planning, prompt builder) through one episode;
+Each walk drives the real agent (for MapGPT: map, history, planning, prompt builder) through one episode;
 the backend counts every request's tokens with the model's tokenizer and picks the option the
 walk takes, so each step's prompt is the one a run would send at that point of that walk.
 `route` follows the annotated path, then goes back and explores in turn; `explore` always takes
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTPolicy
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.prompts import ActionOption
+from mapgpt_cli.agent.spec import OfflineAgent, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
@@ -80,7 +80,8 @@ class DryBackend:
         self.tokens_per_image = tokenizer.image_tokens
         self.plan = plan
         self.walk = "route"
-        self.policy: MapGPTPolicy | None = None
+        self.policy: OfflinePolicy | None = None
+        self.episode: Episode | None = None
         self.scan: Scan | None = None
         self.steps: list[StepTokens] = []
         self._previous: list[int] = []
@@ -93,10 +94,10 @@ class DryBackend:
         shared = shared_prefix_tokens(ids, self._previous) if self._previous else 0
         self.steps.append(StepTokens(len(ids), cached_tokens_for_prefix(min(shared, len(ids) - 1))))
         self._previous = ids
-        assert self.policy is not None and self.policy.last_prompt is not None and self.scan is not None
+        assert self.policy is not None and self.policy.last_prompt is not None
+        assert self.scan is not None and self.episode is not None
         prompt = self.policy.last_prompt
-        assert self.policy.topo_map is not None
-        label = _choose(self.walk, prompt.options, self.policy.topo_map.trajectory, self.policy.episode, self.scan)
+        label = _choose(self.walk, prompt.options, self.policy.walked, self.episode, self.scan)
         fields = {"thought": "Dry run.", "distance": "unknown", "new_planning": self.plan, "action": label}
         if request.response_format == "text":
             text = f"Thought: Dry run.\nDistance: unknown\nNew Planning: {self.plan}\nAction: {label}"
@@ -115,22 +116,21 @@ class DryBackend:
 
 
 class DryAgent:
-    """The MapGPT agent, with each new policy handed to the dry backend so it can read the options."""
+    """The run's agent, with each new policy handed to the dry backend so it can read the options."""
 
-    name = "mapgpt"
-
-    def __init__(self, agent: MapGPTAgent, backend: DryBackend) -> None:
+    def __init__(self, agent: OfflineAgent, backend: DryBackend) -> None:
         self.agent = agent
         self.backend = backend
+        self.name = agent.name
 
-    def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
+    def start_episode(self, episode: Episode, scan: Scan) -> OfflinePolicy:
         policy = self.agent.start_episode(episode, scan)
-        self.backend.policy = policy
+        self.backend.policy, self.backend.episode = policy, episode
         return policy
 
 
 def walk_tokens(
-    agent: MapGPTAgent, backend: DryBackend, episode: Episode, scan: Scan, walk: str, max_steps: int
+    agent: OfflineAgent, backend: DryBackend, episode: Episode, scan: Scan, walk: str, max_steps: int
 ) -> list[StepTokens]:
     """Each step's prompt tokens along one walk of one episode (shorter when the walk must stop)."""
     backend.start(walk, scan)

@@ -1,0 +1,165 @@
+"""The built-in agents' specs: mapgpt, heuristic, oracle, random, stop.
+
+pyproject.toml names each in the `mapgpt.agents` entry-point group, the path a third-party agent
+takes too. This module stays light (a baseline run never loads the model or prompt stack): each
+builder imports what its agent needs when it is called.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mapgpt_cli.agent.base import Agent
+from mapgpt_cli.agent.spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
+from mapgpt_cli.config import RunConfig
+from mapgpt_cli.errors import ConfigError
+
+if TYPE_CHECKING:
+    from mapgpt_cli.agent.mapgpt import MapGPTConfig
+    from mapgpt_cli.llm.models import ModelSpec
+
+
+@dataclass(frozen=True)
+class MapGPTOptions:
+    """MapGPT's own settings beyond the prompt flags of `mapgpt run`."""
+
+    temperature: float = field(default=0.0, metadata={"help": "sampling temperature sent with every request"})
+    start_heading_zero: bool = field(
+        default=False,
+        metadata={"help": "measure step 0's directions from heading 0, as MapGPT's first release did"},
+    )
+
+
+def _mapgpt_config(
+    run: RunConfig, options: MapGPTOptions, data_dir: Path, model: ModelSpec, **extra: Any
+) -> MapGPTConfig:
+    """The prompt settings: the model's defaults, the run's prompt flags, then MapGPT's own options."""
+    from mapgpt_cli.agent.mapgpt import MapGPTConfig
+
+    overrides = {
+        **MapGPTConfig.overrides_from(run.agent),
+        "temperature": options.temperature,
+        "start_heading_zero": options.start_heading_zero,
+        **extra,
+    }
+    return MapGPTConfig.for_model(model, data_dir, dataset=run.dataset.value, **overrides)
+
+
+def build_mapgpt(ctx: BuildContext[MapGPTOptions]) -> Agent:
+    """The paper's agent on the run's model."""
+    from mapgpt_cli.agent.mapgpt import MapGPTAgent
+
+    assert ctx.model is not None  # needs_model: the run always hands one
+    config = _mapgpt_config(ctx.config, ctx.options, ctx.data_dir, ctx.model.spec)
+    return MapGPTAgent(config, ctx.model, ctx.model.spec)
+
+
+def offline_mapgpt(ctx: OfflineContext[MapGPTOptions]) -> OfflineBuild:
+    """MapGPT on a local backend (the dry run's walks, `prompts show`); images named, not read, without --images."""
+    from mapgpt_cli.agent.mapgpt import MapGPTAgent
+
+    extra: dict[str, Any] = {}
+    notes: tuple[str, ...] = ()
+    if not ctx.read_images and (ctx.config.agent.observations or ctx.model.observations) == "images":
+        extra["images_dir"] = ctx.data_dir  # any existing folder stands in for the image root
+        notes = ("no --images given: images are counted by rule (detail low), none is read",)
+    config = _mapgpt_config(ctx.config, ctx.options, ctx.data_dir, ctx.model, **extra)
+    agent = MapGPTAgent(config, ctx.backend, ctx.model, image_loader=ctx.image_loader)
+    return OfflineBuild(agent, config.stop_after, Path(config.images_dir or ctx.data_dir), notes)
+
+
+MAPGPT: AgentSpec[MapGPTOptions] = AgentSpec(
+    name="mapgpt",
+    description="MapGPT (Chen et al., ACL 2024): map-guided prompting with adaptive path planning",
+    build=build_mapgpt,
+    options=MapGPTOptions,
+    needs_model=True,
+    observations="model",
+    data=("connectivity", "captions or views"),
+    run_flags=PROMPT_FLAGS,
+    offline=offline_mapgpt,
+)
+
+
+def build_heuristic(ctx: BuildContext[NoOptions]) -> Agent:
+    """MapGPT's prompts answered by rule instead of a model (agent/heuristic)."""
+    from mapgpt_cli.agent.heuristic import heuristic_agent
+    from mapgpt_cli.agent.mapgpt import MapGPTConfig
+
+    agent = ctx.config.agent
+    if agent.prompts_file is not None:
+        # It reads the prompt back, and knows only mapgpt's own wording.
+        raise ConfigError("--prompts applies to model agents; --agent heuristic reads mapgpt's own wording only")
+    # The heuristic reads text and writes text; of the prompt flags it follows these.
+    followed = ("map_mode", "planning", "stop_after", "output", "captions", "objects")
+    overrides = {k: v for k, v in MapGPTConfig.overrides_from(agent).items() if k in followed}
+    return heuristic_agent(ctx.data_dir, ctx.config.dataset.value, **overrides)
+
+
+HEURISTIC: AgentSpec[NoOptions] = AgentSpec(
+    name="heuristic",
+    description="answers MapGPT's prompts by rule (landmarks, directions, exploration); no model, no cost",
+    build=build_heuristic,
+    options=NoOptions,
+    observations="text",
+    data=("connectivity", "objects or captions"),
+    run_flags=PROMPT_FLAGS,
+    legacy_llm=True,
+)
+
+
+def build_oracle(ctx: BuildContext[NoOptions]) -> Agent:
+    """Walks the shortest path to the goal."""
+    from mapgpt_cli.agent.baselines import OracleAgent
+
+    return OracleAgent()
+
+
+def build_stop(ctx: BuildContext[NoOptions]) -> Agent:
+    """Stops where it starts."""
+    from mapgpt_cli.agent.baselines import StopAgent
+
+    return StopAgent()
+
+
+@dataclass(frozen=True)
+class RandomOptions:
+    """The R2R random baseline's budgets (the official code's numbers are the defaults)."""
+
+    moves: int = field(default=5, metadata={"help": "forward moves at most"})
+    actions: int = field(default=30, metadata={"help": "simulator actions at most, turns included"})
+
+
+def build_random(ctx: BuildContext[RandomOptions]) -> Agent:
+    """Turns a random number of times, then goes forward, seeded by --seed."""
+    from mapgpt_cli.agent.baselines import RandomAgent
+
+    if ctx.options.moves < 0 or ctx.options.actions < 0:
+        raise ConfigError("--agent-option moves and actions must be 0 or more")
+    return RandomAgent(seed=ctx.config.agent.seed, moves=ctx.options.moves, actions=ctx.options.actions)
+
+
+ORACLE: AgentSpec[NoOptions] = AgentSpec(
+    name="oracle",
+    description="calibration: walks the shortest path to the goal (SR = SPL = 100)",
+    build=build_oracle,
+    options=NoOptions,
+    legacy_llm=True,
+)
+STOP: AgentSpec[NoOptions] = AgentSpec(
+    name="stop",
+    description="calibration: stops at the start (NE = the start-goal distance)",
+    build=build_stop,
+    options=NoOptions,
+    legacy_llm=True,
+)
+RANDOM: AgentSpec[RandomOptions] = AgentSpec(
+    name="random",
+    description="calibration: the R2R paper's random walk, seeded by --seed",
+    build=build_random,
+    options=RandomOptions,
+    run_flags=("seed",),
+    legacy_llm=True,
+)
