@@ -12,10 +12,8 @@ import pytest
 
 from mapgpt_cli import config as config_module
 from mapgpt_cli.agent import task_description
-from mapgpt_cli.agent.baselines import BASELINES
 from mapgpt_cli.agent.mapgpt import MapGPTConfig
 from mapgpt_cli.config import (
-    BASELINE_LLMS,
     AgentConfig,
     CacheMode,
     Choice,
@@ -35,6 +33,7 @@ from mapgpt_cli.data.episodes import DATASETS
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import REVERIE_SPL_MODES
 from mapgpt_cli.llm.cache import CACHE_MODES
+from mapgpt_cli.plugins import legacy_agent_names
 from mapgpt_cli.runs.manifest import config_digest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -53,7 +52,8 @@ def test_choices_are_declared_once_and_every_layer_reads_them_from_the_enums() -
     assert (
         task_description.OBSERVATION_MODES == Observations.values() and task_description.OUTPUT_MODES == Output.values()
     )
-    assert set(BASELINES) == set(BASELINE_LLMS)
+    # The names an old-style --llm still takes are the registry's, not a second list.
+    assert set(legacy_agent_names()) == {"heuristic", "oracle", "random", "stop"}
 
 
 def test_a_choice_prints_and_compares_as_what_the_user_types() -> None:
@@ -220,8 +220,15 @@ def _package_imports(path: Path) -> set[str]:
 
 def test_config_is_a_leaf_and_the_agent_factory_has_no_cycle() -> None:
     package = REPO / "mapgpt_cli"
-    assert _package_imports(Path(config_module.__file__)) == {"mapgpt_cli.errors", "mapgpt_cli.choices"}
-    assert _package_imports(package / "choices.py") == {"mapgpt_cli.errors"}
+    # Besides the choices, config reads the agent registry (entry points) and the agents' option checks: leaves too.
+    assert _package_imports(Path(config_module.__file__)) == {
+        "mapgpt_cli.errors",
+        "mapgpt_cli.choices",
+        "mapgpt_cli.plugins",
+        "mapgpt_cli.agent_options",
+    }
+    for leaf in ("choices.py", "plugins.py", "agent_options.py"):
+        assert _package_imports(package / leaf) == {"mapgpt_cli.errors"}
     assert "mapgpt_cli.agent.factory" not in _package_imports(package / "agent" / "llm_setup.py")
 
 

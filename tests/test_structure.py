@@ -99,7 +99,7 @@ def test_no_module_is_over_450_lines(name: str) -> None:
 def test_the_graph_sees_deferred_and_from_package_imports() -> None:
     graph = _graph()
     assert "mapgpt_cli.llm.types" in graph["mapgpt_cli.llm.cache"]
-    assert "mapgpt_cli.agent.heuristic" in graph["mapgpt_cli.agent.llm_setup"]  # imported inside a function
+    assert "mapgpt_cli.agent.heuristic" in graph["mapgpt_cli.agent.builtins"]  # imported inside a function
     assert "mapgpt_cli.agent.heuristic.reply" in graph["mapgpt_cli.agent.heuristic"]
 
 

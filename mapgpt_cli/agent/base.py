@@ -1,4 +1,4 @@
-"""What every agent (calibration baselines, heuristic, MapGPT) hands to the episode loop.
+"""What every agent (calibration baselines, heuristic, MapGPT, plug-ins) hands to the episode loop.
 
 An agent starts one policy per episode; the loop asks the policy for a decision at each step,
 walks the simulator along the decision's path, and logs the step record.
@@ -45,6 +45,8 @@ class StepRecord:
     cache_hit: bool | None = None
     retries: int = 0
     error: str | None = None  # an API error that ended the episode
+    # The agent's own fields of this step (JSON values): logged as the step's `extra` when not empty, shown by replay.
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

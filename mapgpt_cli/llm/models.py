@@ -194,6 +194,8 @@ def resolve_model(
             cached_input_per_1m_usd=published.cached_input_per_1m_usd if published else None,
             first_response_format="json_object" if model in PREDATES_STRUCTURED_OUTPUTS else "json_schema",
         )
+    elif key in agents:
+        raise ConfigError(f"{key} is an agent that uses no model, not a model alias; choose it with --agent {key}")
     else:
         choices = (*agents, *known_aliases())
         hint = did_you_mean(key, (*agents, *BUILTIN_MODELS))

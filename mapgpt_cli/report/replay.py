@@ -58,11 +58,18 @@ class StepView:
     cost_usd: float = 0.0
     retries: int = 0
     error: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)  # the agent's own fields of the step (StepRecord.extra)
 
     @property
     def has_model_output(self) -> bool:
-        """True when the step came from a model (prompt, reply) or ended in an API error."""
-        return bool(self.sections) or self.raw_reply is not None or self.thought is not None or self.error is not None
+        """True when the step came from a model (prompt, reply), has the agent's own fields, or ended in an API error."""
+        return (
+            bool(self.sections)
+            or self.raw_reply is not None
+            or self.thought is not None
+            or self.error is not None
+            or bool(self.extra)
+        )
 
 
 @dataclass(frozen=True)
@@ -210,6 +217,7 @@ def build_replay(
                 cost_usd=float(record.get("cost_usd") or 0.0),
                 retries=int(record.get("retries") or 0),
                 error=record.get("error"),
+                extra=dict(record.get("extra") or {}),
             )
         )
         previous, here = record, end

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import math
 from typing import Any
 
@@ -156,6 +158,8 @@ def _step_panel(step: StepView, replay: EpisodeReplay, full: bool) -> Panel:
         grid.add_row("Plan", Text(step.plan))
     if full and step.raw_reply is not None:
         grid.add_row("Reply", Text(step.raw_reply, style="dim"))
+    for key, value in step.extra.items():  # an agent's own fields, as it logged them
+        grid.add_row(str(key), Text(value if isinstance(value, str) else json.dumps(value, ensure_ascii=False)))
     grid.add_row("Action", _action_text(step))
     grid.add_row("Model", _model_line(step))
     if step.error:

@@ -96,6 +96,8 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     for step in steps:
         if step.get("reasoning_tokens") is None:  # only where reported: lines of other models stay as they were
             step.pop("reasoning_tokens", None)
+        if not step.get("extra"):  # an agent's own fields, only when it set some: other lines stay as they were
+            step.pop("extra", None)
     _log_task_once(steps)
     reasoning_tokens = sum(s.reasoning_tokens or 0 for s in run.steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)

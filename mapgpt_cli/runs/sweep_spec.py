@@ -1,7 +1,8 @@
 """A sweep's specification: fixed run flags, a grid of run flags, a baseline cell; each cell an ordinary RunConfig.
 
 The spec comes from a TOML file, from command-line flags, or both (flags win). Keys are `mapgpt run`'s
-flags without their dashes (`map`, `max-tokens`, `llm`) or the config's field names (`map_mode`);
+flags without their dashes (`map`, `max-tokens`, `llm`, `agent`) or the config's field names (`map_mode`),
+and `agent.KEY` for an option of the agent (an `[agent]` table of a spec file sets them too);
 the mapping is read off the config's fields, so a flag added to `mapgpt run` can be fixed or
 gridded at once. A few flags belong to the sweep as a whole and cannot be gridded: where it is
 written (`out`), how it is paced and bounded (`max-connections`, `cost-limit`, the client's cache,
@@ -22,6 +23,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.agent_options import parse_assignments as parse_option_texts
 from mapgpt_cli.config import AgentConfig, Choice, ClientConfig, RunConfig
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.errors import ConfigError
@@ -42,6 +44,9 @@ REFUSED = ("retry_failed", "batch", "batch_poll_s")
 # rates, timeouts, retries) are one per server in a sweep.
 PER_CELL_CLIENT = ("base_url", "api_key_env", "prices_file")
 SPEC_KEYS = ("grid", "baseline")
+# `agent.KEY` (`--grid agent.depth=2,3`, or KEY in an `[agent]` table) is the agent's option KEY; its
+# pseudo-field is `agent_options.KEY`, checked against the agent's options class when a cell is built.
+OPTION_KEY, OPTION_FIELD = "agent.", "agent_options."
 
 
 def _config_fields() -> dict[str, tuple[type, str]]:
@@ -57,6 +62,8 @@ def _config_fields() -> dict[str, tuple[type, str]]:
 
 def field_for(key: str, where: str) -> str:
     """The config field a spec key names (`map` or `map_mode` -> map_mode); a one-line error for any other key."""
+    if key.startswith((OPTION_KEY, OPTION_FIELD)) and key.partition(".")[2].strip():
+        return OPTION_FIELD + key.partition(".")[2].strip()
     known = _config_fields()
     if key in known:
         return key
@@ -68,7 +75,9 @@ def field_for(key: str, where: str) -> str:
 
 
 def flag_of(field_name: str) -> str:
-    """How the user spells a field: its flag without dashes (`map_mode` -> map)."""
+    """How the user spells a field: its flag without dashes (`map_mode` -> map; an agent option as agent.KEY)."""
+    if field_name.startswith(OPTION_FIELD):
+        return OPTION_KEY + field_name[len(OPTION_FIELD) :]
     return _config_fields()[field_name][1]
 
 
@@ -82,6 +91,10 @@ def _kinds(field_name: str) -> tuple[Any, ...]:
 
 def coerce(field_name: str, value: Any, where: str) -> Any:
     """A spec value as the field's type: numbers and booleans written as text are read back (`--grid seed=0,1`)."""
+    if field_name.startswith(OPTION_FIELD):  # typed by the agent's options class, when the cell is built
+        if isinstance(value, list | dict):
+            raise ConfigError(f"{where}: {flag_of(field_name)} takes one value, got {value!r}")
+        return value
     kinds = _kinds(field_name)
     flag = flag_of(field_name)
     if isinstance(value, str) and bool not in kinds:
@@ -177,7 +190,7 @@ class SweepSpec:
         for combo in itertools.product(*(axis.values for axis in self.axes)) if self.axes else [()]:
             values = tuple((axis.key, value_text(v)) for axis, v in zip(self.axes, combo, strict=True))
             name = "__".join(f"{_name_part(key)}-{_name_part(text)}" for key, text in values) or "all"
-            flags = {**self.fixed, **{axis.field: v for axis, v in zip(self.axes, combo, strict=True)}}
+            flags = _with_options({**self.fixed, **{axis.field: v for axis, v in zip(self.axes, combo, strict=True)}})
             flags.update(out=root / name, max_concurrency=self.max_concurrency, shard=shard)
             try:
                 config = RunConfig.from_flags(flags)
@@ -211,6 +224,17 @@ class SweepSpec:
             "max_connections": self.max_concurrency,
             "cost_limit_usd": self.cost_limit_usd,
         }
+
+
+def _with_options(flags: dict[str, Any]) -> dict[str, Any]:
+    """Run flags with the `agent_options.KEY` values gathered into `agent_options` (KEY=VALUE texts included)."""
+    given = flags.pop("agent_options", None) or ()
+    options: dict[str, Any] = dict(parse_option_texts(str(t) for t in given)) if not isinstance(given, dict) else given
+    for key in [k for k in flags if k.startswith(OPTION_FIELD)]:
+        options[key[len(OPTION_FIELD) :]] = flags.pop(key)
+    if options:
+        flags["agent_options"] = options
+    return flags
 
 
 def _json(value: Any) -> Any:
@@ -277,6 +301,8 @@ def parse_baseline(text: str) -> list[tuple[str, str]]:
 
 def _checked_field(key: str, where: str, *, gridded: bool) -> str:
     name = field_for(key, where)
+    if name.startswith(OPTION_FIELD):
+        return name
     if name in REFUSED:
         raise ConfigError(f"{where}: a sweep does not take {flag_of(name)} (run that cell with `mapgpt run`)")
     if gridded and (
@@ -301,6 +327,11 @@ def build_spec(
     if not isinstance(file_grid, dict):
         raise ConfigError(f"{where}: grid must be a table ([grid] with one list per flag)")
     fixed: dict[str, Any] = {}
+    agent_table = data.pop("agent", None)
+    if isinstance(agent_table, dict):  # [agent]: the agent's options
+        data.update({OPTION_KEY + str(k): v for k, v in agent_table.items()})
+    elif agent_table is not None:
+        data["agent"] = agent_table  # agent = "NAME"
     for key, value in data.items():
         name = _checked_field(key, where, gridded=False)
         fixed[name] = coerce(name, value, where)

@@ -52,8 +52,8 @@ def test_unknown_alias_lists_the_known_ones():
     with pytest.raises(ConfigError) as far:
         resolve_model("xyzzy", agents=agents)
     assert "did you mean" not in str(far.value)  # nothing close: no guess
-    with pytest.raises(ConfigError, match="uses no model"):
-        resolve_model("heuristic")
+    with pytest.raises(ConfigError, match="uses no model"):  # the agents are the caller's (the registry's)
+        resolve_model("heuristic", agents=agents)
 
 
 def test_price_overrides_by_model_name_or_alias(tmp_path):

@@ -1,0 +1,86 @@
+"""The one module an agent author imports: `from mapgpt_cli.agent.api import AgentSpec, Decision, ...`.
+
+An agent is declared once as an `AgentSpec` (name, description, options class, needs, builder,
+optional offline hook) named in the `mapgpt.agents` entry-point group; `mapgpt run --agent NAME`
+then gives it the whole harness: concurrency, the response cache, resume, retries, rate limits,
+the Batch API, sweeps, scoring, replay and the report. See docs/agents.md.
+
+The pieces, in the order an episode uses them:
+- the builder gets a `BuildContext`: the run's `RunConfig`, the agent's options instance, the data
+  folder and, for an agent with `needs_model=True`, the `Model` handle (`await model.complete(request)`
+  goes through the cache, retries and rate limits; `model.usage(response)` gives the step's token,
+  cost, latency and cache fields);
+- the built `Agent` starts one `EpisodePolicy` per `Episode` (with the episode's `Scan`, the navigation
+  graph: `neighbours`, `distance`, `shortest_path`, `position`);
+- the loop asks `await policy.decide(sim, step)`: the `Simulator` holds the current viewpoint and
+  heading (`sim.state`), the candidates with heading, elevation and distance (`sim.candidates()`,
+  `panorama_candidates`), and what was walked (`sim.trajectory`);
+- the policy answers a `Decision`: stop, or a `path` of adjacent viewpoints to walk, with a
+  `StepRecord` the log writes (its `extra` dict holds the agent's own fields; replay shows them).
+"""
+
+from __future__ import annotations
+
+from mapgpt_cli.agent.base import PARSE_NA as PARSE_NA
+from mapgpt_cli.agent.base import PARSE_OK as PARSE_OK
+from mapgpt_cli.agent.base import Agent as Agent
+from mapgpt_cli.agent.base import Decision as Decision
+from mapgpt_cli.agent.base import EpisodePolicy as EpisodePolicy
+from mapgpt_cli.agent.base import StepRecord as StepRecord
+from mapgpt_cli.agent.model import ChatBackend as ChatBackend
+from mapgpt_cli.agent.model import Model as Model
+from mapgpt_cli.agent.observations import ObservationSource as ObservationSource
+from mapgpt_cli.agent.observations import load_captions as load_captions
+from mapgpt_cli.agent.observations import text_observation as text_observation
+from mapgpt_cli.agent.spec import PROMPT_FLAGS as PROMPT_FLAGS
+from mapgpt_cli.agent.spec import AgentSpec as AgentSpec
+from mapgpt_cli.agent.spec import BuildContext as BuildContext
+from mapgpt_cli.agent.spec import NoOptions as NoOptions
+from mapgpt_cli.agent.spec import OfflineBuild as OfflineBuild
+from mapgpt_cli.agent.spec import OfflineContext as OfflineContext
+from mapgpt_cli.agent.spec import OfflinePolicy as OfflinePolicy
+from mapgpt_cli.config import RunConfig as RunConfig
+from mapgpt_cli.data.episodes import Episode as Episode
+from mapgpt_cli.llm.types import ChatRequest as ChatRequest
+from mapgpt_cli.llm.types import ChatResponse as ChatResponse
+from mapgpt_cli.sim.scan import Scan as Scan
+from mapgpt_cli.sim.simulator import AgentState as AgentState
+from mapgpt_cli.sim.simulator import Candidate as Candidate
+from mapgpt_cli.sim.simulator import NavigableLocation as NavigableLocation
+from mapgpt_cli.sim.simulator import Simulator as Simulator
+from mapgpt_cli.sim.simulator import direction_phrase as direction_phrase
+from mapgpt_cli.sim.simulator import navigable_locations as navigable_locations
+from mapgpt_cli.sim.simulator import panorama_candidates as panorama_candidates
+
+__all__ = [
+    "PARSE_NA",
+    "PARSE_OK",
+    "PROMPT_FLAGS",
+    "Agent",
+    "AgentSpec",
+    "AgentState",
+    "BuildContext",
+    "Candidate",
+    "ChatBackend",
+    "ChatRequest",
+    "ChatResponse",
+    "Decision",
+    "Episode",
+    "EpisodePolicy",
+    "Model",
+    "NavigableLocation",
+    "NoOptions",
+    "ObservationSource",
+    "OfflineBuild",
+    "OfflineContext",
+    "OfflinePolicy",
+    "RunConfig",
+    "Scan",
+    "Simulator",
+    "StepRecord",
+    "direction_phrase",
+    "load_captions",
+    "navigable_locations",
+    "panorama_candidates",
+    "text_observation",
+]
