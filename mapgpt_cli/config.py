@@ -37,6 +37,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
 from mapgpt_cli.choices import (
     CacheMode,
     Choice,
@@ -50,7 +51,6 @@ from mapgpt_cli.choices import (
     ReasoningEffort,
     ReverieSpl,
 )
-from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.plugins import DEFAULT_AGENT, AgentTraits, agent_traits, legacy_agent
 

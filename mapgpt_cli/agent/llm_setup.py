@@ -61,7 +61,12 @@ def connect_model(
         if cache is not None:
             cache.close()
 
-    common: dict[str, Any] = {"agent": agent, "aclose": aclose, "model": model.name, "request_shape": client.shape.to_json}
+    common: dict[str, Any] = {
+        "agent": agent,
+        "aclose": aclose,
+        "model": model.name,
+        "request_shape": client.shape.to_json,
+    }
     if lockstep is not None:
         # Costs at the Batch API rate; the direct client only serves the response cache.
         model.connect(lockstep)

@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # the model and prompt stacks load only for the agents that u
     from mapgpt_cli.agent.prompts import Prompt
     from mapgpt_cli.llm.models import ModelSpec
 
-O = TypeVar("O")
+OptionsT = TypeVar("OptionsT")
 
 # What an agent looks at: nothing but the graph, text descriptions of the views, the views as
 # images, or whichever of the two its model reads by default (--observations overrides it).
@@ -53,11 +53,11 @@ class NoOptions:
 
 
 @dataclass(frozen=True)
-class BuildContext(Generic[O]):
+class BuildContext(Generic[OptionsT]):
     """What a builder gets: the run, the agent's options, the data folder and (if it needs one) the model."""
 
     config: RunConfig
-    options: O
+    options: OptionsT
     data_dir: Path
     model: Model | None  # connected before the first episode; None for an agent that needs no model
 
@@ -80,11 +80,11 @@ class OfflineAgent(Protocol):
 
 
 @dataclass(frozen=True)
-class OfflineContext(Generic[O]):
+class OfflineContext(Generic[OptionsT]):
     """What the offline hook gets: the run, the options, the model's table entry and a local backend."""
 
     config: RunConfig
-    options: O
+    options: OptionsT
     data_dir: Path
     model: ModelSpec
     backend: ChatBackend  # answers at once, sends nothing
@@ -103,13 +103,13 @@ class OfflineBuild:
 
 
 @dataclass(frozen=True)
-class AgentSpec(Generic[O]):
+class AgentSpec(Generic[OptionsT]):
     """One agent: name, what it needs, its options, how it is built, and optional hooks."""
 
     name: str
     description: str  # one line, for `mapgpt agents`
-    build: Callable[[BuildContext[O]], Agent]
-    options: type[O]
+    build: Callable[[BuildContext[OptionsT]], Agent]
+    options: type[OptionsT]
     needs_model: bool = False
     observations: Observes = "graph"
     data: tuple[str, ...] = ("connectivity",)  # the data it reads besides the episodes
@@ -118,13 +118,13 @@ class AgentSpec(Generic[O]):
     # Chosen with `--llm NAME` before `--agent` existed: its runs record `llm: NAME` (their identity is kept).
     legacy_llm: bool = False
     # Builds it on a local backend: `mapgpt run --dry-run` walks it, `mapgpt prompts show` takes its first prompt.
-    offline: Callable[[OfflineContext[O]], OfflineBuild] | None = None
+    offline: Callable[[OfflineContext[OptionsT]], OfflineBuild] | None = None
 
     def needs(self) -> str:
         """What it needs, for `mapgpt agents`: 'model, images or text, connectivity'."""
         seen = {"graph": "the graph only", "text": "text", "images": "images", "model": "images or text"}
         return ", ".join(("model" if self.needs_model else "no model", seen[self.observations], *self.data))
 
-    def make_options(self, values: dict[str, object]) -> O:
+    def make_options(self, values: dict[str, object]) -> OptionsT:
         """The options instance of checked values (AgentConfig.options)."""
         return self.options(**values)

@@ -18,8 +18,8 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
-from mapgpt_cli.plugins import agent_entries
 from mapgpt_cli.eval.summary import summarize_lines
+from mapgpt_cli.plugins import agent_entries
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT

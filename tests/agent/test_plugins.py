@@ -23,7 +23,7 @@ from mapgpt_cli.plugins import forget_agents
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.testing import ScriptedChatServer
 
-TOY = '''
+TOY = """
 from dataclasses import dataclass, field
 
 from mapgpt_cli.agent.api import AgentSpec, ChatRequest, Decision, StepRecord
@@ -78,7 +78,7 @@ TOY_MODEL = AgentSpec(
     needs_model=True,
 )
 NOT_A_SPEC = object()
-'''
+"""
 
 ENTRY_POINTS = """
 [mapgpt.agents]
@@ -131,7 +131,12 @@ def test_a_plugin_runs_through_the_harness_with_its_options_and_extra_fields(plu
     assert "llm" not in config.identity()  # it needs no model
     result = execute_run(config)
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
-    assert manifest["agent"] == {"name": "toy", "options": {"hops": 2, "greeting": "hi"}, "package": "toy-agents", "version": "1.2"}
+    assert manifest["agent"] == {
+        "name": "toy",
+        "options": {"hops": 2, "greeting": "hi"},
+        "package": "toy-agents",
+        "version": "1.2",
+    }
     line = result.run.episodes[0]
     assert len(line["trajectory"]) == 3 and [s["extra"] for s in line["steps"]] == [{"hops": 2}] * 3
     shown = CliRunner().invoke(app, ["replay", line["instr_id"], "--run", str(tmp_path / "run")])

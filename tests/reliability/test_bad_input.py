@@ -272,6 +272,21 @@ CASES = [
         ("replay", "9001_0", "--run", "{stop_run}", "--png", "{work}/no/such/folder/map.png"),
         ("cannot write {work}/no/such/folder/map.png", "folder {work}/no/such/folder does not exist"),
     ),
+    # -- agents and their options
+    Case("unknown --agent", _run_args("--agent", "heuristc"), ("--agent 'heuristc'", "did you mean heuristic?")),
+    Case(
+        "unknown agent option",
+        _run_args("--agent", "random", "--agent-option", "mvoes=2"),
+        ("random has no option 'mvoes'", "did you mean moves?", "moves (int), actions (int)"),
+    ),
+    Case(
+        "agent option of the wrong type",
+        _run_args("--agent", "random", "--agent-option", "moves=many"),
+        ("moves takes int", "'many'", "actions (int)"),
+    ),
+    Case("agent option without a value", _run_args("--agent-option", "moves"), ("KEY=VALUE", "'moves'")),
+    Case("--agent mapgpt without a model", _run_args("--agent", "mapgpt"), ("--agent mapgpt needs a model", "--llm")),
+    Case("agents show an unknown agent", ("agents", "show", "oracel"), ("'oracel'", "did you mean oracle?")),
     # -- dry-run estimates
     Case("--like without --dry-run", _run_args("--like", "{stop_run}"), ("--like", "--dry-run")),
     Case(
