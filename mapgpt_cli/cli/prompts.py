@@ -44,6 +44,10 @@ def import_official_command(
 def show_command(
     prompts_file: Path | None = typer.Option(None, "--prompts", help="Prompt template (default: the built-in one)."),
     llm: str = typer.Option("gpt-4o", "--llm", help="Model whose defaults apply (gpt-4v, gpt-4o, openai:<model>...)."),
+    agent: str | None = typer.Option(None, "--agent", metavar="NAME", help="The agent (default mapgpt)."),
+    agent_options: list[str] | None = typer.Option(
+        None, "--agent-option", metavar="KEY=VALUE", help="One of the agent's options (repeatable)."
+    ),
     dataset: str = DatasetOption,
     split: str = SplitOption,
     episode_ids: str | None = typer.Option(None, "--episodes", help="Instruction id to show (default: the first)."),
