@@ -162,3 +162,19 @@ def test_a_plugin_with_a_model_gets_the_cached_client(plugin_dir: Path, tmp_path
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert manifest["model"] == "toy" and manifest["config"]["agent"] == "toy-model"
     assert manifest["config"]["llm"] == "openai:toy"
+
+
+def test_an_install_that_predates_the_entry_points_reads_the_built_ins_from_pyproject(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import mapgpt_cli.plugins as plugins
+
+    monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: [])  # metadata without the group
+    forget_agents()
+    try:
+        entries = plugins.agent_entries()
+        assert set(entries) == {"heuristic", "mapgpt", "oracle", "random", "stop"}
+        assert entries["stop"].value == "mapgpt_cli.agent.builtins:STOP" and entries["stop"].package == "mapgpt-cli"
+        assert agent_spec("stop").name == "stop"
+    finally:
+        forget_agents()
