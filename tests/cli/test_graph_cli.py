@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +12,7 @@ from mapgpt_cli.cli.app import app
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import candidate_rows, panorama_candidates
+from tests.support.cli import assert_one_line_error, run_mapgpt
 
 SCAN = "17DRP5sb8fy"
 VIEWPOINT = "5e9f4f8654574e699480e90ecdd150c8"  # four candidates, one with an annotated chair in view
@@ -63,11 +62,6 @@ def test_table_shows_ids_directions_and_objects(data_dir: Path) -> None:
     assert "go forward" in result.stdout and "chair" in result.stdout and "4 candidates" in result.stdout
 
 
-def _mapgpt(*args: str) -> subprocess.CompletedProcess[str]:
-    exe = Path(sys.executable).with_name("mapgpt")
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=60)
-
-
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -76,11 +70,8 @@ def _mapgpt(*args: str) -> subprocess.CompletedProcess[str]:
     ],
 )
 def test_unknown_scan_or_viewpoint_is_a_one_line_error(data_dir: Path, args: list[str], message: str) -> None:
-    done = _mapgpt("graph", "candidates", *args, "--data-dir", str(data_dir))
-    assert done.returncode == 1
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], done.stderr
-    assert "Traceback" not in done.stderr + done.stdout
+    done = run_mapgpt("graph", "candidates", *args, "--data-dir", str(data_dir))
+    assert_one_line_error(done, message, code=1)
 
 
 @pytest.mark.parametrize(

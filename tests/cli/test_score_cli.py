@@ -6,8 +6,6 @@ import csv
 import io
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -23,8 +21,8 @@ from mapgpt_cli.eval.summary import summarize
 from mapgpt_cli.report.tables import ScoreTable, render_json
 from mapgpt_cli.sim.scan import load_scan
 from tests.support import trajectories
+from tests.support.cli import CliResult, assert_one_line_error, run_mapgpt
 
-MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 runner = CliRunner()
 
 
@@ -43,18 +41,9 @@ def oracle_entries(data_dir: Path) -> list[dict]:
     return trajectories.oracle_entries(data_dir, load_episodes(data_dir, "r2r", "val_unseen")[:6])
 
 
-def mapgpt(*args: str, env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"} | (env_extra or {})
-    return subprocess.run([MAPGPT, *args], capture_output=True, text=True, env=env, timeout=120)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    assert result.returncode != 0
-    assert "Traceback" not in result.stderr + result.stdout
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], (fragment, lines[0])
+def mapgpt(*args: str) -> CliResult:
+    # No $MAPGPT_DATA: every case names its data folder (or none) itself.
+    return run_mapgpt(*args, env={k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"})
 
 
 # -- formats ----------------------------------------------------------------------------------------
