@@ -1,7 +1,7 @@
 """`mapgpt data check` and `mapgpt data download`: output, exit codes, one-line errors.
 
 Downloads go to a stdlib file server on 127.0.0.1 serving a one-scan mirror in the upstream
-layout; every subprocess gets an unreachable loopback $MAPGPT_DOWNLOAD_BASE, so nothing
+layout; every command gets an unreachable loopback $MAPGPT_DOWNLOAD_BASE, so nothing
 can reach the internet even where a test forgets --mirror.
 """
 
@@ -12,8 +12,6 @@ import json
 import os
 import shutil
 import socket
-import subprocess
-import sys
 import threading
 from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
@@ -24,6 +22,7 @@ from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.errors import ConfigError
+from tests.support.cli import CliResult, assert_one_line_error, run_mapgpt
 
 SCAN = "gZ6f7yhEvPG"
 FILES = (
@@ -47,18 +46,12 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
-def _mapgpt(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    command = [sys.executable, "-m", "mapgpt_cli"]  # the mapgpt of this interpreter, whatever is on PATH
-    return subprocess.run([*command, *args], capture_output=True, text=True, env=env or _env(), timeout=120)
+def _mapgpt(*args: str, env: dict[str, str] | None = None) -> CliResult:
+    return run_mapgpt(*args, env=env or _env())
 
 
-def _assert_one_line_error(done: subprocess.CompletedProcess[str], *fragments: str) -> None:
-    assert done.returncode == 1, (done.stdout, done.stderr)
-    assert "Traceback" not in done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
-    for fragment in fragments:
-        assert fragment in lines[0]
+def _assert_one_line_error(done: CliResult, *fragments: str) -> None:
+    assert_one_line_error(done, *fragments, code=1)
 
 
 class _QuietHandler(SimpleHTTPRequestHandler):
