@@ -4,20 +4,15 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 from mapgpt_cli.runs.manifest import object_source_label
+from tests.support.cli import CliResult, run_mapgpt
 
-MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 
-
-def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _run(*args: str, cwd: Path) -> CliResult:
     env = {k: v for k, v in os.environ.items() if not k.startswith("OPENAI_")}
-    return subprocess.run(
-        [MAPGPT, "run", *args, "--quiet"], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
-    )
+    return run_mapgpt("run", *args, "--quiet", cwd=cwd, env=env)
 
 
 def test_r2r_text_observations_without_captions_are_refused_in_one_line(data_dir: Path, tmp_path: Path) -> None:
@@ -55,12 +50,7 @@ def test_the_heuristic_defaults_to_annotations_and_an_explicit_source_is_recorde
     prompts = json.dumps([step["prompt"] for step in line["steps"]])
     assert "includes" not in prompts and "no description available" in prompts
 
-    replay = subprocess.run(
-        [MAPGPT, "replay", line["instr_id"], "--run", str(tmp_path / "none")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    replay = run_mapgpt("replay", line["instr_id"], "--run", str(tmp_path / "none"))
     assert replay.returncode == 0, replay.stderr
     assert "objects" in replay.stdout and "none (no objects named)" in replay.stdout
 

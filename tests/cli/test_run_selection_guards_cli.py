@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from tests.data.test_episodes_file import annotation_file
+from tests.support.cli import CliResult, run_mapgpt
 
 
-def _mapgpt(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _mapgpt(*args: str, cwd: Path) -> CliResult:
     # Through the entry point, which turns the exception into one `error: ...` line and exit 1.
-    return subprocess.run(
-        [sys.executable, "-m", "mapgpt_cli", *args], capture_output=True, text=True, timeout=300, cwd=cwd
-    )
+    return run_mapgpt(*args, cwd=cwd)
 
 
 @pytest.mark.parametrize("ids", ["", " ", " , ", ",,"])

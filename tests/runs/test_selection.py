@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +13,7 @@ from mapgpt_cli.runs.execute import default_run_dir, execute_run
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.scoring import score_run
 from mapgpt_cli.runs.store import load_run
+from tests.support.cli import run_mapgpt
 
 
 def _ids(run_dir: Path) -> list[str]:
@@ -72,8 +71,8 @@ def test_a_run_failing_before_its_first_episode_leaves_no_directory(tmp_path):
     out = tmp_path / "run"
     images = tmp_path / "images"
     images.mkdir()  # exists, but holds no image: the first prompt fails on a missing file
-    cmd = [sys.executable, "-m", "mapgpt_cli", "run", "--llm", "openai:m", "--observations", "images"]
-    cmd += ["--images", str(images), "--base-url", "http://127.0.0.1:9/v1", "--limit", "1", "--out", str(out)]
-    result = subprocess.run(cmd, capture_output=True, text=True)
+    args = ["run", "--llm", "openai:m", "--observations", "images"]
+    args += ["--images", str(images), "--base-url", "http://127.0.0.1:9/v1", "--limit", "1", "--out", str(out)]
+    result = run_mapgpt(*args)
     assert result.returncode == 1 and result.stderr.startswith("error: image ") and "is missing" in result.stderr
     assert not out.exists()
