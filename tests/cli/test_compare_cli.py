@@ -6,8 +6,6 @@ import csv
 import io
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,8 +13,8 @@ from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.eval.stats import mcnemar_exact
+from tests.support.cli import assert_one_line_error, run_mapgpt
 
-MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 runner = CliRunner()
 
 
@@ -83,13 +81,7 @@ def test_markdown_and_csv_with_two_runs(data_dir: Path, refs: Path) -> None:
 def _run(tmp_path: Path, name: str, *args: str) -> Path:
     out = tmp_path / name
     env = {k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"}
-    done = subprocess.run(
-        [MAPGPT, "run", "--split", "demo", "--quiet", "--out", str(out), *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-    )
+    done = run_mapgpt("run", "--split", "demo", "--quiet", "--out", str(out), *args, env=env)
     assert done.returncode == 0, done.stderr
     return out
 
@@ -104,7 +96,5 @@ def test_run_directories_and_a_refused_dataset(tmp_path: Path) -> None:
     assert item["episodes"] == 60 and item["metrics"]["sr"]["run"] == 100.0
 
     env = {k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"}
-    refused = subprocess.run([MAPGPT, "compare", str(heuristic), str(reverie)], capture_output=True, text=True, env=env)
-    assert refused.returncode == 1 and "Traceback" not in refused.stderr
-    lines = refused.stderr.strip().splitlines()
-    assert len(lines) == 1 and "same dataset and split" in lines[0] and "reverie" in lines[0]
+    refused = run_mapgpt("compare", str(heuristic), str(reverie), env=env)
+    assert_one_line_error(refused, "same dataset and split", "reverie", code=1, prefix="")
