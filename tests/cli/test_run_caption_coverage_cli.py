@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from mapgpt_cli.data.episodes import load_episodes
@@ -12,6 +10,7 @@ from mapgpt_cli.runs.store import read_manifest
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import candidate_sets_for_scan
 from mapgpt_cli.testing import ScriptedChatServer
+from tests.support.cli import CliResult, run_mapgpt
 
 COUNTED = (
     "the agent can be shown on the run's 1 scan (each viewpoint's candidate views, "
@@ -25,16 +24,12 @@ def _views(data_dir: Path, scan: str) -> list[str]:
     return [f"{scan}_{vp}_{ix}" for vp in sorted(candidates) for ix in sorted({c.view_index for c in candidates[vp]})]
 
 
-def _run(
-    data_dir: Path, tmp_path: Path, captions: Path, server: ScriptedChatServer
-) -> subprocess.CompletedProcess[str]:
+def _run(data_dir: Path, tmp_path: Path, captions: Path, server: ScriptedChatServer) -> CliResult:
     args = ["run", "--split", "val_unseen", "--limit", "2", "--llm", "openai:any", "--observations", "text"]
     args += ["--base-url", server.base_url, "--captions", str(captions), "--cache", "off", "--quiet"]
     args += ["--data-dir", str(data_dir), "--out", str(tmp_path / "run")]
     env = {"PATH": "/usr/bin:/bin", "OPENAI_API_KEY": "", "MAPGPT_BACKOFF_BASE_S": "0"}
-    return subprocess.run(
-        [sys.executable, "-m", "mapgpt_cli", *args], capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path
-    )
+    return run_mapgpt(*args, env=env, cwd=tmp_path)
 
 
 def test_captions_of_other_scans_are_refused_before_the_first_request(data_dir: Path, tmp_path: Path) -> None:
