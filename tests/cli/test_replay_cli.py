@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,8 +12,8 @@ from typer.testing import CliRunner
 from mapgpt_cli.cli.app import app
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from tests.report._support import write_run
+from tests.support.cli import CliResult, assert_one_line_error, run_mapgpt
 
-MAPGPT = Path(sys.executable).with_name("mapgpt")
 STAIRS_EPISODE = "2390_0"
 ORACLE_IDS = ["4332_0", "4332_1", "4332_2", "2390_0", "2390_1"]
 
@@ -36,17 +34,13 @@ def runs(tmp_path_factory, data_dir):
     }
 
 
-def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+def _cli(*args: str, cwd: Path | None = None) -> CliResult:
     env = {k: v for k, v in os.environ.items() if k not in ("MAPGPT_DATA", "MAPGPT_DEBUG")}
-    return subprocess.run([str(MAPGPT), *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=120)
+    return run_mapgpt(*args, cwd=cwd, env=env)
 
 
-def _one_line_error(proc: subprocess.CompletedProcess) -> str:
-    assert proc.returncode != 0
-    assert "Traceback" not in proc.stderr + proc.stdout
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
-    return lines[0]
+def _one_line_error(proc: CliResult) -> str:
+    return assert_one_line_error(proc)
 
 
 def test_replay_prints_every_step_and_writes_the_png(runs, tmp_path):
