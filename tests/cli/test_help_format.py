@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from mapgpt_cli import __version__
 from mapgpt_cli.cli.app import app
+from tests.support.cli import run_mapgpt
 
 MAPGPT = Path(sys.executable).with_name("mapgpt")
 runner = CliRunner()
@@ -80,11 +81,7 @@ def test_entry_point_prints_the_version_and_debug_shows_tracebacks(tmp_path: Pat
     # The installed entry point: --version, and --debug read after a sub-command by main().
     proc = subprocess.run([str(MAPGPT), "--version"], capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 0 and proc.stdout.strip() == f"mapgpt {__version__}"
-    plain = subprocess.run(
-        [str(MAPGPT), "score", str(tmp_path / "absent.json"), "--debug"], capture_output=True, text=True, timeout=60
-    )
+    plain = run_mapgpt("score", str(tmp_path / "absent.json"), "--debug")
     assert plain.returncode == 1 and "Traceback" in plain.stderr  # --debug re-raises even a one-line error
-    quiet = subprocess.run(
-        [str(MAPGPT), "score", str(tmp_path / "absent.json")], capture_output=True, text=True, timeout=60
-    )
+    quiet = run_mapgpt("score", str(tmp_path / "absent.json"))
     assert quiet.returncode == 1 and quiet.stderr.startswith("error: ") and "Traceback" not in quiet.stderr

@@ -16,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import traceback
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -103,6 +104,11 @@ def run_mapgpt(
             main()
         except SystemExit as stop:
             code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+        except Exception:
+            # What the interpreter does with an exception main() lets through (--debug): the
+            # traceback on stderr and exit status 1.
+            traceback.print_exc(file=sys.stderr)
+            code = 1
         finally:
             sys.stdout.flush()
             sys.stderr.flush()
