@@ -1,13 +1,12 @@
 """Bad input to `mapgpt views caption` (and captions files given to `mapgpt run`): one error line, no request.
 
-Each case runs `python -m mapgpt_cli ...` as a subprocess, a few at a time in one module fixture.
+Each case runs `mapgpt ...` in-process through the console entry point, all in one module fixture.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from mapgpt_cli.llm.cache import ResponseCache
 from mapgpt_cli.testing import ScriptedChatServer, ScriptedHTTPError
 from mapgpt_cli.testing.scripted_captions import caption_responder
 from mapgpt_cli.views.select import needed_views
-from tests.reliability._support import cli_env, run_cli, stderr_lines
+from tests.support.cli import assert_one_line_error, clean_env, run_mapgpt
 
 SCAN = "demo_house"
 VP = "bb2d420f0f88080b10a3d6b2aa05e11a"  # the first viewpoint of the demo house
@@ -142,11 +141,10 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     with ScriptedChatServer(caption_responder) as healthy, ScriptedChatServer(_refuse) as refusing:
         paths.update(healthy=healthy.base_url, refusing=refusing.base_url)
 
-        def attempt(case: Case) -> Any:
-            return run_cli([a.format(**paths) for a in case.args], cli_env(), work, timeout_s=60)
-
-        with ThreadPoolExecutor(max_workers=4) as pool:
-            results = dict(zip((c.name for c in CASES), pool.map(attempt, CASES), strict=True))
+        results = {
+            case.name: run_mapgpt(*(a.format(**paths) for a in case.args), env=clean_env(drop_data=True), cwd=work)
+            for case in CASES
+        }
         healthy_requests = len(healthy.requests)
     return {"results": results, "paths": paths, "digests": digests, "healthy_requests": healthy_requests}
 
@@ -154,12 +152,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_bad_input_fails_with_one_clear_line(case: Case, outcomes):
     result, paths = outcomes["results"][case.name], outcomes["paths"]
-    assert result.returncode == 1, result.stdout + result.stderr
-    assert "Traceback" not in result.stdout + result.stderr
-    lines = stderr_lines(result)
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    for fragment in case.fragments:
-        assert fragment.format(**paths) in lines[0], lines[0]
+    assert_one_line_error(result, *(fragment.format(**paths) for fragment in case.fragments), code=1)
     if case.unchanged is not None:
         name = case.unchanged.strip("{}")
         assert hashlib.sha256(Path(paths[name]).read_bytes()).hexdigest() == outcomes["digests"][name]
