@@ -7,11 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from tests.reliability._support import cli_env, run_cli
+from tests.support.cli import CliResult, clean_env, run_mapgpt
 
 
 def _env(data_dir: Path) -> dict[str, str]:
-    return cli_env(MAPGPT_DATA=str(data_dir))
+    return clean_env(drop_data=True, MAPGPT_DATA=str(data_dir))
+
+
+def run_cli(args: list[str], env: dict[str, str], cwd: Path) -> CliResult:
+    return run_mapgpt(*args, env=env, cwd=cwd)
 
 
 def _summary(result) -> dict:
@@ -23,7 +27,7 @@ def _summary(result) -> dict:
 def test_an_exported_val_run_scores_to_the_run_s_own_numbers(data_dir: Path, tmp_path: Path, dataset: str) -> None:
     env, run_dir, out = _env(data_dir), tmp_path / "run", tmp_path / "submission.json"
     args = ["run", "--dataset", dataset, "--split", "val_unseen", "--llm", "random", "--seed", "3", "--limit", "30"]
-    made = run_cli([*args, "--out", str(run_dir), "--quiet"], env, tmp_path, timeout_s=300)
+    made = run_cli([*args, "--out", str(run_dir), "--quiet"], env, tmp_path)
     assert made.returncode == 0, made.stderr
     assert f"next: `mapgpt score {run_dir}`" in made.stderr
     exported = run_cli(["export", str(run_dir), "--out", str(out)], env, tmp_path)
