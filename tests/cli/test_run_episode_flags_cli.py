@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
 from tests.data.test_episodes_file import annotation_file
+from tests.support.cli import assert_one_line_error, run_mapgpt
 
 runner = CliRunner()
 
@@ -35,7 +34,5 @@ def test_bad_episode_files_and_a_split_are_one_line_errors(data_dir, tmp_path):
         (["--image-overflow", "halt"], "error: --image-overflow must be describe or stop, got 'halt'"),
     ):
         # Through the entry point, which turns the exception into `error: ...` and exit 1.
-        args = [sys.executable, "-m", "mapgpt_cli", "run", "--llm", "oracle", "--data-dir", str(data_dir), *extra]
-        result = subprocess.run([*args, "--quiet"], capture_output=True, text=True, timeout=120)
-        assert result.returncode == 1, result.stderr
-        assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
+        result = run_mapgpt("run", "--llm", "oracle", "--data-dir", str(data_dir), *extra, "--quiet")
+        assert_one_line_error(result, message, code=1)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import sqlite3
-import subprocess
-import sys
 
 import pytest
 
@@ -14,6 +12,7 @@ from mapgpt_cli.llm.cache import ResponseCache, request_key
 from mapgpt_cli.llm.cache_merge import merge_caches
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.llm._support import fast_client, run
+from tests.support.cli import run_mapgpt
 
 
 def _request(text: str) -> ChatRequest:
@@ -94,17 +93,9 @@ def test_cli_merges_and_reports_in_one_line(tmp_path):
     with ScriptedChatServer() as srv:
         a = _record(tmp_path, "a", srv.base_url, ["one", "two"])
         b = _record(tmp_path, "b", srv.base_url, ["two"])
-    out = subprocess.run(
-        [sys.executable, "-m", "mapgpt_cli", "cache", "merge", str(a), str(b), "--into", str(tmp_path / "m")],
-        capture_output=True,
-        text=True,
-    )
+    out = run_mapgpt("cache", "merge", str(a), str(b), "--into", str(tmp_path / "m"))
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().startswith("merged 3 replies from 2 caches into")
     assert "2 new, 1 already there" in out.stdout
-    bad = subprocess.run(
-        [sys.executable, "-m", "mapgpt_cli", "cache", "merge", str(tmp_path / "nope"), "--into", str(tmp_path / "m")],
-        capture_output=True,
-        text=True,
-    )
+    bad = run_mapgpt("cache", "merge", str(tmp_path / "nope"), "--into", str(tmp_path / "m"))
     assert bad.returncode == 1 and bad.stderr.count("\n") == 1 and bad.stderr.startswith("error: no response cache")
