@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
-import pytest
-
-from mapgpt_cli.cli.app import main
+from tests.support.cli import run_mapgpt
 
 GOLDEN_SCAN = "2azQ1b91cZZ"
 GOLDEN_VP = "3daad58ad53742038e50d62e91f84e7b"
@@ -26,13 +23,7 @@ def copy_golden_inputs(golden_dir: Path, dest: Path) -> Path:
     return dest
 
 
-def run_cli(
-    args: list[str], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> tuple[int, str, str]:
+def run_cli(args: list[str]) -> tuple[int, str, str]:
     """Run the console entry point in-process: (exit code, stdout, stderr)."""
-    monkeypatch.setattr(sys, "argv", ["mapgpt", *args])
-    with pytest.raises(SystemExit) as stop:
-        main()
-    captured = capsys.readouterr()
-    code = stop.value.code if isinstance(stop.value.code, int) else 1
-    return code, captured.out, captured.err
+    result = run_mapgpt(*args)
+    return result.returncode, result.stdout, result.stderr

@@ -80,9 +80,7 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path: Path) -> None:
     _complete_images(out)
 
 
-def test_rerun_skips_finished_images_and_refuses_other_settings(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_rerun_skips_finished_images_and_refuses_other_settings(tmp_path: Path) -> None:
     out = tmp_path / "views"
     settings = ViewSettings(width_px=64, height_px=48)
     selection = select_views(DEMO_DATA_DIR, ["demo_house"], "needed")
@@ -97,20 +95,18 @@ def test_rerun_skips_finished_images_and_refuses_other_settings(
     assert again.views_pending == 0 and run_render(again, demo_skybox_dir(), out, settings) == 0
     assert first.stat().st_mtime_ns == stamp
     args = ["views", "render", "--split", "demo", "--out", str(out), "--width", "64", "--height", "48"]
-    code, stdout, _ = run_cli([*args, "--jobs", "1"], monkeypatch, capsys)
+    code, stdout, _ = run_cli([*args, "--jobs", "1"])
     assert code == 0 and "wrote 0 views" in stdout
-    code, _, err = run_cli([*args, "--quality", "80"], monkeypatch, capsys)
+    code, _, err = run_cli([*args, "--quality", "80"])
     lines = [line for line in err.splitlines() if line.startswith("error:")]
     assert code == 1 and len(lines) == 1 and "jpeg_quality 95 -> 80" in lines[0] and "--out" in lines[0]
 
 
-def test_png_format_and_bad_flags(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_png_format_and_bad_flags(tmp_path: Path) -> None:
     out = tmp_path / "png"
     vp = select_views(DEMO_DATA_DIR, ["demo_house"], "needed")[0]
     args = ["views", "render", "--split", "demo", "--out", str(out), "--viewpoints", vp.viewpoint]
-    code, _, err = run_cli([*args, "--format", "png", "--width", "32", "--height", "24"], monkeypatch, capsys)
+    code, _, err = run_cli([*args, "--format", "png", "--width", "32", "--height", "24"])
     assert code == 0, err
     assert sorted(p.name for p in (out / "demo_house" / vp.viewpoint).iterdir()) == sorted(
         f"{ix}.png" for ix in vp.view_indices
@@ -121,9 +117,9 @@ def test_png_format_and_bad_flags(
         (["--views", "some"], "unknown --views"),
         (["--jobs", "0"], "--jobs must be at least 1"),
     ):
-        code, _, err = run_cli([*args, *bad], monkeypatch, capsys)
+        code, _, err = run_cli([*args, *bad])
         assert code != 0 and message in err and "Traceback" not in err, (bad, err)
-    code, _, err = run_cli(["views", "render", "--out", str(out), "--scans", "demo_house"], monkeypatch, capsys)
+    code, _, err = run_cli(["views", "render", "--out", str(out), "--scans", "demo_house"])
     assert code != 0 and "--skybox-dir is required" in err
 
 

@@ -104,10 +104,8 @@ def _one_error_line(code: int, err: str) -> str:
     return lines[0]
 
 
-def test_missing_skybox_folder_is_one_line(
-    tmp_path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    code, _, err = run_cli(_render_args(tmp_path / "nowhere", tmp_path / "out", data_dir), monkeypatch, capsys)
+def test_missing_skybox_folder_is_one_line(tmp_path: Path, data_dir: Path) -> None:
+    code, _, err = run_cli(_render_args(tmp_path / "nowhere", tmp_path / "out", data_dir))
     line = _one_error_line(code, err)
     assert f"no skyboxes for scan {GOLDEN_SCAN}" in line and "--skybox-dir" in line
 
@@ -116,12 +114,10 @@ def test_missing_strip_names_the_file(
     tmp_path: Path,
     golden_dir: Path,
     data_dir: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
 ) -> None:
     skybox = copy_golden_inputs(golden_dir, tmp_path / "sky")
     other = "9d70475d142140da899ba96edd92d654"  # a viewpoint of the scan whose strip is not there
-    code, _, err = run_cli(_render_args(skybox, tmp_path / "out", data_dir, other), monkeypatch, capsys)
+    code, _, err = run_cli(_render_args(skybox, tmp_path / "out", data_dir, other))
     line = _one_error_line(code, err)
     assert f"{other}_skybox_small.jpg is missing" in line
 
@@ -130,14 +126,12 @@ def test_truncated_jpeg_names_the_file(
     tmp_path: Path,
     golden_strip: np.ndarray,
     data_dir: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
 ) -> None:
     folder = tmp_path / "sky" / GOLDEN_SCAN / "matterport_skybox_images"
     folder.mkdir(parents=True)
     data = cv2.imencode(".jpg", golden_strip)[1].tobytes()
     (folder / f"{GOLDEN_VP}_skybox_small.jpg").write_bytes(data[: len(data) // 2])
-    code, _, err = run_cli(_render_args(tmp_path / "sky", tmp_path / "out", data_dir), monkeypatch, capsys)
+    code, _, err = run_cli(_render_args(tmp_path / "sky", tmp_path / "out", data_dir))
     line = _one_error_line(code, err)
     assert f"{GOLDEN_VP}_skybox_small.jpg is a truncated JPEG" in line
     assert not list((tmp_path / "out").rglob("*.jpg"))
@@ -155,13 +149,11 @@ def test_strip_of_the_wrong_shape_is_one_line(
     tmp_path: Path,
     golden_strip: np.ndarray,
     data_dir: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
 ) -> None:
     folder = tmp_path / "sky" / GOLDEN_SCAN / "matterport_skybox_images"
     folder.mkdir(parents=True)
     cv2.imwrite(str(folder / f"{GOLDEN_VP}_skybox_small.jpg"), golden_strip[:, :2560])  # five faces
-    code, _, err = run_cli(_render_args(tmp_path / "sky", tmp_path / "out", data_dir), monkeypatch, capsys)
+    code, _, err = run_cli(_render_args(tmp_path / "sky", tmp_path / "out", data_dir))
     line = _one_error_line(code, err)
     assert "is 2560x512; a skybox strip holds six square faces side by side" in line
 
