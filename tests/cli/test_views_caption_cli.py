@@ -35,6 +35,7 @@ from mapgpt_cli.testing import FaultPlan, RecordedRequest, ScriptedChatServer, S
 from mapgpt_cli.testing.scripted_captions import caption_for_digest, caption_responder, image_digest
 from mapgpt_cli.views.select import needed_views
 from tests.reliability._support import MAPGPT, cli_env, default_sigint, stderr_lines
+from tests.support.cli import run_mapgpt
 
 SCAN = "demo_house"
 MODEL = "openai:scripted-vision"
@@ -173,10 +174,11 @@ def test_a_server_that_refuses_json_formats_gets_text_replies_read_as_captions(i
 @pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
 def test_an_interrupted_run_keeps_what_it_received_and_the_rerun_asks_for_the_rest(images, tmp_path, how):
     out, cache_dir = tmp_path / "captions.json", tmp_path / "cache"
-    args = [*MAPGPT, "views", "caption", "--images", str(images["dir"]), "--llm", MODEL, "--split", "demo"]
+    args = ["views", "caption", "--images", str(images["dir"]), "--llm", MODEL, "--split", "demo"]
     args += ["--out", str(out), "--max-connections", "2", "--cache-dir", str(cache_dir)]
     with ScriptedChatServer(caption_responder, latency_s=0.05) as srv:
-        command = [*args, "--base-url", srv.base_url]
+        args += ["--base-url", srv.base_url]
+        command = [*MAPGPT, *args]  # a real process: the signal is what this test sends
         proc = subprocess.Popen(
             command, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
         )
@@ -203,7 +205,7 @@ def test_an_interrupted_run_keeps_what_it_received_and_the_rerun_asks_for_the_re
         with ResponseCache(cache_dir / "responses.sqlite") as cache:
             cached = len(cache)
         assert set(saved) <= set(images["digests"]) and len(saved) <= cached
-        rerun = subprocess.run(command, env=cli_env(), capture_output=True, text=True, timeout=60)
+        rerun = run_mapgpt(*args, env=cli_env())  # the rerun needs no process of its own
         assert rerun.returncode == 0, rerun.stderr
         # The rerun sends a request only for a view neither in the file nor in the cache.
         assert len(srv.requests) - answered == 114 - cached
