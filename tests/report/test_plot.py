@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.report.plot import FLOOR_MARGIN_M, build_episode_figure, draw_episode_png, explored_graph, step_labels
+from mapgpt_cli.report.plot import (
+    FLOOR_MARGIN_M,
+    build_episode_figure,
+    draw_episode_png,
+    explored_graph,
+    require_matplotlib,
+    step_labels,
+)
 from mapgpt_cli.report.replay import load_replay
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import panorama_candidates
@@ -200,18 +205,11 @@ def test_reverie_png_names_the_target_object(inputs):
     assert "goal viewpoints (objects visible)" in _labels(fig)
 
 
-def test_without_matplotlib_the_error_names_the_plot_extra(tmp_path: Path) -> None:
+def test_without_matplotlib_the_error_names_the_plot_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     # matplotlib is optional (`pip install 'mapgpt-cli[plot]'`); a None entry makes its import fail.
-    code = (
-        "import sys\n"
-        "sys.modules['matplotlib'] = None\n"
-        "from mapgpt_cli.errors import ConfigError\n"
-        "from mapgpt_cli.report.plot import require_matplotlib\n"
-        "try:\n"
-        "    require_matplotlib()\n"
-        "except ConfigError as exc:\n"
-        "    print(exc)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().endswith("pip install 'mapgpt-cli[plot]'")
-    assert len(out.stdout.strip().splitlines()) == 1
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    with pytest.raises(ConfigError) as refused:
+        require_matplotlib()
+    message = str(refused.value)
+    assert message.endswith("pip install 'mapgpt-cli[plot]'")
+    assert len(message.splitlines()) == 1
