@@ -29,6 +29,7 @@ def compare(data_dir: Path, *args: str) -> str:
     return result.stdout
 
 
+@pytest.mark.slow
 def test_json_shape_and_success_contingency(data_dir: Path, refs: Path) -> None:
     out = compare(data_dir, str(refs / "random_official.json"), str(refs / "shortest.json"), "--format", "json")
     data = json.loads(out)
@@ -68,6 +69,7 @@ def test_partial_runs_are_compared_on_common_episodes(tmp_path: Path, data_dir: 
     assert "exact McNemar p =" in table and "solved by part.json only" in table
 
 
+@pytest.mark.slow
 def test_markdown_and_csv_with_two_runs(data_dir: Path, refs: Path) -> None:
     paths = [str(refs / n) for n in ("stop.json", "random_official.json", "shortest.json")]
     md = compare(data_dir, *paths, "--format", "markdown")
@@ -86,6 +88,7 @@ def _run(tmp_path: Path, name: str, *args: str) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_run_directories_and_a_refused_dataset(tmp_path: Path) -> None:
     heuristic = _run(tmp_path, "heuristic", "--llm", "heuristic")
     oracle = _run(tmp_path, "oracle", "--llm", "oracle")

@@ -81,6 +81,7 @@ def mirror(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator
 # -- check ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_check_table_and_json_on_the_real_data(data_dir: Path) -> None:
     runner = CliRunner()
     table = runner.invoke(app, ["data", "check", "--data-dir", str(data_dir)], terminal_width=200)

@@ -23,6 +23,7 @@ def _summary(result) -> dict:
     return json.loads(result.stdout)["summary"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dataset", ["r2r", "reverie"])
 def test_an_exported_val_run_scores_to_the_run_s_own_numbers(data_dir: Path, tmp_path: Path, dataset: str) -> None:
     env, run_dir, out = _env(data_dir), tmp_path / "run", tmp_path / "submission.json"

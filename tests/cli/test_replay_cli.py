@@ -43,6 +43,7 @@ def _one_line_error(proc: CliResult) -> str:
     return assert_one_line_error(proc)
 
 
+@pytest.mark.slow
 def test_replay_prints_every_step_and_writes_the_png(runs, tmp_path):
     line = json.loads((runs["mapgpt"] / "episodes.jsonl").read_text().splitlines()[0])
     png = tmp_path / "ep.png"

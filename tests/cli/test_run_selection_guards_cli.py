@@ -60,6 +60,7 @@ def test_an_empty_or_blank_episodes_file_is_refused(
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow
 def test_the_dry_run_estimates_the_selection_the_run_would_make(data_dir: Path, tmp_path: Path) -> None:
     path, items = annotation_file(data_dir, tmp_path)
     base = ("run", "--llm", "gpt-4o", "--data-dir", str(data_dir), "--dry-run", "--format", "json")

@@ -74,6 +74,7 @@ def test_json_output_reproduces_the_official_summary(data_dir: Path, golden_rand
         assert key in first
 
 
+@pytest.mark.slow
 def test_several_paths_side_by_side(tmp_path: Path, data_dir: Path, golden_dir: Path) -> None:
     stop = golden_dir / "eval_reference" / "stop.json"
     shortest = golden_dir / "eval_reference" / "shortest.json"
@@ -236,6 +237,7 @@ def test_run_summary_renders_a_table_or_says_why_not(
 
 
 # -- intervals (--ci) -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, golden_random: Path) -> None:
     args = ["score", str(golden_random), "--data-dir", str(data_dir), "--ci", "--resamples", "2000", "--seed", "3"]
     data = json.loads(runner.invoke(app, [*args, "--format", "json"]).stdout)
@@ -259,6 +261,7 @@ def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, gol
     assert f"{summary['sr']:.1f} [{lo:.1f}, {hi:.1f}]" in table.stdout and "bootstrap" in table.stdout
 
 
+@pytest.mark.slow
 def test_ci_by_scan_in_json_and_side_by_side(data_dir: Path, golden_dir: Path) -> None:
     stop = golden_dir / "eval_reference" / "stop.json"
     shortest = golden_dir / "eval_reference" / "shortest.json"

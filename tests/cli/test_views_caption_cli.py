@@ -171,6 +171,7 @@ def test_a_server_that_refuses_json_formats_gets_text_replies_read_as_captions(i
     assert all(written[key] == expected_caption(d) for key, d in images["digests"].items())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
 def test_an_interrupted_run_keeps_what_it_received_and_the_rerun_asks_for_the_rest(images, tmp_path, how):
     out, cache_dir = tmp_path / "captions.json", tmp_path / "cache"

@@ -78,6 +78,7 @@ def test_explored_graph_is_the_walk_and_its_candidates(inputs):
     assert len({frozenset(e) for e in graph.edges}) == len(graph.edges)
 
 
+@pytest.mark.slow
 def test_step_numbers_sit_where_each_step_was_decided(inputs):
     inp = inputs["stairs"]
     labels = step_labels(inp.line)

@@ -48,6 +48,7 @@ def _start_and_wait(out: Path, at_least: int) -> subprocess.Popen[bytes]:
     pytest.fail(f"the render ended or stalled before {at_least} images (rc {proc.poll()})")
 
 
+@pytest.mark.slow
 def test_kill_9_mid_render_then_rerun_completes(tmp_path: Path) -> None:
     out = tmp_path / "views"
     proc = _start_and_wait(out, 40)
@@ -68,6 +69,7 @@ def test_kill_9_mid_render_then_rerun_completes(tmp_path: Path) -> None:
     assert not list(out.rglob(f".*{TEMP_MARK}*"))  # the killed writer's temp files are cleaned up
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_with_one_line(tmp_path: Path) -> None:
     out = tmp_path / "views"
     proc = _start_and_wait(out, 20)
@@ -80,6 +82,7 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path: Path) -> None:
     _complete_images(out)
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_images_and_refuses_other_settings(tmp_path: Path) -> None:
     out = tmp_path / "views"
     settings = ViewSettings(width_px=64, height_px=48)
