@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,9 +12,8 @@ from typer.testing import CliRunner
 
 from mapgpt_cli import __version__
 from mapgpt_cli.cli.app import app
-from tests.support.cli import run_mapgpt
+from tests.support.cli import run_mapgpt, run_mapgpt_process
 
-MAPGPT = Path(sys.executable).with_name("mapgpt")
 runner = CliRunner()
 
 
@@ -79,7 +76,7 @@ def test_version_and_debug_are_global_options() -> None:
 
 def test_entry_point_prints_the_version_and_debug_shows_tracebacks(tmp_path: Path) -> None:
     # The installed entry point: --version, and --debug read after a sub-command by main().
-    proc = subprocess.run([str(MAPGPT), "--version"], capture_output=True, text=True, timeout=60, check=False)
+    proc = run_mapgpt_process("--version", installed=True, timeout_s=60)
     assert proc.returncode == 0 and proc.stdout.strip() == f"mapgpt {__version__}"
     plain = run_mapgpt("score", str(tmp_path / "absent.json"), "--debug")
     assert plain.returncode == 1 and "Traceback" in plain.stderr  # --debug re-raises even a one-line error

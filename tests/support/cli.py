@@ -6,7 +6,7 @@ an interpreter start-up and the package's imports (about a second) for every com
 state a run could leave behind is put back afterwards: the environment (replaced whole, like a
 subprocess's env=), the current directory, sys.argv, the SIGTERM handler and warnings.showwarning.
 
-`run_mapgpt_process` is for what needs a real process: signals, kill -9, start-up time, `python -m`.
+`run_mapgpt_process` is for what needs a real process: start-up, the installed console script.
 Both return a `CliResult`, so `assert_one_line_error` checks either.
 """
 
@@ -27,6 +27,8 @@ from typer import testing as typer_testing
 
 # `python -m mapgpt_cli` is the console script of this interpreter, wherever pip put it.
 MAPGPT_MODULE = (sys.executable, "-m", "mapgpt_cli")
+# The console script pip installed beside this interpreter.
+MAPGPT_SCRIPT = Path(sys.executable).with_name("mapgpt")
 
 
 @dataclass(frozen=True)
@@ -36,11 +38,6 @@ class CliResult:
     returncode: int
     stdout: str
     stderr: str
-
-    @property
-    def stderr_lines(self) -> list[str]:
-        """The non-blank lines of stderr."""
-        return [line for line in self.stderr.splitlines() if line.strip()]
 
 
 def clean_env(drop_data: bool = False, **extra: str) -> dict[str, str]:
@@ -121,10 +118,12 @@ def run_mapgpt_process(
     env: Mapping[str, str] | None = None,
     cwd: Path | None = None,
     timeout_s: float = 120,
+    installed: bool = False,
 ) -> CliResult:
-    """Run `python -m mapgpt_cli ARGS` as a child process (for what needs a real process)."""
+    """Run `python -m mapgpt_cli ARGS` (or, installed=True, the `mapgpt` console script) as a child process."""
+    command = [str(MAPGPT_SCRIPT)] if installed else list(MAPGPT_MODULE)
     done = subprocess.run(
-        [*MAPGPT_MODULE, *(str(a) for a in args)],
+        [*command, *(str(a) for a in args)],
         capture_output=True,
         text=True,
         env=dict(env) if env is not None else None,

@@ -18,6 +18,7 @@ from mapgpt_cli.views.select import select_views
 from mapgpt_cli.views.skybox import demo_skybox_dir
 from mapgpt_cli.views.writer import TEMP_MARK, ViewSettings, prepare_out_dir
 from tests.reliability._support import default_sigint
+from tests.support.cli import run_mapgpt
 from tests.views.helpers import run_cli
 
 MAPGPT = str(Path(sys.executable).parent / "mapgpt")
@@ -57,12 +58,7 @@ def test_kill_9_mid_render_then_rerun_completes(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     survivors = _complete_images(out)  # whatever the kill left is whole
     assert 40 <= len(survivors) < DEMO_ALL_VIEWS
-    rerun = subprocess.run(
-        [MAPGPT, "views", "render", "--split", "demo", "--out", str(out), "--views", "all", *SMALL],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    rerun = run_mapgpt("views", "render", "--split", "demo", "--out", str(out), "--views", "all", *SMALL)
     assert rerun.returncode == 0, rerun.stderr
     assert f"({len(survivors)} already there)" in rerun.stderr
     assert len(_complete_images(out)) == DEMO_ALL_VIEWS
