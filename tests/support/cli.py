@@ -69,6 +69,11 @@ def _process_state(args: Sequence[str], cwd: Path | None) -> Iterator[None]:
     saved_argv, saved_cwd = sys.argv, os.getcwd()
     saved_sigterm = signal.getsignal(signal.SIGTERM)
     saved_showwarning = warnings.showwarning
+    # Click names the program after __main__'s package when there is one: under `python -m pytest`
+    # usage lines would read "python -m pytest.mapgpt"; the console script has none.
+    main_module = sys.modules["__main__"]
+    saved_package = getattr(main_module, "__package__", None)
+    main_module.__package__ = None
     sys.argv = ["mapgpt", *args]
     if cwd is not None:
         os.chdir(cwd)
@@ -77,6 +82,7 @@ def _process_state(args: Sequence[str], cwd: Path | None) -> Iterator[None]:
             yield
     finally:
         sys.argv = saved_argv
+        main_module.__package__ = saved_package
         os.chdir(saved_cwd)
         signal.signal(signal.SIGTERM, saved_sigterm)
         warnings.showwarning = saved_showwarning
