@@ -372,6 +372,7 @@ def test_a_busy_server_is_asked_again(server: MirrorServer, data_dir: Path, tmp_
     assert [o.rel_path for o in failed] == ["R2R/R2R_val_seen.json"] and "HTTP 503" in failed[0].message
 
 
+@pytest.mark.slow  # waits out a real Retry-After date: 2-3 s of wall time
 def test_retry_after_as_an_http_date_is_honoured(server: MirrorServer, tmp_path: Path) -> None:
     # Unread, the date would mean the fallback pause of 1 s; read, it means about 3 s.
     server.busy_retry_after = lambda: formatdate(math.ceil(time.time()) + 3, usegmt=True)
