@@ -16,6 +16,7 @@ from mapgpt_cli.errors import DataError
 SCAN_A, SCAN_B = "gZ6f7yhEvPG", "YmJkqBEsHnH"
 
 
+@pytest.mark.slow
 def test_real_data_counts_and_integrity(data_dir: Path) -> None:
     report = check_data(data_dir)
     assert report.ok and report.problems == () and report.warnings == ()

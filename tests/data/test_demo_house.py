@@ -388,6 +388,7 @@ def _generate(out: Path, *seed: str) -> dict[str, bytes]:
     return {rel: (out / rel).read_bytes() for rel in DEMO_FILES}
 
 
+@pytest.mark.slow
 def test_generator_is_deterministic_and_matches_the_package_data(tmp_path):
     first = _generate(tmp_path / "a")
     second = _generate(tmp_path / "b")

@@ -92,6 +92,7 @@ def test_navigable_locations_are_sorted_by_angular_distance() -> None:
     assert looking_down[1].rel_elevation_rad == pytest.approx(math.pi / 4 + math.pi / 6, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_every_neighbour_appears_exactly_once_on_all_90_scans(data_dir: Path) -> None:
     scans = (data_dir / "connectivity" / "scans.txt").read_text().split()
     assert len(scans) == 90
