@@ -6,8 +6,6 @@ import csv
 import io
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -23,8 +21,8 @@ from mapgpt_cli.eval.summary import summarize
 from mapgpt_cli.report.tables import ScoreTable, render_json
 from mapgpt_cli.sim.scan import load_scan
 from tests.support import trajectories
+from tests.support.cli import CliResult, assert_one_line_error, run_mapgpt
 
-MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 runner = CliRunner()
 
 
@@ -43,18 +41,9 @@ def oracle_entries(data_dir: Path) -> list[dict]:
     return trajectories.oracle_entries(data_dir, load_episodes(data_dir, "r2r", "val_unseen")[:6])
 
 
-def mapgpt(*args: str, env_extra: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"} | (env_extra or {})
-    return subprocess.run([MAPGPT, *args], capture_output=True, text=True, env=env, timeout=120)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    assert result.returncode != 0
-    assert "Traceback" not in result.stderr + result.stdout
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], (fragment, lines[0])
+def mapgpt(*args: str) -> CliResult:
+    # No $MAPGPT_DATA: every case names its data folder (or none) itself.
+    return run_mapgpt(*args, env={k: v for k, v in os.environ.items() if k != "MAPGPT_DATA"})
 
 
 # -- formats ----------------------------------------------------------------------------------------
@@ -85,6 +74,7 @@ def test_json_output_reproduces_the_official_summary(data_dir: Path, golden_rand
         assert key in first
 
 
+@pytest.mark.slow
 def test_several_paths_side_by_side(tmp_path: Path, data_dir: Path, golden_dir: Path) -> None:
     stop = golden_dir / "eval_reference" / "stop.json"
     shortest = golden_dir / "eval_reference" / "shortest.json"
@@ -247,6 +237,7 @@ def test_run_summary_renders_a_table_or_says_why_not(
 
 
 # -- intervals (--ci) -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, golden_random: Path) -> None:
     args = ["score", str(golden_random), "--data-dir", str(data_dir), "--ci", "--resamples", "2000", "--seed", "3"]
     data = json.loads(runner.invoke(app, [*args, "--format", "json"]).stdout)
@@ -270,6 +261,7 @@ def test_ci_adds_an_interval_to_every_metric_in_every_format(data_dir: Path, gol
     assert f"{summary['sr']:.1f} [{lo:.1f}, {hi:.1f}]" in table.stdout and "bootstrap" in table.stdout
 
 
+@pytest.mark.slow
 def test_ci_by_scan_in_json_and_side_by_side(data_dir: Path, golden_dir: Path) -> None:
     stop = golden_dir / "eval_reference" / "stop.json"
     shortest = golden_dir / "eval_reference" / "shortest.json"
