@@ -3,7 +3,7 @@
 This module is the only writer of a run directory. Every episode is one JSON line written with a
 single append, flushed and fsynced, so a crash loses at most the episode in flight; a torn last
 line left by a crash is detected and dropped when the run is opened again. A record is replaced
-(`--retry-failed`) by appending its successor: the last record of an episode counts (records.py),
+(`--retry-failed`) by appending its successor: the last record of an episode counts (episode_lines.py),
 and the file is compacted only by an atomic rename of a complete, fsynced copy.
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError, cannot_write
-from mapgpt_cli.runs.records import (
+from mapgpt_cli.runs.episode_lines import (
     UNREADABLE,
     EpisodeLines,
     UnreadableLine,

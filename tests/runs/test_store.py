@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.runs.records import UNREADABLE
+from mapgpt_cli.runs.episode_lines import UNREADABLE
 from mapgpt_cli.runs.store import EPISODES, RunStore, TornLineWarning, UnreadableLineWarning, load_run, read_summary
 
 
