@@ -162,6 +162,7 @@ class Selection(_SelectionRequired, total=False):
 
     count: Annotated[int, "how many episodes that selects"]
     shard: Annotated[str, "--shard, e.g. 2/4"]
+    merged_shards: Annotated[list[str], "the shards `score --merge` read together (in memory, never written)"]
 
 
 class AgentRecord(TypedDict):
@@ -209,6 +210,10 @@ class RunIdentity(TypedDict, total=False):
     split: Annotated[str, "the split"]
     max_steps: Annotated[int, "--max-steps"]
     seed: Annotated[int, "--seed"]
+    objects: Annotated[str, "--objects, only when not the default of the dataset and split"]
+    captions_file: Annotated[str | None, "--captions-file"]
+    episodes_file_sha256: Annotated[str, "sha256 of --episodes-file, so other contents under one path are refused"]
+    prompts_sha256: Annotated[str, "sha256 of --prompts-file, so an edited template is refused"]
 
 
 class _ManifestRequired(TypedDict):
@@ -274,7 +279,7 @@ class RunTotals(_RunTotalsRequired, total=False):
     reasoning_tokens: Annotated[int, "of completion_tokens, hidden reasoning"]
     wall_time_s: Annotated[float, "seconds of the last session"]
     interrupted: Annotated[bool, "the session was interrupted (Ctrl-C); only then"]
-    llm: Annotated[dict[str, float], "the client's counters: http_calls, cache_hits, rate_limited, ..."]
+    llm: Annotated[dict[str, int], "the client's counters: http_calls, cache_hits, rate_limited, ..."]
     retry: Annotated[RetryRecord, "what a --retry-failed session did"]
     request: Annotated[JsonObject, "where each request parameter's fallback ladder ended"]
     sweep: Annotated[str, "the sweep folder that ran it"]

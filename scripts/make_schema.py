@@ -1,7 +1,7 @@
 """Write docs/schema/*.schema.json and the field tables of docs/records.md from mapgpt_cli/records.py.
 
-    python scripts/make_schema.py          # rewrite them
-    python scripts/make_schema.py --check  # exit 1 when they are out of date
+python scripts/make_schema.py          # rewrite them
+python scripts/make_schema.py --check  # exit 1 when they are out of date
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ def expected_files() -> dict[Path, str]:
 
 
 def main(argv: list[str]) -> int:
-    stale = [path for path, text in expected_files().items() if not path.exists() or path.read_text(encoding="utf-8") != text]
+    stale = [
+        path for path, text in expected_files().items() if not path.exists() or path.read_text(encoding="utf-8") != text
+    ]
     if "--check" in argv:
         for path in stale:
             print(f"{path.relative_to(ROOT)} is out of date; run python scripts/make_schema.py", file=sys.stderr)

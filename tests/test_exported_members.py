@@ -17,7 +17,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
 EXPORTED = {
     "mapgpt_cli.agent": [
         "Agent", "AgentHandle", "Decision", "EpisodeRun", "MapGPTAgent", "MapGPTConfig", "OracleAgent",
-        "PromptConfig", "RandomAgent", "STATUS_API_ERROR", "STATUS_OK", "STATUS_PARSE_FALLBACK", "StepRecord",
+        "PromptConfig", "RandomAgent", "StepRecord",
         "StopAgent", "TopologicalMap", "build_agent", "build_prompt", "heuristic_agent", "parse_action_options",
         "parse_reply", "run_episode",
     ],

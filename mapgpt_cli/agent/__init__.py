@@ -21,9 +21,6 @@ if TYPE_CHECKING:
     from mapgpt_cli.agent.factory import build_agent as build_agent
     from mapgpt_cli.agent.handle import AgentHandle as AgentHandle
     from mapgpt_cli.agent.heuristic.reply import heuristic_agent as heuristic_agent
-    from mapgpt_cli.agent.loop import STATUS_API_ERROR as STATUS_API_ERROR
-    from mapgpt_cli.agent.loop import STATUS_OK as STATUS_OK
-    from mapgpt_cli.agent.loop import STATUS_PARSE_FALLBACK as STATUS_PARSE_FALLBACK
     from mapgpt_cli.agent.loop import EpisodeRun as EpisodeRun
     from mapgpt_cli.agent.loop import run_episode as run_episode
     from mapgpt_cli.agent.mapgpt import MapGPTAgent as MapGPTAgent

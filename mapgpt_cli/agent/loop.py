@@ -7,13 +7,9 @@ from dataclasses import dataclass, field
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Agent, StepRecord
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import FatalLLMError, LLMError
+from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator
-
-STATUS_OK = "ok"
-STATUS_API_ERROR = "api_error"
-STATUS_PARSE_FALLBACK = "parse_fallback"
-ENDED_BY_IMAGE_LIMIT = "image_limit"  # --image-overflow stop ended the episode
 
 
 @dataclass(frozen=True)
@@ -23,7 +19,7 @@ class EpisodeRun:
     episode: Episode
     trajectory: list[tuple[str, float, float]]  # (viewpoint, heading_rad, elevation_rad), start first
     steps: list[StepRecord] = field(default_factory=list)
-    status: str = STATUS_OK
+    status: EpisodeStatus = EpisodeStatus.OK
     error: str | None = None
     ended_by: str | None = None  # ENDED_BY_IMAGE_LIMIT; None for a stop, the step limit or an API error
 
@@ -41,20 +37,22 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     policy = agent.start_episode(episode, scan)
     steps: list[StepRecord] = []
-    status, error, ended_by = STATUS_OK, None, None
+    status: EpisodeStatus = EpisodeStatus.OK
+    error: str | None = None
+    ended_by: str | None = None
     for step in range(max_steps):
         try:
             decision = await policy.decide(sim, step)
         except LLMError as exc:
             if isinstance(exc, FatalLLMError):
                 raise
-            status, error = STATUS_API_ERROR, str(exc)
+            status, error = EpisodeStatus.API_ERROR, str(exc)
             steps.append(StepRecord(step=step, viewpoint=sim.state.viewpoint, action="error", error=error))
             break
         if decision.record is not None:
             steps.append(decision.record)
-            if decision.record.parse_status.startswith("fallback") and status == STATUS_OK:
-                status = STATUS_PARSE_FALLBACK
+            if decision.record.parse_status.startswith("fallback") and status == EpisodeStatus.OK:
+                status = EpisodeStatus.PARSE_FALLBACK
             if decision.record.parse_status == PARSE_IMAGE_LIMIT:
                 ended_by = ENDED_BY_IMAGE_LIMIT
         if decision.stop:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,6 +20,7 @@ from mapgpt_cli.cli.score import render_run_summary
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.ratelimit_headers import format_seconds
+from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.report.usage import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
 from mapgpt_cli.runs.retry import RetryInterrupted, retry_config
@@ -281,7 +282,7 @@ def _answers_were_429(count: int) -> str:
     return "1 answer was 429" if count == 1 else f"{count} answers were 429"
 
 
-def request_notes(run: dict[str, Any]) -> list[str]:
+def request_notes(run: Mapping[str, Any]) -> list[str]:
     """Closing lines on how the requests were sent: parameters the server refused, greedy or not."""
     notes = []
     request = run.get("request") or {}
@@ -320,7 +321,7 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
         p = shown["progress"]
         progress.update(task_id, stats=(_stats_text(p) if p is not None else "") + shown["hold"])
 
-    def on_episode(line: dict[str, Any], p: RunProgress) -> None:
+    def on_episode(line: EpisodeRecord, p: RunProgress) -> None:
         shown["progress"] = p
         progress.update(task_id, completed=p.done)
         show_stats()

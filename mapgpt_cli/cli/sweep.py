@@ -21,6 +21,7 @@ from mapgpt_cli.cli.progress import counting_bar
 from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS, run_command
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
+from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.sweep_spec import (
     SPEC_FILE,
@@ -227,7 +228,7 @@ def _run(spec: SweepSpec, quiet: bool) -> None:
         if progress is not None:
             task.append(progress.add_task("sweep", total=sum(c.total for c in counters), stats=""))
 
-    def on_episode(index: int, line: dict[str, Any], p: RunProgress) -> None:
+    def on_episode(index: int, line: EpisodeRecord, p: RunProgress) -> None:
         done[index] = p.done
         if progress is not None and task:
             progress.update(task[0], completed=sum(done), stats=f"cells {min(done)}..{max(done)} done")

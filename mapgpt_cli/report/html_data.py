@@ -20,6 +20,7 @@ from urllib.parse import quote
 
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import DataError
+from mapgpt_cli.records import EpisodeRecord, EpisodeStatus
 from mapgpt_cli.report.plot import explored_graph
 from mapgpt_cli.report.replay import EpisodeReplay, build_replay, goal_viewpoints
 from mapgpt_cli.sim.scan import Scan
@@ -143,7 +144,7 @@ def outcome(line: Mapping[str, Any]) -> dict[str, Any]:
     """The row values of one episode: success, NE, SPL, moves, backtracked, status, parse fallback."""
     metrics = line.get("metrics") or {}
     steps = line.get("steps") or ()
-    fallback = line.get("status") == "parse_fallback" or any(
+    fallback = line.get("status") == EpisodeStatus.PARSE_FALLBACK or any(
         str(s.get("parse_status", "")).startswith("fallback") for s in steps
     )
     success = metrics.get("success")
@@ -161,12 +162,12 @@ def outcome(line: Mapping[str, Any]) -> dict[str, Any]:
 def episode_record(
     scan: Scan,
     episode: Episode,
-    line: Mapping[str, Any],
+    line: EpisodeRecord,
     images: ImageTable | None,
     target: str | None = None,
 ) -> dict[str, Any]:
     """Everything the detail view of one episode shows (rendered lazily by the page's script)."""
-    replay = build_replay(scan, episode, dict(line))
+    replay = build_replay(scan, episode, line)
     record: dict[str, Any] = {
         "id": replay.instr_id,
         "scan": replay.scan,

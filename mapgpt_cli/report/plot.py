@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -20,6 +20,7 @@ import numpy as np
 
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError, cannot_write, require_folder_of
+from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.report.replay import goal_viewpoints
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import panorama_candidates
@@ -86,7 +87,7 @@ def explored_graph(scan: Scan, trajectory: Sequence[str]) -> ExploredGraph:
     return ExploredGraph(stood=stood, candidates=tuple(seen), edges=tuple(edges.values()))
 
 
-def step_labels(line: dict[str, Any]) -> dict[str, list[int]]:
+def step_labels(line: EpisodeRecord) -> dict[str, list[int]]:
     """viewpoint -> the step numbers decided there (a place visited twice gets both)."""
     labels: dict[str, list[int]] = defaultdict(list)
     for k, record in enumerate(line.get("steps") or ()):
@@ -138,8 +139,8 @@ def _overlap_area(a: Any, b: Any) -> float:
     return float(max(width, 0.0) * max(height, 0.0))
 
 
-def _title(episode: Episode, line: dict[str, Any], target: str | None = None, agent: str | None = None) -> str:
-    metrics = line.get("metrics") or {}
+def _title(episode: Episode, line: EpisodeRecord, target: str | None = None, agent: str | None = None) -> str:
+    metrics: Mapping[str, Any] = line.get("metrics") or {}
     head = f"{line.get('instr_id', episode.instr_id)}   ({episode.scan}, {agent or 'agent ' + str(line.get('agent', '?'))})"
     if target:
         head += f"\ntarget: {target}"
@@ -162,7 +163,7 @@ def require_matplotlib() -> None:
 
 
 def build_episode_figure(
-    scan: Scan, episode: Episode, line: dict[str, Any], *, target: str | None = None, agent: str | None = None
+    scan: Scan, episode: Episode, line: EpisodeRecord, *, target: str | None = None, agent: str | None = None
 ) -> Figure:
     """The top-down figure of one episode (not saved); see draw_episode_png (`agent`: runs.manifest.agent_label)."""
     require_matplotlib()
@@ -286,7 +287,7 @@ def _colours(cmap: str, norm: Any, values: np.ndarray) -> np.ndarray:
 def draw_episode_png(
     scan: Scan,
     episode: Episode,
-    line: dict[str, Any],
+    line: EpisodeRecord,
     path: Path,
     *,
     target: str | None = None,

@@ -9,7 +9,7 @@ the goal after every step (R2R: to the goal viewpoint; REVERIE: to the nearest g
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +17,7 @@ from typing import Any
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import object_name
 from mapgpt_cli.errors import DataError
+from mapgpt_cli.records import EpisodeRecord, Manifest, MetricsLine, StepLine
 from mapgpt_cli.runs.lookup import (
     DEFAULT_RUNS_ROOT,
     episode_line,
@@ -88,7 +89,7 @@ class EpisodeReplay:
     start_distance_m: float | None
     steps: tuple[StepView, ...]
     trajectory: tuple[str, ...]
-    metrics: dict[str, Any] | None
+    metrics: MetricsLine | None
     prompt_tokens: int = 0
     completion_tokens: int = 0
     cost_usd: float = 0.0
@@ -107,8 +108,8 @@ class ReplayInputs:
     """A run's episode line with the Episode record and the scan it ran on."""
 
     run_dir: Path
-    manifest: dict[str, Any]
-    line: dict[str, Any]
+    manifest: Manifest
+    line: EpisodeRecord
     episode: Episode
     scan: Scan
     data_dir: Path
@@ -133,7 +134,7 @@ def distance_to_goal_m(scan: Scan, goals: Sequence[str], viewpoint: str) -> floa
     return float(min(distances[scan.idx(g)] for g in known))
 
 
-def _place_id(record: dict[str, Any], previous: dict[str, Any] | None) -> int | None:
+def _place_id(record: StepLine, previous: StepLine | None) -> int | None:
     """The current place id as the prompt knows it: the last entry of its trajectory.
 
     Without a trajectory section (map mode none) the start is Place 0 and every later place is
@@ -152,7 +153,7 @@ def _place_id(record: dict[str, Any], previous: dict[str, Any] | None) -> int | 
     return int(match.group(1)) if match else None
 
 
-def _require(line: dict[str, Any], key: str) -> Any:
+def _require(line: Mapping[str, Any], key: str) -> Any:
     try:
         return line[key]
     except (KeyError, TypeError):
@@ -172,7 +173,7 @@ def target_label(data_dir: Path | None, episode: Episode) -> str | None:
 def build_replay(
     scan: Scan,
     episode: Episode,
-    line: dict[str, Any],
+    line: EpisodeRecord,
     *,
     data_dir: Path | None = None,
     objects: str | None = None,
@@ -187,7 +188,7 @@ def build_replay(
         scan.idx(viewpoint)  # an unknown viewpoint is a DataError naming it, not a KeyError later
     here = start
     steps: list[StepView] = []
-    previous: dict[str, Any] | None = None
+    previous: StepLine | None = None
     for record in records:
         viewpoint = record.get("viewpoint") or here
         moved = tuple(record.get("moved_to") or ())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from rich.console import Group, RenderableType
@@ -212,7 +213,7 @@ def _metrics_table(replay: EpisodeReplay) -> RenderableType:
     table = Table(title="Episode metrics", title_justify="left", show_header=False)
     table.add_column(style="bold")
     table.add_column(justify="right")
-    metrics = replay.metrics or {}
+    metrics: Mapping[str, Any] = replay.metrics or {}  # a record may hold keys of a later release
     if not metrics:
         table.add_row("scores", "not scored (this split has no ground truth)")
     listed = {key for key, _, _ in METRIC_ROWS}

@@ -15,7 +15,10 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import cast
+
+from mapgpt_cli.errors import DataError
+from mapgpt_cli.records import EpisodeRecord, unreadable_version
 
 UNREADABLE = "episodes.unreadable.jsonl"  # where a resuming run keeps the lines it could not read
 
@@ -40,7 +43,7 @@ class UnreadableLine:
 class EpisodeLines:
     """episodes.jsonl read back: the record that counts for each episode, and what could not be used."""
 
-    records: dict[str, dict[str, Any]]  # instr_id -> its last record, in the file order of those records
+    records: dict[str, EpisodeRecord]  # instr_id -> its last record, in the file order of those records
     raw: dict[str, bytes]  # instr_id -> that record's line as written (no newline)
     unreadable: tuple[UnreadableLine, ...] = ()
     torn: bool = False  # the last line was cut short by a crash
@@ -64,7 +67,7 @@ def _readable_id(raw: bytes) -> str | None:
     return value if isinstance(value, str) and value else None
 
 
-def _record(raw: bytes) -> dict[str, Any] | None:
+def _record(raw: bytes) -> EpisodeRecord | None:
     """The episode record on a line, or None when the line is not one."""
     try:
         value = json.loads(raw)
@@ -72,16 +75,20 @@ def _record(raw: bytes) -> dict[str, Any] | None:
         return None
     if not isinstance(value, dict) or not isinstance(value.get("instr_id"), str):
         return None
-    return value
+    return cast(EpisodeRecord, value)
 
 
 def read_episode_lines(path: Path) -> EpisodeLines:
-    """Parse episodes.jsonl without changing it; an absent file holds no records."""
+    """Parse episodes.jsonl without changing it; an absent file holds no records.
+
+    A record of a schema version this release cannot read is a DataError: it is no damaged line
+    that a resume may move aside and run again.
+    """
     if not path.exists():
         return EpisodeLines(records={}, raw={})
     lines = path.read_bytes().split(b"\n")
     tail = lines.pop()  # bytes after the last newline: empty unless a write was cut short
-    records: dict[str, dict[str, Any]] = {}
+    records: dict[str, EpisodeRecord] = {}
     raws: dict[str, bytes] = {}
     unreadable: list[UnreadableLine] = []
     good_end, torn, superseded = 0, bool(tail.strip()), 0
@@ -94,6 +101,9 @@ def read_episode_lines(path: Path) -> EpisodeLines:
             if record is None:
                 unreadable.append(UnreadableLine(number=number, instr_id=_readable_id(raw), raw=raw))
             else:
+                why = unreadable_version(record)
+                if why is not None:
+                    raise DataError(f"{path} line {number}: {why}")
                 iid = record["instr_id"]
                 if iid in records:
                     superseded += 1
@@ -118,7 +128,7 @@ def _is_json(raw: bytes) -> bool:
     return True
 
 
-def encode_record(record: dict[str, Any]) -> bytes:
+def encode_record(record: EpisodeRecord) -> bytes:
     """One record as its line in episodes.jsonl (compact JSON, UTF-8, no newline)."""
     return json.dumps(record, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
 

@@ -38,6 +38,7 @@ from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.tokens import (
     tokenizer_for,
 )
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, walk_tokens
@@ -155,22 +156,22 @@ def read_like_run(run_dir: Path) -> LikeRun:
         run = load_run(run_dir)
     except DataError as exc:
         raise DataError(f"--like {run_dir}: {exc}") from None
-    episodes = [ep for ep in run.episodes if ep.get("status") != "api_error" and ep.get("steps")]
+    episodes = [ep for ep in run.episodes if ep.get("status") != EpisodeStatus.API_ERROR and ep.get("steps")]
     steps = [s for ep in episodes for s in ep["steps"] if s.get("completion_tokens")]
     if not steps:
         raise DataError(f"--like {run_dir}: no finished episode with model replies; give a run made with a model")
     per_episode = [
-        statistics.fmean(s["completion_tokens"] for s in ep["steps"] if s.get("completion_tokens"))
+        statistics.fmean(s["completion_tokens"] or 0 for s in ep["steps"] if s.get("completion_tokens"))
         for ep in episodes
         if any(s.get("completion_tokens") for s in ep["steps"])
     ]
-    mean_out = statistics.fmean(s["completion_tokens"] for s in steps)
+    mean_out = statistics.fmean(s["completion_tokens"] or 0 for s in steps)
     output = Range(
         min(mean_out, _quantile(per_episode, LOW_QUANTILE)),
         mean_out,
         max(mean_out, _quantile(per_episode, HIGH_QUANTILE)),
     )
-    plans = sorted((s["plan"] for s in steps if s.get("plan")), key=len)
+    plans = sorted((plan for s in steps if (plan := s.get("plan"))), key=len)
     latencies = [s["latency_s"] for s in steps if not s.get("cache_hit") and s.get("latency_s")]
     return LikeRun(
         path=Path(run_dir),
@@ -179,7 +180,8 @@ def read_like_run(run_dir: Path) -> LikeRun:
         plan=plans[len(plans) // 2] if plans else None,
         latency_s=statistics.fmean(latencies) if latencies else None,
         config=dict(run.manifest.get("config") or {}),
-        reasoning_share=sum(s.get("reasoning_tokens") or 0 for s in steps) / sum(s["completion_tokens"] for s in steps),
+        reasoning_share=sum(s.get("reasoning_tokens") or 0 for s in steps)
+        / sum(s["completion_tokens"] or 0 for s in steps),
     )
 
 

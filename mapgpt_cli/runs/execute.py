@@ -5,10 +5,10 @@ from __future__ import annotations
 import asyncio
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
@@ -19,6 +19,19 @@ from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
 from mapgpt_cli.plugins import agent_entries
+from mapgpt_cli.records import (
+    ENDED_BY_IMAGE_LIMIT,
+    SCHEMA_VERSION,
+    AgentRecord,
+    CaptionsRecord,
+    EpisodeRecord,
+    EpisodeStatus,
+    Manifest,
+    RunIdentity,
+    RunSummary,
+    RunTotals,
+    Selection,
+)
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
@@ -46,7 +59,7 @@ SUBSET_SOURCES = {"72scenes": ["train", "val_unseen"], "val_unseen_500": ["val_u
 class RunResult:
     run_dir: Path
     progress: RunProgress
-    summary: dict[str, Any]
+    summary: RunSummary
     run: LoadedRun  # the finished episodes of the selection, in memory, as load_run would read them
     retried: int = 0  # failed episodes re-run by --retry-failed
     retry: RetryTally | None = None  # what --retry-failed did (None: not a retry, or nothing to re-run)
@@ -148,7 +161,7 @@ def _batch_settings(
     )
 
 
-def _counters(lines: list[dict[str, Any]]) -> RunProgress:
+def _counters(lines: list[EpisodeRecord]) -> RunProgress:
     counted = RunProgress(total=len(lines))
     for line in lines:
         counted.add(line)
@@ -163,7 +176,7 @@ class RunPlan:
     data_dir: Path
     episodes: list[Episode]
     run_dir: Path
-    manifest: dict[str, Any]
+    manifest: Manifest
     nothing_to_retry: bool = False  # --retry-failed found no failed or unfinished episode
 
 
@@ -178,7 +191,12 @@ def plan_run(config: RunConfig) -> RunPlan:
     if config.retry_failed and not episodes_to_retry(run_dir, episodes):
         # Nothing failed or unfinished: no client is built, no key asked for.
         return RunPlan(
-            config=config, data_dir=data_dir, episodes=episodes, run_dir=run_dir, manifest={}, nothing_to_retry=True
+            config=config,
+            data_dir=data_dir,
+            episodes=episodes,
+            run_dir=run_dir,
+            manifest=cast(Manifest, {}),
+            nothing_to_retry=True,
         )
     captions = check_caption_coverage(config, data_dir, episodes)  # before any request, key or folder
     splits = [] if source is not None else SUBSET_SOURCES.get(config.split, [config.split])
@@ -191,22 +209,22 @@ def plan_run(config: RunConfig) -> RunPlan:
     if prompts_sha256 is not None:
         recorded["config"]["prompts_sha256"] = prompts_sha256  # so is an edited prompt template
     manifest = build_manifest(
-        recorded["config"],
-        selection={**recorded["selection"], "count": len(episodes)},
+        cast(RunIdentity, recorded["config"]),
+        selection=cast(Selection, {**recorded["selection"], "count": len(episodes)}),
         data_dir=data_dir,
         data_files=data_checksums(data_dir, config.dataset.value, splits, episodes),
     )
     manifest["agent"] = agent_record(config)
     if captions is not None:
-        manifest["captions"] = captions  # how much of what the agent is shown the file describes
+        manifest["captions"] = cast(CaptionsRecord, captions)  # how much of what the agent is shown the file describes
     if source is not None:
         manifest["episodes_file"] = {"path": str(source.path), "sha256": source.sha256}
-    if prompts is not None:
+    if prompts is not None and prompts_sha256 is not None:
         manifest["prompts"] = {"path": str(prompts), "sha256": prompts_sha256}
     return RunPlan(config=config, data_dir=data_dir, episodes=episodes, run_dir=run_dir, manifest=manifest)
 
 
-def agent_record(config: RunConfig) -> dict[str, Any]:
+def agent_record(config: RunConfig) -> AgentRecord:
     """What the manifest records of the agent apart from the model: its name, all its options, its package."""
     name = config.agent.agent_name
     entry = agent_entries().get(name)
@@ -227,43 +245,46 @@ def finish_run(
     request: dict[str, Any],
     wall_time_s: float | None = None,
     interrupted: bool = False,
-) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+) -> tuple[list[EpisodeRecord], RunSummary]:
     """Write summary.json for the finished episodes of the selection; (their lines, the summary).
 
     An `interrupted` session writes it too (marked so), but leaves the manifest without `finished_at`.
     """
     lines = [store.finished[ep.instr_id] for ep in episodes if ep.instr_id in store.finished]
     counted = _counters(lines)
-    summary = summarize_lines(lines)
-    summary["run"] = {
-        "episodes_requested": len(episodes),
-        "episodes_finished": len(lines),
-        "stopped_by_cost_limit": stopped_by_cost_limit,
-        "api_errors": counted.api_errors,
-        "parse_fallbacks": counted.parse_fallbacks,
-        "parse_fallback_episodes": sum(1 for line in lines if line["status"] == "parse_fallback"),
-        "image_limit_episodes": sum(1 for line in lines if line.get("ended_by") == "image_limit"),
-        "retries": sum(line.get("retries", 0) for line in lines),
-        "prompt_tokens": counted.prompt_tokens,
-        "completion_tokens": counted.completion_tokens,
-        "cached_prompt_tokens": counted.cached_prompt_tokens,
-        "reasoning_tokens": counted.reasoning_tokens,
-        "cost_usd": counted.cost_usd,
-        **({"wall_time_s": round(wall_time_s, 3)} if wall_time_s is not None else {}),  # of this session only
-        **({"interrupted": True} if interrupted else {}),
-        **stats,
-    }
+    totals = cast(
+        RunTotals,
+        {
+            "episodes_requested": len(episodes),
+            "episodes_finished": len(lines),
+            "stopped_by_cost_limit": stopped_by_cost_limit,
+            "api_errors": counted.api_errors,
+            "parse_fallbacks": counted.parse_fallbacks,
+            "parse_fallback_episodes": sum(1 for line in lines if line["status"] == EpisodeStatus.PARSE_FALLBACK),
+            "image_limit_episodes": sum(1 for line in lines if line.get("ended_by") == ENDED_BY_IMAGE_LIMIT),
+            "retries": sum(line.get("retries", 0) for line in lines),
+            "prompt_tokens": counted.prompt_tokens,
+            "completion_tokens": counted.completion_tokens,
+            "cached_prompt_tokens": counted.cached_prompt_tokens,
+            "reasoning_tokens": counted.reasoning_tokens,
+            "cost_usd": counted.cost_usd,
+            **({"wall_time_s": round(wall_time_s, 3)} if wall_time_s is not None else {}),  # of this session only
+            **({"interrupted": True} if interrupted else {}),
+            **stats,  # the agent handle's counters (llm), retry, sweep, merged_shards
+        },
+    )
     if request:
         # Where each request parameter's ladder ended (e.g. json_object, max_completion_tokens, no temperature).
-        summary["run"]["request"] = request
+        totals["request"] = request
         store.manifest["request"] = request
+    summary = cast(RunSummary, {"schema_version": SCHEMA_VERSION, **summarize_lines(lines), "run": totals})
     store.finish(summary, None if interrupted else now_iso())
     return lines, summary
 
 
 def execute_run(
     config: RunConfig,
-    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+    on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None,
     on_start: Callable[[RunProgress, Path], None] | None = None,
     on_batch: Callable[[RoundStatus], None] | None = None,
     on_hold: Callable[[float], None] | None = None,
@@ -376,7 +397,7 @@ def _nothing_to_retry(plan: RunPlan) -> RunResult:
     if summary is None or not loaded.manifest.get("finished_at"):
         store = RunStore.open(run_dir, {**loaded.manifest, "started_at": now_iso()})
         try:
-            earlier = (summary or {}).get("run") or {}
+            earlier: Mapping[str, Any] = (summary.get("run") if summary else None) or {}
             lines, summary = finish_run(
                 store,
                 episodes,
@@ -409,7 +430,7 @@ async def _run(
     store: RunStore,
     data_dir: Path,
     config: RunConfig,
-    on_episode: Callable[[dict[str, Any], RunProgress], None] | None,
+    on_episode: Callable[[EpisodeRecord, RunProgress], None] | None,
 ) -> RunOutcome:
     try:
         return await run_episodes(

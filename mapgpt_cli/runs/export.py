@@ -16,8 +16,8 @@ from typing import Any
 from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import DataError
+from mapgpt_cli.records import FAILED_STATUSES, EpisodeRecord
 from mapgpt_cli.runs.lookup import load_run_quietly
-from mapgpt_cli.runs.retry import FAILED_STATUSES
 from mapgpt_cli.runs.scoring import run_data_dir
 from mapgpt_cli.runs.store import atomic_write_json
 
@@ -35,7 +35,7 @@ class Export:
     notes: tuple[str, ...] = ()
 
 
-def submission_entries(lines: list[dict[str, Any]], order: list[str]) -> list[dict[str, Any]]:
+def submission_entries(lines: list[EpisodeRecord], order: list[str]) -> list[dict[str, Any]]:
     """One `{"instr_id", "trajectory"}` per finished episode, in the split's order (unknown ids last)."""
     rank = {instr_id: k for k, instr_id in enumerate(order)}
     ordered = sorted(lines, key=lambda line: rank.get(str(line["instr_id"]), len(rank)))

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any
 
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.episodes_file import recorded_episodes
 from mapgpt_cli.data.paths import DEMO_SPLIT, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
+from mapgpt_cli.records import EpisodeRecord, Manifest
 from mapgpt_cli.runs.store import EPISODES, MANIFEST, LoadedRun, RunFileWarning, load_run
 
 DEFAULT_RUNS_ROOT = Path("runs")  # where `mapgpt run` puts run directories by default, relative to the cwd
@@ -51,7 +51,7 @@ def find_run_with_episode(instr_id: str, runs_root: Path = DEFAULT_RUNS_ROOT) ->
     )
 
 
-def episode_line(run: LoadedRun, instr_id: str) -> dict[str, Any]:
+def episode_line(run: LoadedRun, instr_id: str) -> EpisodeRecord:
     """The line of one episode in a loaded run; an unknown id says how many episodes the run has."""
     for line in run.episodes:
         if line.get("instr_id") == instr_id:
@@ -70,7 +70,7 @@ def episode_line(run: LoadedRun, instr_id: str) -> dict[str, Any]:
     )
 
 
-def run_data_dir(manifest: dict[str, Any], run_dir: Path, data_dir: Path | None) -> Path:
+def run_data_dir(manifest: Manifest, run_dir: Path, data_dir: Path | None) -> Path:
     """The data folder to replay with: --data-dir, the packaged demo house, or the manifest's folder."""
     split = manifest.get("split")
     if data_dir is not None:

@@ -18,13 +18,14 @@ from mapgpt_cli.data.episodes import Episode, split_file
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.plugins import DEFAULT_AGENT, legacy_agent
+from mapgpt_cli.records import SCHEMA_VERSION, Manifest, RunIdentity, Selection
 
 
 def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def config_digest(config: dict[str, Any]) -> str:
+def config_digest(config: RunIdentity | dict[str, Any]) -> str:
     """A short stable hash of a run configuration (names the default run directory)."""
     blob = json.dumps(config, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()[:8]
@@ -56,11 +57,10 @@ def data_checksums(data_dir: Path, dataset: str, splits: list[str], episodes: li
     return {str(p.relative_to(data_dir)): file_sha256(p) for p in files if p.exists()}
 
 
-def build_manifest(
-    config: dict[str, Any], selection: dict[str, Any], data_dir: Path, data_files: dict[str, str]
-) -> dict[str, Any]:
+def build_manifest(config: RunIdentity, selection: Selection, data_dir: Path, data_files: dict[str, str]) -> Manifest:
     """The manifest of a new run. `config` is what must match to resume; it never holds a key."""
     return {
+        "schema_version": SCHEMA_VERSION,
         "toolkit": "mapgpt",
         "toolkit_version": __version__,
         "python": platform.python_version(),
@@ -75,7 +75,7 @@ def build_manifest(
     }
 
 
-def recorded_agent(manifest: dict[str, Any]) -> str:
+def recorded_agent(manifest: Manifest) -> str:
     """The agent a manifest's configuration names: `agent`, else the one an old-style `llm` names, else mapgpt."""
     config = manifest.get("config") or {}
     if config.get("agent"):
@@ -84,14 +84,14 @@ def recorded_agent(manifest: dict[str, Any]) -> str:
     return legacy_agent(llm) or (DEFAULT_AGENT if llm else "?")
 
 
-def _recorded_spec(manifest: dict[str, Any]) -> AgentSpec[Any] | None:
+def _recorded_spec(manifest: Manifest) -> AgentSpec[Any] | None:
     try:
         return agent_spec(recorded_agent(manifest))
     except ConfigError:  # an agent no longer installed: its run still scores and replays
         return None
 
 
-def object_source_label(manifest: dict[str, Any]) -> str | None:
+def object_source_label(manifest: Manifest) -> str | None:
     """The run's object source as `mapgpt run` showed it; None for agents that observe nothing but the graph."""
     config = manifest.get("config") or {}
     spec = _recorded_spec(manifest)
@@ -112,7 +112,7 @@ def object_source_label(manifest: dict[str, Any]) -> str | None:
     return objects.describe(config.get("captions_file"), split=split)
 
 
-def agent_label(manifest: dict[str, Any]) -> str:
+def agent_label(manifest: Manifest) -> str:
     """What ran, as titles and headers name it: 'heuristic (no model)', 'random (seed 3)', 'mapgpt on gpt-4o-...'.
 
     Episode lines say `agent: mapgpt` for the heuristic too (it answers MapGPT's prompts by rule), so

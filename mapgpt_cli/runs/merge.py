@@ -7,11 +7,12 @@ different experiments would print one number for neither.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.records import EpisodeRecord, Manifest
 from mapgpt_cli.runs.store import LoadedRun, load_run
 
 
@@ -20,7 +21,7 @@ def _shard_of(run: LoadedRun) -> str | None:
     return str(shard) if shard else None
 
 
-def _differing(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+def _differing(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
 
@@ -60,7 +61,7 @@ def merge_runs(runs: Sequence[LoadedRun], *, allow_partial: bool = False) -> Loa
             raise ConfigError(f"--merge: {run.path} and {shards[shard]} are both shard {shard}")
         shards[shard] = run.path
     owner: dict[str, Path] = {}
-    episodes: list[dict[str, Any]] = []
+    episodes: list[EpisodeRecord] = []
     for run in runs:
         for line in run.episodes:
             iid = str(line.get("instr_id"))
@@ -86,5 +87,5 @@ def merge_runs(runs: Sequence[LoadedRun], *, allow_partial: bool = False) -> Loa
     selection = dict(base_selection)
     selection["count"] = sum(int(c or 0) for c in counts.values())
     selection["merged_shards"] = sorted(s for s in counts if s)
-    manifest = {**first.manifest, "selection": selection}
+    manifest = cast(Manifest, {**first.manifest, "selection": selection})
     return LoadedRun(path=first.path, manifest=manifest, episodes=episodes)

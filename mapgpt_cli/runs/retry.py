@@ -22,9 +22,9 @@ from urllib.parse import urlsplit, urlunsplit
 from mapgpt_cli.config import ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.records import FAILED_STATUSES, ServerRecord
 from mapgpt_cli.runs.store import RunFileWarning, RunStore, config_differences, load_run, read_manifest
 
-FAILED_STATUSES = ("api_error", "parse_fallback")
 SERVER_FLAGS = ("base_url", "api_key_env")  # the ClientConfig fields the manifest's `server` records
 
 
@@ -38,7 +38,7 @@ def without_credentials(url: str) -> str:
     return urlunsplit(parts._replace(netloc=netloc))
 
 
-def server_record(client: ClientConfig) -> dict[str, str]:
+def server_record(client: ClientConfig) -> ServerRecord:
     """What the manifest's `server` records of a model run's client: its base URL and key variable name."""
     from mapgpt_cli.llm.client import resolve_base_url  # only model runs load the HTTP stack
 

@@ -13,12 +13,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Protocol, TypeVar, cast
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeRun, run_episode
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.eval.metrics import score_episode
+from mapgpt_cli.records import SCHEMA_VERSION, EpisodeRecord, EpisodeStatus, MetricsLine, StepLine, Tokens
 from mapgpt_cli.runs.store import RunStore
 from mapgpt_cli.sim.scan import load_scan
 
@@ -47,7 +48,7 @@ class RunProgress:
     # (requests waiting for an answer, seconds the oldest has waited), when the agent talks to a server.
     pending: Callable[[], tuple[int, float]] | None = field(default=None, repr=False, compare=False)
 
-    def add(self, line: dict[str, Any]) -> None:
+    def add(self, line: EpisodeRecord) -> None:
         self.done += 1
         metrics = line.get("metrics")
         if metrics:
@@ -60,7 +61,7 @@ class RunProgress:
         self.cached_prompt_tokens += line["tokens"].get("cached_prompt", 0)
         self.reasoning_tokens += line["tokens"].get("reasoning", 0)
         self.cost_usd += line["cost_usd"]
-        self.api_errors += line["status"] == "api_error"
+        self.api_errors += line["status"] == EpisodeStatus.API_ERROR
         self.parse_fallbacks += sum(1 for s in line["steps"] if s["parse_status"].startswith("fallback"))
 
     @property
@@ -76,7 +77,7 @@ class RunProgress:
         return self.nav_error_sum_m / self.scored if self.scored else 0.0
 
 
-def _log_task_once(steps: list[dict[str, Any]]) -> None:
+def _log_task_once(steps: list[StepLine]) -> None:
     # The task description (the system message) repeats at every step and was half of a log's
     # bytes: keep it in the first step that has it, drop identical copies after it.
     first: str | None = None
@@ -90,9 +91,9 @@ def _log_task_once(steps: list[dict[str, Any]]) -> None:
             del prompt["task"]
 
 
-def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: str, duration_s: float) -> dict[str, Any]:
+def episode_line(run: EpisodeRun, metrics: MetricsLine | None, agent_name: str, duration_s: float) -> EpisodeRecord:
     """The JSON record of one finished episode in episodes.jsonl."""
-    steps = [asdict(s) for s in run.steps]
+    steps = [cast(StepLine, asdict(s)) for s in run.steps]
     for step in steps:
         if step.get("reasoning_tokens") is None:  # only where reported: lines of other models stay as they were
             step.pop("reasoning_tokens", None)
@@ -103,8 +104,12 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
     completion_tokens = sum(s.completion_tokens or 0 for s in run.steps)
     cached_prompt_tokens = sum(s.cached_prompt_tokens or 0 for s in run.steps)
+    tokens: Tokens = {"prompt": prompt_tokens, "completion": completion_tokens, "cached_prompt": cached_prompt_tokens}
+    if reasoning_tokens:
+        tokens["reasoning"] = reasoning_tokens
     ep = run.episode
-    line = {
+    line: EpisodeRecord = {
+        "schema_version": SCHEMA_VERSION,
         "instr_id": ep.instr_id,
         "scan": ep.scan,
         "dataset": ep.dataset,
@@ -112,14 +117,10 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
         "agent": agent_name,
         "status": run.status,
         "error": run.error,
-        "trajectory": [[vp, heading, elevation] for vp, heading, elevation in run.trajectory],
+        # Lists, as JSON reads them back: a record in memory is the record a reader sees.
+        "trajectory": cast(list[tuple[str, float, float]], [list(position) for position in run.trajectory]),
         "metrics": metrics,
-        "tokens": {
-            "prompt": prompt_tokens,
-            "completion": completion_tokens,
-            "cached_prompt": cached_prompt_tokens,
-            **({"reasoning": reasoning_tokens} if reasoning_tokens else {}),
-        },
+        "tokens": tokens,
         "cost_usd": sum(s.cost_usd for s in run.steps),
         "retries": sum(s.retries for s in run.steps),
         "duration_s": round(duration_s, 4),
@@ -140,7 +141,7 @@ class EpisodeTracker(Protocol):
 @dataclass
 class RunOutcome:
     progress: RunProgress
-    new_lines: list[dict[str, Any]] = field(default_factory=list)
+    new_lines: list[EpisodeRecord] = field(default_factory=list)
 
 
 async def run_episodes(
@@ -153,7 +154,7 @@ async def run_episodes(
     max_steps: int = 15,
     cost_limit_usd: float | None = None,
     reverie_spl: str = "annotated",
-    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
+    on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None,
     tracker: EpisodeTracker | None = None,
 ) -> RunOutcome:
     """Run every episode the store still needs (unfinished, or marked for a re-run), at most `max_concurrency` at a time.
@@ -176,7 +177,7 @@ class EpisodeJob:
     data_dir: Path
     max_steps: int = 15
     reverie_spl: str = "annotated"
-    on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None
+    on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None
     tracker: EpisodeTracker | None = None
 
 
@@ -234,9 +235,11 @@ async def run_schedule(
             finally:
                 if job.tracker is not None:
                     job.tracker.episode_done()
-            metrics = None
+            metrics: MetricsLine | None = None
             if ep.has_goal:
-                metrics = asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
+                metrics = cast(
+                    MetricsLine, asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
+                )
             line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
             job.store.append(line)
             outcome.progress.add(line)

@@ -13,12 +13,20 @@ import json
 import os
 import threading
 import warnings
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from mapgpt_cli.errors import ConfigError, DataError, cannot_write
+from mapgpt_cli.records import (
+    SCHEMA_VERSION,
+    EpisodeRecord,
+    Manifest,
+    RunSummary,
+    Selection,
+    unreadable_version,
+)
 from mapgpt_cli.runs.episode_lines import (
     UNREADABLE,
     EpisodeLines,
@@ -62,8 +70,8 @@ class LoadedRun:
     """A run directory read back: its manifest and the episodes finished so far."""
 
     path: Path
-    manifest: dict[str, Any]
-    episodes: list[dict[str, Any]]
+    manifest: Manifest
+    episodes: list[EpisodeRecord]
     dropped_torn_line: bool = False
     unreadable: tuple[UnreadableLine, ...] = ()  # lines left out because they are not episode records
 
@@ -121,7 +129,7 @@ def _read_episode_lines(path: Path, *, repair: bool) -> EpisodeLines:
     return read
 
 
-def read_manifest(run_dir: Path | str) -> dict[str, Any]:
+def read_manifest(run_dir: Path | str) -> Manifest:
     """The manifest of a run directory; DataError when it is missing or unreadable."""
     path = Path(run_dir)
     manifest_path = path / MANIFEST
@@ -133,7 +141,14 @@ def read_manifest(run_dir: Path | str) -> dict[str, Any]:
         raise DataError(f"{manifest_path} cannot be read ({exc})") from None
     if not isinstance(manifest, dict):
         raise DataError(f"{manifest_path} is not a mapgpt manifest (not a JSON object)")
-    return manifest
+    _check_version(manifest_path, manifest)
+    return cast(Manifest, manifest)
+
+
+def _check_version(path: Path, record: dict[str, Any]) -> None:
+    why = unreadable_version(record)
+    if why is not None:
+        raise DataError(f"{path}: {why}")
 
 
 def load_run(run_dir: Path | str) -> LoadedRun:
@@ -150,14 +165,20 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     )
 
 
-def read_summary(run_dir: Path | str) -> dict[str, Any] | None:
-    """summary.json of a run directory; None while the run has not written one (or it cannot be read)."""
+def read_summary(run_dir: Path | str) -> RunSummary | None:
+    """summary.json of a run directory; None while the run has not written one (or it cannot be read).
+
+    A summary of a schema version this release cannot read is a DataError, not a missing one.
+    """
     path = Path(run_dir) / SUMMARY
     try:
         summary = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    return summary if isinstance(summary, dict) else None
+    if not isinstance(summary, dict):
+        return None
+    _check_version(path, summary)
+    return cast(RunSummary, summary)
 
 
 def has_saved_episodes(run_dir: Path | str) -> bool:
@@ -171,20 +192,18 @@ class RunStore:
     """An open run directory that a runner appends finished episodes to."""
 
     path: Path
-    manifest: dict[str, Any]
-    finished: dict[str, dict[str, Any]] = field(default_factory=dict)  # the record that counts, per episode
+    manifest: Manifest
+    finished: dict[str, EpisodeRecord] = field(default_factory=dict)  # the record that counts, per episode
     rerun: set[str] = field(default_factory=set)  # finished episodes whose record this session replaces
     _raw: dict[str, bytes] = field(default_factory=dict, repr=False)  # each counted record's line as written
     _superseded: int = field(default=0, repr=False)  # lines in the file an appended record replaced
     _handle: Any = field(default=None, repr=False)
     _lock: Any = field(default=None, repr=False)
     created: bool = False  # this open made the directory's manifest
-    previous_selection: dict[str, Any] | None = None  # what the manifest selected before this open
+    previous_selection: Selection | None = None  # what the manifest selected before this open
 
     @classmethod
-    def open(
-        cls, run_dir: Path | str, manifest: dict[str, Any], *, selected_ids: Collection[str] | None = None
-    ) -> RunStore:
+    def open(cls, run_dir: Path | str, manifest: Manifest, *, selected_ids: Collection[str] | None = None) -> RunStore:
         """Create a run directory, or reopen one made with the same configuration to resume it.
 
         With `selected_ids`, a directory holding finished episodes outside them is refused: its
@@ -212,13 +231,18 @@ class RunStore:
             raise
 
     @classmethod
-    def _open_locked(cls, path: Path, manifest: dict[str, Any], lock: Any) -> RunStore:
+    def _open_locked(cls, path: Path, manifest: Manifest, lock: Any) -> RunStore:
         manifest_path = path / MANIFEST
         if manifest_path.exists():
             try:
                 existing = json.loads(manifest_path.read_text(encoding="utf-8"))
             except (OSError, json.JSONDecodeError) as exc:
                 raise DataError(f"{manifest_path} cannot be read ({exc}); move the run directory away") from None
+            if not isinstance(existing, dict):
+                raise DataError(
+                    f"{manifest_path} is not a mapgpt manifest (not a JSON object); move the run directory away"
+                )
+            _check_version(manifest_path, existing)
             if existing.get("config") != manifest.get("config"):
                 raise ConfigError(
                     f"{path} holds a run with a different configuration (differs in: "
@@ -226,7 +250,8 @@ class RunStore:
                     "use another --out or the original flags"
                 )
             # Keep the original start time; record that the run was resumed.
-            merged = dict(existing)
+            merged = cast(Manifest, dict(existing))
+            merged["schema_version"] = SCHEMA_VERSION  # rewritten by this release: its fields are version 2's
             merged["resumed_at"] = existing.get("resumed_at", []) + [manifest.get("started_at")]
             merged["selection"] = manifest.get("selection", existing.get("selection"))
             if "server" in manifest:  # the server the run was last resumed on is what a retry reconnects to
@@ -280,7 +305,7 @@ class RunStore:
         """Mark finished episodes to be run again; each old record stays in the file until its successor is written."""
         self.rerun |= {iid for iid in instr_ids if iid in self.finished}
 
-    def append(self, episode: dict[str, Any]) -> None:
+    def append(self, episode: EpisodeRecord) -> None:
         """Durably append one finished episode (one write of one line, then fsync).
 
         An episode already finished is written again only when marked by `replace_records`: the
@@ -308,7 +333,7 @@ class RunStore:
         replace_lines(self.path / EPISODES, self._raw.values())
         self._superseded = 0
 
-    def finish(self, summary: dict[str, Any], finished_at: str | None) -> None:
+    def finish(self, summary: RunSummary, finished_at: str | None) -> None:
         """Compact episodes.jsonl, write summary.json and stamp the manifest with the end time (None: interrupted)."""
         self.compact()
         self._close_file()
@@ -333,7 +358,7 @@ class RunStore:
 _ABSENT = object()
 
 
-def config_differences(recorded: dict[str, Any], asked: dict[str, Any]) -> str:
+def config_differences(recorded: Mapping[str, Any], asked: Mapping[str, Any]) -> str:
     """`max_steps 15 -> 9, objects (default) -> none`: only what differs, the run's value first.
 
     Another kind of agent (a baseline instead of a model) records other fields altogether; those
@@ -353,9 +378,10 @@ def config_differences(recorded: dict[str, Any], asked: dict[str, Any]) -> str:
     return ", ".join(f"{k} {shown(k, recorded.get(k, _ABSENT))} -> {shown(k, asked.get(k, _ABSENT))}" for k in keys)
 
 
-def _describe(selection: dict[str, Any] | None) -> str:
-    selection = selection or {}
+def _describe(selection: Selection | None) -> str:
     parts = []
+    if selection is None:
+        return "the whole split"
     if selection.get("limit") is not None:
         parts.append(f"--limit {selection['limit']}")
     if selection.get("episodes"):

@@ -13,12 +13,12 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 from mapgpt_cli.agent.factory import build_agent
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.errors import FatalLLMError
 from mapgpt_cli.llm.pool import ClientPool
+from mapgpt_cli.records import EpisodeRecord, RunSummary
 from mapgpt_cli.runs.execute import RunPlan, finish_run, plan_run, stopped_error
 from mapgpt_cli.runs.runner import EpisodeJob, RunOutcome, RunProgress, run_schedule
 from mapgpt_cli.runs.store import RunStore, atomic_write_json
@@ -31,7 +31,7 @@ class CellResult:
 
     cell: SweepCell
     progress: RunProgress
-    summary: dict[str, Any]
+    summary: RunSummary
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class SweepResult:
 
 
 # (cell index, the episode's line, that cell's counters)
-EpisodeCallback = Callable[[int, dict[str, Any], RunProgress], None]
+EpisodeCallback = Callable[[int, EpisodeRecord, RunProgress], None]
 
 
 def plan_cells(spec: SweepSpec) -> tuple[list[SweepCell], list[RunPlan]]:
@@ -117,7 +117,7 @@ def execute_sweep(
 def _job(
     index: int, plan: RunPlan, handle: AgentHandle, store: RunStore, on_episode: EpisodeCallback | None
 ) -> EpisodeJob:
-    def told(line: dict[str, Any], progress: RunProgress) -> None:
+    def told(line: EpisodeRecord, progress: RunProgress) -> None:
         if on_episode is not None:
             on_episode(index, line, progress)
 

@@ -13,9 +13,9 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from mapgpt_cli.errors import ConfigError
+from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.runs.execute import finish_run, plan_run
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.store import MANIFEST, RunStore, load_run
@@ -47,7 +47,7 @@ def sweep_status(spec: SweepSpec) -> list[CellStatus]:
     out = []
     for cell in spec.cells():
         selected = len(plan_run(cell.config).episodes)
-        lines: list[dict[str, Any]] = []
+        lines: list[EpisodeRecord] = []
         complete = False
         if (cell.run_dir / MANIFEST).is_file():
             with warnings.catch_warnings():

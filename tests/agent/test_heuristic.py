@@ -21,7 +21,8 @@ from mapgpt_cli.agent.heuristic import (
     reply_for,
     target_stems,
 )
-from mapgpt_cli.agent.loop import STATUS_OK, run_episode
+from mapgpt_cli.agent.loop import run_episode
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTAgent
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import render_user_text
@@ -116,7 +117,7 @@ def test_runs_are_deterministic_and_every_reply_parses(data_dir, r2r_episodes, r
     for (run, _), (again, _) in zip(first, second, strict=False):
         assert run.trajectory == again.trajectory
         assert [s.raw_reply for s in run.steps] == [s.raw_reply for s in again.steps]
-        assert run.status == STATUS_OK
+        assert run.status == EpisodeStatus.OK
         assert all(step.parse_status == "ok" for step in run.steps)
         # Every episode ends by choosing stop, well before the step limit.
         assert run.steps[-1].action == "stop" and len(run.steps) < MAX_STEPS
@@ -134,7 +135,7 @@ def test_json_output_and_map_ablations_still_parse(data_dir, reverie_episodes):
     episodes = _spread(reverie_episodes, 4)
     for overrides in ({"output": "json"}, {"map_mode": "none", "planning": "none"}, {"planning": "action"}):
         for run, _ in _run(heuristic_agent(data_dir, "reverie", **overrides), episodes, data_dir):
-            assert run.status == STATUS_OK, overrides
+            assert run.status == EpisodeStatus.OK, overrides
             assert all(step.parse_status == "ok" for step in run.steps), overrides
             if overrides.get("output") == "json":
                 assert set(json.loads(run.steps[0].raw_reply)) == {"thought", "new_planning", "action"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT
-from mapgpt_cli.agent.loop import ENDED_BY_IMAGE_LIMIT, STATUS_OK
+from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.models import resolve_model
@@ -58,7 +58,7 @@ def test_describe_keeps_going_past_the_limit(data_dir, episode, scan, images_dir
     counts = _places_on_map(scan, episode)
     assert counts == [4, 5, 8, 10]  # 4332_0: the map outgrows a limit of 5 at step 2
     run, requests = _episode(data_dir, episode, scan, images_dir, overflow="describe", limit=5)
-    assert run.viewpoints == list(episode.gt_path) and run.ended_by is None and run.status == STATUS_OK
+    assert run.viewpoints == list(episode.gt_path) and run.ended_by is None and run.status == EpisodeStatus.OK
     assert len(requests) == len(episode.gt_path) and max(_image_counts(requests)) == 5
 
 
@@ -67,7 +67,7 @@ def test_stop_ends_the_episode_where_the_map_passes_the_limit(data_dir, episode,
     # Steps 0 and 1 ask the model (4 and 5 places); step 2 would hold 8 places and stops unasked.
     assert len(requests) == 2
     assert run.viewpoints == list(episode.gt_path[:3])
-    assert run.ended_by == ENDED_BY_IMAGE_LIMIT and run.status == STATUS_OK
+    assert run.ended_by == ENDED_BY_IMAGE_LIMIT and run.status == EpisodeStatus.OK
     last = run.steps[-1]
     assert (last.step, last.action, last.parse_status, last.raw_reply) == (2, "stop", PARSE_IMAGE_LIMIT, None)
     # Under `stop` nothing is held back: every place with an image has it in the request. Place 0 has

@@ -9,7 +9,8 @@ import re
 import pytest
 from PIL import Image
 
-from mapgpt_cli.agent.loop import STATUS_API_ERROR, STATUS_OK, STATUS_PARSE_FALLBACK, run_episode
+from mapgpt_cli.agent.loop import run_episode
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, LLMError
@@ -96,7 +97,7 @@ def test_full_episode_follows_the_oracle_and_logs_every_step(data_dir, episode, 
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder, spec=spec))
         assert server.request_count == len(episode.gt_path)
-    assert run.status == STATUS_OK
+    assert run.status == EpisodeStatus.OK
     assert run.viewpoints == list(episode.gt_path)
     assert len(run.steps) == len(episode.gt_path)  # three moves and the stop
     for k, record in enumerate(run.steps):
@@ -126,7 +127,7 @@ def test_json_mode_sends_the_schema_and_parses_the_object(data_dir, episode, sca
     assert formats == ["json_schema"] * len(episode.gt_path)
     schema = responder.seen[0]["response_format"]["json_schema"]["schema"]
     assert schema["properties"]["action"]["enum"] == [lab for lab, _ in _options(responder.seen[0])]
-    assert run.viewpoints == list(episode.gt_path) and run.status == STATUS_OK
+    assert run.viewpoints == list(episode.gt_path) and run.status == EpisodeStatus.OK
     assert all(r.parse_status == "ok" and r.thought.startswith("next is") for r in run.steps)
 
 
@@ -155,7 +156,7 @@ def test_unparseable_replies_fall_back_to_moving_then_stopping(data_dir, episode
                 return await run_episode(MapGPTAgent(config, client), episode, scan, max_steps=10)
 
         run = asyncio.run(go())
-    assert run.status == STATUS_PARSE_FALLBACK
+    assert run.status == EpisodeStatus.PARSE_FALLBACK
     assert [r.parse_status for r in run.steps] == ["fallback:no-action"] * 3
     # Steps 0 and 1 take the first option that moves; at step 2 stop is offered and taken.
     first_options = [_options(r)[0] for r in seen]
@@ -258,7 +259,7 @@ def test_api_errors_propagate_to_the_loop(data_dir, episode, scan):
                 return await run_episode(agent, episode, scan, max_steps=5)
 
         run = asyncio.run(go())
-    assert run.status == STATUS_API_ERROR and run.steps[-1].error
+    assert run.status == EpisodeStatus.API_ERROR and run.steps[-1].error
 
 
 def test_config_errors_are_one_line(data_dir, tmp_path):
