@@ -22,7 +22,6 @@ from mapgpt_cli.agent.heuristic import (
     target_stems,
 )
 from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTAgent
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import render_user_text
@@ -31,6 +30,7 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import score_episode
 from mapgpt_cli.eval.summary import summarize
 from mapgpt_cli.llm import ChatRequest, ChatResponse
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT
-from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.models import resolve_model
+from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.sim.simulator import Simulator, panorama_candidates
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.agent.test_mapgpt_loop import OracleResponder, _run

@@ -10,11 +10,11 @@ import pytest
 from PIL import Image
 
 from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, LLMError
 from mapgpt_cli.llm import ChatClient, ChatResponse, resolve_model
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase
 from mapgpt_cli.testing import FaultPlan, ScriptedChatServer
