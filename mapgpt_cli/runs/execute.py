@@ -18,11 +18,9 @@ from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import connectivity_file, resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError, FatalLLMError
 from mapgpt_cli.eval.summary import summarize_lines
-from mapgpt_cli.plugins import agent_entries
 from mapgpt_cli.records import (
     ENDED_BY_IMAGE_LIMIT,
     SCHEMA_VERSION,
-    AgentRecord,
     CaptionsRecord,
     EpisodeRecord,
     EpisodeStatus,
@@ -35,7 +33,7 @@ from mapgpt_cli.records import (
 from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
-from mapgpt_cli.runs.manifest import build_manifest, config_digest, data_checksums, now_iso
+from mapgpt_cli.runs.manifest import agent_record, build_manifest, config_digest, data_checksums, now_iso
 from mapgpt_cli.runs.retry import (
     RetryInterrupted,
     RetryStart,
@@ -222,18 +220,6 @@ def plan_run(config: RunConfig) -> RunPlan:
     if prompts is not None and prompts_sha256 is not None:
         manifest["prompts"] = {"path": str(prompts), "sha256": prompts_sha256}
     return RunPlan(config=config, data_dir=data_dir, episodes=episodes, run_dir=run_dir, manifest=manifest)
-
-
-def agent_record(config: RunConfig) -> AgentRecord:
-    """What the manifest records of the agent apart from the model: its name, all its options, its package."""
-    name = config.agent.agent_name
-    entry = agent_entries().get(name)
-    return {
-        "name": name,
-        "options": dict(config.agent.options),
-        "package": entry.package if entry is not None else "?",
-        "version": entry.version if entry is not None else "?",
-    }
 
 
 def finish_run(

@@ -13,12 +13,12 @@ from typing import Any
 from mapgpt_cli import __version__
 from mapgpt_cli.agent.registry import agent_spec
 from mapgpt_cli.agent.spec import AgentSpec
-from mapgpt_cli.config import Objects, default_objects
+from mapgpt_cli.config import Objects, RunConfig, default_objects
 from mapgpt_cli.data.episodes import Episode, split_file
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.plugins import DEFAULT_AGENT, legacy_agent
-from mapgpt_cli.records import SCHEMA_VERSION, Manifest, RunIdentity, Selection
+from mapgpt_cli.plugins import DEFAULT_AGENT, agent_entries, legacy_agent
+from mapgpt_cli.records import SCHEMA_VERSION, AgentRecord, Manifest, RunIdentity, Selection
 
 
 def now_iso() -> str:
@@ -72,6 +72,18 @@ def build_manifest(config: RunIdentity, selection: Selection, data_dir: Path, da
         "data_dir": str(data_dir),
         "data_files": data_files,
         "started_at": now_iso(),
+    }
+
+
+def agent_record(config: RunConfig) -> AgentRecord:
+    """What the manifest records of the agent apart from the model: its name, all its options, its package."""
+    name = config.agent.agent_name
+    entry = agent_entries().get(name)
+    return {
+        "name": name,
+        "options": dict(config.agent.options),
+        "package": entry.package if entry is not None else "?",
+        "version": entry.version if entry is not None else "?",
     }
 
 

@@ -24,6 +24,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from mapgpt_cli.cli.app import app
+from mapgpt_cli.records import SCHEMA_VERSION
 from mapgpt_cli.runs.store import load_run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -100,12 +101,14 @@ def test_replay_from_cache_reproduces_the_stored_run(
     stored, replayed = by_id(EXAMPLE / name), by_id(out)
     assert stored and set(replayed) == set(stored)
     for instr_id, line in stored.items():
+        assert replayed[instr_id].pop("schema_version") == SCHEMA_VERSION  # the one field a new format adds
         assert without_new_empty_fields(without_timing(replayed[instr_id]), line) == without_timing(line), instr_id
     assert all(step["cache_hit"] for line in replayed.values() for step in line["steps"])
 
     stored_summary = json.loads((EXAMPLE / name / "summary.json").read_text())
     replayed_summary = json.loads((out / "summary.json").read_text())
     stored_run, replayed_run = stored_summary.pop("run"), replayed_summary.pop("run")
+    assert replayed_summary.pop("schema_version") == SCHEMA_VERSION and "schema_version" not in stored_summary
     assert replayed_summary == stored_summary
     # Counters a newer toolkit adds are not in an older recording; the shared ones must agree.
     shared = (set(stored_run) & set(replayed_run)) - set(SUMMARY_RUN_SOURCE_FIELDS)
