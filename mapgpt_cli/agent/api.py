@@ -17,6 +17,8 @@ The pieces, in the order an episode uses them:
   `panorama_candidates`), and what was walked (`sim.trajectory`);
 - the policy answers a `Decision`: stop, or a `path` of adjacent viewpoints to walk, with a
   `StepRecord` the log writes (its `extra` dict holds the agent's own fields; replay shows them).
+- an agent with an `offline` hook (for `--dry-run` and `prompts show`) keeps the `Prompt` it last
+  sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them).
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from mapgpt_cli.agent.model import Model as Model
 from mapgpt_cli.agent.observations import ObservationSource as ObservationSource
 from mapgpt_cli.agent.observations import load_captions as load_captions
 from mapgpt_cli.agent.observations import text_observation as text_observation
+from mapgpt_cli.agent.prompts import ActionOption as ActionOption
+from mapgpt_cli.agent.prompts import Prompt as Prompt
 from mapgpt_cli.agent.spec import PROMPT_FLAGS as PROMPT_FLAGS
 from mapgpt_cli.agent.spec import AgentSpec as AgentSpec
 from mapgpt_cli.agent.spec import BuildContext as BuildContext
@@ -56,6 +60,7 @@ __all__ = [
     "PARSE_NA",
     "PARSE_OK",
     "PROMPT_FLAGS",
+    "ActionOption",
     "Agent",
     "AgentSpec",
     "AgentState",
@@ -74,6 +79,7 @@ __all__ = [
     "OfflineBuild",
     "OfflineContext",
     "OfflinePolicy",
+    "Prompt",
     "RunConfig",
     "Scan",
     "Simulator",
