@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -133,6 +134,10 @@ def _step(step: Any, images: ImageTable | None) -> dict[str, Any]:
     ):
         if value:
             item[key] = value
+    if step.extra:  # an agent's own fields of the step (StepRecord.extra), shown as replay shows them
+        item["ex"] = {
+            str(k): v if isinstance(v, str) else json.dumps(v, ensure_ascii=False) for k, v in step.extra.items()
+        }
     pictures = step_images(step.sections) if images is not None else []
     if pictures and images is not None:
         item["img"] = [[place, images.key(path)] for place, path in pictures]

@@ -246,10 +246,12 @@ def estimate_run(
     agent, stop_after = built.agent, built.stop_after
     notes = [*built.notes, *_price_notes(spec), *([tokenizer.note] if tokenizer.note else [])]
     if like_run is not None:
+        # An agent without MapGPT's prompt flags has none of them in its identity: compare what both hold.
+        identity = run.agent.identity()
         differs = sorted(
             k
-            for k in ("llm", "observations", "output", "map", "planning")
-            if like_run.config.get(k) != run.agent.identity()[k]
+            for k in ("llm", "agent", "agent_options", "observations", "output", "map", "planning")
+            if like_run.config.get(k) != identity.get(k)
         )
         if differs:
             notes.append(f"--like {like_run.path} differs in: {', '.join(differs)}")

@@ -163,6 +163,10 @@
       box.appendChild(el("div", { "class": "label" }, part[1]));
       box.appendChild(el("pre", {}, step[part[0]]));
     });
+    Object.keys(step.ex || {}).forEach(function (key) {  // the agent's own step fields
+      box.appendChild(el("div", { "class": "label" }, key));
+      box.appendChild(el("pre", {}, step.ex[key]));
+    });
     (step.img || []).forEach(function (pair) {
       var fig = el("figure");
       fig.appendChild(el("img", { src: data.images[pair[1]], alt: "Place " + pair[0], loading: "lazy" }));

@@ -97,7 +97,6 @@ class DirectionPolicy:
             parse_status=status,
             prompt=prompt.sections,
             raw_reply=response.text,
-            thought=reason or None,
             extra=extra,
             **self.model.usage(response),
         )
