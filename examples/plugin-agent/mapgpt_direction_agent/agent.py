@@ -76,7 +76,9 @@ class DirectionPolicy:
         self.walked = [entry[0] for entry in sim.trajectory]
         if step >= self.options.max_steps or not sim.candidates():
             why = "max_steps reached" if step >= self.options.max_steps else "no way on"
-            return Decision(stop=True, record=StepRecord(step=step, viewpoint=here, action="stop", extra={"reason": why}))
+            return Decision(
+                stop=True, record=StepRecord(step=step, viewpoint=here, action="stop", extra={"reason": why})
+            )
         prompt = self.last_prompt = self.prompt(sim, step)
         request = prompt.request(self.model.name, temperature=self.options.temperature, max_tokens=None)
         response = await self.model.complete(request)

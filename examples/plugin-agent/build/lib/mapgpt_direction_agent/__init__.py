@@ -1,1 +1,0 @@
-"""An example mapgpt agent: each step the model picks the lettered direction that fits the instruction next."""
