@@ -42,7 +42,7 @@ def _installed() -> None:
     entry = agent_entries().get("direction")
     if entry is not None and entry.package == DISTRIBUTION:
         return
-    reason = f"the example plug-in is not installed (pip install {REPO / 'examples' / 'plugin-agent'})"
+    reason = "the example plug-in is not installed: pip install ./examples/plugin-agent"
     if os.environ.get(REQUIRE_ENV, "") not in ("", "0"):
         pytest.fail(f"{reason} and {REQUIRE_ENV} is set")
     pytest.skip(reason)
@@ -59,9 +59,13 @@ def hashed_letter(request: dict[str, Any]) -> str:
     return f"Thought: option {letter} fits the next part.\nAction: {letter}"
 
 
-@pytest.fixture(scope="module")
-def server() -> Iterator[ScriptedChatServer]:
+@pytest.fixture(scope="session")
+def plugin() -> None:
     _installed()
+
+
+@pytest.fixture(scope="module")
+def server(plugin: None) -> Iterator[ScriptedChatServer]:
     with ScriptedChatServer(hashed_letter) as srv:
         yield srv
 
@@ -89,15 +93,16 @@ def _trajectories(run: Path) -> dict[str, list[str]]:
 
 
 @pytest.fixture(scope="module")
-def first_run(server: ScriptedChatServer, data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def first_run(
+    plugin: None, server: ScriptedChatServer, data_dir: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Path:
     root = tmp_path_factory.mktemp("plugin")
     out = root / "first"
     _invoke(*_run_args(server, data_dir, out, "--cache-dir", str(root / "cache")))
     return out
 
 
-def test_mapgpt_agents_lists_it_with_its_package_and_version() -> None:
-    _installed()
+def test_mapgpt_agents_lists_it_with_its_package_and_version(plugin: None) -> None:
     listed = _invoke("agents")
     row = next(line for line in listed.splitlines() if line.strip().startswith("direction "))
     assert DISTRIBUTION in row and metadata.version(DISTRIBUTION) in row
@@ -203,8 +208,7 @@ def test_score_reads_its_run(first_run: Path, data_dir: Path) -> None:
     assert str(EPISODES) in shown and "SR" in shown
 
 
-def test_the_policy_stops_on_its_own_max_steps_and_hides_distances_when_asked(data_dir: Path) -> None:
-    _installed()
+def test_the_policy_stops_on_its_own_max_steps_and_hides_distances_when_asked(plugin: None, data_dir: Path) -> None:
     from mapgpt_direction_agent.agent import DirectionOptions, DirectionPolicy
 
     from mapgpt_cli.agent.api import ChatRequest, ChatResponse, Model, Simulator
