@@ -64,3 +64,84 @@ class ServerBucket(Bucket):
         uncounted = max(0.0, self.booked - booked_after) + max(0.0, unanswered_before)
         self.level = min(self.capacity, float(state.remaining)) - uncounted
         self.updated = now
+
+
+# A server that sends no headers states no limit: the pace below is learnt from its 429s.
+PACE_MARGIN = 0.05  # pace this far below the rate the server was measured to accept
+PACE_DECREASE = 0.9  # each later congestion event slows the pace at least this much...
+PACE_FLOOR = 0.5  # ...and at most this much, however little the window accepted
+PACE_INCREASE = 0.03  # probe up by this share of the pace...
+PACE_INCREASE_EVERY_S = 10.0  # ...after this long without a 429 while the pace held requests back
+PACE_RESOLUTION_S = 1e-6
+
+
+class LearnedPace:
+    """A token rate learnt from a server's 429s alone, for servers that send no `x-ratelimit-*` headers.
+
+    At two refusals in a row the server's bucket was empty, so the tokens it accepted in between,
+    over the time between, is its rate (any bucket size, within one request's cost). The pace
+    starts at the first such window that accepted anything, slows at every later congestion event
+    and probes up slowly while no 429 comes. Until then it holds nothing back.
+    """
+
+    def __init__(self) -> None:
+        self.bucket: Bucket | None = None  # a minute's worth at the pace, once there is one
+        self.events = 0
+        self._window: dict[int, float] = {}  # booking number -> tokens, booked since the last refusal
+        self._last_refusal: tuple[int, float] | None = None  # its booking number and when it was sent
+        self._changed_at = 0.0
+        self._held = False
+
+    @property
+    def rate(self) -> float | None:
+        """Tokens per second it paces at, or None while it has learnt nothing."""
+        return self.bucket.rate if self.bucket is not None else None
+
+    def wait_s(self, cost: float, now: float) -> float:
+        """Seconds until `cost` fits the pace (0 while there is none)."""
+        if self.bucket is None:
+            return 0.0
+        wait = self.bucket.wait_s(cost, now)
+        if wait < PACE_RESOLUTION_S:
+            return 0.0  # a rounding error of the refill, not worth a turn of the event loop
+        self._held = True
+        return wait
+
+    def take(self, number: int, cost: float, now: float) -> None:
+        """Book booking `number` of `cost` tokens, sent now."""
+        if self._last_refusal is not None:
+            self._window[number] = float(cost)
+        if self.bucket is None:
+            return
+        if now - self._changed_at >= PACE_INCREASE_EVERY_S:
+            if self._held:
+                self._set_rate(self.bucket.rate * (1.0 + PACE_INCREASE), now, keep_level=True)
+            self._changed_at, self._held = now, False
+        self.bucket.take(cost, now)
+
+    def refused(self, number: int) -> None:
+        """Booking `number` was answered 429: the server did not accept its tokens."""
+        self._window.pop(number, None)
+
+    def congested(self, number: int, sent_at: float, now: float) -> None:
+        """Booking `number` (sent at `sent_at`) drew the first 429 of a congestion event."""
+        self.events += 1
+        previous, self._last_refusal = self._last_refusal, (number, sent_at)
+        accepted = sum(cost for n, cost in self._window.items() if n < number)
+        self._window = {n: cost for n, cost in self._window.items() if n > number}
+        if previous is None or sent_at <= previous[1]:
+            return
+        measured = accepted / (sent_at - previous[1]) * (1.0 - PACE_MARGIN)
+        if self.bucket is None:
+            if measured > 0:
+                self._set_rate(measured, now, keep_level=False)
+            return
+        rate = self.bucket.rate
+        self._set_rate(min(rate * PACE_DECREASE, max(measured, rate * PACE_FLOOR)), now, keep_level=False)
+
+    def _set_rate(self, rate: float, now: float, *, keep_level: bool) -> None:
+        level = self.bucket.level if self.bucket is not None and keep_level else 0.0
+        # The server's bucket was empty at the refusal: so is this one, a pace is all it gives.
+        self.bucket = Bucket(rate * SECONDS_PER_MINUTE, now)
+        self.bucket.level = min(level, self.bucket.capacity)
+        self._changed_at, self._held = now, False

@@ -26,7 +26,7 @@ from types import TracebackType
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.buckets import Bucket, ServerBucket
+from mapgpt_cli.llm.buckets import Bucket, LearnedPace, ServerBucket
 from mapgpt_cli.llm.image_size import data_uri_image_size
 from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
 from mapgpt_cli.llm.retry import Backoff
@@ -99,6 +99,7 @@ class RatePermit:
         self._booked_after: dict[str, float] = {}  # server bucket -> its bookings right after this one
         self._unanswered_before: dict[str, float] = {}  # dimension -> booked earlier, in flight at this booking
         self._generation = 0
+        self._number = 0  # its place in the order of bookings
         self._rate_limited = False
         self._usage_recorded = False
 
@@ -162,6 +163,8 @@ class RateLimiter:
         flags = {"requests": self.rpm, "tokens": self.tpm}
         self._flag_buckets = {name: Bucket(limit, now) for name, limit in flags.items() if limit}
         self._server_buckets: dict[str, ServerBucket] = {}
+        self._pace = LearnedPace()  # what holds requests back when the server says nothing but 429
+        self._bookings = 0
         self._paused_until = -math.inf
         self._limit = float(cap)  # fractional so that recovery can be gradual
         self._in_flight = 0
@@ -210,6 +213,10 @@ class RateLimiter:
     def _buckets(self) -> list[tuple[str, Bucket]]:
         return [*self._flag_buckets.items(), *self._server_buckets.items()]
 
+    def _paced(self) -> bool:
+        # The server's own headers, once seen, are better than anything learnt from its 429s.
+        return not self._server_buckets
+
     def _open_slots(self) -> bool:
         return self._in_flight < (self.concurrency_limit if self._answered else 1)
 
@@ -252,7 +259,10 @@ class RateLimiter:
         while True:
             now = self._clock()
             pause = max(0.0, self._paused_until - now)
-            wait = max([pause, *(bucket.wait_s(permit.cost(name), now) for name, bucket in self._buckets())])
+            waits = [bucket.wait_s(permit.cost(name), now) for name, bucket in self._buckets()]
+            if self._paced():
+                waits.append(self._pace.wait_s(permit.estimated_tokens, now))
+            wait = max([pause, *waits])
             if wait <= 0:
                 break
             if wait >= HOLD_NOTICE_S and self.on_hold is not None:
@@ -276,6 +286,10 @@ class RateLimiter:
                 permit._booked_after[name] = bucket.booked
         for name in DIMENSIONS:
             self._outstanding[name] += permit.cost(name)
+        self._bookings += 1
+        permit._number = self._bookings
+        if self._paced():
+            self._pace.take(permit._number, permit.estimated_tokens, now)
         permit.sent_at = now
         if held and self.on_hold is not None:
             self.on_hold(0.0)
@@ -326,10 +340,14 @@ class RateLimiter:
     ) -> str | None:
         self.rate_limited_count += 1
         self._consecutive_429 += 1
-        if permit._generation == self._generation:
-            self._limit = float(max(1, int(self._limit) // 2))
-            self._generation += 1
         now = self._clock()
+        self._pace.refused(permit._number)
+        if permit._generation == self._generation:
+            self._generation += 1
+            if headers is None and self._paced() and permit.sent_at is not None:
+                self._pace.congested(permit._number, permit.sent_at, now)
+            if self._pace.rate is None or not self._paced():
+                self._limit = float(max(1, int(self._limit) // 2))
         if permit.sent_at is not None:
             # A refused request is not charged: give its booking back to the flags' buckets.
             for name, bucket in self._flag_buckets.items():
