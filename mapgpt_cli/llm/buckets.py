@@ -72,23 +72,25 @@ PACE_DECREASE = 0.9  # each later congestion event slows the pace at least this 
 PACE_FLOOR = 0.5  # ...and at most this much, however little the window accepted
 PACE_INCREASE = 0.03  # probe up by this share of the pace...
 PACE_INCREASE_EVERY_S = 10.0  # ...after this long without a 429 while the pace held requests back
+PACE_WINDOW_S = 300.0  # measure over refusals this recent (a limit may change), the longest such window
 PACE_RESOLUTION_S = 1e-6
 
 
 class LearnedPace:
     """A token rate learnt from a server's 429s alone, for servers that send no `x-ratelimit-*` headers.
 
-    At two refusals in a row the server's bucket was empty, so the tokens it accepted in between,
-    over the time between, is its rate (any bucket size, within one request's cost). The pace
-    starts at the first such window that accepted anything, slows at every later congestion event
+    At any two refusals the server's bucket was (all but) empty, so the tokens it accepted in
+    between, over the time between, is its rate, whatever the bucket's size, within one request's
+    cost over that time; the longest recent window is the most exact. The pace starts at the first
+    window that accepted anything, is measured again (and slowed) at every later congestion event,
     and probes up slowly while no 429 comes. Until then it holds nothing back.
     """
 
     def __init__(self) -> None:
         self.bucket: Bucket | None = None  # a minute's worth at the pace, once there is one
         self.events = 0
-        self._window: dict[int, float] = {}  # booking number -> tokens, booked since the last refusal
-        self._last_refusal: tuple[int, float] | None = None  # its booking number and when it was sent
+        self._refusals: list[tuple[int, float]] = []  # congestion events: booking number, when it was sent
+        self._booked: dict[int, float] = {}  # booking number -> tokens, since the oldest of those
         self._changed_at = 0.0
         self._held = False
 
@@ -109,39 +111,46 @@ class LearnedPace:
 
     def take(self, number: int, cost: float, now: float) -> None:
         """Book booking `number` of `cost` tokens, sent now."""
-        if self._last_refusal is not None:
-            self._window[number] = float(cost)
+        if self._refusals:
+            self._booked[number] = float(cost)
         if self.bucket is None:
             return
         if now - self._changed_at >= PACE_INCREASE_EVERY_S:
             if self._held:
+                # Probe up only while the pace is what holds the run back, not while it is idle.
                 self._set_rate(self.bucket.rate * (1.0 + PACE_INCREASE), now, keep_level=True)
             self._changed_at, self._held = now, False
         self.bucket.take(cost, now)
 
     def refused(self, number: int) -> None:
         """Booking `number` was answered 429: the server did not accept its tokens."""
-        self._window.pop(number, None)
+        self._booked.pop(number, None)
 
     def congested(self, number: int, sent_at: float, now: float) -> None:
-        """Booking `number` (sent at `sent_at`) drew the first 429 of a congestion event."""
+        """Booking `number`, sent at `sent_at`, drew the first 429 of a congestion event."""
         self.events += 1
-        previous, self._last_refusal = self._last_refusal, (number, sent_at)
-        accepted = sum(cost for n, cost in self._window.items() if n < number)
-        self._window = {n: cost for n, cost in self._window.items() if n > number}
-        if previous is None or sent_at <= previous[1]:
+        recent = [r for r in self._refusals if r[1] >= sent_at - PACE_WINDOW_S and r[1] < sent_at]
+        first = recent[0] if recent else (self._refusals[-1] if self._refusals else None)
+        self._refusals = [*recent, (number, sent_at)] if recent else [(number, sent_at)]
+        if first is None:
             return
-        measured = accepted / (sent_at - previous[1]) * (1.0 - PACE_MARGIN)
-        if self.bucket is None:
-            if measured > 0:
-                self._set_rate(measured, now, keep_level=False)
+        accepted = sum(cost for n, cost in self._booked.items() if first[0] < n < number)
+        oldest = self._refusals[0][0]
+        self._booked = {n: cost for n, cost in self._booked.items() if n > oldest}
+        if accepted <= 0:
             return
-        rate = self.bucket.rate
-        self._set_rate(min(rate * PACE_DECREASE, max(measured, rate * PACE_FLOOR)), now, keep_level=False)
+        measured = accepted / (sent_at - first[1]) * (1.0 - PACE_MARGIN)
+        if self.bucket is not None:
+            rate = self.bucket.rate
+            measured = min(rate * PACE_DECREASE, max(measured, rate * PACE_FLOOR))
+        self._set_rate(measured, now, keep_level=False)
 
     def _set_rate(self, rate: float, now: float, *, keep_level: bool) -> None:
-        level = self.bucket.level if self.bucket is not None and keep_level else 0.0
-        # The server's bucket was empty at the refusal: so is this one, a pace is all it gives.
+        level = 0.0
+        if self.bucket is not None and keep_level:
+            self.bucket.take(0.0, now)  # refilled to now
+            level = self.bucket.level
+        # After a refusal the server's bucket is empty: so is this one, and it refills at the pace.
         self.bucket = Bucket(rate * SECONDS_PER_MINUTE, now)
         self.bucket.level = min(level, self.bucket.capacity)
         self._changed_at, self._held = now, False

@@ -40,6 +40,7 @@ DEFAULT_COMPLETION_TOKENS = 256  # booked when the request sets no completion li
 DEFAULT_MAX_CONCURRENCY = 32
 DEFAULT_MAX_WAIT_S = 3600.0
 HOLD_NOTICE_S = 1.0  # shorter holds are not worth telling a person about
+PROBE_SUCCESSES = 2  # answers, one at a time, that end the probing after a 429 without headers
 
 
 def _positive_or_none(value: int | None, name: str) -> int | None:
@@ -172,6 +173,11 @@ class RateLimiter:
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
         self._answered = False
         self._consecutive_429 = 0
+        # After a 429 with nothing learnt yet, requests go one at a time (booked after this number)
+        # until PROBE_SUCCESSES of them are answered: the server's bucket holds about one request
+        # when the pause ends, and a burst then would only be refused.
+        self._probe_from: int | None = None
+        self._probe_ok = 0
         # Requests waiting for a slot, served in arrival order: a request whose episode just got its
         # answer must not overtake one that has waited since the concurrency was cut.
         self._slot_waiters: deque[asyncio.Future[None]] = deque()
@@ -218,7 +224,8 @@ class RateLimiter:
         return not self._server_buckets
 
     def _open_slots(self) -> bool:
-        return self._in_flight < (self.concurrency_limit if self._answered else 1)
+        alone = not self._answered or self._probe_from is not None
+        return self._in_flight < (1 if alone else self.concurrency_limit)
 
     async def _take_slot(self) -> None:
         if not self._slot_waiters and self._open_slots():
@@ -301,6 +308,10 @@ class RateLimiter:
                 self._outstanding[name] -= permit.cost(name)
         if success:
             self._consecutive_429 = 0
+            if self._probe_from is not None and permit._number > self._probe_from:
+                self._probe_ok += 1
+                if self._probe_ok >= PROBE_SUCCESSES:
+                    self._probe_from = None
             if self._limit < self.max_concurrency:
                 # Additive increase: one more slot after about `limit` successes.
                 self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
@@ -348,6 +359,10 @@ class RateLimiter:
                 self._pace.congested(permit._number, permit.sent_at, now)
             if self._pace.rate is None or not self._paced():
                 self._limit = float(max(1, int(self._limit) // 2))
+            # Without headers or a pace, the next requests go alone: a 429 then costs one request.
+            learning = headers is None and self._paced() and self._pace.rate is None
+            self._probe_from = self._bookings if learning else None
+        self._probe_ok = 0
         if permit.sent_at is not None:
             # A refused request is not charged: give its booking back to the flags' buckets.
             for name, bucket in self._flag_buckets.items():
