@@ -207,7 +207,12 @@ def test_a_429_pauses_every_new_start_and_counts_against_the_wait_budget():
             permit.record_headers(None)
             assert permit.record_rate_limited(30.0) is None
         t0 = loop.time()
-        await asyncio.gather(*(limiter.permit().__aenter__() for _ in range(3)))
+
+        async def one() -> None:
+            async with limiter.permit():
+                pass
+
+        await asyncio.gather(*(one() for _ in range(3)))
         return loop.time() - t0, limiter.waited_s, limiter.waited_429_s
 
     waited, total, for_429s = run_virtual(scenario)
