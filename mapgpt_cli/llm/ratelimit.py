@@ -173,11 +173,12 @@ class RateLimiter:
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
         self._answered = False
         self._consecutive_429 = 0
-        # After a 429 with nothing learnt yet, requests go one at a time (booked after this number)
-        # until PROBE_SUCCESSES of them are answered: the server's bucket holds about one request
-        # when the pause ends, and a burst then would only be refused.
+        # After a 429 with nothing learnt yet, requests go one at a time (those booked after this
+        # number) until PROBE_SUCCESSES of them are answered and as long again as the pause has
+        # passed: what the bucket refilled in the pause is then used up without a burst of 429s.
         self._probe_from: int | None = None
         self._probe_ok = 0
+        self._probe_until = -math.inf
         # Requests waiting for a slot, served in arrival order: a request whose episode just got its
         # answer must not overtake one that has waited since the concurrency was cut.
         self._slot_waiters: deque[asyncio.Future[None]] = deque()
@@ -310,7 +311,7 @@ class RateLimiter:
             self._consecutive_429 = 0
             if self._probe_from is not None and permit._number > self._probe_from:
                 self._probe_ok += 1
-                if self._probe_ok >= PROBE_SUCCESSES:
+                if self._probe_ok >= PROBE_SUCCESSES and self._clock() >= self._probe_until:
                     self._probe_from = None
             if self._limit < self.max_concurrency:
                 # Additive increase: one more slot after about `limit` successes.
@@ -380,6 +381,7 @@ class RateLimiter:
                 f"{format_seconds(self.waited_429_s)} already spent waiting out 429s)"
             )
         self._paused_until = pause_end
+        self._probe_until = pause_end + (pause_end - now)
         if self._changed is not None:
             self._changed.set()
         return None

@@ -6,7 +6,9 @@ refilled continuously); a request costs its prompt characters / 4 plus its `max_
 `Retry-After` (whole seconds) and `retry-after-ms`; every answer carries
 `x-ratelimit-{limit,remaining,reset}-tokens` (and `-requests` with an `rpm`). `headers=False` is
 a server that only says `Retry-After` on its 429s (a gateway, vLLM behind a proxy);
-`quota_exhausted` answers every request with a 429 `insufficient_quota`.
+`quota_exhausted` answers every request with a 429 `insufficient_quota`. `burst_s` shrinks the
+bucket to that many seconds of the rate (a gateway's smaller burst; tests whose limit must bind
+from the start).
 """
 
 from __future__ import annotations
@@ -51,13 +53,14 @@ def format_reset(seconds: float) -> str:
 
 @dataclass
 class _Bucket:
+    per_minute: float
     capacity: float
     level: float
     updated: float
 
     @property
     def rate(self) -> float:
-        return self.capacity / 60.0
+        return self.per_minute / 60.0
 
     def refill(self, now: float) -> None:
         self.level = min(self.capacity, self.level + (now - self.updated) * self.rate)
@@ -99,6 +102,7 @@ class ProviderLimits:
     tpm: int | None = None
     rpm: int | None = None
     headers: bool = True  # False: 429s carry only Retry-After, answers no x-ratelimit-*
+    burst_s: float = 60.0  # the bucket holds this many seconds of the rate (OpenAI's: a minute)
     quota_exhausted: bool = False
     clock: Callable[[], float] = time.monotonic
     counters: LimitCounters = field(default_factory=LimitCounters)
@@ -106,9 +110,11 @@ class ProviderLimits:
     def __post_init__(self) -> None:
         if (self.tpm is not None and self.tpm <= 0) or (self.rpm is not None and self.rpm <= 0):
             raise ValueError("tpm and rpm must be positive")
+        if not self.burst_s > 0:
+            raise ValueError("burst_s must be positive")
         now = self.clock()
         self._buckets = {
-            name: _Bucket(float(limit), float(limit), now)
+            name: _Bucket(float(limit), limit * self.burst_s / 60.0, limit * self.burst_s / 60.0, now)
             for name, limit in (("tokens", self.tpm), ("requests", self.rpm))
             if limit is not None
         }
@@ -132,7 +138,7 @@ class ProviderLimits:
                 wait = short[name]
                 bucket = self._buckets[name]
                 message = (
-                    f"Rate limit reached on {name} per min: Limit {int(bucket.capacity)}, "
+                    f"Rate limit reached on {name} per min: Limit {int(bucket.per_minute)}, "
                     f"Used {int(bucket.capacity - bucket.level)}, Requested {int(costs[name])}. "
                     f"Please try again in {format_reset(wait)}."
                 )
@@ -153,7 +159,7 @@ class ProviderLimits:
     def _limit_headers(self) -> dict[str, str]:
         headers: dict[str, str] = {}
         for name, bucket in self._buckets.items():
-            headers[f"x-ratelimit-limit-{name}"] = str(int(bucket.capacity))
+            headers[f"x-ratelimit-limit-{name}"] = str(int(bucket.per_minute))
             headers[f"x-ratelimit-remaining-{name}"] = str(max(0, math.floor(bucket.level)))
             headers[f"x-ratelimit-reset-{name}"] = format_reset(bucket.reset_s())
         return headers

@@ -238,3 +238,29 @@ def test_past_rate_limit_wait_the_run_stops_in_one_line(tmp_path):
     assert stopped.returncode == 1
     (line,) = stderr_lines(stopped)
     assert "429" in line and "--rate-limit-wait" in line and "30 s" in line, line
+
+
+
+# A headerless limit that binds nearly from the start: a bucket of one second's worth, and a rate
+# that makes the run's tokens take about PACED_RUN_S, so most requests go at the learnt pace.
+PACED_RUN = ("--limit", str(K), "--max-steps", "6", "--max-tokens", "400")
+PACED_RUN_S = 5.0
+
+
+def test_without_headers_the_learnt_pace_keeps_429s_rare_and_loses_nothing(tmp_path):
+    unlimited = ProviderLimits(tpm=10**9)
+    with ScriptedChatServer(HashedModel(), limits=unlimited) as srv:
+        _run(srv.base_url, tmp_path / "calibrate", *PACED_RUN)
+    rate = unlimited.counters.tokens_admitted / PACED_RUN_S
+    limits = ProviderLimits(tpm=math.ceil(rate * 60), headers=False, burst_s=1.0)
+    with ScriptedChatServer(HashedModel(), limits=limits) as srv:
+        summary = _run(srv.base_url, tmp_path / "run", *PACED_RUN)
+    run, counters = summary["run"], limits.counters
+    assert run["api_errors"] == 0 and run["episodes_finished"] == K
+    assert counters.tokens_admitted == unlimited.counters.tokens_admitted
+    # The first wave is every request in flight when the first 429 came. After it, halving
+    # concurrency alone had about one request in four refused here (12 to 15 of 65); the pace
+    # learnt between the first 429s holds them back instead.
+    requests = counters.admitted + counters.refused
+    assert counters.refused - K <= 0.1 * requests, (counters.refused, requests)
+    assert run["llm"]["rate_limited"] == counters.refused
