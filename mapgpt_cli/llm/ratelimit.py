@@ -199,6 +199,12 @@ class RateLimiter:
         return self._in_flight
 
     @property
+    def learnt_tpm(self) -> float | None:
+        """Tokens per minute learnt from 429s without headers, paced at now; None when nothing was learnt."""
+        rate = self._pace.rate
+        return rate * 60.0 if rate is not None else None
+
+    @property
     def server_limits(self) -> dict[str, int]:
         """The per-minute limits the server's headers reported so far, by dimension."""
         return {name: int(bucket.capacity) for name, bucket in self._server_buckets.items()}

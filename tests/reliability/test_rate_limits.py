@@ -240,7 +240,6 @@ def test_past_rate_limit_wait_the_run_stops_in_one_line(tmp_path):
     assert "429" in line and "--rate-limit-wait" in line and "30 s" in line, line
 
 
-
 # A headerless limit that binds nearly from the start: a bucket of one second's worth, and a rate
 # that makes the run's tokens take about PACED_RUN_S, so most requests go at the learnt pace.
 PACED_RUN = ("--limit", str(K), "--max-steps", "6", "--max-tokens", "400")
