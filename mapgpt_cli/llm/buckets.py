@@ -6,7 +6,8 @@ resets the level to what the server said was left, less every booking the server
 counted yet: those made after that request, and those still unanswered when it was booked (over
 several connections they can reach the server after it). The client cannot see when the server
 counted, so no refill is assumed before the answer arrived: the level errs low, never high, which
-costs a bounded number of tokens once and never a 429.
+costs a bounded number of tokens once and never a 429. A `LearnedPace` is a limit the server
+never states: it sends only 429s, and the pace is learnt from when it refused.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ class ServerBucket(Bucket):
 PACE_MARGIN = 0.05  # pace this far below the rate the server was measured to accept
 PACE_DECREASE = 0.9  # each later congestion event slows the pace at least this much...
 PACE_FLOOR = 0.5  # ...and at most this much, however little the window accepted
-PACE_INCREASE = 0.03  # probe up by this share of the pace...
+PACE_INCREASE = 0.03  # probe up by this share of the pace, and by that much more each time...
 PACE_INCREASE_EVERY_S = 10.0  # ...after this long without a 429 while the pace held requests back
 PACE_WINDOW_S = 300.0  # measure over refusals this recent (a limit may change), the longest such window
 PACE_RESOLUTION_S = 1e-6
@@ -93,6 +94,7 @@ class LearnedPace:
         self._booked: dict[int, float] = {}  # booking number -> tokens, since the oldest of those
         self._changed_at = 0.0
         self._held = False
+        self._probes = 0  # increases since the pace was last measured
 
     @property
     def rate(self) -> float | None:
@@ -117,8 +119,10 @@ class LearnedPace:
             return
         if now - self._changed_at >= PACE_INCREASE_EVERY_S:
             if self._held:
-                # Probe up only while the pace is what holds the run back, not while it is idle.
-                self._set_rate(self.bucket.rate * (1.0 + PACE_INCREASE), now, keep_level=True)
+                # Probe up only while the pace is what holds the run back, not while it is idle,
+                # and faster the longer no 429 came: a short window may have measured it low.
+                self._probes += 1
+                self._set_rate(self.bucket.rate * (1.0 + PACE_INCREASE * self._probes), now, keep_level=True)
             self._changed_at, self._held = now, False
         self.bucket.take(cost, now)
 
@@ -143,6 +147,7 @@ class LearnedPace:
         if self.bucket is not None:
             rate = self.bucket.rate
             measured = min(rate * PACE_DECREASE, max(measured, rate * PACE_FLOOR))
+        self._probes = 0
         self._set_rate(measured, now, keep_level=False)
 
     def _set_rate(self, rate: float, now: float, *, keep_level: bool) -> None:

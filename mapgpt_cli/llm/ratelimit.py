@@ -8,9 +8,12 @@ at the head of the queue until every bucket has room for it.
 
 A 429 is not a fault: new starts pause for its Retry-After (else a backoff), the number of
 requests in flight halves (at most once per wave of 429s) and successes win it back one slot at
-a time (AIMD, never above the cap), which is all there is to go on when a server sends no
-headers. The seconds spent waiting out 429s are counted across the run; a 429 that would take
-them past `max_wait_s` is the end of the run, not of one episode. Until the server has answered
+a time (AIMD, never above the cap). A server that sends no headers gets a pace instead, learnt
+from its 429s (buckets.LearnedPace: the tokens it accepted between two refusals over the time
+between); until one is learnt, requests after a 429 go one at a time, and once it is, a 429
+slows the pace rather than halving the concurrency. The seconds spent waiting out 429s are
+counted across the run; a 429 that would take them past `max_wait_s` is the end of the run, not
+of one episode. Until the server has answered
 once, one request at a time is sent, so a wrong URL or an exhausted quota costs one request.
 One limiter serves one event loop at a time.
 """

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 
+import httpx
 import pytest
 
 from mapgpt_cli.http_headers import retry_after_from
@@ -113,6 +114,10 @@ def test_the_pace_probes_up_only_while_it_holds_requests_back():
     assert busy.wait_s(1000, 10.0) > 0  # the pace is what holds this request back
     busy.take(20, 1000, 10.0 + PACE_INCREASE_EVERY_S)
     assert busy.rate == pytest.approx(rate * (1 + PACE_INCREASE))
+    # Still no 429 and still held back: a bigger step, since a short window may have measured low.
+    assert busy.wait_s(10**5, 10.0 + PACE_INCREASE_EVERY_S) > 0
+    busy.take(21, 1000, 10.0 + 2 * PACE_INCREASE_EVERY_S)
+    assert busy.rate == pytest.approx(rate * (1 + PACE_INCREASE) * (1 + 2 * PACE_INCREASE))
     idle.take(20, 1000, 10.0 + PACE_INCREASE_EVERY_S)  # nothing waited: no evidence the pace is too slow
     assert idle.rate == pytest.approx(rate)
 
@@ -173,7 +178,9 @@ def _headerless_run(*, workers: int, steps: int, tpm: int, latency_s: float) -> 
                             await asyncio.sleep(latency_s)
                             answered = True
                         else:
-                            assert permit.record_rate_limited(retry_after_from(admission.headers)) is None
+                            retry_after = retry_after_from(httpx.Headers(admission.headers))  # Retry-After only
+                            assert retry_after is not None
+                            assert permit.record_rate_limited(retry_after) is None
                 await asyncio.sleep(0.05)  # the agent's own time between steps
 
         await asyncio.gather(*(episode(w) for w in range(workers)))

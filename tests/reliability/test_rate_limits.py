@@ -257,9 +257,9 @@ def test_without_headers_the_learnt_pace_keeps_429s_rare_and_loses_nothing(tmp_p
     run, counters = summary["run"], limits.counters
     assert run["api_errors"] == 0 and run["episodes_finished"] == K
     assert counters.tokens_admitted == unlimited.counters.tokens_admitted
-    # The first wave is every request in flight when the first 429 came. After it, halving
-    # concurrency alone had about one request in four refused here (12 to 15 of 65); the pace
-    # learnt between the first 429s holds them back instead.
+    # The first wave is every request in flight when the first 429 came. Halving concurrency
+    # alone had 20 and 23 of 65 and 68 requests refused here (12 and 15 beyond that wave); the
+    # pace learnt between the first 429s holds them back instead (9 of 54).
     requests = counters.admitted + counters.refused
     assert counters.refused - K <= 0.1 * requests, (counters.refused, requests)
     assert run["llm"]["rate_limited"] == counters.refused
