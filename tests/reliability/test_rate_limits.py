@@ -259,7 +259,7 @@ def test_without_headers_the_learnt_pace_keeps_429s_rare_and_loses_nothing(tmp_p
     assert counters.tokens_admitted == unlimited.counters.tokens_admitted
     # The first wave is every request in flight when the first 429 came. Halving concurrency
     # alone had 20 and 23 of 65 and 68 requests refused here (12 and 15 beyond that wave); the
-    # pace learnt between the first 429s holds them back instead (9 of 54).
+    # pace learnt between the first 429s holds them back instead (7 to 9 refused in all).
     requests = counters.admitted + counters.refused
     assert counters.refused - K <= 0.1 * requests, (counters.refused, requests)
     assert run["llm"]["rate_limited"] == counters.refused
