@@ -8,9 +8,12 @@ at the head of the queue until every bucket has room for it.
 
 A 429 is not a fault: new starts pause for its Retry-After (else a backoff), the number of
 requests in flight halves (at most once per wave of 429s) and successes win it back one slot at
-a time (AIMD, never above the cap), which is all there is to go on when a server sends no
-headers. The seconds spent waiting out 429s are counted across the run; a 429 that would take
-them past `max_wait_s` is the end of the run, not of one episode. Until the server has answered
+a time (AIMD, never above the cap). A server that sends no headers gets a pace instead, learnt
+from its 429s (buckets.LearnedPace: the tokens it accepted between two refusals over the time
+between); until one is learnt, requests after a 429 go one at a time, and once it is, a 429
+slows the pace rather than halving the concurrency. The seconds spent waiting out 429s are
+counted across the run; a 429 that would take them past `max_wait_s` is the end of the run, not
+of one episode. Until the server has answered
 once, one request at a time is sent, so a wrong URL or an exhausted quota costs one request.
 One limiter serves one event loop at a time.
 """
@@ -26,7 +29,7 @@ from types import TracebackType
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.llm.buckets import Bucket, ServerBucket
+from mapgpt_cli.llm.buckets import Bucket, LearnedPace, ServerBucket
 from mapgpt_cli.llm.image_size import data_uri_image_size
 from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
 from mapgpt_cli.llm.retry import Backoff
@@ -40,6 +43,7 @@ DEFAULT_COMPLETION_TOKENS = 256  # booked when the request sets no completion li
 DEFAULT_MAX_CONCURRENCY = 32
 DEFAULT_MAX_WAIT_S = 3600.0
 HOLD_NOTICE_S = 1.0  # shorter holds are not worth telling a person about
+PROBE_SUCCESSES = 2  # answers, one at a time, that end the probing after a 429 without headers
 
 
 def _positive_or_none(value: int | None, name: str) -> int | None:
@@ -99,6 +103,7 @@ class RatePermit:
         self._booked_after: dict[str, float] = {}  # server bucket -> its bookings right after this one
         self._unanswered_before: dict[str, float] = {}  # dimension -> booked earlier, in flight at this booking
         self._generation = 0
+        self._number = 0  # its place in the order of bookings
         self._rate_limited = False
         self._usage_recorded = False
 
@@ -162,6 +167,8 @@ class RateLimiter:
         flags = {"requests": self.rpm, "tokens": self.tpm}
         self._flag_buckets = {name: Bucket(limit, now) for name, limit in flags.items() if limit}
         self._server_buckets: dict[str, ServerBucket] = {}
+        self._pace = LearnedPace()  # what holds requests back when the server says nothing but 429
+        self._bookings = 0
         self._paused_until = -math.inf
         self._limit = float(cap)  # fractional so that recovery can be gradual
         self._in_flight = 0
@@ -169,6 +176,12 @@ class RateLimiter:
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
         self._answered = False
         self._consecutive_429 = 0
+        # After a 429 with nothing learnt yet, requests go one at a time (those booked after this
+        # number) until PROBE_SUCCESSES of them are answered and as long again as the pause has
+        # passed: what the bucket refilled in the pause is then used up without a burst of 429s.
+        self._probe_from: int | None = None
+        self._probe_ok = 0
+        self._probe_until = -math.inf
         # Requests waiting for a slot, served in arrival order: a request whose episode just got its
         # answer must not overtake one that has waited since the concurrency was cut.
         self._slot_waiters: deque[asyncio.Future[None]] = deque()
@@ -187,6 +200,12 @@ class RateLimiter:
     @property
     def in_flight(self) -> int:
         return self._in_flight
+
+    @property
+    def learnt_tpm(self) -> float | None:
+        """Tokens per minute learnt from 429s without headers, paced at now; None when nothing was learnt."""
+        rate = self._pace.rate
+        return rate * 60.0 if rate is not None else None
 
     @property
     def server_limits(self) -> dict[str, int]:
@@ -210,8 +229,13 @@ class RateLimiter:
     def _buckets(self) -> list[tuple[str, Bucket]]:
         return [*self._flag_buckets.items(), *self._server_buckets.items()]
 
+    def _paced(self) -> bool:
+        # The server's own headers, once seen, are better than anything learnt from its 429s.
+        return not self._server_buckets
+
     def _open_slots(self) -> bool:
-        return self._in_flight < (self.concurrency_limit if self._answered else 1)
+        alone = not self._answered or self._probe_from is not None
+        return self._in_flight < (1 if alone else self.concurrency_limit)
 
     async def _take_slot(self) -> None:
         if not self._slot_waiters and self._open_slots():
@@ -252,7 +276,10 @@ class RateLimiter:
         while True:
             now = self._clock()
             pause = max(0.0, self._paused_until - now)
-            wait = max([pause, *(bucket.wait_s(permit.cost(name), now) for name, bucket in self._buckets())])
+            waits = [bucket.wait_s(permit.cost(name), now) for name, bucket in self._buckets()]
+            if self._paced():
+                waits.append(self._pace.wait_s(permit.estimated_tokens, now))
+            wait = max([pause, *waits])
             if wait <= 0:
                 break
             if wait >= HOLD_NOTICE_S and self.on_hold is not None:
@@ -276,6 +303,10 @@ class RateLimiter:
                 permit._booked_after[name] = bucket.booked
         for name in DIMENSIONS:
             self._outstanding[name] += permit.cost(name)
+        self._bookings += 1
+        permit._number = self._bookings
+        if self._paced():
+            self._pace.take(permit._number, permit.estimated_tokens, now)
         permit.sent_at = now
         if held and self.on_hold is not None:
             self.on_hold(0.0)
@@ -287,6 +318,10 @@ class RateLimiter:
                 self._outstanding[name] -= permit.cost(name)
         if success:
             self._consecutive_429 = 0
+            if self._probe_from is not None and permit._number > self._probe_from:
+                self._probe_ok += 1
+                if self._probe_ok >= PROBE_SUCCESSES and self._clock() >= self._probe_until:
+                    self._probe_from = None
             if self._limit < self.max_concurrency:
                 # Additive increase: one more slot after about `limit` successes.
                 self._limit = min(float(self.max_concurrency), self._limit + 1.0 / self._limit)
@@ -326,10 +361,18 @@ class RateLimiter:
     ) -> str | None:
         self.rate_limited_count += 1
         self._consecutive_429 += 1
-        if permit._generation == self._generation:
-            self._limit = float(max(1, int(self._limit) // 2))
-            self._generation += 1
         now = self._clock()
+        self._pace.refused(permit._number)
+        if permit._generation == self._generation:
+            self._generation += 1
+            if headers is None and self._paced() and permit.sent_at is not None:
+                self._pace.congested(permit._number, permit.sent_at, now)
+            if self._pace.rate is None or not self._paced():
+                self._limit = float(max(1, int(self._limit) // 2))
+            # Without headers or a pace, the next requests go alone: a 429 then costs one request.
+            learning = headers is None and self._paced() and self._pace.rate is None
+            self._probe_from = self._bookings if learning else None
+        self._probe_ok = 0
         if permit.sent_at is not None:
             # A refused request is not charged: give its booking back to the flags' buckets.
             for name, bucket in self._flag_buckets.items():
@@ -347,6 +390,7 @@ class RateLimiter:
                 f"{format_seconds(self.waited_429_s)} already spent waiting out 429s)"
             )
         self._paused_until = pause_end
+        self._probe_until = pause_end + (pause_end - now)
         if self._changed is not None:
             self._changed.set()
         return None
