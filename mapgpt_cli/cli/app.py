@@ -52,6 +52,7 @@ COMMAND_MODULES = (
     "score",
     "export",
     "compare",
+    "analyze",
     "report",
     "replay",
     "views",

@@ -171,7 +171,7 @@ def backtracking(walk_goal_dist_m: np.ndarray, walk: list[str]) -> tuple[bool, b
     return True, min(dist[k + 1 :], default=math.inf) < min(dist[:k])
 
 
-def _goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
+def goal_distances(scan: Scan, episode: Episode) -> np.ndarray:
     """Distance from every viewpoint to the goal (R2R) or to the nearest goal viewpoint (REVERIE)."""
     if is_reverie(episode):
         goals = [g for g in episode.goal_viewpoints if g in scan]
@@ -211,7 +211,7 @@ def score_episode(
 
     walk = collapse_repeats(trajectory)
     walk_idx = np.fromiter((scan.index[vp] for vp in walk), dtype=np.int64, count=len(walk))
-    goal_dist = _goal_distances(scan, episode)
+    goal_dist = goal_distances(scan, episode)
     walk_goal_dist = goal_dist[walk_idx]
     nav_error = float(walk_goal_dist[-1])
     oracle_error = float(min(walk_goal_dist.tolist()))
