@@ -8,13 +8,32 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.cli.options import DataDirOption
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.report.replay import build_replay, load_replay
+from mapgpt_cli.report.replay_pair import load_paired_replay, render_paired_replay
 from mapgpt_cli.report.replay_render import render_replay
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import agent_label, object_source_label
 
 _PIPE_WIDTH = 120  # panel width when stdout is not a terminal (rich would use 80)
 _RUN_HELP = f"Run directory (default: the most recently modified one under ./{DEFAULT_RUNS_ROOT} holding the episode)."
+
+
+def _replay_pair(
+    episode_id: str, run: Path | None, against: Path, data_dir: Path | None, *, png: Path | None, full: bool
+) -> None:
+    """The side-by-side view of `--against`: one compact row per step, no prompts."""
+    for flag, given in (("--png", png is not None), ("--full", full)):
+        if given:
+            raise ConfigError(f"{flag} shows one run; drop --against to use it")
+    pair, notes = load_paired_replay(episode_id, run, against, data_dir)
+    err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+    for note in notes:
+        err.print(f"warning: {note}")
+    out = Console(highlight=False)
+    if not out.is_terminal:
+        out = Console(highlight=False, width=_PIPE_WIDTH)
+    out.print(render_paired_replay(pair))
 
 
 def register(app: typer.Typer) -> None:
@@ -29,8 +48,17 @@ def register(app: typer.Typer) -> None:
         full: bool = typer.Option(
             False, "--full", help="Show every prompt section (history, previous planning, images) and the raw replies."
         ),
+        against: Path | None = typer.Option(
+            None,
+            "--against",
+            metavar="RUN2",
+            help="Another run of the same episodes: show both side by side, the first step where they differ marked.",
+        ),
     ) -> None:
         """Replay one episode of a run: prompts, replies, actions and the distance to the goal after each step."""
+        if against is not None:
+            _replay_pair(episode_id, run, against, data_dir, png=png, full=full)
+            return
         inputs = load_replay(episode_id, run_dir=run, data_dir=data_dir)
         err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
         if run is None:  # picked for the user: say which run, so that a stale one is noticed

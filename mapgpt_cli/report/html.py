@@ -26,6 +26,7 @@ from mapgpt_cli.errors import ConfigError, DataError, cannot_write, require_fold
 from mapgpt_cli.eval.stats import DEFAULT_BOOTSTRAP, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
+from mapgpt_cli.report.html_analysis import analysis_view, build_analysis
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
 from mapgpt_cli.report.sweep_table import SweepTable, sweep_page_rows
 from mapgpt_cli.report.tables import COLUMNS, score_cells
@@ -144,6 +145,8 @@ def build_report(
     if len(scored) > 1 and scored[0] is reports[0]:
         comparisons = compare_reports(scored[0], scored[1:], bootstrap)
 
+    analysis, why_not = build_analysis(runs, names, data_dir, bootstrap)
+    analysis_page = analysis_view(analysis, why_not) if analysis is not None else None
     first = runs[0]
     folder, episodes = _episodes(first, data_dir)
     images = ImageTable(report_dir=Path(out).parent, embed=embed_images)
@@ -161,7 +164,15 @@ def build_report(
         if episode.scan not in scans:
             scans[episode.scan] = load_scan(folder, episode.scan)
         details.append(episode_record(scans[episode.scan], episode, line, images, _target_name(folder, episode)))
-        rows.append({"id": instr_id, "scan": episode.scan, **outcome(line), "others": other_outcomes(instr_id, others)})
+        rows.append(
+            {
+                "id": instr_id,
+                "scan": episode.scan,
+                **outcome(line),
+                "class": analysis_page["by_id"].get(instr_id) if analysis_page else None,
+                "others": other_outcomes(instr_id, others),
+            }
+        )
 
     manifest = first.manifest
     payload = {"episodes": details, "images": images.sources, "runs": names}
@@ -179,6 +190,8 @@ def build_report(
             unscored=[name for name, r in zip(names, reports, strict=True) if r is None],
             ci=bootstrap,
             comparisons=[_comparison_view(c) for c in comparisons],
+            analysis=analysis_page,
+            analysis_note=why_not,
             rows=rows,
             scans=sorted({row["scan"] for row in rows}),
             payload=script_json(payload),
