@@ -35,6 +35,7 @@ RUN = [
     "mapgpt score runs/demo --ci --format markdown",
     "mapgpt run --split demo --llm random --seed 3 --out runs/demo-random",
     "mapgpt compare runs/demo-random runs/demo",
+    "mapgpt analyze runs/demo runs/demo-random",
     "mapgpt report runs/demo runs/demo-random --out demo.html",
     "mapgpt replay 9001_0 --run runs/demo",
     "mapgpt export runs/demo --out submission.json",

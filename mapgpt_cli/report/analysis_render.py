@@ -128,8 +128,8 @@ def _md_row(cells: list[str]) -> str:
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
 
-def _md_table(headers: list[str], rows: list[list[str]], right_from: int = 1) -> list[str]:
-    align = [" --- " if k < right_from else " ---: " for k in range(len(headers))]
+def _md_table(headers: list[str], rows: list[list[str]], left: tuple[int, ...] = (0,)) -> list[str]:
+    align = [" --- " if k in left else " ---: " for k in range(len(headers))]
     return [_md_row(headers), "|" + "|".join(align) + "|", *(_md_row(r) for r in rows)]
 
 
@@ -137,7 +137,7 @@ def render_analysis_markdown(analysis: Analysis) -> str:
     """GitHub-flavoured markdown with the same tables and lists as the rich output."""
     lines = [f"**{_title(analysis)}**", ""]
     rows = [[s.name, *_class_cells(r)] for s in analysis.summaries for r in s.rows]
-    lines += _md_table(["run", *CLASS_HEADERS], rows, right_from=2)
+    lines += _md_table(["run", *CLASS_HEADERS], rows, left=(0, 1, len(CLASS_HEADERS)))
     lines += ["", "**tags** (episodes; they overlap)", ""]
     lines += _md_table(["run", *TAGS], [[s.name, *(_tag_cell(s, t) for t in TAGS)] for s in analysis.summaries])
     for t in analysis.transitions:
