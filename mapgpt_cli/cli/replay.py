@@ -28,6 +28,8 @@ def _replay_pair(
             raise ConfigError(f"{flag} shows one run; drop --against to use it")
     pair, notes = load_paired_replay(episode_id, run, against, data_dir)
     err = Console(stderr=True, highlight=False, markup=False, soft_wrap=True)
+    if run is None:  # picked for the user, as without --against
+        err.print(f"reading run {pair.left.run_dir} (the newest holding {episode_id}; --run picks another)")
     for note in notes:
         err.print(f"warning: {note}")
     out = Console(highlight=False)

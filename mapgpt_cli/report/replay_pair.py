@@ -30,6 +30,7 @@ class ReplaySide:
     """One run's view of the episode."""
 
     name: str
+    run_dir: Path
     replay: EpisodeReplay
     outcome: EpisodeOutcome
 
@@ -45,7 +46,7 @@ class PairedReplay:
 
 def _side(inputs: ReplayInputs, name: str) -> ReplaySide:
     replay = build_replay(inputs.scan, inputs.episode, inputs.line, agent=agent_label(inputs.manifest))
-    return ReplaySide(name, replay, classify_episode(inputs.scan, inputs.episode, inputs.line))
+    return ReplaySide(name, inputs.run_dir, replay, classify_episode(inputs.scan, inputs.episode, inputs.line))
 
 
 def load_paired_replay(
