@@ -1,0 +1,253 @@
+"""The NavGPT agent: one ReAct executor per episode, one model call per `decide`.
+
+Each step builds the whole completion prompt (template, instruction or action plan, initial
+observation, scratchpad), asks the model, cuts the reply at the executor's stop sequences, reads
+it with the official parser's rules and runs the tool it names. A refused reply or an unknown ID
+costs a step and moves nothing; 'Final Answer' stops; after `max_iterations` model calls the
+episode stops where it stands (the executor's limit). The planner and the history chain add a
+call of their own (at the first step, after each move).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from mapgpt_cli.agent.base import PARSE_OK, Decision, StepRecord
+from mapgpt_cli.agent.navgpt.options import NavGPTOptions, NavGPTSettings
+from mapgpt_cli.agent.navgpt.perception import CaptionPerception, Perception
+from mapgpt_cli.agent.navgpt.react import Step, cut_at_stop, parse_reply, scratchpad, thought_of
+from mapgpt_cli.agent.navgpt.template import NavGPTTemplate, load_template
+from mapgpt_cli.agent.navgpt.tools import NavState, ToolResult
+from mapgpt_cli.agent.observations import load_captions
+from mapgpt_cli.data.captions import SceneCaption
+from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.llm.cost import response_cost_usd
+from mapgpt_cli.llm.models import ModelSpec
+from mapgpt_cli.llm.types import ChatRequest, ChatResponse
+from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Simulator
+
+PARSE_MAX_ITERATIONS = "max_iterations"  # the executor's limit ended the episode (no model call)
+
+
+class ChatBackend(Protocol):
+    async def complete(self, request: ChatRequest) -> ChatResponse: ...
+
+
+@dataclass
+class _Usage:
+    """The model calls of one decision, summed (the planner or history chain adds to the step's own)."""
+
+    prompt_tokens: int | None = None
+    completion_tokens: int | None = None
+    cached_prompt_tokens: int | None = None
+    cost_usd: float = 0.0
+    latency_s: float = 0.0
+    retries: int = 0
+    cache_hit: bool | None = None
+    calls: list[str] = field(default_factory=list)
+
+    def add(self, kind: str, response: ChatResponse, spec: ModelSpec | None) -> None:
+        def plus(a: int | None, b: int | None) -> int | None:
+            return b if a is None else a + (b or 0)
+
+        self.prompt_tokens = plus(self.prompt_tokens, response.prompt_tokens)
+        self.completion_tokens = plus(self.completion_tokens, response.completion_tokens)
+        self.cached_prompt_tokens = plus(self.cached_prompt_tokens, response.cached_prompt_tokens)
+        self.cost_usd += response_cost_usd(spec, response) if spec is not None else 0.0
+        self.latency_s += response.latency_s
+        self.retries += response.retries
+        self.cache_hit = response.cache_hit if self.cache_hit is None else (self.cache_hit and response.cache_hit)
+        self.calls.append(kind)
+
+
+class NavGPTAgent:
+    """NavGPT on a chat backend; `start_episode` gives a fresh executor per episode."""
+
+    name = "navgpt"
+
+    def __init__(
+        self,
+        options: NavGPTOptions,
+        settings: NavGPTSettings,
+        backend: ChatBackend,
+        model_spec: ModelSpec | None = None,
+        template: NavGPTTemplate | None = None,
+        captions: Mapping[str, SceneCaption] | None = None,
+    ) -> None:
+        self.options, self.settings, self.backend, self.model_spec = options, settings, backend, model_spec
+        self.template = template or load_template(settings.prompts_file)
+        if captions is None and settings.captions is not None:
+            captions = load_captions(settings.captions)
+        self.captions: Mapping[str, SceneCaption] = captions or {}
+
+    def perception(self, scan: str) -> Perception:
+        """The seam where rendered views and summaries will plug in; captions and annotations for now."""
+        return CaptionPerception(self.settings.data_dir, scan, self.captions, self.settings.objects)
+
+    def start_episode(self, episode: Episode, scan: Scan) -> NavGPTPolicy:
+        return NavGPTPolicy(self, episode, scan)
+
+    async def ask(self, prompt: str) -> ChatResponse:
+        """One completion-style call: the whole prompt as one user message."""
+        request = ChatRequest(
+            model=self.settings.model,
+            messages=({"role": "user", "content": prompt},),
+            temperature=self.options.temperature,
+            max_tokens=self.settings.max_tokens,
+        )
+        return await self.backend.complete(request)
+
+
+class NavGPTPolicy:
+    """One episode's executor: the state the tools share, the steps taken, the action plan."""
+
+    def __init__(self, agent: NavGPTAgent, episode: Episode, scan: Scan) -> None:
+        self.agent, self.episode = agent, episode
+        template, options = agent.template, agent.options
+        self.state = NavState(
+            scan, episode.start_viewpoint, episode.start_heading_rad, agent.perception(scan.scan_id), template, options
+        )
+        self.steps: list[Step] = []
+        self.action_plan: str | None = None
+        self.iterations = 0
+        self.last_prompt: str | None = None
+        self._initial = self.state.initial_observation()
+        tools = [template.tools["action_maker"]]
+        descriptions = [f"{template.tools['action_maker']}: {template.tools['action_maker_description']}"]
+        if options.back_tracer:
+            tools.append(template.tools["back_tracer"])
+            descriptions.append(f"{template.tools['back_tracer']}: {template.tools['back_tracer_description']}")
+        self.tool_names, self.tool_descriptions = ", ".join(tools), "\n".join(descriptions)
+        self.prompt_key = "orchestrator" if options.back_tracer else options.template
+
+    @property
+    def walked(self) -> list[str]:
+        """The viewpoints the state has stood on, for callers that follow the episode."""
+        return [self.episode.start_viewpoint] if not self.steps else [self.state.viewpoint]
+
+    def prompt(self) -> str:
+        """The prompt of the next model call."""
+        state = self.state
+        assert self.action_plan is not None
+        return self.agent.template.prompt(
+            self.prompt_key,
+            tool_names=self.tool_names,
+            tool_descriptions=self.tool_descriptions,
+            action_plan=self.action_plan,
+            # After the first step the official executor swaps in the first history line.
+            init_observation=self._initial if not self.steps else state.history[0],
+            agent_scratchpad=scratchpad(self.steps, state.history, self.agent.template.tools["action_maker"]),
+        )
+
+    async def decide(self, sim: Simulator, step: int) -> Decision:
+        """Ask the model once, run the tool it names, and say where to walk (or stop)."""
+        agent, template = self.agent, self.agent.template
+        viewpoint = sim.state.viewpoint
+        if self.iterations >= agent.options.max_iterations:
+            record = StepRecord(step=step, viewpoint=viewpoint, action="stop", parse_status=PARSE_MAX_ITERATIONS)
+            return Decision(stop=True, record=record, extra={"iterations": self.iterations})
+        usage = _Usage()
+        plan = None
+        if self.action_plan is None:
+            self.action_plan = self.episode.instruction
+            if agent.options.planner:
+                planned = await agent.ask(template.prompt("planner", instruction=self.episode.instruction))
+                usage.add("planner", planned, agent.model_spec)
+                self.action_plan = plan = planned.text
+        prompt = self.prompt()
+        self.last_prompt = prompt
+        response = await agent.ask(prompt)
+        usage.add("step", response, agent.model_spec)
+        self.iterations += 1
+        reply = cut_at_stop(response.text)
+        parsed = parse_reply(reply, template)
+        extra: dict[str, Any] = {"iteration": self.iterations, "calls": usage.calls}
+        result: ToolResult | None = None
+        if parsed.kind == "finish":
+            action, status = "stop", PARSE_OK
+        elif parsed.kind == "error":
+            action, status = "invalid reply", f"fallback:{parsed.reason}"
+            self.steps.append(Step(parsed.log, parsed.tool, parsed.observation))
+        else:
+            result = await self._run_tool(parsed.tool, parsed.tool_input, usage)
+            status = "fallback:invalid_id" if result.refused else PARSE_OK
+            if parsed.tool not in self._tools():
+                status = "fallback:invalid_tool"
+            action = f"{parsed.tool} {parsed.tool_input}"
+            self.steps.append(Step(parsed.log, parsed.tool, result.observation))
+            extra["observation"] = result.observation
+        record = StepRecord(
+            step=step,
+            viewpoint=viewpoint,
+            action=action,
+            moved_to=result.path if result is not None else (),
+            parse_status=status,
+            prompt={"prompt": prompt},
+            raw_reply=response.text,
+            thought=thought_of(reply),
+            plan=plan,
+            prompt_tokens=usage.prompt_tokens,
+            completion_tokens=usage.completion_tokens,
+            cached_prompt_tokens=usage.cached_prompt_tokens,
+            cost_usd=usage.cost_usd,
+            latency_s=usage.latency_s,
+            cache_hit=usage.cache_hit,
+            retries=usage.retries,
+        )
+        if parsed.kind == "finish":
+            return Decision(stop=True, record=record, extra=extra)
+        return Decision(stop=False, path=result.path if result is not None else (), record=record, extra=extra)
+
+    def _tools(self) -> tuple[str, ...]:
+        tools = self.agent.template.tools
+        return (
+            (tools["action_maker"], tools["back_tracer"])
+            if self.agent.options.back_tracer
+            else (tools["action_maker"],)
+        )
+
+    async def _run_tool(self, tool: str, tool_input: str, usage: _Usage) -> ToolResult:
+        agent, template, state = self.agent, self.agent.template, self.state
+        if tool == template.tools["action_maker"]:
+            result = state.action_maker(tool_input)
+            if agent.options.history_chain and not result.refused:
+                # The official history chain rewrites the new history line from the last one.
+                summary = state.perception.percept(state.viewpoint).summary
+                previous = state.history[-2]
+                reply = await agent.ask(
+                    template.prompt("history", history=previous, previous_action=result.turn, observation=summary)
+                )
+                usage.add("history", reply, agent.model_spec)
+                state.history[-1] = reply.text
+            return result
+        if agent.options.back_tracer and tool == template.tools["back_tracer"]:
+            return state.back_tracer(tool_input)
+        return ToolResult(template.message("invalid_tool", tool=tool))
+
+
+def build(
+    options: NavGPTOptions,
+    *,
+    model: str,
+    data_dir: Path,
+    backend: ChatBackend,
+    model_spec: ModelSpec | None = None,
+    captions: Path | None = None,
+    objects: str = "annotations",
+    prompts_file: Path | None = None,
+    max_tokens: int | None = None,
+) -> NavGPTAgent:
+    """NavGPT on `backend`, reading captions and objects from the given sources."""
+    settings = NavGPTSettings(
+        model=model,
+        data_dir=data_dir,
+        captions=captions,
+        objects=objects,
+        prompts_file=prompts_file,
+        max_tokens=max_tokens,
+    )
+    return NavGPTAgent(options, settings, backend, model_spec)
