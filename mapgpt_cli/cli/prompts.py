@@ -12,32 +12,56 @@ from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
 from mapgpt_cli.config import RunConfig
 
 prompts_app = typer.Typer(
-    help="Prompt templates: import the official MapGPT wording, show a run's first prompt, compare two templates.",
+    help="Prompt templates: import the official MapGPT or NavGPT wording, show a run's first prompt, compare two templates.",
     no_args_is_help=True,
 )
 
 
+IMPORT_AGENTS = ("mapgpt", "navgpt")
+
+
 @prompts_app.command("import-official")
 def import_official_command(
-    checkout: Path = typer.Argument(..., metavar="PATH", help="Your checkout of chen-judge/MapGPT (holds GPT/)."),
+    checkout: Path = typer.Argument(
+        ...,
+        metavar="PATH",
+        help="Your checkout of the official code: chen-judge/MapGPT (holds GPT/) or GengzeZhou/NavGPT.",
+    ),
     out: Path = typer.Option(..., "--out", help="Template file to write (TOML)."),
+    agent: str = typer.Option("mapgpt", "--agent", help="Whose prompts: mapgpt or navgpt (holds nav_src/)."),
 ) -> None:
     """Write a prompt template that reproduces the official code's prompts (read with ast, never run)."""
-    from mapgpt_cli.agent.prompt_import import import_official, manager_path
-    from mapgpt_cli.agent.prompt_template import template_from_data
     from mapgpt_cli.agent.prompt_toml import dumps
+    from mapgpt_cli.errors import ConfigError
 
-    data = import_official(checkout)
-    template_from_data(data, str(out))  # what is written must read back
-    source = manager_path(checkout)
+    if agent not in IMPORT_AGENTS:
+        raise ConfigError(f"--agent must be one of {', '.join(IMPORT_AGENTS)}, not {agent!r}")
+    if agent == "navgpt":
+        from mapgpt_cli.agent.navgpt import prompt_import as navgpt_import
+        from mapgpt_cli.agent.navgpt.template import template_from_data as navgpt_template
+
+        data, kept = navgpt_import.import_official(checkout)
+        navgpt_template(data, str(out))  # what is written must read back
+        source = navgpt_import.prompt_path(checkout)
+        schema = "docs/agents.md (NavGPT) describes the fields"
+        what = "the official NavGPT wording; mapgpt's own for " + ", ".join(kept)
+    else:
+        from mapgpt_cli.agent.prompt_import import import_official, manager_path
+        from mapgpt_cli.agent.prompt_template import template_from_data
+
+        data = import_official(checkout)
+        template_from_data(data, str(out))  # what is written must read back
+        source = manager_path(checkout)
+        schema = "docs/prompts.md describes the schema"
+        what = "the official wording for R2R, images, topological map, adaptive planning"
     digest = hashlib.sha256(source.read_bytes()).hexdigest()
     comment = (
         f"Prompt template imported by `mapgpt prompts import-official` from\n{source.resolve()} (sha256 {digest}).\n"
-        "Use it with `mapgpt run --prompts FILE`; docs/prompts.md describes the schema."
+        f"Use it with `mapgpt run --prompts FILE`; {schema}."
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(dumps(data, comment), encoding="utf-8")
-    typer.echo(f"wrote {out} (the official wording for R2R, images, topological map, adaptive planning)")
+    typer.echo(f"wrote {out} ({what})")
 
 
 @prompts_app.command("show")
