@@ -149,7 +149,10 @@ def observation_block(
     else:
         # Without relative angles the official feature is the raw direction list.
         feature = str(list(percept.directions))
-    navigable = navigable_text(heading_deg, elevation_deg, candidates) if use_navigable else ""
+    # The official block takes relative angles exactly when the directions do.
+    navigable = (
+        navigable_text(heading_deg, elevation_deg, candidates, relative=use_relative_angle) if use_navigable else ""
+    )
     return feature, navigable
 
 
