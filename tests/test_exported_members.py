@@ -27,6 +27,9 @@ EXPORTED = {
         "direction_cue", "heuristic_agent", "object_names", "read_prompt", "reply_for", "scene_stems",
         "split_clauses", "stem", "target_stems",
     ],
+    "mapgpt_cli.agent.navgpt": [
+        "NavGPTAgent", "NavGPTOptions", "NavGPTPolicy", "NavGPTSettings", "NavGPTTemplate", "build", "load_template",
+    ],
     "mapgpt_cli.cli": ["app", "main"],
     "mapgpt_cli.data": [
         "DEFAULT_SUBSET_SEED", "DEMO_DATA_DIR", "DEMO_SPLIT", "DataReport", "DownloadReport", "Episode",
@@ -63,7 +66,7 @@ EXPORTED = {
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
         "PROFILES", "ProviderLimits", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError",
         "ServerProfile", "TRANSIENT_FAULTS", "TokenUsage", "estimate_usage", "first_move_responder",
-        "parse_action_options", "request_cost",
+        "navgpt_responder", "parse_action_options", "request_cost",
     ],
 }  # fmt: skip
 

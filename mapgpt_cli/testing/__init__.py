@@ -2,7 +2,7 @@
 
 `http_server` is the reusable HTTP layer (a thread on 127.0.0.1, a request log), `faults` the
 seeded fault plans, `limits` a provider's rate limits, `responders` what a scripted server
-answers, `scripted_server` the Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`),
+answers (`navgpt_responder` NavGPT's ReAct replies), `scripted_server` the Chat Completions server (`python -m mapgpt_cli.testing.scripted_server`),
 `server_profiles` what real servers (OpenAI's reasoning models, llama.cpp) refuse and how they say it.
 Names load on first use, so `python -m mapgpt_cli.testing.scripted_server` runs its module once.
 """
@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from mapgpt_cli.testing.http_server import RecordedRequest as RecordedRequest
     from mapgpt_cli.testing.limits import ProviderLimits as ProviderLimits
     from mapgpt_cli.testing.limits import request_cost as request_cost
+    from mapgpt_cli.testing.navgpt_responder import navgpt_responder as navgpt_responder
     from mapgpt_cli.testing.responders import Responder as Responder
     from mapgpt_cli.testing.responders import ScriptedHTTPError as ScriptedHTTPError
     from mapgpt_cli.testing.responders import estimate_usage as estimate_usage

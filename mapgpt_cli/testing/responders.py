@@ -1,7 +1,8 @@
 """What a scripted Chat Completions server answers: responders and the usage it reports.
 
 A responder maps the request's JSON body to the reply text; `first_move_responder` is a
-GPT-style policy that picks the first way forward among the prompt's action options.
+GPT-style policy that picks the first way forward among the prompt's action options (and answers
+NavGPT's ReAct prompts through testing/navgpt_responder.py).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 # Re-exported by the testing face: scripts and tests read a prompt's options as the scripted server does.
 from mapgpt_cli.agent.action_options import parse_action_options as parse_action_options
 from mapgpt_cli.llm.messages import message_text
+from mapgpt_cli.testing.navgpt_responder import is_navgpt_prompt, navgpt_reply
 
 CHARS_PER_TOKEN = 4
 TOKENS_PER_MESSAGE = 4
@@ -67,9 +69,14 @@ def _fill_schema(schema: Mapping[str, Any], action: str, thought: str) -> dict[s
 
 
 def first_move_responder(request_json: dict[str, Any]) -> str:
-    """Pick the first non-stop action option of the prompt (stop when it is the only one)."""
+    """Pick the first non-stop action option of the prompt (stop when it is the only one).
+
+    A NavGPT prompt (ReAct, no lettered options) gets navgpt_responder's answer instead.
+    """
     messages = [m for m in request_json.get("messages", []) if isinstance(m, dict)]
     user_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") == "user"]
+    if user_texts and is_navgpt_prompt(user_texts[0]) and not parse_action_options(user_texts[0]):
+        return navgpt_reply(user_texts[0])
     other_texts = [message_text(m.get("content")) for m in reversed(messages) if m.get("role") != "user"]
     options: list[tuple[str, str]] = []
     for text in user_texts + other_texts:  # the last user message first
