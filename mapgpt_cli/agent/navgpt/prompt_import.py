@@ -137,12 +137,32 @@ def _assigned_fstring(func: ast.FunctionDef, name: str, what: str) -> ast.Joined
     raise _Missing(what)
 
 
-def _returned_fstring(func: ast.FunctionDef, starts: str, what: str) -> ast.JoinedStr:
+def _invalid_branch(func: ast.FunctionDef, what: str) -> ast.If:
+    """The `if action not in ...navigable_dict...:` branch of a tool function."""
     for node in ast.walk(func):
-        if isinstance(node, ast.Return) and isinstance(node.value, ast.JoinedStr):
-            first = node.value.values[0] if node.value.values else None
-            if isinstance(first, ast.Constant) and str(first.value).startswith(starts):
+        if (
+            isinstance(node, ast.If)
+            and "not in" in ast.unparse(node.test)
+            and "navigable_dict" in ast.unparse(node.test)
+        ):
+            return node
+    raise _Missing(what)
+
+
+def _returned_fstring(branch: ast.If, what: str) -> ast.JoinedStr:
+    """The first f-string the branch returns (source order)."""
+    for stmt in branch.body:
+        for node in ast.walk(stmt):
+            if isinstance(node, ast.Return) and isinstance(node.value, ast.JoinedStr):
                 return node.value
+    raise _Missing(what)
+
+
+def _branch_assigned(branch: ast.If, name: str, what: str) -> ast.JoinedStr:
+    for stmt in branch.body:
+        if isinstance(stmt, ast.Assign) and any(ast.unparse(t).endswith(name) for t in stmt.targets):
+            if isinstance(stmt.value, ast.JoinedStr):
+                return stmt.value
     raise _Missing(what)
 
 
@@ -165,14 +185,16 @@ def _agent_messages(module: ast.Module) -> dict[str, str]:
     messages["turn"] = _template_text(
         _assigned_fstring(funcs["make_equiv_action"], "action_description", "the turn description"), "the turn"
     )
-    make = funcs["_make_action"]
+    make = _invalid_branch(funcs["_make_action"], "action_maker's invalid-ID branch")
     messages["invalid_history"] = _template_text(
-        _assigned_fstring(make, "history", "the invalid-ID history line"), "the invalid-ID history line"
+        _branch_assigned(make, "history", "the invalid-ID history line"), "the invalid-ID history line"
     )
-    invalid = _returned_fstring(make, "\nViewpointID", "action_maker's invalid-ID observation")
+    invalid = _returned_fstring(make, "action_maker's invalid-ID observation")
     messages["invalid_observation"] = _template_text(invalid, "the invalid-ID observation", "\n\tCurrent Viewpoint:")
     back = funcs["_back_trace"]
-    invalid_back = _returned_fstring(back, "\nViewpointID", "back_tracer's invalid-ID observation")
+    invalid_back = _returned_fstring(
+        _invalid_branch(back, "back_tracer's invalid-ID branch"), "back_tracer's invalid-ID observation"
+    )
     messages["back_trace_invalid"] = _template_text(
         invalid_back, "back_tracer's observation", "\n\tCurrent Orientation:"
     )
