@@ -64,7 +64,7 @@ def heading_bin(heading_deg: float) -> int:
 
 
 def object_bin(heading_deg: float) -> int:
-    """The direction bin of an object heading, wrapped into 0..7."""
+    """The direction bin of a heading wrapped into 0..7 (objects; candidates with wrap_headings)."""
     return heading_bin(heading_deg % 360.0) % DIRECTION_COUNT
 
 
@@ -87,7 +87,7 @@ def direction_text(
     by_bin: dict[int, dict[str, str]] = {}
     if not use_navigable:
         for viewpoint, cand in candidates.items():
-            vp_bin = heading_bin(cand.heading_deg % 360.0 if wrap_headings else cand.heading_deg)
+            vp_bin = object_bin(cand.heading_deg) if wrap_headings else heading_bin(cand.heading_deg)
             where = left_right(normalize_angle(cand.heading_deg - heading_deg))
             by_bin.setdefault(vp_bin, {})[viewpoint] = where + f", {cand.distance_m:.2f}m"
     lines = []
