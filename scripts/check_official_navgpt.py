@@ -399,6 +399,7 @@ def main() -> int:
     scans = {e.scan for e in episodes}
     perceptions = {s: SharedPerception(args.data_dir, s) for s in scans}
     total_prompts = total_steps = failures = 0
+    all_kinds: dict[str, int] = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         write_official_inputs(root, args.data_dir, scans, perceptions)
@@ -470,7 +471,12 @@ def main() -> int:
                 f"({', '.join(f'{k} {v}' for k, v in sorted(kinds.items()))}); {len(episodes) - bad} episodes identical"
             )
             total_prompts, total_steps, failures = total_prompts + prompts, total_steps + steps, failures + bad
-    print(f"all settings: {total_prompts} prompts and {total_steps} parsed steps compared, {failures} episodes differ")
+            for kind, count in kinds.items():
+                all_kinds[kind] = all_kinds.get(kind, 0) + count
+    tally = ", ".join(f"{k} {v}" for k, v in sorted(all_kinds.items()))
+    print(
+        f"all settings: {total_prompts} prompts and {total_steps} parsed steps ({tally}) compared, {failures} episodes differ"
+    )
     print("kept mapgpt's wording (LangChain's texts, given to both sides): " + ", ".join(kept))
     return 0 if failures == 0 else 1
 
