@@ -171,3 +171,16 @@ def test_a_scan_viewpoint_the_explored_graph_cannot_reach_is_refused(data_dir, e
     result = state.action_maker(far)
     assert result.refused and result.path == () and state.viewpoint == episode.start_viewpoint
     assert state.history[-1] == T.message("invalid_history", viewpoint=far)
+
+
+def test_the_policy_knows_what_it_walked(data_dir, episode, scan) -> None:
+    from mapgpt_cli.sim.simulator import Simulator
+
+    agent = build(NavGPTOptions(), model="m", data_dir=data_dir, backend=Scripted())
+    policy = agent.start_episode(episode, scan)
+    sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
+    decision = asyncio.run(policy.decide(sim, 0))
+    assert policy.walked == [episode.start_viewpoint, *decision.path] and len(decision.path) == 1
+    assert policy.last_prompt is not None and policy.last_prompt.endswith(
+        "Thought: I will start by following the instruction, "
+    )

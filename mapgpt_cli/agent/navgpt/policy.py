@@ -116,6 +116,7 @@ class NavGPTPolicy:
         self.iterations = 0
         self.last_prompt: str | None = None
         self._initial = self.state.initial_observation()
+        self._walked = [episode.start_viewpoint]
         tools = [template.tools["action_maker"]]
         descriptions = [f"{template.tools['action_maker']}: {template.tools['action_maker_description']}"]
         if options.back_tracer:
@@ -126,8 +127,8 @@ class NavGPTPolicy:
 
     @property
     def walked(self) -> list[str]:
-        """The viewpoints the state has stood on, for callers that follow the episode."""
-        return [self.episode.start_viewpoint] if not self.steps else [self.state.viewpoint]
+        """Every viewpoint stood on so far, the start first (a jump counts each hop)."""
+        return list(self._walked)
 
     def prompt(self) -> str:
         """The prompt of the next model call."""
@@ -178,6 +179,7 @@ class NavGPTPolicy:
             if parsed.tool not in self._tools():
                 status = "fallback:invalid_tool"
             action = f"{parsed.tool} {parsed.tool_input}"
+            self._walked.extend(result.path)
             self.steps.append(Step(parsed.log, parsed.tool, result.observation))
             extra["observation"] = result.observation
         record = StepRecord(
