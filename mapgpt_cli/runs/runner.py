@@ -96,6 +96,8 @@ def episode_line(run: EpisodeRun, metrics: dict[str, Any] | None, agent_name: st
     for step in steps:
         if step.get("reasoning_tokens") is None:  # only where reported: lines of other models stay as they were
             step.pop("reasoning_tokens", None)
+        if not step.get("extra"):  # an agent's own fields, only when it set some: other lines stay as they were
+            step.pop("extra", None)
     _log_task_once(steps)
     reasoning_tokens = sum(s.reasoning_tokens or 0 for s in run.steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
@@ -154,7 +156,7 @@ async def run_episodes(
     on_episode: Callable[[dict[str, Any], RunProgress], None] | None = None,
     tracker: EpisodeTracker | None = None,
 ) -> RunOutcome:
-    """Run every episode not already in the store, at most `max_concurrency` at a time.
+    """Run every episode the store still needs (unfinished, or marked for a re-run), at most `max_concurrency` at a time.
 
     A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
     the cost limit), so it always knows how many are still live.
@@ -197,10 +199,10 @@ async def run_schedule(
     outcomes = [RunOutcome(progress=RunProgress(total=len(job.episodes))) for job in jobs]
     for job, outcome in zip(jobs, outcomes, strict=True):
         for ep in job.episodes:
-            if ep.instr_id in job.store.finished:
+            if not job.store.needs_run(ep.instr_id):
                 outcome.progress.skipped += 1
                 outcome.progress.add(job.store.finished[ep.instr_id])
-    pending = [[ep for ep in job.episodes if ep.instr_id not in job.store.finished] for job in jobs]
+    pending = [[ep for ep in job.episodes if job.store.needs_run(ep.instr_id)] for job in jobs]
     todo: asyncio.Queue[tuple[int, Episode]] = asyncio.Queue()
     for item in interleave(pending):
         todo.put_nowait(item)
