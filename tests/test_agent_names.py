@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "mapgpt_cli"
-NAMES = {"mapgpt", "heuristic", "oracle", "random", "stop"}
+NAMES = {"mapgpt", "heuristic", "oracle", "random", "stop", "navgpt"}
 # The registry declares the names; an agent's own modules may use its words. MapGPT's parse and
 # agent modules compare "stop" as the stop action and the --image-overflow mode, not as an agent.
 ALLOWED = {
@@ -23,7 +23,11 @@ ALLOWED = {
     "agent/mapgpt.py",
     "agent/parse.py",
 }
-ALLOWED_DIRS = ("agent/heuristic/", "testing/")  # the heuristic's package; the loopback servers tests use
+ALLOWED_DIRS = (
+    "agent/heuristic/",
+    "agent/navgpt/",
+    "testing/",
+)  # the heuristic and NavGPT packages; the loopback servers
 
 
 def _strings(node: ast.AST) -> Iterator[str]:

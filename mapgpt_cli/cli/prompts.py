@@ -17,7 +17,28 @@ prompts_app = typer.Typer(
 )
 
 
-IMPORT_AGENTS = ("mapgpt", "navgpt")
+def _import_mapgpt(checkout: Path, out: Path) -> tuple[dict[str, Any], Path, str, str]:
+    from mapgpt_cli.agent.prompt_import import import_official, manager_path
+    from mapgpt_cli.agent.prompt_template import template_from_data
+
+    data = import_official(checkout)
+    template_from_data(data, str(out))  # what is written must read back
+    what = "the official wording for R2R, images, topological map, adaptive planning"
+    return data, manager_path(checkout), "docs/prompts.md describes the schema", what
+
+
+def _import_navgpt(checkout: Path, out: Path) -> tuple[dict[str, Any], Path, str, str]:
+    from mapgpt_cli.agent.navgpt.prompt_import import import_official, prompt_path
+    from mapgpt_cli.agent.navgpt.template import template_from_data
+
+    data, kept = import_official(checkout)
+    template_from_data(data, str(out))  # what is written must read back
+    what = "the official NavGPT wording; mapgpt's own for " + ", ".join(kept)
+    return data, prompt_path(checkout), "docs/agents.md (NavGPT) describes the fields", what
+
+
+# Whose official code `import-official --agent` reads: MapGPT's prompt manager or NavGPT's nav_src.
+IMPORTERS = {"mapgpt": _import_mapgpt, "navgpt": _import_navgpt}
 
 
 @prompts_app.command("import-official")
@@ -34,26 +55,10 @@ def import_official_command(
     from mapgpt_cli.agent.prompt_toml import dumps
     from mapgpt_cli.errors import ConfigError
 
-    if agent not in IMPORT_AGENTS:
-        raise ConfigError(f"--agent must be one of {', '.join(IMPORT_AGENTS)}, not {agent!r}")
-    if agent == "navgpt":
-        from mapgpt_cli.agent.navgpt import prompt_import as navgpt_import
-        from mapgpt_cli.agent.navgpt.template import template_from_data as navgpt_template
-
-        data, kept = navgpt_import.import_official(checkout)
-        navgpt_template(data, str(out))  # what is written must read back
-        source = navgpt_import.prompt_path(checkout)
-        schema = "docs/agents.md (NavGPT) describes the fields"
-        what = "the official NavGPT wording; mapgpt's own for " + ", ".join(kept)
-    else:
-        from mapgpt_cli.agent.prompt_import import import_official, manager_path
-        from mapgpt_cli.agent.prompt_template import template_from_data
-
-        data = import_official(checkout)
-        template_from_data(data, str(out))  # what is written must read back
-        source = manager_path(checkout)
-        schema = "docs/prompts.md describes the schema"
-        what = "the official wording for R2R, images, topological map, adaptive planning"
+    importer = IMPORTERS.get(agent)
+    if importer is None:
+        raise ConfigError(f"--agent must be one of {', '.join(IMPORTERS)}, not {agent!r}")
+    data, source, schema, what = importer(checkout, out)
     digest = hashlib.sha256(source.read_bytes()).hexdigest()
     comment = (
         f"Prompt template imported by `mapgpt prompts import-official` from\n{source.resolve()} (sha256 {digest}).\n"

@@ -33,3 +33,39 @@ def test_the_default_responder_walks_navgpt_through_a_demo_episode() -> None:
     assert all(len(b["messages"]) == 1 and is_navgpt_prompt(b["messages"][0]["content"]) for b in bodies)
     # The demo house's annotations give each direction its objects.
     assert "Objects in 3m: {'" in bodies[0]["messages"][0]["content"]
+
+
+def test_mapgpt_run_agent_navgpt_runs_end_to_end(tmp_path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from mapgpt_cli.cli.app import app
+
+    out = tmp_path / "run"
+    with ScriptedChatServer() as server:
+        args = [
+            "run",
+            "--agent",
+            "navgpt",
+            "--split",
+            DEMO_SPLIT,
+            "--episodes",
+            "9001_0,9003_1",
+            "--llm",
+            "openai:scripted",
+        ]
+        args += ["--base-url", server.base_url, "--observations", "text", "--out", str(out), "--cache", "off"]
+        args += ["--agent-option", "template=gpt35", "--agent-option", "max_iterations=2"]
+        result = CliRunner().invoke(app, args, catch_exceptions=False)
+        first = server.requests[0].body
+    assert result.exit_code == 0, result.output
+    lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(lines) == 2
+    for line in lines:
+        # Two model calls (max_iterations=2), then the executor's limit stops the episode.
+        assert [s["parse_status"] for s in line["steps"]] == ["ok", "ok", "max_iterations"]
+        assert line["steps"][0]["action"].startswith("action_maker ")
+    assert first is not None and "Never make up a viewpoint ID." in first["messages"][0]["content"]  # the gpt35 variant
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["config"]["agent"] == "navgpt"

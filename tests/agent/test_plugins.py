@@ -108,7 +108,7 @@ def test_an_installed_plugin_is_listed_beside_the_built_ins_and_a_broken_one_is_
     agents, warnings = installed_agents()
     packages = {a.spec.name: (a.package, a.version) for a in agents}
     assert packages["toy"] == ("toy-agents", "1.2") and packages["mapgpt"][0] == "mapgpt-cli"
-    assert {"heuristic", "oracle", "random", "stop", "toy-model"} <= set(packages)
+    assert {"heuristic", "navgpt", "oracle", "random", "stop", "toy-model"} <= set(packages)
     assert len(warnings) == 2 and all("\n" not in w for w in warnings)
     assert any("'broken'" in w and "toy-agents" in w and "the toy plug-in is broken" in w for w in warnings)
     assert any("'wrong'" in w and "not an agent spec" in w for w in warnings)
@@ -173,7 +173,7 @@ def test_an_install_that_predates_the_entry_points_reads_the_built_ins_from_pypr
     forget_agents()
     try:
         entries = plugins.agent_entries()
-        assert set(entries) == {"heuristic", "mapgpt", "oracle", "random", "stop"}
+        assert set(entries) == {"heuristic", "mapgpt", "navgpt", "oracle", "random", "stop"}
         assert entries["stop"].value == "mapgpt_cli.agent.builtins:STOP" and entries["stop"].package == "mapgpt-cli"
         assert agent_spec("stop").name == "stop"
     finally:

@@ -21,8 +21,8 @@ def _ok(*args: str) -> str:
 def test_agents_lists_the_built_ins_with_package_version_and_needs() -> None:
     out = _ok("agents")
     rows = {line.split()[0]: line for line in out.splitlines() if line.strip() and line.split()[0] in
-            ("mapgpt", "heuristic", "oracle", "random", "stop")}  # fmt: skip
-    assert set(rows) == {"mapgpt", "heuristic", "oracle", "random", "stop"}
+            ("mapgpt", "heuristic", "navgpt", "oracle", "random", "stop")}  # fmt: skip
+    assert set(rows) == {"mapgpt", "heuristic", "navgpt", "oracle", "random", "stop"}
     assert all("mapgpt-cli" in row and __version__ in row for row in rows.values())
     assert "model, images or text" in rows["mapgpt"] and "no model, text" in rows["heuristic"]
     assert "no model, the graph only" in rows["oracle"]
