@@ -53,6 +53,7 @@ SETTINGS: dict[str, tuple[dict[str, Any], dict[str, Any], bool]] = {
     "planner": ({"planner": True}, {"load_instruction": False, "load_action_plan": False}, True),
     "back_tracer": ({"back_tracer": True}, {"use_single_action": False}, True),
     "history_chain": ({"history_chain": True}, {"use_history_chain": True}, True),
+    "tool_chain": ({"tool_chain": True}, {"use_tool_chain": True}, True),
     # With navigable blocks the official invalid-ID branch fails (it calls .keys() on a string).
     "absolute_navigable": (
         {"use_relative_angle": False, "use_navigable": True},
@@ -74,6 +75,14 @@ def respond(prompt: str, allow_invalid: bool, back_tracer: bool) -> str:
         return "\n1. Walk ahead.\n2. Stop at the end."
     if "Previous action:" in prompt and "Observation:" in prompt and "Begin!" not in prompt:
         return f" I moved on; the scene is a {rng.choice(['hall', 'room', 'stair'])}."
+    if "\nNavigable viewpoints: " in prompt:  # the tool chain's action prompt
+        ids = re.findall(r"'([0-9a-f]{32})'", prompt.split("\nNavigable viewpoints: ")[-1])
+        pick = rng.choice(ids) if ids and (rng.random() > 0.1 or not allow_invalid) else f"{rng.getrandbits(128):032x}"
+        return f" The plan says go on.\nFinal Answer: {rng.choice(['', chr(39), chr(34)])}{pick}"
+    if "Begin!" in prompt and "\nAction plan: " in prompt.split("Begin!")[-1]:  # the tool chain's back-trace prompt
+        ids = re.findall(r"Viewpoint ID '([0-9a-f]{32})'", prompt)
+        pick = rng.choice(ids) if ids else f"{rng.getrandbits(128):032x}"
+        return f" Back to a known place.\nFinal Answer: '{pick}'"
     tail = prompt[max(prompt.rfind("Observation"), 0) :]
     listed = re.findall(r"'([0-9a-f]{32})'", tail)
     earlier = re.findall(r'Action Input: "?([0-9a-f]{32})', prompt.split("Begin!")[-1])
@@ -99,8 +108,10 @@ def respond(prompt: str, allow_invalid: bool, back_tracer: bool) -> str:
     elif r < 0.32 and earlier:
         target = rng.choice(earlier)
         tool = "back_tracer" if back_tracer else "action_maker"
-    if not target:
+    if not target and (rng.random() < 0.3 or not allow_invalid):
         return " I have arrived.\nFinal Answer: Finished!"
+    # Nothing listed (the tool-chain prompt shows only a summary, whose tool ignores the ID): any ID.
+    target = target or f"{rng.getrandbits(128):032x}"
     quote = rng.choice(['"', "", "'"])
     run_on = "\nObservation: I imagine a hall." if rng.random() < 0.3 else ""
     return f" Heading on.\nAction {rng.choice(['', '1'])}: {tool}\nAction Input: {quote}{target}{quote}{run_on}"
@@ -426,7 +437,7 @@ def main() -> int:
         for name in args.settings.split(","):
             ours_opts, theirs, allow_invalid = SETTINGS[name]
             options = NavGPTOptions(**ours_opts)
-            FakeOpenAI.allow_invalid, FakeOpenAI.back_tracer = allow_invalid, options.back_tracer
+            FakeOpenAI.allow_invalid, FakeOpenAI.back_tracer = allow_invalid, options.back_tracer or options.tool_chain
             official = official_agent.NavAgent(env, official_config(theirs, options.max_iterations))
             prompts = steps = bad = 0
             kinds: dict[str, int] = {}
@@ -435,7 +446,7 @@ def main() -> int:
                 env.env.sims[0].gmap = graph_utils.NavGraph()  # mapgpt's explored graph is per episode
                 FakeOpenAI.log = []
                 traj = official.rollout()[0]
-                backend = RecordingBackend(allow_invalid, options.back_tracer)
+                backend = RecordingBackend(allow_invalid, options.back_tracer or options.tool_chain)
                 settings = NavGPTSettings(model="check", data_dir=args.data_dir)
                 agent = SharedAgent(options, settings, backend, template=template, perceptions=perceptions)
                 scan = load_scan(args.data_dir, episode.scan)

@@ -24,6 +24,7 @@ def test_every_prompt_and_tool_text_is_the_module_constant() -> None:
     assert data["prompts"]["gpt4"] == constants["VLN_GPT4_PROMPT"]
     assert data["prompts"]["orchestrator"] == constants["VLN_ORCHESTRATOR_PROMPT"]
     assert data["prompts"]["history"] == constants["HISTORY_PROMPT"]
+    assert data["prompts"]["action"] == constants["ACTION_PROMPT"]
     assert data["tools"]["action_maker_description"] == constants["MAKE_ACTION_TOOL_DESCRIPTION"]
     assert data["tools"]["back_tracer"] == "return_tool"
     assert kept == ["messages.incomplete", "messages.invalid_tool"]

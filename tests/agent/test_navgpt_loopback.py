@@ -69,3 +69,19 @@ def test_mapgpt_run_agent_navgpt_runs_end_to_end(tmp_path) -> None:
     assert first is not None and "Never make up a viewpoint ID." in first["messages"][0]["content"]  # the gpt35 variant
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["config"]["agent"] == "navgpt"
+
+
+def test_the_responder_answers_the_tool_chain_too() -> None:
+    episode = load_episodes(DEMO_DATA_DIR, "r2r", DEMO_SPLIT)[1]
+    scan = load_scan(DEMO_DATA_DIR, episode.scan)
+
+    async def go():
+        async with ChatClient(server.base_url, None) as client:
+            options = NavGPTOptions(tool_chain=True, max_iterations=4)
+            agent = build(options, model="gpt-4", data_dir=DEMO_DATA_DIR, backend=client)
+            return await run_episode(agent, episode, scan, max_steps=15)
+
+    with ScriptedChatServer() as server:
+        run = asyncio.run(go())
+    assert run.status == STATUS_OK and len(run.viewpoints) >= 2
+    assert all(scan.is_edge(a, b) for a, b in zip(run.viewpoints, run.viewpoints[1:], strict=False))

@@ -184,3 +184,26 @@ def test_the_policy_knows_what_it_walked(data_dir, episode, scan) -> None:
     assert policy.last_prompt is not None and policy.last_prompt.endswith(
         "Thought: I will start by following the instruction, "
     )
+
+
+def test_the_tool_chain_opens_with_a_move_and_its_tools_ask_the_model(data_dir, episode, scan) -> None:
+    from mapgpt_cli.agent.navgpt.tools import navigable_from
+
+    first = next(iter(navigable_from(scan, episode.start_viewpoint)))
+    second = next(vp for vp in navigable_from(scan, first) if vp != episode.start_viewpoint)
+    replies = [
+        f"The plan starts ahead.\nFinal Answer: '{first}'",  # the opening action_maker's own call
+        f'Thought: on.\nAction: action_maker\nAction Input: "{"0" * 32}"',  # its ID is not used
+        f"Next.\nFinal Answer: {second}",
+        "Thought: there.\nFinal Answer: Finished!",
+    ]
+    backend = Scripted(replies)
+    run = _run(data_dir, episode, scan, backend, tool_chain=True)
+    assert run.viewpoints == [episode.start_viewpoint, first, second]
+    # The first decision walks the opening move and the one its action_maker call chose.
+    assert run.steps[0].moved_to == (first, second) and run.steps[1].action == "stop"
+    assert T.prompts["action"].split("{")[0] in backend.prompts[0]
+    # The orchestrator opens with the start's summary and offers both tools.
+    assert "Initial Observation: no description available\n" in backend.prompts[1]
+    assert "one of [action_maker, back_tracer]" in backend.prompts[1]
+    assert "\tAction_maker Thought:\nNext.\n\tAction_maker Action:\n" in backend.prompts[3]

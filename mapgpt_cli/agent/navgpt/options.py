@@ -29,6 +29,10 @@ class NavGPTOptions:
     back_tracer: bool = field(
         default=False, metadata={"help": "offer the back_tracer tool beside action_maker (orchestrator prompt)"}
     )
+    tool_chain: bool = field(
+        default=False,
+        metadata={"help": "the tools ask the model themselves (ACTION_PROMPT, BACK_TRACE_PROMPT); both tools offered"},
+    )
     history_chain: bool = field(
         default=False, metadata={"help": "have the model rewrite the history after every move (one extra call)"}
     )
@@ -44,9 +48,9 @@ class NavGPTOptions:
             raise ConfigError(f"navgpt max_iterations must be at least 1, not {self.max_iterations}")
         if self.template not in TEMPLATE_VARIANTS:
             raise ConfigError(f"navgpt template must be one of {', '.join(TEMPLATE_VARIANTS)}, not {self.template!r}")
-        if self.back_tracer and self.template == "gpt35":
+        if (self.back_tracer or self.tool_chain) and self.template == "gpt35":
             # The official code offers back_tracer only with its orchestrator prompt.
-            raise ConfigError("navgpt back_tracer uses the orchestrator prompt; it cannot be combined with gpt35")
+            raise ConfigError("navgpt back_tracer and tool_chain use the orchestrator prompt, not gpt35")
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 from mapgpt_cli.agent.base import PARSE_OK, Decision, StepRecord
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions, NavGPTSettings
 from mapgpt_cli.agent.navgpt.perception import CaptionPerception, Perception
-from mapgpt_cli.agent.navgpt.react import Step, cut_at_stop, parse_reply, scratchpad, thought_of
+from mapgpt_cli.agent.navgpt.react import Step, cut_at_stop, parse_chain_answer, parse_reply, scratchpad, thought_of
 from mapgpt_cli.agent.navgpt.template import NavGPTTemplate, load_template
 from mapgpt_cli.agent.navgpt.tools import NavState, ToolResult
 from mapgpt_cli.agent.observations import load_captions
@@ -114,16 +114,19 @@ class NavGPTPolicy:
         self.steps: list[Step] = []
         self.action_plan: str | None = None
         self.iterations = 0
+        self._finished = False  # the executor finished in a decide that also walked (the tool-chain opening)
         self.last_prompt: str | None = None
-        self._initial = self.state.initial_observation()
+        # The tool-chain mode opens with the start's summary, the other modes with its full observation.
+        start = self.state.perception.percept(episode.start_viewpoint).summary
+        self._initial = start if options.tool_chain else self.state.initial_observation()
         self._walked = [episode.start_viewpoint]
         tools = [template.tools["action_maker"]]
         descriptions = [f"{template.tools['action_maker']}: {template.tools['action_maker_description']}"]
-        if options.back_tracer:
+        if options.back_tracer or options.tool_chain:
             tools.append(template.tools["back_tracer"])
             descriptions.append(f"{template.tools['back_tracer']}: {template.tools['back_tracer_description']}")
         self.tool_names, self.tool_descriptions = ", ".join(tools), "\n".join(descriptions)
-        self.prompt_key = "orchestrator" if options.back_tracer else options.template
+        self.prompt_key = "orchestrator" if options.back_tracer or options.tool_chain else options.template
 
     @property
     def walked(self) -> list[str]:
@@ -148,17 +151,25 @@ class NavGPTPolicy:
         """Ask the model once, run the tool it names, and say where to walk (or stop)."""
         agent, template = self.agent, self.agent.template
         viewpoint = sim.state.viewpoint
+        if self._finished:
+            record = StepRecord(step=step, viewpoint=viewpoint, action="stop", parse_status=PARSE_OK)
+            return Decision(stop=True, record=record, extra={"iterations": self.iterations})
         if self.iterations >= agent.options.max_iterations:
             record = StepRecord(step=step, viewpoint=viewpoint, action="stop", parse_status=PARSE_MAX_ITERATIONS)
             return Decision(stop=True, record=record, extra={"iterations": self.iterations})
         usage = _Usage()
         plan = None
+        opening: tuple[str, ...] = ()
         if self.action_plan is None:
             self.action_plan = self.episode.instruction
             if agent.options.planner:
                 planned = await agent.ask(template.prompt("planner", instruction=self.episode.instruction))
                 usage.add("planner", planned, agent.model_spec)
                 self.action_plan = plan = planned.text
+            if agent.options.tool_chain:
+                # The official rollout takes a first action_maker step before the executor starts.
+                opening = (await self._chain_action(usage)).path
+                self._walked.extend(opening)
         prompt = self.prompt()
         self.last_prompt = prompt
         response = await agent.ask(prompt)
@@ -182,11 +193,12 @@ class NavGPTPolicy:
             self._walked.extend(result.path)
             self.steps.append(Step(parsed.log, parsed.tool, result.observation))
             extra["observation"] = result.observation
+        moved = opening + (result.path if result is not None else ())
         record = StepRecord(
             step=step,
             viewpoint=viewpoint,
             action=action,
-            moved_to=result.path if result is not None else (),
+            moved_to=moved,
             parse_status=status,
             prompt={"prompt": prompt},
             raw_reply=response.text,
@@ -200,33 +212,81 @@ class NavGPTPolicy:
             cache_hit=usage.cache_hit,
             retries=usage.retries,
         )
-        if parsed.kind == "finish":
+        if parsed.kind == "finish" and not opening:
             return Decision(stop=True, record=record, extra=extra)
-        return Decision(stop=False, path=result.path if result is not None else (), record=record, extra=extra)
+        if parsed.kind == "finish":
+            self._finished = True  # walk the opening move first; the next decide stops
+        return Decision(stop=False, path=moved, record=record, extra=extra)
 
     def _tools(self) -> tuple[str, ...]:
-        tools = self.agent.template.tools
-        return (
-            (tools["action_maker"], tools["back_tracer"])
-            if self.agent.options.back_tracer
-            else (tools["action_maker"],)
+        tools, options = self.agent.template.tools, self.agent.options
+        both = options.back_tracer or options.tool_chain
+        return (tools["action_maker"], tools["back_tracer"]) if both else (tools["action_maker"],)
+
+    async def _chain_answer(self, prompt: str, kind: str, usage: _Usage) -> tuple[str, str]:
+        """A tool's own model call (tool-chain mode): (thought, viewpoint ID).
+
+        A reply without 'Final Answer:' stops the official rollout with an error; here it names no
+        viewpoint, which the tool refuses as an unknown ID.
+        """
+        reply = await self.agent.ask(prompt)
+        usage.add(kind, reply, self.agent.model_spec)
+        answer = parse_chain_answer(reply.text)
+        return answer if answer is not None else (reply.text.strip(), "")
+
+    async def _chain_action(self, usage: _Usage) -> ToolResult:
+        state, template = self.state, self.agent.template
+        assert self.action_plan is not None
+        feature = state.features()[0]
+        thought, target = await self._chain_answer(
+            template.prompt(
+                "action",
+                action_plan=self.action_plan,
+                observation=feature,
+                history=state.history[-1],
+                navigable_viewpoints=state.navigable_for_chain(),
+            ),
+            "action_chain",
+            usage,
         )
+        return await self._after_move(state.action_maker(target, chain_thought=thought), usage)
+
+    async def _after_move(self, result: ToolResult, usage: _Usage) -> ToolResult:
+        """The history chain's rewrite of an action_maker move's history line."""
+        agent, state = self.agent, self.state
+        if agent.options.history_chain and not result.refused:
+            # The official history chain rewrites the new history line from the last one.
+            summary = state.perception.percept(state.viewpoint).summary
+            reply = await agent.ask(
+                agent.template.prompt(
+                    "history", history=state.history[-2], previous_action=result.turn, observation=summary
+                )
+            )
+            usage.add("history", reply, agent.model_spec)
+            state.history[-1] = reply.text
+        return result
 
     async def _run_tool(self, tool: str, tool_input: str, usage: _Usage) -> ToolResult:
         agent, template, state = self.agent, self.agent.template, self.state
+        chain = agent.options.tool_chain
         if tool == template.tools["action_maker"]:
-            result = state.action_maker(tool_input)
-            if agent.options.history_chain and not result.refused:
-                # The official history chain rewrites the new history line from the last one.
-                summary = state.perception.percept(state.viewpoint).summary
-                previous = state.history[-2]
-                reply = await agent.ask(
-                    template.prompt("history", history=previous, previous_action=result.turn, observation=summary)
+            if chain:  # the reply's ID is not used: the tool asks the model itself
+                return await self._chain_action(usage)
+            return await self._after_move(state.action_maker(tool_input), usage)
+        if tool == template.tools["back_tracer"] and (agent.options.back_tracer or chain):
+            if chain:
+                assert self.action_plan is not None
+                thought, target = await self._chain_answer(
+                    template.prompt(
+                        "back_trace",
+                        action_plan=self.action_plan,
+                        observation=state.visited_text(),
+                        history=state.history[-1],
+                    ),
+                    "back_trace_chain",
+                    usage,
                 )
-                usage.add("history", reply, agent.model_spec)
-                state.history[-1] = reply.text
-            return result
-        if agent.options.back_tracer and tool == template.tools["back_tracer"]:
+                return state.back_tracer(target, chain_thought=thought)
             return state.back_tracer(tool_input)
         return ToolResult(template.message("invalid_tool", tool=tool))
 

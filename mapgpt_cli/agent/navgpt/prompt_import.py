@@ -26,6 +26,7 @@ _PROMPTS = {
     "planner": "PLANNER_PROMPT",
     "history": "HISTORY_PROMPT",
     "back_trace": "BACK_TRACE_PROMPT",
+    "action": "ACTION_PROMPT",
 }
 _TOOLS = {
     "action_maker": "MAKE_ACTION_TOOL_NAME",

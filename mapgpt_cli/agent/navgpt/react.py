@@ -98,6 +98,17 @@ def parse_reply(text: str, template: NavGPTTemplate) -> Parsed:
     )
 
 
+_CHAIN_ANSWER = re.compile(r"(.*?)Final Answer:[\s]*(.*)", re.S)
+
+
+def parse_chain_answer(text: str) -> tuple[str, str] | None:
+    """A tool chain's reply read as the official `parse_action`: (thought, viewpoint ID); None without an answer."""
+    match = _CHAIN_ANSWER.search(text)
+    if match is None:
+        return None
+    return match.group(1).strip(), match.group(2).strip(" ").strip('"').strip("'")
+
+
 def thought_of(text: str) -> str | None:
     """The reasoning before the reply's Action or Final Answer line, for the log."""
     head = re.split(r"\n?\s*(?:Action\s*\d*\s*:|Final Answer:)", text, maxsplit=1)[0].strip()

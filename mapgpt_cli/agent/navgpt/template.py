@@ -36,6 +36,10 @@ FIELDS: dict[str, dict[str, tuple[frozenset[str], frozenset[str]]]] = {
         "planner": (frozenset({"instruction"}), frozenset({"instruction"})),
         "history": (frozenset({"history", "previous_action", "observation"}), frozenset({"observation"})),
         "back_trace": (frozenset({"action_plan", "history", "observation"}), frozenset({"observation"})),
+        "action": (
+            frozenset({"action_plan", "history", "observation", "navigable_viewpoints"}),
+            frozenset({"observation"}),
+        ),
     },
     "tools": {
         "action_maker": (frozenset(), frozenset()),

@@ -67,6 +67,7 @@ class NavState:
         self._explore(start)
         summary = perception.percept(start).summary
         self.history = [template.message("start_history", viewpoint=start, summary=summary)]
+        self.moves: list[tuple[str, str]] = []  # (viewpoint, feature) of every action_maker move
 
     # -- the graph the agent has seen ---------------------------------------------------------
     def _explore(self, viewpoint: str) -> None:
@@ -160,8 +161,12 @@ class NavState:
         )
         return tuple(path[1:]), turn
 
-    def action_maker(self, tool_input: str) -> ToolResult:
-        """The official action_maker without a tool chain: walk to the viewpoint, or say the ID is not valid."""
+    def action_maker(self, tool_input: str, chain_thought: str | None = None) -> ToolResult:
+        """The official action_maker: walk to the viewpoint, or say the ID is not valid.
+
+        With `chain_thought` (the tool-chain mode) the ID came from the tool's own model call and the
+        reply carries that call's thought and the turn.
+        """
         target = tool_input.strip(" ").strip('"').strip("'")
         walked = self._walk(target) if target in self.scan else None
         if walked is None:
@@ -181,10 +186,34 @@ class NavState:
         self.history.append(
             self.template.message("step_history", previous_action=turn, viewpoint=target, summary=percept.summary)
         )
+        feature = self.features()[0]
+        self.moves.append((target, feature))
+        if chain_thought is not None:
+            text = (
+                f"\n\tAction_maker Thought:\n{chain_thought}\n\tAction_maker Action:\n{turn}"
+                f"\n\tCurrent Viewpoint:\n{feature}\n\tNavigable Viewpoints:\n{self.navigable_for_chain()}"
+            )
+            return ToolResult(text, path, turn=turn)
         return ToolResult(self._moved_text(target, back_trace=False), path, turn=turn)
 
-    def back_tracer(self, tool_input: str) -> ToolResult:
-        """The official back_tracer without a tool chain: return to any viewpoint on the explored graph."""
+    def navigable_for_chain(self) -> str:
+        """What the tool-chain texts print as navigable: the block, or the candidates' raw dict (radians)."""
+        if self.options.use_navigable:
+            return self.features()[1]
+        raw = {
+            c.viewpoint: {"heading": c.rel_heading_rad, "elevation": c.rel_elevation_rad, "distance": c.distance_m}
+            for c in panorama_candidates(self.scan, self.viewpoint)
+        }
+        return str(raw)
+
+    def visited_text(self) -> str:
+        """The viewpoints moved to before the current one, with what each showed (official `get_his_viewpoints`)."""
+        return "".join(
+            f"Step {i + 1}. Viewpoint ID '{vp}':\n {feature}\n\n" for i, (vp, feature) in enumerate(self.moves[:-1])
+        )
+
+    def back_tracer(self, tool_input: str, chain_thought: str | None = None) -> ToolResult:
+        """The official back_tracer: return to any viewpoint on the explored graph (`chain_thought`: as action_maker)."""
         target = tool_input.strip(" ").strip('"').strip("'")
         before_feature, before_navigable = self.features()
         walked = self._walk(target) if target in self.scan else None
@@ -201,4 +230,11 @@ class NavState:
         self.history.append(
             self.template.message("step_history", previous_action=note, viewpoint=target, summary=percept.summary)
         )
+        if chain_thought is not None:
+            feature = self.features()[0]
+            text = (
+                f"\tBack_tracer Thought:\n{chain_thought}\n\tCurrent Viewpoint:\n{feature}"
+                f"\n\tNavigable Viewpoints:\n{self.navigable_for_chain()}"
+            )
+            return ToolResult(text, path, turn=turn)
         return ToolResult(self._moved_text(target, back_trace=True), path, turn=turn)

@@ -5,7 +5,8 @@ PLANNER_PROMPT = """Split this route into steps: {instruction}
 
 Steps:"""
 
-ACTION_PROMPT = """Unused by the importer: {action_plan} {history} {observation} {navigable_viewpoints}"""
+ACTION_PROMPT = """Plan {action_plan}; past {history}; now {observation}; next {navigable_viewpoints}
+Thought:"""
 
 HISTORY_PROMPT = """Before: {history}
 Last move: {previous_action}
