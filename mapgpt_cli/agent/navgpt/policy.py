@@ -89,6 +89,7 @@ class NavGPTAgent:
         return CaptionPerception(self.settings.data_dir, scan, self.captions, self.settings.objects)
 
     def start_episode(self, episode: Episode, scan: Scan) -> NavGPTPolicy:
+        """A fresh executor for one episode."""
         return NavGPTPolicy(self, episode, scan)
 
     async def ask(self, prompt: str) -> ChatResponse:

@@ -101,6 +101,7 @@ class NavState:
 
     # -- texts --------------------------------------------------------------------------------
     def candidates(self) -> dict[str, NavCandidate]:
+        """The current viewpoint's navigable viewpoints."""
         return navigable_from(self.scan, self.viewpoint)
 
     def features(self) -> tuple[str, str]:
