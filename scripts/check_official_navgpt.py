@@ -54,6 +54,8 @@ SETTINGS: dict[str, tuple[dict[str, Any], dict[str, Any], bool]] = {
     "back_tracer": ({"back_tracer": True}, {"use_single_action": False}, True),
     "history_chain": ({"history_chain": True}, {"use_history_chain": True}, True),
     "tool_chain": ({"tool_chain": True}, {"use_tool_chain": True}, True),
+    # Long episodes: the scratchpad passes the executor's 7000-character cut.
+    "gpt4_long": ({"max_iterations": 25}, {}, True),
     # With navigable blocks the official invalid-ID branch fails (it calls .keys() on a string).
     "absolute_navigable": (
         {"use_relative_angle": False, "use_navigable": True},
@@ -62,13 +64,17 @@ SETTINGS: dict[str, tuple[dict[str, Any], dict[str, Any], bool]] = {
     ),
 }
 _HEX = re.compile(r"[0-9a-f]{32}")
+PAD_LEAD = "according to the instruction, "  # the official prompts' last words before the scratchpad
 
 
 def _rng(text: str) -> random.Random:
     return random.Random(int(hashlib.sha256(text.encode()).hexdigest()[:16], 16))
 
 
-def respond(prompt: str, allow_invalid: bool, back_tracer: bool) -> str:
+MIN_MOVES = {"gpt4_long": 14}  # moves before a Final Answer may come (default 3)
+
+
+def respond(prompt: str, allow_invalid: bool, back_tracer: bool, min_moves: int = 3) -> str:
     """One reply, a function of the prompt alone."""
     rng = _rng(prompt)
     if prompt.rstrip().endswith("Action plan:"):
@@ -88,7 +94,7 @@ def respond(prompt: str, allow_invalid: bool, back_tracer: bool) -> str:
     earlier = re.findall(r'Action Input: "?([0-9a-f]{32})', prompt.split("Begin!")[-1])
     moves = len(earlier)
     r = rng.random()
-    if moves >= 3 and r < 0.25:
+    if moves >= min_moves and r < 0.25:
         return " I have arrived.\nFinal Answer: Finished!"
     r = rng.random()
     target = rng.choice(listed) if listed else (rng.choice(earlier) if earlier else "")
@@ -232,13 +238,14 @@ class FakeOpenAI:
     log: list[str] = []
     allow_invalid = True
     back_tracer = False
+    min_moves = 3
 
     def __init__(self, **_: Any):
         pass
 
     def __call__(self, prompt: str, stop: list[str] | None = None) -> str:
         FakeOpenAI.log.append(prompt)
-        return cut(respond(prompt, FakeOpenAI.allow_invalid, FakeOpenAI.back_tracer), stop)
+        return cut(respond(prompt, FakeOpenAI.allow_invalid, FakeOpenAI.back_tracer, FakeOpenAI.min_moves), stop)
 
 
 def install_langchain() -> None:
@@ -328,16 +335,15 @@ def write_official_inputs(
 class RecordingBackend:
     """mapgpt's side: the same responder, every prompt recorded."""
 
-    def __init__(self, allow_invalid: bool, back_tracer: bool):
+    def __init__(self, allow_invalid: bool, back_tracer: bool, min_moves: int):
         self.log: list[str] = []
-        self.allow_invalid, self.back_tracer = allow_invalid, back_tracer
+        self.allow_invalid, self.back_tracer, self.min_moves = allow_invalid, back_tracer, min_moves
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         prompt = str(request.messages[0]["content"])
         self.log.append(prompt)
-        return ChatResponse(
-            respond(prompt, self.allow_invalid, self.back_tracer), None, None, False, 0.0, 0, "text", {}
-        )
+        reply = respond(prompt, self.allow_invalid, self.back_tracer, self.min_moves)
+        return ChatResponse(reply, None, None, False, 0.0, 0, "text", {})
 
 
 class SharedAgent(NavGPTAgent):
@@ -409,7 +415,7 @@ def main() -> int:
     episodes: list[Episode] = pool[:: max(len(pool) // args.episodes, 1)][: args.episodes]
     scans = {e.scan for e in episodes}
     perceptions = {s: SharedPerception(args.data_dir, s) for s in scans}
-    total_prompts = total_steps = failures = 0
+    total_prompts = total_steps = failures = longest = 0
     all_kinds: dict[str, int] = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -438,6 +444,7 @@ def main() -> int:
             ours_opts, theirs, allow_invalid = SETTINGS[name]
             options = NavGPTOptions(**ours_opts)
             FakeOpenAI.allow_invalid, FakeOpenAI.back_tracer = allow_invalid, options.back_tracer or options.tool_chain
+            FakeOpenAI.min_moves = MIN_MOVES.get(name, 3)
             official = official_agent.NavAgent(env, official_config(theirs, options.max_iterations))
             prompts = steps = bad = 0
             kinds: dict[str, int] = {}
@@ -446,7 +453,9 @@ def main() -> int:
                 env.env.sims[0].gmap = graph_utils.NavGraph()  # mapgpt's explored graph is per episode
                 FakeOpenAI.log = []
                 traj = official.rollout()[0]
-                backend = RecordingBackend(allow_invalid, options.back_tracer or options.tool_chain)
+                backend = RecordingBackend(
+                    allow_invalid, options.back_tracer or options.tool_chain, FakeOpenAI.min_moves
+                )
                 settings = NavGPTSettings(model="check", data_dir=args.data_dir)
                 agent = SharedAgent(options, settings, backend, template=template, perceptions=perceptions)
                 scan = load_scan(args.data_dir, episode.scan)
@@ -470,6 +479,7 @@ def main() -> int:
                 if walked_theirs != run.viewpoints:
                     problems.append(f"walk: official {walked_theirs} vs mapgpt {run.viewpoints}")
                 prompts += len(backend.log)
+                longest = max([longest, *(len(p.rsplit(PAD_LEAD, 1)[-1]) for p in backend.log if PAD_LEAD in p)])
                 steps += len(ours_steps)
                 for tool, _, observation in theirs_steps:
                     kind = step_kind(tool, observation, template)
@@ -488,6 +498,7 @@ def main() -> int:
     print(
         f"all settings: {total_prompts} prompts and {total_steps} parsed steps ({tally}) compared, {failures} episodes differ"
     )
+    print(f"longest scratchpad sent: {longest} characters (the executor keeps the last 7000)")
     print("kept mapgpt's wording (LangChain's texts, given to both sides): " + ", ".join(kept))
     return 0 if failures == 0 else 1
 
