@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -20,6 +21,7 @@ from urllib.parse import quote
 
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import DataError
+from mapgpt_cli.records import EpisodeRecord, EpisodeStatus
 from mapgpt_cli.report.plot import explored_graph
 from mapgpt_cli.report.replay import EpisodeReplay, build_replay, goal_viewpoints
 from mapgpt_cli.sim.scan import Scan
@@ -133,6 +135,10 @@ def _step(step: Any, images: ImageTable | None) -> dict[str, Any]:
     ):
         if value:
             item[key] = value
+    if step.extra:  # an agent's own fields of the step (StepRecord.extra), shown as replay shows them
+        item["ex"] = {
+            str(k): v if isinstance(v, str) else json.dumps(v, ensure_ascii=False) for k, v in step.extra.items()
+        }
     pictures = step_images(step.sections) if images is not None else []
     if pictures and images is not None:
         item["img"] = [[place, images.key(path)] for place, path in pictures]
@@ -143,7 +149,7 @@ def outcome(line: Mapping[str, Any]) -> dict[str, Any]:
     """The row values of one episode: success, NE, SPL, moves, backtracked, status, parse fallback."""
     metrics = line.get("metrics") or {}
     steps = line.get("steps") or ()
-    fallback = line.get("status") == "parse_fallback" or any(
+    fallback = line.get("status") == EpisodeStatus.PARSE_FALLBACK or any(
         str(s.get("parse_status", "")).startswith("fallback") for s in steps
     )
     success = metrics.get("success")
@@ -161,12 +167,12 @@ def outcome(line: Mapping[str, Any]) -> dict[str, Any]:
 def episode_record(
     scan: Scan,
     episode: Episode,
-    line: Mapping[str, Any],
+    line: EpisodeRecord,
     images: ImageTable | None,
     target: str | None = None,
 ) -> dict[str, Any]:
     """Everything the detail view of one episode shows (rendered lazily by the page's script)."""
-    replay = build_replay(scan, episode, dict(line))
+    replay = build_replay(scan, episode, line)
     record: dict[str, Any] = {
         "id": replay.instr_id,
         "scan": replay.scan,
