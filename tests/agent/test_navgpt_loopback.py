@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import asyncio
 
-from mapgpt_cli.agent.loop import STATUS_OK, run_episode
+from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions
 from mapgpt_cli.agent.navgpt.policy import build
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR, DEMO_SPLIT
 from mapgpt_cli.llm.client import ChatClient
+from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.testing import ScriptedChatServer
 from mapgpt_cli.testing.navgpt_responder import MOVES, is_navgpt_prompt
@@ -27,7 +28,7 @@ def test_the_default_responder_walks_navgpt_through_a_demo_episode() -> None:
     with ScriptedChatServer() as server:  # first_move_responder hands NavGPT prompts on
         run = asyncio.run(go())
         bodies = [r.body for r in server.requests if r.body is not None]
-    assert run.status == STATUS_OK and len(run.viewpoints) == MOVES + 1
+    assert run.status == EpisodeStatus.OK and len(run.viewpoints) == MOVES + 1
     assert all(scan.is_edge(a, b) for a, b in zip(run.viewpoints, run.viewpoints[1:], strict=False))
     assert [s.parse_status for s in run.steps] == ["ok"] * (MOVES + 1) and run.steps[-1].action == "stop"
     assert all(len(b["messages"]) == 1 and is_navgpt_prompt(b["messages"][0]["content"]) for b in bodies)
@@ -83,5 +84,5 @@ def test_the_responder_answers_the_tool_chain_too() -> None:
 
     with ScriptedChatServer() as server:
         run = asyncio.run(go())
-    assert run.status == STATUS_OK and len(run.viewpoints) >= 2
+    assert run.status == EpisodeStatus.OK and len(run.viewpoints) >= 2
     assert all(scan.is_edge(a, b) for a, b in zip(run.viewpoints, run.viewpoints[1:], strict=False))
