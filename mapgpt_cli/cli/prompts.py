@@ -12,32 +12,61 @@ from mapgpt_cli.cli.options import DataDirOption, DatasetOption, SplitOption
 from mapgpt_cli.config import RunConfig
 
 prompts_app = typer.Typer(
-    help="Prompt templates: import the official MapGPT wording, show a run's first prompt, compare two templates.",
+    help="Prompt templates: import the official MapGPT or NavGPT wording, show a run's first prompt, compare two templates.",
     no_args_is_help=True,
 )
 
 
-@prompts_app.command("import-official")
-def import_official_command(
-    checkout: Path = typer.Argument(..., metavar="PATH", help="Your checkout of chen-judge/MapGPT (holds GPT/)."),
-    out: Path = typer.Option(..., "--out", help="Template file to write (TOML)."),
-) -> None:
-    """Write a prompt template that reproduces the official code's prompts (read with ast, never run)."""
+def _import_mapgpt(checkout: Path, out: Path) -> tuple[dict[str, Any], Path, str, str]:
     from mapgpt_cli.agent.prompt_import import import_official, manager_path
     from mapgpt_cli.agent.prompt_template import template_from_data
-    from mapgpt_cli.agent.prompt_toml import dumps
 
     data = import_official(checkout)
     template_from_data(data, str(out))  # what is written must read back
-    source = manager_path(checkout)
+    what = "the official wording for R2R, images, topological map, adaptive planning"
+    return data, manager_path(checkout), "docs/prompts.md describes the schema", what
+
+
+def _import_navgpt(checkout: Path, out: Path) -> tuple[dict[str, Any], Path, str, str]:
+    from mapgpt_cli.agent.navgpt.prompt_import import import_official, prompt_path
+    from mapgpt_cli.agent.navgpt.template import template_from_data
+
+    data, kept = import_official(checkout)
+    template_from_data(data, str(out))  # what is written must read back
+    what = "the official NavGPT wording; mapgpt's own for " + ", ".join(kept)
+    return data, prompt_path(checkout), "docs/agents.md (NavGPT) describes the fields", what
+
+
+# Whose official code `import-official --agent` reads: MapGPT's prompt manager or NavGPT's nav_src.
+IMPORTERS = {"mapgpt": _import_mapgpt, "navgpt": _import_navgpt}
+
+
+@prompts_app.command("import-official")
+def import_official_command(
+    checkout: Path = typer.Argument(
+        ...,
+        metavar="PATH",
+        help="Your checkout of the official code: chen-judge/MapGPT (holds GPT/) or GengzeZhou/NavGPT.",
+    ),
+    out: Path = typer.Option(..., "--out", help="Template file to write (TOML)."),
+    agent: str = typer.Option("mapgpt", "--agent", help="Whose prompts: mapgpt or navgpt (holds nav_src/)."),
+) -> None:
+    """Write a prompt template that reproduces the official code's prompts (read with ast, never run)."""
+    from mapgpt_cli.agent.prompt_toml import dumps
+    from mapgpt_cli.errors import ConfigError
+
+    importer = IMPORTERS.get(agent)
+    if importer is None:
+        raise ConfigError(f"--agent must be one of {', '.join(IMPORTERS)}, not {agent!r}")
+    data, source, schema, what = importer(checkout, out)
     digest = hashlib.sha256(source.read_bytes()).hexdigest()
     comment = (
         f"Prompt template imported by `mapgpt prompts import-official` from\n{source.resolve()} (sha256 {digest}).\n"
-        "Use it with `mapgpt run --prompts FILE`; docs/prompts.md describes the schema."
+        f"Use it with `mapgpt run --prompts FILE`; {schema}."
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(dumps(data, comment), encoding="utf-8")
-    typer.echo(f"wrote {out} (the official wording for R2R, images, topological map, adaptive planning)")
+    typer.echo(f"wrote {out} ({what})")
 
 
 @prompts_app.command("show")
