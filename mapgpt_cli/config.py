@@ -81,9 +81,38 @@ AT_LEAST_ONE = Check(lambda v: v >= 1, "{flag} must be at least 1, got {value}")
 ZERO_OR_MORE = Check(lambda v: v >= 0, "{flag} must be 0 or more, got {value}")
 
 
-def _flag(default: Any, flag: str, *, key: str = "", check: Check | None = None, new: bool = False) -> Any:
+# `mapgpt run --help` (and `mapgpt sweep --help`) show the run flags in these panels, in this order.
+DATA_PANEL = "Data and episodes"
+AGENT_PANEL = "Agent and prompts"
+MODEL_PANEL = "Model and server"
+LIMITS_PANEL = "Limits and cost"
+OUTPUT_PANEL = "Output and cache"
+PANELS = (DATA_PANEL, AGENT_PANEL, MODEL_PANEL, LIMITS_PANEL, OUTPUT_PANEL)
+
+# The client's defaults; llm/client.py's ChatClient takes its own library defaults from these too.
+DEFAULT_TIMEOUT_S = 600.0  # waiting for an answer once connected: CPU servers and reasoning models are slow
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+DEFAULT_MAX_ATTEMPTS = 6  # per request, the first try included
+DEFAULT_MAX_RETRY_TIME_S = 300.0  # per request, across its retries
+
+
+def _flag(
+    default: Any,
+    flag: str,
+    *,
+    help: str = "",
+    panel: str = "",
+    metavar: str | None = None,
+    repeat: bool = False,
+    cli: bool = True,
+    key: str = "",
+    check: Check | None = None,
+    new: bool = False,
+) -> Any:
     """A config field bound to its command-line flag (see the module docstring)."""
-    return field(default=default, metadata={"flag": flag, "key": key, "check": check, "new": new})
+    metadata = {"flag": flag, "key": key, "check": check, "new": new}
+    option = {"help": help, "panel": panel, "metavar": metavar, "repeat": repeat, "cli": cli}
+    return field(default=default, metadata={**metadata, **option})
 
 
 @cache
@@ -169,26 +198,134 @@ class AgentConfig:
     default, is the heuristic agent); `llm` is the model, read only by agents that need one.
     """
 
-    agent: str | None = _flag(None, "--agent", key="agent")
-    llm: str = _flag("heuristic", "--llm", key="llm")
-    observations: Observations | None = _flag(None, "--observations", key="observations")
-    output: Output | None = _flag(None, "--output", key="output")
-    map_mode: MapMode = _flag(MapMode.TOPOLOGICAL, "--map", key="map")
-    planning: Planning = _flag(Planning.ADAPTIVE, "--planning", key="planning")
-    stop_after: int = _flag(3, "--stop-after", key="stop_after", check=ZERO_OR_MORE)
-    max_tokens: int | None = _flag(1000, "--max-tokens", key="max_tokens", check=POSITIVE)
-    images_dir: Path | None = _flag(None, "--images", key="images_dir")
-    captions_file: Path | None = _flag(None, "--captions", key="captions_file")
-    image_limit: int | None = _flag(None, "--image-limit", key="image_limit", check=POSITIVE)
-    image_overflow: ImageOverflow = _flag(ImageOverflow.DESCRIBE, "--image-overflow", key="image_overflow", new=True)
+    agent: str | None = _flag(
+        None,
+        "--agent",
+        help="The agent: mapgpt (needs --llm), heuristic, oracle, random, stop, or an installed plug-in "
+        "(`mapgpt agents`); default mapgpt, or the agent an old-style --llm NAME names.",
+        panel=AGENT_PANEL,
+        metavar="NAME",
+        key="agent",
+    )
+    llm: str = _flag(
+        "heuristic",
+        "--llm",
+        help="The model: an alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) or openai:<model>. "
+        "heuristic (the default), oracle, random and stop still name those agents: use --agent.",
+        panel=AGENT_PANEL,
+        key="llm",
+    )
+    observations: Observations | None = _flag(
+        None,
+        "--observations",
+        help="images (one-stage) or text (two-stage); default from --llm.",
+        panel=AGENT_PANEL,
+        key="observations",
+    )
+    output: Output | None = _flag(
+        None, "--output", help="Reply format: text or json; default from --llm.", panel=AGENT_PANEL, key="output"
+    )
+    map_mode: MapMode = _flag(
+        MapMode.TOPOLOGICAL,
+        "--map",
+        help="Map in the prompt: none, coordinate or topological.",
+        panel=AGENT_PANEL,
+        key="map",
+    )
+    planning: Planning = _flag(
+        Planning.ADAPTIVE,
+        "--planning",
+        help="none, action (unexplored places join the actions) or adaptive.",
+        panel=AGENT_PANEL,
+        key="planning",
+    )
+    stop_after: int = _flag(
+        3,
+        "--stop-after",
+        help="Offer the stop option only from this step on.",
+        panel=AGENT_PANEL,
+        key="stop_after",
+        check=ZERO_OR_MORE,
+    )
+    max_tokens: int | None = _flag(
+        1000,
+        "--max-tokens",
+        help="Completion token limit per call.",
+        panel=MODEL_PANEL,
+        key="max_tokens",
+        check=POSITIVE,
+    )
+    images_dir: Path | None = _flag(
+        None,
+        "--images",
+        help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg.",
+        panel=AGENT_PANEL,
+        key="images_dir",
+    )
+    captions_file: Path | None = _flag(
+        None,
+        "--captions",
+        help="Scene captions JSON for text observations (format: docs/views.md).",
+        panel=AGENT_PANEL,
+        key="captions_file",
+    )
+    image_limit: int | None = _flag(
+        None,
+        "--image-limit",
+        help="Most images per request (default from --llm).",
+        panel=AGENT_PANEL,
+        key="image_limit",
+        check=POSITIVE,
+    )
+    image_overflow: ImageOverflow = _flag(
+        ImageOverflow.DESCRIBE,
+        "--image-overflow",
+        help="Past --image-limit: describe the other places in text, or stop the episode (the official GPT-4o code).",
+        panel=AGENT_PANEL,
+        key="image_overflow",
+        new=True,
+    )
     # None until RunConfig resolves it with default_objects; in the identity only when not that default.
-    objects: Objects | None = _flag(None, "--objects", key="objects", new=True)
+    objects: Objects | None = _flag(
+        None,
+        "--objects",
+        help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
+        "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
+        panel=AGENT_PANEL,
+        key="objects",
+        new=True,
+    )
     # A prompt template (TOML); None = the built-in wording. The manifest also records its sha256.
-    prompts_file: Path | None = _flag(None, "--prompts", key="prompts_file", new=True)
-    seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
-    reasoning_effort: ReasoningEffort | None = _flag(None, "--reasoning-effort", key="reasoning_effort", new=True)
+    prompts_file: Path | None = _flag(
+        None,
+        "--prompts",
+        help="Prompt template (TOML) for the wording; default mapgpt's own (see `mapgpt prompts`).",
+        panel=AGENT_PANEL,
+        key="prompts_file",
+        new=True,
+    )
+    seed: int = _flag(  # in the identity of the random baseline only
+        0, "--seed", help="Seed of the random agent.", panel=AGENT_PANEL, key="seed"
+    )
+    reasoning_effort: ReasoningEffort | None = _flag(
+        None,
+        "--reasoning-effort",
+        help="minimal, low, medium or high: sent as reasoning_effort to a reasoning model (gpt-5.x, o-series).",
+        panel=MODEL_PANEL,
+        metavar="EFFORT",
+        key="reasoning_effort",
+        new=True,
+    )
     # The agent's own options (its spec's options class), sorted (key, value) pairs; in the identity when not default.
-    agent_options: tuple[tuple[str, Any], ...] = _flag((), "--agent-option", key="agent_options")
+    agent_options: tuple[tuple[str, Any], ...] = _flag(
+        (),
+        "--agent-option",
+        help="One of the agent's own options (repeatable; `mapgpt agents show NAME` lists them).",
+        panel=AGENT_PANEL,
+        metavar="KEY=VALUE",
+        repeat=True,
+        key="agent_options",
+    )
 
     def __post_init__(self) -> None:
         spec = self.spec  # an unknown agent fails here, in one line
@@ -273,34 +410,89 @@ def _option_pairs(options: Any) -> dict[str, Any]:
 class ClientConfig:
     """How the model server is reached: address, key variable, response cache, limits and retry budget."""
 
-    base_url: str | None = _flag(None, "--base-url")  # None: $OPENAI_BASE_URL, else OpenAI
-    api_key_env: str = _flag("OPENAI_API_KEY", "--api-key-env")
-    cache_mode: CacheMode = _flag(CacheMode.READ_WRITE, "--cache")
-    cache_dir: Path | None = _flag(None, "--cache-dir")
-    rpm: int | None = _flag(None, "--rpm", check=POSITIVE)
-    tpm: int | None = _flag(None, "--tpm", check=POSITIVE)
+    base_url: str | None = _flag(  # None: $OPENAI_BASE_URL, else OpenAI
+        None,
+        "--base-url",
+        help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI).",
+        panel=MODEL_PANEL,
+    )
+    api_key_env: str = _flag(
+        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key.", panel=MODEL_PANEL
+    )
+    cache_mode: CacheMode = _flag(
+        CacheMode.READ_WRITE,
+        "--cache",
+        help="Response cache: read-write, read-only (misses fail) or off.",
+        panel=OUTPUT_PANEL,
+    )
+    cache_dir: Path | None = _flag(
+        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder).", panel=OUTPUT_PANEL
+    )
+    rpm: int | None = _flag(
+        None,
+        "--rpm",
+        help="Requests per minute to stay under (besides the server's x-ratelimit headers).",
+        panel=LIMITS_PANEL,
+        check=POSITIVE,
+    )
+    tpm: int | None = _flag(
+        None,
+        "--tpm",
+        help="Tokens per minute to stay under (besides the server's x-ratelimit headers).",
+        panel=LIMITS_PANEL,
+        check=POSITIVE,
+    )
     # Seconds a run may spend waiting out 429s in all before it stops (resumable); pacing waits are not counted.
     rate_limit_wait_s: float = _flag(
         3600.0,
         "--rate-limit-wait",
+        help="Seconds the run may spend waiting out 429s in all before it stops (resumable).",
+        panel=LIMITS_PANEL,
         check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}"),
     )
-    prices_file: Path | None = _flag(None, "--prices")
-    timeout_s: float = _flag(  # waiting for an answer once connected: CPU servers and reasoning models are slow
-        600.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    prices_file: Path | None = _flag(
+        None, "--prices", help="JSON price table overriding the built-in one.", panel=LIMITS_PANEL
     )
-    connect_timeout_s: float = _flag(
-        10.0,
-        "--connect-timeout",
+    timeout_s: float = _flag(
+        DEFAULT_TIMEOUT_S,
+        "--timeout",
+        help="Seconds to wait for one answer once connected (then it is retried); CPU servers and reasoning "
+        "models can take minutes.",
+        panel=MODEL_PANEL,
         check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
     )
-    max_attempts: int = _flag(6, "--max-attempts", check=AT_LEAST_ONE)  # per request, the first try included
-    max_retry_time_s: float = _flag(  # per request, across its retries
-        300.0, "--max-retry-time", check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}")
+    connect_timeout_s: float = _flag(
+        DEFAULT_CONNECT_TIMEOUT_S,
+        "--connect-timeout",
+        help="Seconds to wait for the server to accept a connection.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
+    )
+    max_attempts: int = _flag(
+        DEFAULT_MAX_ATTEMPTS,
+        "--max-attempts",
+        help="Tries per request on 429, 5xx, timeouts and dropped connections.",
+        panel=MODEL_PANEL,
+        check=AT_LEAST_ONE,
+    )
+    max_retry_time_s: float = _flag(
+        DEFAULT_MAX_RETRY_TIME_S,
+        "--max-retry-time",
+        help="Seconds one request may spend retrying before it counts as failed.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}"),
     )
     # Servers whose chat template has no system role get MapGPT's system message in the first user
     # message; it changes every request, so it is part of the run's identity.
-    system_message: SystemMessage = _flag(SystemMessage.SYSTEM, "--system-message", key="system_message", new=True)
+    system_message: SystemMessage = _flag(
+        SystemMessage.SYSTEM,
+        "--system-message",
+        help="system (as the paper's agent sends it) or as-user: folded into the first user message, for "
+        "servers whose chat template has no system role.",
+        panel=MODEL_PANEL,
+        key="system_message",
+        new=True,
+    )
     refresh_cache: bool = False  # ask the model even when a reply is cached (--retry-failed does)
 
     def __post_init__(self) -> None:
@@ -311,39 +503,103 @@ class ClientConfig:
 class RunConfig:
     """Everything `mapgpt run` takes: the episode selection, pacing and limits, the agent and its client."""
 
-    dataset: Dataset = _flag(Dataset.R2R, "--dataset", key="dataset")
-    split: str = _flag("demo", "--split", key="split")  # its choices depend on the dataset (data/episodes.py)
-    data_dir: Path | None = _flag(None, "--data-dir")
-    subset_seed: int = _flag(0, "--subset-seed", key="subset_seed")
-    limit: int | None = _flag(
-        None, "--limit", check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}")
+    dataset: Dataset = _flag(
+        Dataset.R2R, "--dataset", help="r2r, reverie (original release) or reverie-v2.", panel=DATA_PANEL, key="dataset"
     )
-    episode_ids: tuple[str, ...] = _flag((), "--episodes")
+    split: str = _flag(  # its choices depend on the dataset (data/episodes.py)
+        "demo",
+        "--split",
+        help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo.",
+        panel=DATA_PANEL,
+        key="split",
+    )
+    data_dir: Path | None = _flag(
+        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder).", panel=DATA_PANEL
+    )
+    subset_seed: int = _flag(
+        0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling.", panel=DATA_PANEL, key="subset_seed"
+    )
+    limit: int | None = _flag(
+        None,
+        "--limit",
+        help="Run only the first N episodes of the split.",
+        panel=DATA_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}"),
+    )
+    episode_ids: tuple[str, ...] = _flag(
+        (), "--episodes", help="Comma-separated instruction ids to run.", panel=DATA_PANEL
+    )
     # An annotation file's own episodes (the run's split is then runs/episode_source.FILE_SPLIT), or a
     # list of ids that becomes `episode_ids`; the manifest also records the file's sha256.
-    episodes_file: Path | None = _flag(None, "--episodes-file", key="episodes_file", new=True)
+    episodes_file: Path | None = _flag(
+        None,
+        "--episodes-file",
+        help="R2R-format annotation file whose episodes to run (scored against its paths), or a JSON list of ids.",
+        panel=DATA_PANEL,
+        key="episodes_file",
+        new=True,
+    )
     shard: str | None = _flag(
         None,
         "--shard",
+        help="Run part I of N of the selected episodes (disjoint, balanced; combine with `mapgpt score --merge`).",
+        panel=DATA_PANEL,
+        metavar="I/N",
         check=Check(
             lambda v: re.fullmatch(r"\s*\d+\s*/\s*\d+\s*", v) is not None,
             "{flag} must look like I/N (e.g. 2/8), got {value!r}",
         ),
     )
-    out: Path | None = _flag(None, "--out")
-    max_concurrency: int = _flag(8, "--max-connections", check=AT_LEAST_ONE)
-    max_steps: int = _flag(15, "--max-steps", key="max_steps", check=AT_LEAST_ONE)
+    out: Path | None = _flag(
+        None,
+        "--out",
+        help="Run directory (default: runs/<dataset>-<split>-<llm>[-seed<N>]-<config hash>[-<selection>]).",
+        panel=OUTPUT_PANEL,
+    )
+    max_concurrency: int = _flag(
+        8,
+        "--max-connections",
+        help="Episodes (and so requests) in flight at once.",
+        panel=LIMITS_PANEL,
+        check=AT_LEAST_ONE,
+    )
+    max_steps: int = _flag(
+        15,
+        "--max-steps",
+        help="Decisions per episode before it ends.",
+        panel=AGENT_PANEL,
+        key="max_steps",
+        check=AT_LEAST_ONE,
+    )
     cost_limit_usd: float | None = _flag(
         None,
         "--cost-limit",
+        help="Stop starting new episodes once this many USD are spent.",
+        panel=LIMITS_PANEL,
         check=Check(lambda v: v > 0, "{flag} must be a positive number of US dollars, got {value}"),
     )
-    reverie_spl: ReverieSpl = _flag(ReverieSpl.ANNOTATED, "--reverie-spl")  # scoring only: never part of the identity
-    retry_failed: bool = _flag(False, "--retry-failed")  # re-run the episodes `out` holds as failed
+    reverie_spl: ReverieSpl = _flag(  # scoring only: never part of the identity
+        ReverieSpl.ANNOTATED,
+        "--reverie-spl",
+        help="REVERIE SPL against the annotated path (DUET) or the shortest distance.",
+        panel=DATA_PANEL,
+    )
+    # Re-run the episodes `out` holds as failed. On the command line `--retry-failed RUN` names that
+    # run (cli/run.py declares it: runs/retry.py sets this field and `out`), so no option is generated.
+    retry_failed: bool = _flag(False, "--retry-failed", cli=False)
     # The Batch API changes how replies are fetched and priced, not which: never part of the identity.
-    batch: bool = _flag(False, "--batch")
+    batch: bool = _flag(
+        False,
+        "--batch",
+        help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds).",
+        panel=MODEL_PANEL,
+    )
     batch_poll_s: float = _flag(
-        30.0, "--batch-poll", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+        30.0,
+        "--batch-poll",
+        help="Seconds between two looks at a batch in flight.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
     )
     agent: AgentConfig = field(default_factory=AgentConfig)
     client: ClientConfig = field(default_factory=ClientConfig)

@@ -89,11 +89,19 @@ def _show_warning(
     typer.secho(f"warning: {message}", err=True, fg="yellow")
 
 
-# Typer vendors click in recent releases and depends on it in older ones; its exception base
-# class is reachable from typer's public BadParameter either way.
-_ClickException: type[Any] = next(
-    c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException" and issubclass(c, Exception)
-)
+def _click_exception() -> type[Any]:
+    """The base class of the usage errors Typer raises, whichever Click it runs on.
+
+    Typer 0.26 and later vendor Click (typer._click) and no longer depend on the click package;
+    older releases use click itself. Either way typer.BadParameter is defined in that Click's
+    exceptions module, next to its ClickException.
+    """
+    exceptions = sys.modules[typer.BadParameter.__module__]
+    base: type[Any] = exceptions.ClickException
+    return base
+
+
+_ClickException = _click_exception()
 
 
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import inspect
 from collections.abc import Callable
 from dataclasses import replace
@@ -13,11 +12,12 @@ import typer
 from rich.console import Console
 
 from mapgpt_cli.agent.registry import legacy_llm_note
-from mapgpt_cli.cli.options import CLIENT_FLAGS, DataDirOption, DatasetOption, QuietOption, SplitOption, client_options
+from mapgpt_cli.cli.config_options import options_of, takes_options
+from mapgpt_cli.cli.options import CLIENT_FLAGS, quiet_option
 from mapgpt_cli.cli.progress import counting_bar, waiting_text
 from mapgpt_cli.cli.retry_lines import interrupted_retry_message, retry_notes
 from mapgpt_cli.cli.score import render_run_summary
-from mapgpt_cli.config import ClientConfig, RunConfig
+from mapgpt_cli.config import LIMITS_PANEL, OUTPUT_PANEL, PANELS, AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.ratelimit_headers import format_seconds
 from mapgpt_cli.report.usage import usage_lines
@@ -58,125 +58,51 @@ def _round_text(status: RoundStatus) -> str:
     return text
 
 
-@client_options
+# Every flag that configures the run, generated from its config field (config.py), in its help panel.
+RUN_OPTIONS = options_of(ClientConfig, AgentConfig, RunConfig, panels=True)
+
+
+@takes_options(RUN_OPTIONS, "flags")
 def run_command(
     ctx: typer.Context,
-    client: ClientConfig,
-    split: str = SplitOption,
-    dataset: str = DatasetOption,
-    agent: str | None = typer.Option(
-        None,
-        "--agent",
-        metavar="NAME",
-        help="The agent: mapgpt (needs --llm), heuristic, oracle, random, stop, or an installed plug-in "
-        "(`mapgpt agents`); default mapgpt, or the agent an old-style --llm NAME names.",
-    ),
-    agent_options: list[str] | None = typer.Option(
-        None,
-        "--agent-option",
-        metavar="KEY=VALUE",
-        help="One of the agent's own options (repeatable; `mapgpt agents show NAME` lists them).",
-    ),
-    llm: str = typer.Option(
-        "heuristic",
-        "--llm",
-        help="The model: an alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) or openai:<model>. "
-        "heuristic (the default), oracle, random and stop still name those agents: use --agent.",
-    ),
-    limit: int | None = typer.Option(None, "--limit", help="Run only the first N episodes of the split."),
-    episode_ids: str | None = typer.Option(None, "--episodes", help="Comma-separated instruction ids to run."),
-    episodes_file: Path | None = typer.Option(
-        None,
-        "--episodes-file",
-        help="R2R-format annotation file whose episodes to run (scored against its paths), or a JSON list of ids.",
-    ),
-    shard: str | None = typer.Option(
-        None,
-        "--shard",
-        metavar="I/N",
-        help="Run part I of N of the selected episodes (disjoint, balanced; combine with `mapgpt score --merge`).",
-    ),
-    max_concurrency: int = typer.Option(8, "--max-connections", help="Episodes (and so requests) in flight at once."),
-    out: Path | None = typer.Option(
-        None,
-        "--out",
-        help="Run directory (default: runs/<dataset>-<split>-<llm>[-seed<N>]-<config hash>[-<selection>]).",
-    ),
-    name: str | None = typer.Option(None, "--name", help="Name the run directory runs/NAME (instead of --out)."),
-    data_dir: Path | None = DataDirOption,
-    max_tokens: int = typer.Option(1000, "--max-tokens", help="Completion token limit per call."),
-    observations: str | None = typer.Option(
-        None, "--observations", help="images (one-stage) or text (two-stage); default from --llm."
-    ),
-    output: str | None = typer.Option(None, "--output", help="Reply format: text or json; default from --llm."),
-    map_mode: str = typer.Option("topological", "--map", help="Map in the prompt: none, coordinate or topological."),
-    planning: str = typer.Option(
-        "adaptive", "--planning", help="none, action (unexplored places join the actions) or adaptive."
-    ),
-    stop_after: int = typer.Option(3, "--stop-after", help="Offer the stop option only from this step on."),
-    max_steps: int = typer.Option(15, "--max-steps", help="Decisions per episode before it ends."),
-    images_dir: Path | None = typer.Option(
-        None, "--images", help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg."
-    ),
-    captions_file: Path | None = typer.Option(
-        None, "--captions", help="Scene captions JSON for text observations (format: docs/views.md)."
-    ),
-    image_limit: int | None = typer.Option(None, "--image-limit", help="Most images per request (default from --llm)."),
-    image_overflow: str = typer.Option(
-        "describe",
-        "--image-overflow",
-        help="Past --image-limit: describe the other places in text, or stop the episode (the official GPT-4o code).",
-    ),
-    objects: str | None = typer.Option(
-        None,
-        "--objects",
-        help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
-        "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
-    ),
-    prompts_file: Path | None = typer.Option(
-        None,
-        "--prompts",
-        help="Prompt template (TOML) for the wording; default mapgpt's own (see `mapgpt prompts`).",
-    ),
-    cost_limit_usd: float | None = typer.Option(
-        None, "--cost-limit", help="Stop starting new episodes once this many USD are spent."
-    ),
-    seed: int = typer.Option(0, "--seed", help="Seed of the random agent."),
-    reasoning_effort: str | None = typer.Option(
-        None,
-        "--reasoning-effort",
-        metavar="EFFORT",
-        help="minimal, low, medium or high: sent as reasoning_effort to a reasoning model (gpt-5.x, o-series).",
-    ),
-    subset_seed: int = typer.Option(0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling."),
-    reverie_spl: str = typer.Option(
-        "annotated", "--reverie-spl", help="REVERIE SPL against the annotated path (DUET) or the shortest distance."
+    flags: dict[str, Any],
+    name: str | None = typer.Option(
+        None, "--name", help="Name the run directory runs/NAME (instead of --out).", rich_help_panel=OUTPUT_PANEL
     ),
     retry_failed: Path | None = typer.Option(
-        None, "--retry-failed", help="Re-run only the episodes of RUN that ended with an API error or a parse failure."
+        None,
+        "--retry-failed",
+        help="Re-run only the episodes of RUN that ended with an API error or a parse failure.",
+        rich_help_panel=OUTPUT_PANEL,
     ),
-    batch: bool = typer.Option(
-        False, "--batch", help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds)."
-    ),
-    batch_poll_s: float = typer.Option(30.0, "--batch-poll", help="Seconds between two looks at a batch in flight."),
-    quiet: bool = QuietOption,
+    quiet: bool = quiet_option(OUTPUT_PANEL),
     dry_run: bool = typer.Option(
-        False, "--dry-run", help="Estimate calls, tokens, cost and time; send nothing, write nothing."
+        False,
+        "--dry-run",
+        help="Estimate calls, tokens, cost and time; send nothing, write nothing.",
+        rich_help_panel=LIMITS_PANEL,
     ),
     like: Path | None = typer.Option(
-        None, "--like", help="With --dry-run: a finished run of a similar setup (steps, reply tokens, latency)."
+        None,
+        "--like",
+        help="With --dry-run: a finished run of a similar setup (steps, reply tokens, latency).",
+        rich_help_panel=LIMITS_PANEL,
     ),
     latency_guess: float | None = typer.Option(
-        None, "--latency-guess", help="With --dry-run: seconds per call (default: from --like, else 5)."
+        None,
+        "--latency-guess",
+        help="With --dry-run: seconds per call (default: from --like, else 5).",
+        rich_help_panel=LIMITS_PANEL,
     ),
-    output_format: str = typer.Option("table", "--format", help="With --dry-run: table or json."),
+    output_format: str = typer.Option(
+        "table", "--format", help="With --dry-run: table or json.", rich_help_panel=LIMITS_PANEL
+    ),
 ) -> None:
     """Run an agent over a split and write manifest.json, episodes.jsonl and summary.json."""
-    # Each parameter is named after its config field; the config converts and checks the values.
-    skip = (*NOT_CONFIG_OPTIONS, *CLIENT_FLAGS)
-    config = replace(RunConfig.from_flags({k: v for k, v in ctx.params.items() if k not in skip}), client=client)
+    # Each flag is named after its config field; the config converts and checks the values.
+    config = RunConfig.from_flags(flags)
     if name is not None:
-        config = replace(config, out=named_run_dir(name, out=out))
+        config = replace(config, out=named_run_dir(name, out=flags["out"]))
     if dry_run:
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
         from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
@@ -197,8 +123,8 @@ def run_command(
         raise ConfigError("--like and --latency-guess only go with --dry-run")
     if retry_failed is not None:
         # A server flag given now overrides the one the run recorded; a default does not.
-        given = [name for name in CLIENT_FLAGS if _from_command_line(ctx, name)]
-        run_given = [name for name in ctx.params if name not in skip and _from_command_line(ctx, name)]
+        given = [flag for flag in CLIENT_FLAGS if _from_command_line(ctx, flag)]
+        run_given = [flag for flag in flags if flag not in CLIENT_FLAGS and _from_command_line(ctx, flag)]
         config = retry_config(config, retry_failed, flags_given=given, run_flags_given=run_given)
     console = Console(stderr=True)
     try:
@@ -349,45 +275,19 @@ def _execute_with_progress(config: RunConfig, console: Console, quiet: bool) -> 
     return result
 
 
-# `mapgpt run --help` groups its options in these panels (in this order); every option has one.
-RUN_PANELS: dict[str, tuple[str, ...]] = {
-    "Data and episodes": (
-        "split", "dataset", "data_dir", "limit", "episode_ids", "episodes_file", "shard", "subset_seed", "reverie_spl",
-    ),
-    "Agent and prompts": (
-        "agent", "agent_options", "llm", "observations", "output", "map_mode", "planning", "stop_after", "max_steps", "images_dir",
-        "captions_file", "image_limit", "image_overflow", "objects", "seed", "prompts_file",
-    ),
-    "Model and server": (
-        "base_url", "api_key_env", "max_tokens", "reasoning_effort", "timeout_s", "connect_timeout_s", "max_attempts",
-        "max_retry_time_s", "system_message", "batch", "batch_poll_s",
-    ),
-    "Limits and cost": (
-        "max_concurrency", "rpm", "tpm", "rate_limit_wait_s", "cost_limit_usd", "prices_file", "dry_run", "like", "latency_guess",
-        "output_format",
-    ),
-    "Output and cache": ("out", "name", "cache_mode", "cache_dir", "retry_failed", "quiet"),
-}  # fmt: skip
+def _panels(command: Any) -> dict[str, tuple[str, ...]]:
+    """The options of `command` by help panel, in the order `--help` shows them."""
+    panels: dict[str, list[str]] = {panel: [] for panel in PANELS}
+    for parameter in inspect.signature(command).parameters.values():
+        panel = getattr(parameter.default, "rich_help_panel", None)
+        if panel is not None:
+            panels[panel].append(parameter.name)
+    return {panel: tuple(names) for panel, names in panels.items()}
 
 
-def _set_panels(command: Any) -> None:
-    """Put each option of `command` in its RUN_PANELS panel, the options listed panel by panel."""
-    panel_of = {name: panel for panel, names in RUN_PANELS.items() for name in names}
-    order = {name: k for k, name in enumerate(n for names in RUN_PANELS.values() for n in names)}
-    signature = inspect.signature(command)
-    parameters = []
-    for parameter in signature.parameters.values():
-        if parameter.name in panel_of and hasattr(parameter.default, "rich_help_panel"):
-            # A copy: options shared with other commands (--data-dir, --quiet, the client's) keep their panels.
-            option = copy.copy(parameter.default)
-            option.rich_help_panel = panel_of[parameter.name]
-            parameter = parameter.replace(default=option)
-        parameters.append(parameter)
-    # Rich shows the panels in the order their first option comes; the options are keyword-only after ctx.
-    ranked = sorted(parameters, key=lambda p: order.get(p.name, -1))
-    command.__signature__ = signature.replace(parameters=ranked)
+# `mapgpt run --help` groups its options in these panels (config.PANELS, in that order); every option has one.
+RUN_PANELS = _panels(run_command)
 
 
 def register(app: typer.Typer) -> None:
-    _set_panels(run_command)
     app.command("run")(run_command)

@@ -1,24 +1,21 @@
 """`mapgpt sweep [SPEC]`: a grid of run configurations in one process, one budget; its table with intervals.
 
-The command takes every flag of `mapgpt run` (read off run_command's own signature, so a flag
-added there is a sweep flag too) as a fixed value for all cells, `--grid FLAG=V1,V2` for the
+The command takes every run flag of `mapgpt run` but the per-run ones (generated from the config
+fields as run's are, so a flag added to the config is a sweep flag too) as a fixed value for all cells, `--grid FLAG=V1,V2` for the
 gridded ones and `--baseline FLAG=V,...` for the cell the others are compared with.
 """
 
 from __future__ import annotations
 
-import copy
-import functools
-import inspect
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import typer
 from rich.console import Console
 
+from mapgpt_cli.cli.config_options import options_of, takes_options
 from mapgpt_cli.cli.progress import counting_bar
-from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS, run_command
+from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.runs.runner import RunProgress
@@ -32,8 +29,8 @@ from mapgpt_cli.runs.sweep_spec import (
     recorded_spec,
 )
 
-# Run flags a sweep has no use for: a retry and the Batch API are per run.
-_NOT_SWEEP_FLAGS = (*NOT_CONFIG_OPTIONS, "batch", "batch_poll_s")
+# Run flags a sweep has no use for: the Batch API is per run (as are run's own --retry-failed, --name, ...).
+_NOT_SWEEP_FLAGS = ("batch", "batch_poll_s")
 TABLE_FORMATS = ("table", "markdown", "csv", "json", "latex")
 _TABLE_WIDTH = 220
 
@@ -47,24 +44,9 @@ _SWEEP_HELP = {
 }
 
 
-def _run_parameters() -> list[inspect.Parameter]:
-    """`mapgpt run`'s flags (its client flags included) that a sweep takes, as keyword-only parameters."""
-    signature = inspect.signature(run_command, eval_str=True)
-    out = []
-    for p in signature.parameters.values():
-        if p.name in ("ctx", *_NOT_SWEEP_FLAGS):
-            continue
-        if p.name in _SWEEP_HELP:
-            option = copy.copy(p.default)
-            option.help = _SWEEP_HELP[p.name]
-            p = p.replace(default=option)
-        out.append(p.replace(kind=inspect.Parameter.KEYWORD_ONLY))
-    return out
-
-
-RUN_FLAGS = tuple(p.name for p in _run_parameters())
-
-F = Callable[..., Any]
+# `mapgpt run`'s config flags, in the same help panels; the sweep-wide ones with the help above.
+SWEEP_OPTIONS = options_of(ClientConfig, AgentConfig, RunConfig, panels=True, skip=_NOT_SWEEP_FLAGS, help=_SWEEP_HELP)
+RUN_FLAGS = tuple(o.name for o in SWEEP_OPTIONS)
 
 
 def _given(ctx: typer.Context, name: str) -> bool:
@@ -73,28 +55,7 @@ def _given(ctx: typer.Context, name: str) -> bool:
     return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
 
 
-def with_run_flags(command: F) -> F:
-    """Give a Typer command every flag of `mapgpt run`; it receives the ones given as `run_flags: dict`."""
-    signature = inspect.signature(command, eval_str=True)
-    own = [
-        p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in signature.parameters.values() if p.name != "run_flags"
-    ]
-    parameters = own + _run_parameters()
-
-    @functools.wraps(command)
-    def with_flags(*args: Any, **kwargs: Any) -> Any:
-        ctx: typer.Context = kwargs["ctx"]
-        values = {name: kwargs.pop(name) for name in RUN_FLAGS}
-        # Only what the command line says: a default must not override the spec file's value.
-        given = {name: value for name, value in values.items() if _given(ctx, name)}
-        return command(*args, run_flags=given, **kwargs)
-
-    with_flags.__signature__ = signature.replace(parameters=parameters)  # type: ignore[attr-defined]
-    with_flags.__annotations__ = {p.name: p.annotation for p in parameters}
-    return cast(F, with_flags)
-
-
-@with_run_flags
+@takes_options(SWEEP_OPTIONS, "run_flags")
 def sweep_command(
     ctx: typer.Context,
     run_flags: dict[str, Any],
@@ -126,6 +87,8 @@ def sweep_command(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ) -> None:
     """Run a grid of configurations at once (one budget, one cache); --table prints it as a paper's ablation."""
+    # Only what the command line says: a default must not override the spec file's value.
+    run_flags = {name: value for name, value in run_flags.items() if _given(ctx, name)}
     data = read_spec_file(spec_file) if spec_file is not None else None
     where = str(spec_file) if spec_file is not None else "command line"
     reading = table or status or merge

@@ -57,7 +57,7 @@ def _run(options: CaptionOptions, plan: CaptionPlan, console: Console, quiet: bo
 @client_options
 def caption_command(
     ctx: typer.Context,
-    client: ClientConfig,
+    *,
     images_dir: Path = typer.Option(..., "--images", help="View images DIR/<scan>/<viewpoint>/<view index>.jpg."),
     llm: str = typer.Option(..., "--llm", help="A vision model: gpt-4o, gpt-4v or openai:<model>."),
     out: Path = typer.Option(..., "--out", help="Captions JSON to write (merged with what it already holds)."),
@@ -71,6 +71,7 @@ def caption_command(
     cost_limit_usd: float | None = typer.Option(
         None, "--cost-limit", help="Stop sending new requests once this many USD are spent."
     ),
+    client: ClientConfig,  # the client's flags stand here, before --quiet
     quiet: bool = QuietOption,
 ) -> None:
     """Caption view images with a vision model: {"<scan>_<viewpoint>_<ix>": {"scene", "objects"}}."""
