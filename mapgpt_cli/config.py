@@ -5,7 +5,8 @@ behaviour) and a `ClientConfig` (how the model server is reached). The CLI build
 the flags; every layer receives it or the part it needs. This is a leaf module like errors.py:
 it imports nothing of the package but errors and choices, so every layer may import it.
 
-Each field carries its flag in its metadata (`_flag`): the flag name for error messages, an
+Each field carries its flag in its metadata (`_flag`): the flag name, its help and help panel (from
+which cli/config_options.py generates the Typer option: its type and default are the field's), an
 optional check of its value, and `key`, the name under which it enters the run's identity (the
 manifest's `config`, which a resumed run must repeat exactly and whose hash names the default run
 directory). A field without `key` may change between a run and its resume (keys, pacing, paths).
@@ -14,14 +15,14 @@ How to add a run flag:
 1. A choice flag gets an enum in choices.py: `class Objects(Choice, flag="--objects")` with one member per
    value (the value is what the user types and what the manifest stores).
 2. Add one field to the part it belongs to, e.g. in `AgentConfig`
-   `objects: Objects = _flag(Objects.CAPTIONS, "--objects", key="objects", new=True)`;
+   `objects: Objects = _flag(Objects.CAPTIONS, "--objects", help="...", panel=AGENT_PANEL, key="objects", new=True)`;
    `check=` validates a number (see POSITIVE), `key=` makes it part of the run's identity, and
    `new=True` leaves it out of the identity while it has its default, so recorded runs (and their
-   default directory names) made before the flag existed keep matching.
-3. Add one Typer option to `run_command` in cli/run.py whose parameter has the field's name
-   (`objects: str = typer.Option("captions", "--objects", help=...)`): `RunConfig.from_flags` hands
-   it to the part with that field, which converts and checks it. Then use `config.agent.objects`
-   where it takes effect. tests/test_config.py checks that the option's default is the field's.
+   default directory names) made before the flag existed keep matching. `metavar=` names the value
+   in the help, `repeat=True` makes a tuple field a repeatable flag, `cli=False` generates no option.
+3. That is all the command line needs: `mapgpt run` and `mapgpt sweep` (and `mapgpt views caption`,
+   for a ClientConfig field) now take the flag, and `RunConfig.from_flags` hands its value to the
+   part with that field, which converts and checks it. Use `config.agent.objects` where it takes effect.
 A default that depends on other flags (`objects`: by dataset, split and agent) is `None` in the field
 and resolved in `RunConfig.__post_init__`; the identity leaves it out while it equals that default.
 """
@@ -90,7 +91,9 @@ OUTPUT_PANEL = "Output and cache"
 PANELS = (DATA_PANEL, AGENT_PANEL, MODEL_PANEL, LIMITS_PANEL, OUTPUT_PANEL)
 
 # The client's defaults; llm/client.py's ChatClient takes its own library defaults from these too.
-DEFAULT_TIMEOUT_S = 600.0  # waiting for an answer once connected: CPU servers and reasoning models are slow
+DEFAULT_TIMEOUT_S = (
+    600.0  # an answer once connected: CPU servers, reasoning models are slow (the OpenAI SDK waits 600 s)
+)
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 DEFAULT_MAX_ATTEMPTS = 6  # per request, the first try included
 DEFAULT_MAX_RETRY_TIME_S = 300.0  # per request, across its retries

@@ -27,6 +27,14 @@ from typing import Any
 import httpx
 from tenacity import RetryCallState
 
+from mapgpt_cli.config import (
+    DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_MAX_ATTEMPTS,
+    DEFAULT_MAX_RETRY_TIME_S,
+    DEFAULT_TIMEOUT_S,
+    CacheMode,
+    SystemMessage,
+)
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.answers import ParameterRefused, read_answer
@@ -70,11 +78,6 @@ __all__ = [
 
 log = logging.getLogger("mapgpt.llm")
 
-# A CPU server or a reasoning model can take minutes for one reply (the OpenAI SDK waits 600 s);
-# a server that does not even accept the connection is found out much sooner.
-DEFAULT_READ_TIMEOUT_S = 600.0
-DEFAULT_CONNECT_TIMEOUT_S = 10.0
-
 
 class _RateHeld:
     """What one request spent on rate limits (attempts answered 429, seconds held back): not its fault budget."""
@@ -92,21 +95,23 @@ class ChatClient(KeyedHTTPClient):
         api_key: str | None = None,
         *,
         cache: ResponseCache | None = None,
-        cache_mode: str = "read-write",
-        timeout_s: float = DEFAULT_READ_TIMEOUT_S,
+        cache_mode: str = CacheMode.READ_WRITE.value,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
         connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-        max_attempts: int = 6,
+        max_attempts: int = DEFAULT_MAX_ATTEMPTS,
         max_connect_attempts: int = 3,
         max_consecutive_failures: int = 5,
-        max_retry_time_s: float = 300,
+        max_retry_time_s: float = DEFAULT_MAX_RETRY_TIME_S,
         max_connections: int = 32,
         rate_limiter: RateLimiter | None = None,
         backoff_base_s: float = 1.0,
         backoff_max_s: float = 30.0,
         refresh_cache: bool = False,
         shape: RequestShape | None = None,
-        system_message: str = "system",
+        system_message: str = SystemMessage.SYSTEM.value,
     ) -> None:
+        # The library defaults are the command line's (config.py): a client built without them behaves
+        # as `mapgpt run` without flags.
         if system_message not in ("system", "as-user"):
             raise ConfigError(f"system message mode must be system or as-user, not {system_message!r}")
         if cache_mode not in CACHE_MODES:
