@@ -2,8 +2,9 @@
 
 A `RunConfig` holds what selects and paces the run, an `AgentConfig` (what defines the agent's
 behaviour) and a `ClientConfig` (how the model server is reached). The CLI builds it once from
-the flags; every layer receives it or the part it needs. This is a leaf module like errors.py:
-it imports nothing of the package but errors and choices, so every layer may import it.
+the flags; every layer receives it or the part it needs. This is a leaf module like errors.py
+(with config_flags.py, the fields' machinery, and agent_config.py, the agent's part), so every layer
+may import it.
 
 Each field carries its flag in its metadata (`_flag`): the flag name, its help and help panel (from
 which cli/config_options.py generates the Typer option: its type and default are the field's), an
@@ -30,15 +31,12 @@ and resolved in `RunConfig.__post_init__`; the identity leaves it out while it e
 from __future__ import annotations
 
 import re
-import types
-import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from functools import cache
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
+from mapgpt_cli.agent_config import AgentConfig
 from mapgpt_cli.choices import (
     CacheMode,
     Choice,
@@ -53,8 +51,21 @@ from mapgpt_cli.choices import (
     ReverieSpl,
     SystemMessage,
 )
-from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.plugins import DEFAULT_AGENT, AgentTraits, agent_traits, legacy_agent
+from mapgpt_cli.config_flags import (
+    AGENT_PANEL,
+    AT_LEAST_ONE,
+    DATA_PANEL,
+    LIMITS_PANEL,
+    MODEL_PANEL,
+    OUTPUT_PANEL,
+    PANELS,
+    POSITIVE,
+    Check,
+    _flag,
+    _from_identity,
+    _identity,
+    _normalise,
+)
 
 
 def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
@@ -69,27 +80,6 @@ def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
     return Objects.CAPTIONS
 
 
-@dataclass(frozen=True)
-class Check:
-    """A condition on a number flag, with the one-line message when it fails."""
-
-    holds: Callable[[Any], bool]
-    message: str  # formatted with flag= and value=
-
-
-POSITIVE = Check(lambda v: v > 0, "{flag} must be a positive number, got {value}")
-AT_LEAST_ONE = Check(lambda v: v >= 1, "{flag} must be at least 1, got {value}")
-ZERO_OR_MORE = Check(lambda v: v >= 0, "{flag} must be 0 or more, got {value}")
-
-
-# `mapgpt run --help` (and `mapgpt sweep --help`) show the run flags in these panels, in this order.
-DATA_PANEL = "Data and episodes"
-AGENT_PANEL = "Agent and prompts"
-MODEL_PANEL = "Model and server"
-LIMITS_PANEL = "Limits and cost"
-OUTPUT_PANEL = "Output and cache"
-PANELS = (DATA_PANEL, AGENT_PANEL, MODEL_PANEL, LIMITS_PANEL, OUTPUT_PANEL)
-
 # The client's defaults; llm/client.py's ChatClient takes its own library defaults from these too.
 DEFAULT_TIMEOUT_S = (
     600.0  # an answer once connected: CPU servers, reasoning models are slow (the OpenAI SDK waits 600 s)
@@ -97,316 +87,6 @@ DEFAULT_TIMEOUT_S = (
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 DEFAULT_MAX_ATTEMPTS = 6  # per request, the first try included
 DEFAULT_MAX_RETRY_TIME_S = 300.0  # per request, across its retries
-
-
-def _flag(
-    default: Any,
-    flag: str,
-    *,
-    help: str = "",
-    panel: str = "",
-    metavar: str | None = None,
-    repeat: bool = False,
-    cli: bool = True,
-    key: str = "",
-    check: Check | None = None,
-    new: bool = False,
-) -> Any:
-    """A config field bound to its command-line flag (see the module docstring)."""
-    metadata = {"flag": flag, "key": key, "check": check, "new": new}
-    option = {"help": help, "panel": panel, "metavar": metavar, "repeat": repeat, "cli": cli}
-    return field(default=default, metadata={**metadata, **option})
-
-
-@cache
-def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
-
-
-def _kinds(cls: type, name: str) -> tuple[type, ...]:
-    """The non-None types a field's annotation allows (`Path | None` -> (Path,), `tuple[str, ...]` -> (tuple,))."""
-    hint = _hints(cls)[name]
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        members = typing.get_args(hint)
-    else:
-        members = (hint,)
-    return tuple(typing.get_origin(m) or m for m in members if m is not type(None))
-
-
-def _normalise(part: Any) -> None:
-    """Turn raw values (strings from a manifest, a script or a test) into the field's type, then check them."""
-    cls = type(part)
-    for f in fields(part):
-        value = getattr(part, f.name)
-        if value is None:
-            continue
-        kinds = _kinds(cls, f.name)
-        choice = next((k for k in kinds if isinstance(k, type) and issubclass(k, Choice)), None)
-        if choice is not None and not isinstance(value, choice):
-            value = choice.parse(value)
-        elif Path in kinds and isinstance(value, str):
-            value = Path(value)
-        elif tuple in kinds and isinstance(value, str):  # --episodes a,b,c
-            value = tuple(item.strip() for item in value.split(",") if item.strip())
-            if not value:
-                # An empty $IDS in a script would otherwise select the whole split: refuse it.
-                raise ConfigError(
-                    f"{f.metadata['flag']} {getattr(part, f.name)!r} names no instruction id; give comma-separated "
-                    f"ids (e.g. 4332_0,4332_1), or leave {f.metadata['flag']} out to run the whole split"
-                )
-        object.__setattr__(part, f.name, value)
-        check: Check | None = f.metadata.get("check")
-        if check is not None and not _holds(check, value):
-            raise ConfigError(check.message.format(flag=f.metadata["flag"], value=value))
-
-
-def _holds(check: Check, value: Any) -> bool:
-    # A value read from a manifest may not even be a number; that fails the check, never the comparison.
-    try:
-        return bool(check.holds(value))
-    except TypeError:
-        return False
-
-
-def _json_value(value: Any) -> Any:
-    if isinstance(value, Choice):
-        return value.value
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def _identity(part: Any) -> dict[str, Any]:
-    """The identity-keyed fields of one part, as JSON values; `new` fields only when not at their default."""
-    out: dict[str, Any] = {}
-    for f in fields(part):
-        key, value = f.metadata.get("key"), getattr(part, f.name)
-        if not key or (f.metadata.get("new") and value == f.default):
-            continue
-        out[key] = _json_value(value)
-    return out
-
-
-def _from_identity(part: Any, stored: Mapping[str, Any]) -> Any:
-    """`part` with every identity field `stored` records (the rest kept); values are checked as flags are."""
-    by_key = {f.metadata["key"]: f.name for f in fields(part) if f.metadata.get("key")}
-    return replace(part, **{by_key[k]: v for k, v in stored.items() if k in by_key})
-
-
-@dataclass(frozen=True)
-class AgentConfig:
-    """What defines the agent's behaviour; `None` for observations, output and image limit = the model's default.
-
-    `agent` None means mapgpt, or the agent an old-style `--llm NAME` names (`--llm heuristic`, the
-    default, is the heuristic agent); `llm` is the model, read only by agents that need one.
-    """
-
-    agent: str | None = _flag(
-        None,
-        "--agent",
-        help="The agent: mapgpt (needs --llm), heuristic, oracle, random, stop, or an installed plug-in "
-        "(`mapgpt agents`); default mapgpt, or the agent an old-style --llm NAME names.",
-        panel=AGENT_PANEL,
-        metavar="NAME",
-        key="agent",
-    )
-    llm: str = _flag(
-        "heuristic",
-        "--llm",
-        help="The model: an alias (gpt-4o, gpt-4v, gpt-4, gpt-4.1, gpt-5.1, o3, ...) or openai:<model>. "
-        "heuristic (the default), oracle, random and stop still name those agents: use --agent.",
-        panel=AGENT_PANEL,
-        key="llm",
-    )
-    observations: Observations | None = _flag(
-        None,
-        "--observations",
-        help="images (one-stage) or text (two-stage); default from --llm.",
-        panel=AGENT_PANEL,
-        key="observations",
-    )
-    output: Output | None = _flag(
-        None, "--output", help="Reply format: text or json; default from --llm.", panel=AGENT_PANEL, key="output"
-    )
-    map_mode: MapMode = _flag(
-        MapMode.TOPOLOGICAL,
-        "--map",
-        help="Map in the prompt: none, coordinate or topological.",
-        panel=AGENT_PANEL,
-        key="map",
-    )
-    planning: Planning = _flag(
-        Planning.ADAPTIVE,
-        "--planning",
-        help="none, action (unexplored places join the actions) or adaptive.",
-        panel=AGENT_PANEL,
-        key="planning",
-    )
-    stop_after: int = _flag(
-        3,
-        "--stop-after",
-        help="Offer the stop option only from this step on.",
-        panel=AGENT_PANEL,
-        key="stop_after",
-        check=ZERO_OR_MORE,
-    )
-    max_tokens: int | None = _flag(
-        1000,
-        "--max-tokens",
-        help="Completion token limit per call.",
-        panel=MODEL_PANEL,
-        key="max_tokens",
-        check=POSITIVE,
-    )
-    images_dir: Path | None = _flag(
-        None,
-        "--images",
-        help="Observation images DIR/<scan>/<viewpoint>/<view index>.jpg.",
-        panel=AGENT_PANEL,
-        key="images_dir",
-    )
-    captions_file: Path | None = _flag(
-        None,
-        "--captions",
-        help="Scene captions JSON for text observations (format: docs/views.md).",
-        panel=AGENT_PANEL,
-        key="captions_file",
-    )
-    image_limit: int | None = _flag(
-        None,
-        "--image-limit",
-        help="Most images per request (default from --llm).",
-        panel=AGENT_PANEL,
-        key="image_limit",
-        check=POSITIVE,
-    )
-    image_overflow: ImageOverflow = _flag(
-        ImageOverflow.DESCRIBE,
-        "--image-overflow",
-        help="Past --image-limit: describe the other places in text, or stop the episode (the official GPT-4o code).",
-        panel=AGENT_PANEL,
-        key="image_overflow",
-        new=True,
-    )
-    # None until RunConfig resolves it with default_objects; in the identity only when not that default.
-    objects: Objects | None = _flag(
-        None,
-        "--objects",
-        help="Objects in the text: captions, annotations (REVERIE ground truth) or none; "
-        "default annotations for REVERIE, --split demo and --llm heuristic, captions for R2R.",
-        panel=AGENT_PANEL,
-        key="objects",
-        new=True,
-    )
-    # A prompt template (TOML); None = the built-in wording. The manifest also records its sha256.
-    prompts_file: Path | None = _flag(
-        None,
-        "--prompts",
-        help="Prompt template (TOML) for the wording; default mapgpt's own (see `mapgpt prompts`).",
-        panel=AGENT_PANEL,
-        key="prompts_file",
-        new=True,
-    )
-    seed: int = _flag(  # in the identity of the random baseline only
-        0, "--seed", help="Seed of the random agent.", panel=AGENT_PANEL, key="seed"
-    )
-    reasoning_effort: ReasoningEffort | None = _flag(
-        None,
-        "--reasoning-effort",
-        help="minimal, low, medium or high: sent as reasoning_effort to a reasoning model (gpt-5.x, o-series).",
-        panel=MODEL_PANEL,
-        metavar="EFFORT",
-        key="reasoning_effort",
-        new=True,
-    )
-    # The agent's own options (its spec's options class), sorted (key, value) pairs; in the identity when not default.
-    agent_options: tuple[tuple[str, Any], ...] = _flag(
-        (),
-        "--agent-option",
-        help="One of the agent's own options (repeatable; `mapgpt agents show NAME` lists them).",
-        panel=AGENT_PANEL,
-        metavar="KEY=VALUE",
-        repeat=True,
-        key="agent_options",
-    )
-
-    def __post_init__(self) -> None:
-        spec = self.spec  # an unknown agent fails here, in one line
-        if spec.needs_model and legacy_agent(self.llm) is not None:
-            raise ConfigError(
-                f"--agent {spec.name} needs a model, and --llm {self.llm} is an agent, not a model; "
-                "give --llm gpt-4o, openai:<model>, ..."
-            )
-        options = self.agent_options
-        given = dict(options) if isinstance(options, Mapping) else _option_pairs(options)
-        checked = check_options(spec.options, spec.name, given)
-        object.__setattr__(self, "agent_options", tuple(sorted(checked.items())))
-        _normalise(self)
-
-    @property
-    def agent_name(self) -> str:
-        """The agent that runs: `--agent`, else the one a legacy `--llm NAME` names, else mapgpt."""
-        if self.agent is not None:
-            return self.agent.strip()
-        return legacy_agent(self.llm) or DEFAULT_AGENT
-
-    @property
-    def spec(self) -> AgentTraits:
-        """The agent's spec from the registry (mapgpt_cli/plugins.py)."""
-        return agent_traits(self.agent_name)
-
-    @property
-    def model(self) -> str | None:
-        """The `--llm` model the agent talks to; None for an agent that needs no model."""
-        return self.llm if self.spec.needs_model else None
-
-    @property
-    def options(self) -> dict[str, Any]:
-        """The agent's options: its options class's defaults with what `--agent-option` set."""
-        return {**{f.name: f.default for f in fields(self.spec.options)}, **dict(self.agent_options)}
-
-    def run_label(self) -> str:
-        """What names the run (folders, progress): the model for mapgpt, `agent-model` or the agent otherwise."""
-        spec = self.spec
-        if not spec.needs_model:
-            return spec.name
-        return self.llm if spec.name == DEFAULT_AGENT else f"{spec.name}-{self.llm}"
-
-    def identity(self) -> dict[str, Any]:
-        """What defines the agent's behaviour, for the run directory's configuration check.
-
-        The old format holds: `llm` is the model, or the name of a built-in agent that needs none;
-        `agent` is there only when that does not imply it, `agent_options` only when not at their defaults.
-        """
-        spec = self.spec
-        out: dict[str, Any] = {}
-        if spec.needs_model:
-            out["llm"] = self.llm
-        elif spec.legacy_llm:
-            out["llm"] = spec.name
-        implied = (DEFAULT_AGENT if spec.needs_model else legacy_agent(out.get("llm"))) if out else None
-        if spec.name != implied:
-            out["agent"] = spec.name
-        keys = {f.metadata["key"] for f in fields(self) if f.name in spec.run_flags}
-        out.update({k: v for k, v in _identity(self).items() if k in keys})
-        options = non_default(spec.options, dict(self.agent_options))
-        if options:
-            out["agent_options"] = options
-        return out
-
-
-def _option_pairs(options: Any) -> dict[str, Any]:
-    """Agent options given as pairs, as KEY=VALUE texts (`--agent-option`) or as one such text."""
-    if isinstance(options, str):
-        options = [options]
-    pairs: dict[str, Any] = {}
-    texts = []
-    for item in options or ():
-        if isinstance(item, tuple | list) and len(item) == 2:
-            pairs[str(item[0])] = item[1]
-        else:
-            texts.append(str(item))
-    return {**pairs, **parse_assignments(texts)}
 
 
 @dataclass(frozen=True)
@@ -673,6 +353,16 @@ class RunConfig:
 
 
 __all__ = [
+    "AGENT_PANEL",
+    "DATA_PANEL",
+    "DEFAULT_CONNECT_TIMEOUT_S",
+    "DEFAULT_MAX_ATTEMPTS",
+    "DEFAULT_MAX_RETRY_TIME_S",
+    "DEFAULT_TIMEOUT_S",
+    "LIMITS_PANEL",
+    "MODEL_PANEL",
+    "OUTPUT_PANEL",
+    "PANELS",
     "AgentConfig",
     "CacheMode",
     "Choice",

@@ -220,10 +220,18 @@ def _package_imports(path: Path) -> set[str]:
 
 def test_config_is_a_leaf_and_the_agent_factory_has_no_cycle() -> None:
     package = REPO / "mapgpt_cli"
-    # Besides the choices, config reads the agent registry (entry points) and the agents' option checks: leaves too.
+    # Config is three files: the field machinery (config_flags), the agent's part (agent_config), which
+    # reads the agent registry (entry points) and the agents' option checks, and the rest: leaves all.
     assert _package_imports(Path(config_module.__file__)) == {
+        "mapgpt_cli.choices",
+        "mapgpt_cli.config_flags",
+        "mapgpt_cli.agent_config",
+    }
+    assert _package_imports(package / "config_flags.py") == {"mapgpt_cli.errors", "mapgpt_cli.choices"}
+    assert _package_imports(package / "agent_config.py") == {
         "mapgpt_cli.errors",
         "mapgpt_cli.choices",
+        "mapgpt_cli.config_flags",
         "mapgpt_cli.plugins",
         "mapgpt_cli.agent_options",
     }
