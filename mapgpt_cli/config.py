@@ -2,10 +2,12 @@
 
 A `RunConfig` holds what selects and paces the run, an `AgentConfig` (what defines the agent's
 behaviour) and a `ClientConfig` (how the model server is reached). The CLI builds it once from
-the flags; every layer receives it or the part it needs. This is a leaf module like errors.py:
-it imports nothing of the package but errors and choices, so every layer may import it.
+the flags; every layer receives it or the part it needs. This is a leaf module like errors.py
+(with config_flags.py, the fields' machinery, and agent_config.py, the agent's part), so every layer
+may import it.
 
-Each field carries its flag in its metadata (`_flag`): the flag name for error messages, an
+Each field carries its flag in its metadata (`_flag`): the flag name, its help and help panel (from
+which cli/config_options.py generates the Typer option: its type and default are the field's), an
 optional check of its value, and `key`, the name under which it enters the run's identity (the
 manifest's `config`, which a resumed run must repeat exactly and whose hash names the default run
 directory). A field without `key` may change between a run and its resume (keys, pacing, paths).
@@ -14,14 +16,14 @@ How to add a run flag:
 1. A choice flag gets an enum in choices.py: `class Objects(Choice, flag="--objects")` with one member per
    value (the value is what the user types and what the manifest stores).
 2. Add one field to the part it belongs to, e.g. in `AgentConfig`
-   `objects: Objects = _flag(Objects.CAPTIONS, "--objects", key="objects", new=True)`;
+   `objects: Objects = _flag(Objects.CAPTIONS, "--objects", help="...", panel=AGENT_PANEL, key="objects", new=True)`;
    `check=` validates a number (see POSITIVE), `key=` makes it part of the run's identity, and
    `new=True` leaves it out of the identity while it has its default, so recorded runs (and their
-   default directory names) made before the flag existed keep matching.
-3. Add one Typer option to `run_command` in cli/run.py whose parameter has the field's name
-   (`objects: str = typer.Option("captions", "--objects", help=...)`): `RunConfig.from_flags` hands
-   it to the part with that field, which converts and checks it. Then use `config.agent.objects`
-   where it takes effect. tests/test_config.py checks that the option's default is the field's.
+   default directory names) made before the flag existed keep matching. `metavar=` names the value
+   in the help, `repeat=True` makes a tuple field a repeatable flag, `cli=False` generates no option.
+3. That is all the command line needs: `mapgpt run` and `mapgpt sweep` (and `mapgpt views caption`,
+   for a ClientConfig field) now take the flag, and `RunConfig.from_flags` hands its value to the
+   part with that field, which converts and checks it. Use `config.agent.objects` where it takes effect.
 A default that depends on other flags (`objects`: by dataset, split and agent) is `None` in the field
 and resolved in `RunConfig.__post_init__`; the identity leaves it out while it equals that default.
 """
@@ -29,15 +31,12 @@ and resolved in `RunConfig.__post_init__`; the identity leaves it out while it e
 from __future__ import annotations
 
 import re
-import types
-import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from functools import cache
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
+from mapgpt_cli.agent_config import AgentConfig
 from mapgpt_cli.choices import (
     CacheMode,
     Choice,
@@ -52,8 +51,21 @@ from mapgpt_cli.choices import (
     ReverieSpl,
     SystemMessage,
 )
-from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.plugins import DEFAULT_AGENT, AgentTraits, agent_traits, legacy_agent
+from mapgpt_cli.config_flags import (
+    AGENT_PANEL,
+    AT_LEAST_ONE,
+    DATA_PANEL,
+    LIMITS_PANEL,
+    MODEL_PANEL,
+    OUTPUT_PANEL,
+    PANELS,
+    POSITIVE,
+    Check,
+    _flag,
+    _from_identity,
+    _identity,
+    _normalise,
+)
 
 
 def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
@@ -68,239 +80,102 @@ def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
     return Objects.CAPTIONS
 
 
-@dataclass(frozen=True)
-class Check:
-    """A condition on a number flag, with the one-line message when it fails."""
-
-    holds: Callable[[Any], bool]
-    message: str  # formatted with flag= and value=
-
-
-POSITIVE = Check(lambda v: v > 0, "{flag} must be a positive number, got {value}")
-AT_LEAST_ONE = Check(lambda v: v >= 1, "{flag} must be at least 1, got {value}")
-ZERO_OR_MORE = Check(lambda v: v >= 0, "{flag} must be 0 or more, got {value}")
-
-
-def _flag(default: Any, flag: str, *, key: str = "", check: Check | None = None, new: bool = False) -> Any:
-    """A config field bound to its command-line flag (see the module docstring)."""
-    return field(default=default, metadata={"flag": flag, "key": key, "check": check, "new": new})
-
-
-@cache
-def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
-
-
-def _kinds(cls: type, name: str) -> tuple[type, ...]:
-    """The non-None types a field's annotation allows (`Path | None` -> (Path,), `tuple[str, ...]` -> (tuple,))."""
-    hint = _hints(cls)[name]
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        members = typing.get_args(hint)
-    else:
-        members = (hint,)
-    return tuple(typing.get_origin(m) or m for m in members if m is not type(None))
-
-
-def _normalise(part: Any) -> None:
-    """Turn raw values (strings from a manifest, a script or a test) into the field's type, then check them."""
-    cls = type(part)
-    for f in fields(part):
-        value = getattr(part, f.name)
-        if value is None:
-            continue
-        kinds = _kinds(cls, f.name)
-        choice = next((k for k in kinds if isinstance(k, type) and issubclass(k, Choice)), None)
-        if choice is not None and not isinstance(value, choice):
-            value = choice.parse(value)
-        elif Path in kinds and isinstance(value, str):
-            value = Path(value)
-        elif tuple in kinds and isinstance(value, str):  # --episodes a,b,c
-            value = tuple(item.strip() for item in value.split(",") if item.strip())
-            if not value:
-                # An empty $IDS in a script would otherwise select the whole split: refuse it.
-                raise ConfigError(
-                    f"{f.metadata['flag']} {getattr(part, f.name)!r} names no instruction id; give comma-separated "
-                    f"ids (e.g. 4332_0,4332_1), or leave {f.metadata['flag']} out to run the whole split"
-                )
-        object.__setattr__(part, f.name, value)
-        check: Check | None = f.metadata.get("check")
-        if check is not None and not _holds(check, value):
-            raise ConfigError(check.message.format(flag=f.metadata["flag"], value=value))
-
-
-def _holds(check: Check, value: Any) -> bool:
-    # A value read from a manifest may not even be a number; that fails the check, never the comparison.
-    try:
-        return bool(check.holds(value))
-    except TypeError:
-        return False
-
-
-def _json_value(value: Any) -> Any:
-    if isinstance(value, Choice):
-        return value.value
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def _identity(part: Any) -> dict[str, Any]:
-    """The identity-keyed fields of one part, as JSON values; `new` fields only when not at their default."""
-    out: dict[str, Any] = {}
-    for f in fields(part):
-        key, value = f.metadata.get("key"), getattr(part, f.name)
-        if not key or (f.metadata.get("new") and value == f.default):
-            continue
-        out[key] = _json_value(value)
-    return out
-
-
-def _from_identity(part: Any, stored: Mapping[str, Any]) -> Any:
-    """`part` with every identity field `stored` records (the rest kept); values are checked as flags are."""
-    by_key = {f.metadata["key"]: f.name for f in fields(part) if f.metadata.get("key")}
-    return replace(part, **{by_key[k]: v for k, v in stored.items() if k in by_key})
-
-
-@dataclass(frozen=True)
-class AgentConfig:
-    """What defines the agent's behaviour; `None` for observations, output and image limit = the model's default.
-
-    `agent` None means mapgpt, or the agent an old-style `--llm NAME` names (`--llm heuristic`, the
-    default, is the heuristic agent); `llm` is the model, read only by agents that need one.
-    """
-
-    agent: str | None = _flag(None, "--agent", key="agent")
-    llm: str = _flag("heuristic", "--llm", key="llm")
-    observations: Observations | None = _flag(None, "--observations", key="observations")
-    output: Output | None = _flag(None, "--output", key="output")
-    map_mode: MapMode = _flag(MapMode.TOPOLOGICAL, "--map", key="map")
-    planning: Planning = _flag(Planning.ADAPTIVE, "--planning", key="planning")
-    stop_after: int = _flag(3, "--stop-after", key="stop_after", check=ZERO_OR_MORE)
-    max_tokens: int | None = _flag(1000, "--max-tokens", key="max_tokens", check=POSITIVE)
-    images_dir: Path | None = _flag(None, "--images", key="images_dir")
-    captions_file: Path | None = _flag(None, "--captions", key="captions_file")
-    image_limit: int | None = _flag(None, "--image-limit", key="image_limit", check=POSITIVE)
-    image_overflow: ImageOverflow = _flag(ImageOverflow.DESCRIBE, "--image-overflow", key="image_overflow", new=True)
-    # None until RunConfig resolves it with default_objects; in the identity only when not that default.
-    objects: Objects | None = _flag(None, "--objects", key="objects", new=True)
-    # A prompt template (TOML); None = the built-in wording. The manifest also records its sha256.
-    prompts_file: Path | None = _flag(None, "--prompts", key="prompts_file", new=True)
-    seed: int = _flag(0, "--seed", key="seed")  # in the identity of the random baseline only
-    reasoning_effort: ReasoningEffort | None = _flag(None, "--reasoning-effort", key="reasoning_effort", new=True)
-    # The agent's own options (its spec's options class), sorted (key, value) pairs; in the identity when not default.
-    agent_options: tuple[tuple[str, Any], ...] = _flag((), "--agent-option", key="agent_options")
-
-    def __post_init__(self) -> None:
-        spec = self.spec  # an unknown agent fails here, in one line
-        if spec.needs_model and legacy_agent(self.llm) is not None:
-            raise ConfigError(
-                f"--agent {spec.name} needs a model, and --llm {self.llm} is an agent, not a model; "
-                "give --llm gpt-4o, openai:<model>, ..."
-            )
-        options = self.agent_options
-        given = dict(options) if isinstance(options, Mapping) else _option_pairs(options)
-        checked = check_options(spec.options, spec.name, given)
-        object.__setattr__(self, "agent_options", tuple(sorted(checked.items())))
-        _normalise(self)
-
-    @property
-    def agent_name(self) -> str:
-        """The agent that runs: `--agent`, else the one a legacy `--llm NAME` names, else mapgpt."""
-        if self.agent is not None:
-            return self.agent.strip()
-        return legacy_agent(self.llm) or DEFAULT_AGENT
-
-    @property
-    def spec(self) -> AgentTraits:
-        """The agent's spec from the registry (mapgpt_cli/plugins.py)."""
-        return agent_traits(self.agent_name)
-
-    @property
-    def model(self) -> str | None:
-        """The `--llm` model the agent talks to; None for an agent that needs no model."""
-        return self.llm if self.spec.needs_model else None
-
-    @property
-    def options(self) -> dict[str, Any]:
-        """The agent's options: its options class's defaults with what `--agent-option` set."""
-        return {**{f.name: f.default for f in fields(self.spec.options)}, **dict(self.agent_options)}
-
-    def run_label(self) -> str:
-        """What names the run (folders, progress): the model for mapgpt, `agent-model` or the agent otherwise."""
-        spec = self.spec
-        if not spec.needs_model:
-            return spec.name
-        return self.llm if spec.name == DEFAULT_AGENT else f"{spec.name}-{self.llm}"
-
-    def identity(self) -> dict[str, Any]:
-        """What defines the agent's behaviour, for the run directory's configuration check.
-
-        The old format holds: `llm` is the model, or the name of a built-in agent that needs none;
-        `agent` is there only when that does not imply it, `agent_options` only when not at their defaults.
-        """
-        spec = self.spec
-        out: dict[str, Any] = {}
-        if spec.needs_model:
-            out["llm"] = self.llm
-        elif spec.legacy_llm:
-            out["llm"] = spec.name
-        implied = (DEFAULT_AGENT if spec.needs_model else legacy_agent(out.get("llm"))) if out else None
-        if spec.name != implied:
-            out["agent"] = spec.name
-        keys = {f.metadata["key"] for f in fields(self) if f.name in spec.run_flags}
-        out.update({k: v for k, v in _identity(self).items() if k in keys})
-        options = non_default(spec.options, dict(self.agent_options))
-        if options:
-            out["agent_options"] = options
-        return out
-
-
-def _option_pairs(options: Any) -> dict[str, Any]:
-    """Agent options given as pairs, as KEY=VALUE texts (`--agent-option`) or as one such text."""
-    if isinstance(options, str):
-        options = [options]
-    pairs: dict[str, Any] = {}
-    texts = []
-    for item in options or ():
-        if isinstance(item, tuple | list) and len(item) == 2:
-            pairs[str(item[0])] = item[1]
-        else:
-            texts.append(str(item))
-    return {**pairs, **parse_assignments(texts)}
+# The client's defaults; llm/client.py's ChatClient takes its own library defaults from these too.
+DEFAULT_TIMEOUT_S = (
+    600.0  # an answer once connected: CPU servers, reasoning models are slow (the OpenAI SDK waits 600 s)
+)
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+DEFAULT_MAX_ATTEMPTS = 6  # per request, the first try included
+DEFAULT_MAX_RETRY_TIME_S = 300.0  # per request, across its retries
 
 
 @dataclass(frozen=True)
 class ClientConfig:
     """How the model server is reached: address, key variable, response cache, limits and retry budget."""
 
-    base_url: str | None = _flag(None, "--base-url")  # None: $OPENAI_BASE_URL, else OpenAI
-    api_key_env: str = _flag("OPENAI_API_KEY", "--api-key-env")
-    cache_mode: CacheMode = _flag(CacheMode.READ_WRITE, "--cache")
-    cache_dir: Path | None = _flag(None, "--cache-dir")
-    rpm: int | None = _flag(None, "--rpm", check=POSITIVE)
-    tpm: int | None = _flag(None, "--tpm", check=POSITIVE)
+    base_url: str | None = _flag(  # None: $OPENAI_BASE_URL, else OpenAI
+        None,
+        "--base-url",
+        help="OpenAI-compatible server, e.g. http://127.0.0.1:8000/v1 (default: $OPENAI_BASE_URL, else OpenAI).",
+        panel=MODEL_PANEL,
+    )
+    api_key_env: str = _flag(
+        "OPENAI_API_KEY", "--api-key-env", help="Environment variable that holds the API key.", panel=MODEL_PANEL
+    )
+    cache_mode: CacheMode = _flag(
+        CacheMode.READ_WRITE,
+        "--cache",
+        help="Response cache: read-write, read-only (misses fail) or off.",
+        panel=OUTPUT_PANEL,
+    )
+    cache_dir: Path | None = _flag(
+        None, "--cache-dir", help="Folder of the response cache (default: the user cache folder).", panel=OUTPUT_PANEL
+    )
+    rpm: int | None = _flag(
+        None,
+        "--rpm",
+        help="Requests per minute to stay under (besides the server's x-ratelimit headers).",
+        panel=LIMITS_PANEL,
+        check=POSITIVE,
+    )
+    tpm: int | None = _flag(
+        None,
+        "--tpm",
+        help="Tokens per minute to stay under (besides the server's x-ratelimit headers).",
+        panel=LIMITS_PANEL,
+        check=POSITIVE,
+    )
     # Seconds a run may spend waiting out 429s in all before it stops (resumable); pacing waits are not counted.
     rate_limit_wait_s: float = _flag(
         3600.0,
         "--rate-limit-wait",
+        help="Seconds the run may spend waiting out 429s in all before it stops (resumable).",
+        panel=LIMITS_PANEL,
         check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}"),
     )
-    prices_file: Path | None = _flag(None, "--prices")
-    timeout_s: float = _flag(  # waiting for an answer once connected: CPU servers and reasoning models are slow
-        600.0, "--timeout", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+    prices_file: Path | None = _flag(
+        None, "--prices", help="JSON price table overriding the built-in one.", panel=LIMITS_PANEL
     )
-    connect_timeout_s: float = _flag(
-        10.0,
-        "--connect-timeout",
+    timeout_s: float = _flag(
+        DEFAULT_TIMEOUT_S,
+        "--timeout",
+        help="Seconds to wait for one answer once connected (then it is retried); CPU servers and reasoning "
+        "models can take minutes.",
+        panel=MODEL_PANEL,
         check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
     )
-    max_attempts: int = _flag(6, "--max-attempts", check=AT_LEAST_ONE)  # per request, the first try included
-    max_retry_time_s: float = _flag(  # per request, across its retries
-        300.0, "--max-retry-time", check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}")
+    connect_timeout_s: float = _flag(
+        DEFAULT_CONNECT_TIMEOUT_S,
+        "--connect-timeout",
+        help="Seconds to wait for the server to accept a connection.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
+    )
+    max_attempts: int = _flag(
+        DEFAULT_MAX_ATTEMPTS,
+        "--max-attempts",
+        help="Tries per request on 429, 5xx, timeouts and dropped connections.",
+        panel=MODEL_PANEL,
+        check=AT_LEAST_ONE,
+    )
+    max_retry_time_s: float = _flag(
+        DEFAULT_MAX_RETRY_TIME_S,
+        "--max-retry-time",
+        help="Seconds one request may spend retrying before it counts as failed.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v >= 0, "{flag} must be 0 or more seconds, got {value:g}"),
     )
     # Servers whose chat template has no system role get MapGPT's system message in the first user
     # message; it changes every request, so it is part of the run's identity.
-    system_message: SystemMessage = _flag(SystemMessage.SYSTEM, "--system-message", key="system_message", new=True)
+    system_message: SystemMessage = _flag(
+        SystemMessage.SYSTEM,
+        "--system-message",
+        help="system (as the paper's agent sends it) or as-user: folded into the first user message, for "
+        "servers whose chat template has no system role.",
+        panel=MODEL_PANEL,
+        key="system_message",
+        new=True,
+    )
     refresh_cache: bool = False  # ask the model even when a reply is cached (--retry-failed does)
 
     def __post_init__(self) -> None:
@@ -311,39 +186,103 @@ class ClientConfig:
 class RunConfig:
     """Everything `mapgpt run` takes: the episode selection, pacing and limits, the agent and its client."""
 
-    dataset: Dataset = _flag(Dataset.R2R, "--dataset", key="dataset")
-    split: str = _flag("demo", "--split", key="split")  # its choices depend on the dataset (data/episodes.py)
-    data_dir: Path | None = _flag(None, "--data-dir")
-    subset_seed: int = _flag(0, "--subset-seed", key="subset_seed")
-    limit: int | None = _flag(
-        None, "--limit", check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}")
+    dataset: Dataset = _flag(
+        Dataset.R2R, "--dataset", help="r2r, reverie (original release) or reverie-v2.", panel=DATA_PANEL, key="dataset"
     )
-    episode_ids: tuple[str, ...] = _flag((), "--episodes")
+    split: str = _flag(  # its choices depend on the dataset (data/episodes.py)
+        "demo",
+        "--split",
+        help="train, val_seen, val_unseen, test, 72scenes (R2R), val_unseen_500 (REVERIE), demo.",
+        panel=DATA_PANEL,
+        key="split",
+    )
+    data_dir: Path | None = _flag(
+        None, "--data-dir", help="Data folder (default: $MAPGPT_DATA, else the per-user data folder).", panel=DATA_PANEL
+    )
+    subset_seed: int = _flag(
+        0, "--subset-seed", help="Seed of the 72scenes / val_unseen_500 sampling.", panel=DATA_PANEL, key="subset_seed"
+    )
+    limit: int | None = _flag(
+        None,
+        "--limit",
+        help="Run only the first N episodes of the split.",
+        panel=DATA_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of episodes, got {value}"),
+    )
+    episode_ids: tuple[str, ...] = _flag(
+        (), "--episodes", help="Comma-separated instruction ids to run.", panel=DATA_PANEL
+    )
     # An annotation file's own episodes (the run's split is then runs/episode_source.FILE_SPLIT), or a
     # list of ids that becomes `episode_ids`; the manifest also records the file's sha256.
-    episodes_file: Path | None = _flag(None, "--episodes-file", key="episodes_file", new=True)
+    episodes_file: Path | None = _flag(
+        None,
+        "--episodes-file",
+        help="R2R-format annotation file whose episodes to run (scored against its paths), or a JSON list of ids.",
+        panel=DATA_PANEL,
+        key="episodes_file",
+        new=True,
+    )
     shard: str | None = _flag(
         None,
         "--shard",
+        help="Run part I of N of the selected episodes (disjoint, balanced; combine with `mapgpt score --merge`).",
+        panel=DATA_PANEL,
+        metavar="I/N",
         check=Check(
             lambda v: re.fullmatch(r"\s*\d+\s*/\s*\d+\s*", v) is not None,
             "{flag} must look like I/N (e.g. 2/8), got {value!r}",
         ),
     )
-    out: Path | None = _flag(None, "--out")
-    max_concurrency: int = _flag(8, "--max-connections", check=AT_LEAST_ONE)
-    max_steps: int = _flag(15, "--max-steps", key="max_steps", check=AT_LEAST_ONE)
+    out: Path | None = _flag(
+        None,
+        "--out",
+        help="Run directory (default: runs/<dataset>-<split>-<llm>[-seed<N>]-<config hash>[-<selection>]).",
+        panel=OUTPUT_PANEL,
+    )
+    max_concurrency: int = _flag(
+        8,
+        "--max-connections",
+        help="Episodes (and so requests) in flight at once.",
+        panel=LIMITS_PANEL,
+        check=AT_LEAST_ONE,
+    )
+    max_steps: int = _flag(
+        15,
+        "--max-steps",
+        help="Decisions per episode before it ends.",
+        panel=AGENT_PANEL,
+        key="max_steps",
+        check=AT_LEAST_ONE,
+    )
     cost_limit_usd: float | None = _flag(
         None,
         "--cost-limit",
+        help="Stop starting new episodes once this many USD are spent.",
+        panel=LIMITS_PANEL,
         check=Check(lambda v: v > 0, "{flag} must be a positive number of US dollars, got {value}"),
     )
-    reverie_spl: ReverieSpl = _flag(ReverieSpl.ANNOTATED, "--reverie-spl")  # scoring only: never part of the identity
-    retry_failed: bool = _flag(False, "--retry-failed")  # re-run the episodes `out` holds as failed
+    reverie_spl: ReverieSpl = _flag(  # scoring only: never part of the identity
+        ReverieSpl.ANNOTATED,
+        "--reverie-spl",
+        help="REVERIE SPL against the annotated path (DUET) or the shortest distance.",
+        panel=DATA_PANEL,
+    )
+    # Re-run the episodes `out` holds as failed. On the command line `--retry-failed RUN` names that
+    # run (cli/run.py declares it: runs/retry.py sets this field and `out`), so no option is generated.
+    retry_failed: bool = _flag(False, "--retry-failed", cli=False)
     # The Batch API changes how replies are fetched and priced, not which: never part of the identity.
-    batch: bool = _flag(False, "--batch")
+    batch: bool = _flag(
+        False,
+        "--batch",
+        help="Send the model calls through the OpenAI Batch API (half price, lockstep rounds).",
+        panel=MODEL_PANEL,
+    )
     batch_poll_s: float = _flag(
-        30.0, "--batch-poll", check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}")
+        30.0,
+        "--batch-poll",
+        help="Seconds between two looks at a batch in flight.",
+        panel=MODEL_PANEL,
+        check=Check(lambda v: v > 0, "{flag} must be a positive number of seconds, got {value:g}"),
     )
     agent: AgentConfig = field(default_factory=AgentConfig)
     client: ClientConfig = field(default_factory=ClientConfig)
@@ -414,6 +353,16 @@ class RunConfig:
 
 
 __all__ = [
+    "AGENT_PANEL",
+    "DATA_PANEL",
+    "DEFAULT_CONNECT_TIMEOUT_S",
+    "DEFAULT_MAX_ATTEMPTS",
+    "DEFAULT_MAX_RETRY_TIME_S",
+    "DEFAULT_TIMEOUT_S",
+    "LIMITS_PANEL",
+    "MODEL_PANEL",
+    "OUTPUT_PANEL",
+    "PANELS",
     "AgentConfig",
     "CacheMode",
     "Choice",
