@@ -6,8 +6,8 @@ shortest-path distance from v to the nearest viewpoint of the reference path. Th
 metrics' 3 m. Classes, the first that applies:
 
   error          the episode ended on an API error (any status but "ok" and "parse_fallback")
-  success        final d <= 3 m
-  passed_goal    some visited viewpoint had d <= 3 m, the final one not
+  success        final d <= 3 m (REVERIE: d = 0, a viewpoint that sees the target, as its SR)
+  passed_goal    some visited viewpoint had d within that radius, the final one not (OSR, not SR)
   no_stop        the agent never chose to stop (step limit, or the image limit stopped it)
   stopped_early  it stopped at a viewpoint with p <= 3 m: on the route, short of the goal
   lost           it stopped away from the route
@@ -27,7 +27,13 @@ import numpy as np
 
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import DataError
-from mapgpt_cli.eval.metrics import SUCCESS_DISTANCE_M, check_trajectory, collapse_repeats, goal_distances
+from mapgpt_cli.eval.metrics import (
+    SUCCESS_DISTANCE_M,
+    check_trajectory,
+    collapse_repeats,
+    goal_distances,
+    is_reverie,
+)
 from mapgpt_cli.sim.scan import Scan
 
 # The episode statuses agent/loop.py writes; every other one ended the episode on an error.
@@ -118,11 +124,14 @@ def classify_episode(scan: Scan, episode: Episode, line: Mapping[str, Any]) -> E
     status = str(line.get("status", "ok"))
     stopped = bool(records) and _is_stop(records[-1]) and line.get("ended_by") != _IMAGE_LIMIT
 
+    # REVERIE's success (SR) is standing at a viewpoint that sees the target, one of the goal set
+    # (d = 0); R2R's is ending within 3 m of the goal. So `success` and `passed_goal` count SR and OSR.
+    goal_radius_m = 0.0 if is_reverie(episode) else SUCCESS_DISTANCE_M
     if status not in _FINISHED_STATUSES:
         outcome = "error"
-    elif d[-1] <= SUCCESS_DISTANCE_M:
+    elif d[-1] <= goal_radius_m:
         outcome = "success"
-    elif min(d) <= SUCCESS_DISTANCE_M:
+    elif min(d) <= goal_radius_m:
         outcome = "passed_goal"
     elif not stopped:
         outcome = "no_stop"

@@ -142,11 +142,13 @@ class Truth:
         steps = line["steps"]
         dist = [d.get(vp, math.inf) for vp in trajectory]
         stopped = bool(steps) and steps[-1]["action"] == "stop" and steps[-1]["parse_status"] != "image_limit"
+        # REVERIE succeeds at a viewpoint that sees the target (its SR), R2R within 3 m of the goal.
+        radius = 0.0 if dataset == "reverie" else THRESHOLD_M
         if line["status"] not in ("ok", "parse_fallback"):
             cls = "error"
-        elif dist[-1] <= THRESHOLD_M:
+        elif dist[-1] <= radius:
             cls = "success"
-        elif min(dist) <= THRESHOLD_M:
+        elif min(dist) <= radius:
             cls = "passed_goal"
         elif not stopped:
             cls = "no_stop"
