@@ -1,3 +1,5 @@
 """mapgpt: evaluate zero-shot LLM agents for vision-and-language navigation."""
 
-__version__ = "0.1.0"
+# SemVer; the public surface is the CLI, the run records (mapgpt_cli.records) and the agent API
+# (mapgpt_cli.agent.api). CHANGELOG.md has a section for each release.
+__version__ = "0.2.0"

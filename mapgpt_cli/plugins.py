@@ -23,6 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Protocol
 
+from mapgpt_cli import __version__
 from mapgpt_cli.errors import ConfigError, did_you_mean
 
 GROUP = "mapgpt.agents"
@@ -69,7 +70,7 @@ def _own_source_entries() -> dict[str, AgentEntry]:
     except (OSError, tomllib.TOMLDecodeError):
         return {}
     table = project.get("entry-points", {}).get(GROUP, {})
-    version = str(project.get("version", "?"))
+    version = __version__  # the source tree's own (pyproject.toml takes it from there)
     return {str(k): AgentEntry(str(k), str(v), DISTRIBUTION, version) for k, v in table.items()}
 
 

@@ -235,8 +235,10 @@ def test_config_is_a_leaf_and_the_agent_factory_has_no_cycle() -> None:
         "mapgpt_cli.plugins",
         "mapgpt_cli.agent_options",
     }
-    for leaf in ("choices.py", "plugins.py", "agent_options.py"):
+    for leaf in ("choices.py", "agent_options.py"):
         assert _package_imports(package / leaf) == {"mapgpt_cli.errors"}
+    # The registry also names the package's own version (mapgpt_cli/__init__.py holds nothing else).
+    assert _package_imports(package / "plugins.py") == {"mapgpt_cli", "mapgpt_cli.errors"}
     assert "mapgpt_cli.agent.factory" not in _package_imports(package / "agent" / "llm_setup.py")
 
 
