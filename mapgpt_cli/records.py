@@ -32,6 +32,7 @@ class EpisodeStatus(str, Enum):
 
 # The statuses `--retry-failed` runs again and `mapgpt export` counts as failed.
 FAILED_STATUSES = frozenset({EpisodeStatus.API_ERROR, EpisodeStatus.PARSE_FALLBACK})
+STOP_ACTION = "stop"  # a step's `action` when the agent stopped there
 ENDED_BY_IMAGE_LIMIT = "image_limit"  # the episode line's `ended_by`: --image-overflow stop ended it
 
 

@@ -34,6 +34,7 @@ from mapgpt_cli.eval.metrics import (
     goal_distances,
     is_reverie,
 )
+from mapgpt_cli.records import STOP_ACTION
 from mapgpt_cli.sim.scan import Scan
 
 # The episode statuses agent/loop.py writes; every other one ended the episode on an error.
@@ -63,7 +64,7 @@ class EpisodeOutcome:
 
 
 def _is_stop(record: Mapping[str, Any]) -> bool:
-    return str(record.get("action")) == "stop" and record.get("parse_status") != _IMAGE_LIMIT
+    return str(record.get("action")) == STOP_ACTION and record.get("parse_status") != _IMAGE_LIMIT
 
 
 def moves(line: Mapping[str, Any]) -> tuple[Move, ...]:

@@ -63,7 +63,16 @@ def test_a_dry_run_needs_no_images_folder(env: dict[str, str], tmp_path: Path, m
     assert result.exit_code == 0, result.output
     assert "images folder views does not exist (yet)" in result.stdout
     repo = Path(__file__).resolve().parents[2]
-    sweep = ["sweep", str(repo / "examples" / "sweeps" / "table5.toml"), "--dry-run", "--format", "json"]
+    # Three episodes a cell: nine cells of 216 priced offline would take a minute and a half.
+    sweep = [
+        "sweep",
+        str(repo / "examples" / "sweeps" / "table5.toml"),
+        "--dry-run",
+        "--format",
+        "json",
+        "--limit",
+        "3",
+    ]
     result = runner.invoke(app, [*sweep, "--out", str(tmp_path / "s")], env=env)
     assert result.exit_code == 0, result.output
     assert len(json.loads(result.stdout)["cells"]) == 9
