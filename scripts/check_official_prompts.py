@@ -47,6 +47,7 @@ from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.sim.scan import Scan, load_scan
 from mapgpt_cli.sim.simulator import Simulator, panorama_candidates
 from mapgpt_cli.testing.http_server import Exchange, LoopbackServer
+from mapgpt_cli.testing.responders import estimate_usage
 
 SETTINGS = {
     # name: (official llm, official response_format, mapgpt --llm, --output, --image-limit)
@@ -103,6 +104,8 @@ class ParityServer(LoopbackServer):
             return
         self.bodies[self.side].append(exchange.raw_body)
         reply = reply_for(body)
+        # Counted as a real server would (mapgpt stops a run whose server reports far fewer prompt tokens).
+        prompt_tokens, completion_tokens = estimate_usage(body, reply)
         exchange.send_json(
             200,
             {
@@ -111,7 +114,11 @@ class ParityServer(LoopbackServer):
                 "created": 0,
                 "model": body["model"],
                 "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": reply}}],
-                "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2},
+                "usage": {
+                    "prompt_tokens": prompt_tokens,
+                    "completion_tokens": completion_tokens,
+                    "total_tokens": prompt_tokens + completion_tokens,
+                },
             },
         )
 

@@ -33,7 +33,7 @@ class Episode:
     dataset: str
     scan: str
     path_id: str
-    instruction: str
+    instruction: str  # the annotation's own text, whitespace included
     start_viewpoint: str
     start_heading_rad: float
     gt_path: tuple[str, ...]  # annotated path, start first; only the start for test splits
@@ -121,7 +121,9 @@ def expand_records(records: list[dict[str, Any]], data_dir: Path, dataset: str, 
                         dataset=dataset,
                         scan=scan,
                         path_id=str(rec["path_id"]),
-                        instruction=text.strip(),
+                        # As the annotation has it (R2R val_unseen's end in a space): the official code sends
+                        # it so, and a prompt template says whether its wording strips it.
+                        instruction=text,
                         start_viewpoint=path[0],
                         start_heading_rad=heading,
                         gt_path=path,

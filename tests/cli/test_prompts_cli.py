@@ -81,3 +81,30 @@ def test_show_says_what_the_runs_first_request_sends() -> None:
         result = runner.invoke(app, ["prompts", "show", "--llm", llm, "--output", "json"], catch_exceptions=False)
         assert result.exit_code == 0, result.output
         assert result.output.splitlines()[-1] == line
+
+
+def test_an_imported_template_sends_the_instruction_as_the_annotation_has_it(tmp_path: Path, data_dir: Path) -> None:
+    # Every R2R val_unseen instruction ends in a space; the official code sends it so, mapgpt's own wording strips it.
+    annotation = json.loads((data_dir / "R2R" / "R2R_val_unseen.json").read_text())[0]
+    text = annotation["instructions"][0]
+    assert text.endswith(" ") and text != text.strip()
+    template = _import(tmp_path)
+    env = {"MAPGPT_DATA": str(data_dir)}
+    shown = {}
+    # The synthetic official-shape manager labels the instruction "Words:", mapgpt's own "Instruction:".
+    for name, extra, label in (("imported", ["--prompts", str(template)], "Words: "), ("builtin", [], "Instruction: ")):
+        args = [
+            "prompts",
+            "show",
+            "--split",
+            "val_unseen",
+            "--llm",
+            "openai:gpt-4o-2024-05-13",
+            "--objects",
+            "annotations",
+        ]
+        result = runner.invoke(app, [*args, *extra], env=env, catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+        shown[name] = next(line for line in result.output.splitlines() if line.startswith(label))
+    assert shown["imported"] == "Words: " + text
+    assert shown["builtin"] == "Instruction: " + text.strip()
