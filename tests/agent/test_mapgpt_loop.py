@@ -102,7 +102,7 @@ def test_full_episode_follows_the_oracle_and_logs_every_step(data_dir, episode, 
     assert len(run.steps) == len(episode.gt_path)  # three moves and the stop
     for k, record in enumerate(run.steps):
         assert record.step == k and record.parse_status == "ok"
-        assert record.prompt["instruction"] == episode.instruction
+        assert record.prompt["instruction"] == episode.instruction.strip()  # the built-in wording strips it
         assert record.prompt_tokens and record.completion_tokens and record.cost_usd > 0
         assert record.cache_hit is False and record.latency_s > 0
         assert record.plan == f"plan {k + 1}"

@@ -133,7 +133,8 @@ def test_first_step_prompt_has_the_paper_sections(scan, episode, data_dir):
     text = _user_text(prompt)
     assert prompt.messages[0] == {"role": "system", "content": prompt.sections["task"]}
     assert text.startswith(
-        f"Instruction: {episode.instruction}\nHistory: {INITIAL_HISTORY}\nTrajectory: Place 0\nMap:\n"
+        # mapgpt's own wording strips the annotation's text (val_unseen's ends in a space)
+        f"Instruction: {episode.instruction.strip()}\nHistory: {INITIAL_HISTORY}\nTrajectory: Place 0\nMap:\n"
     )
     assert f"Previous Planning:\n{INITIAL_PLANNING}\n" in text
     assert "Supplementary Info:\nNothing yet.\n" in text

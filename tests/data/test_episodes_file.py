@@ -44,7 +44,7 @@ def test_an_annotation_file_becomes_one_episode_per_instruction_with_official_id
     assert [ep.instr_id for ep in source.episodes] == expected
     made = source.episodes[-1]
     assert (made.instr_id, made.goal_viewpoint, made.start_heading_rad) == ("9990001_0", items[0]["path"][0], 1.5)
-    assert made.instruction == "Walk back the way you came and stop at the start."
+    assert made.instruction == "Walk back the way you came and stop at the start. "  # the annotation's own text
     # The real items read exactly as the split's loader reads them.
     split = {ep.instr_id: ep for ep in load_episodes(data_dir, "r2r", "val_unseen")}
     assert all(ep == split[ep.instr_id] for ep in source.episodes[:-1])
