@@ -25,6 +25,7 @@ import argparse
 import asyncio
 import hashlib
 import json
+import os
 import random
 import re
 import sys
@@ -396,7 +397,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("checkout", type=Path)
     parser.add_argument("--episodes", type=int, default=24)
-    parser.add_argument("--data-dir", type=Path, default=Path("/work/shared/data"))
+    parser.add_argument("--data-dir", type=Path, default=Path(os.environ.get("MAPGPT_DATA", "../shared/data")))
     parser.add_argument("--settings", default=",".join(SETTINGS))
     args = parser.parse_args()
     nav_src = args.checkout / "nav_src"

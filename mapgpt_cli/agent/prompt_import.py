@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from mapgpt_cli.agent.official_source import assigned_texts, parse_python
 from mapgpt_cli.agent.prompt_template import builtin_data
 from mapgpt_cli.errors import ConfigError
 
@@ -61,27 +62,18 @@ def import_official(checkout: Path) -> dict[str, Any]:
         raise ConfigError(
             f"{path} does not exist; give the folder of your chen-judge/MapGPT checkout (it holds {MANAGER_FILE})"
         )
-    module = _parse(path)
+    module = parse_python(path)
     try:
         manager = _class(module, CLASS_NAME)
         data = _template_data(manager)
         api = path.parent / API_FILE.name
         if api.is_file():
-            label = _image_label(_parse(api))
+            label = _image_label(parse_python(api))
             if label is not None:
                 data["phrases"]["image_label"] = label
     except _Missing as exc:
         raise ConfigError(f"{path}: could not find {exc}; is it the official MapGPT prompt manager?") from None
     return data
-
-
-def _parse(path: Path) -> ast.Module:
-    try:
-        return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    except SyntaxError as exc:
-        raise ConfigError(f"{path} is not Python (line {exc.lineno}: {exc.msg})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path} is not Python (not UTF-8 text)") from None
 
 
 # -- finding things in the tree -------------------------------------------------------------
@@ -136,36 +128,7 @@ def _texts(values: Sequence[ast.expr]) -> list[str]:
 
 def _constants(func: ast.FunctionDef) -> dict[str, str]:
     """The function's string variables whose values are known without running it (constants, +, f-strings of them)."""
-    known: dict[str, str] = {}
-    for node in func.body:
-        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
-            value = _evaluate(node.value, known)
-            if value is not None:
-                known[node.targets[0].id] = value
-    return known
-
-
-def _evaluate(node: ast.expr, known: dict[str, str]) -> str | None:
-    if isinstance(node, ast.Constant) and isinstance(node.value, str):
-        return node.value
-    if isinstance(node, ast.Name):
-        return known.get(node.id)
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add):
-        left, right = _evaluate(node.left, known), _evaluate(node.right, known)
-        return None if left is None or right is None else left + right
-    if isinstance(node, ast.JoinedStr):
-        parts = []
-        for value in node.values:
-            if isinstance(value, ast.FormattedValue):
-                if value.conversion != -1 or value.format_spec is not None:
-                    return None
-                value = value.value
-            text = _evaluate(value, known)
-            if text is None:
-                return None
-            parts.append(text)
-        return "".join(parts)
-    return None
+    return assigned_texts(func.body)
 
 
 def _escape(text: str) -> str:

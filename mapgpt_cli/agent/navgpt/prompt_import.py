@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.navgpt.template import AGENT, SCHEMA
+from mapgpt_cli.agent.official_source import assigned_texts, parse_python
 from mapgpt_cli.errors import ConfigError
 
 PROMPT_FILE = Path("nav_src") / "prompt" / "planner_prompt.py"
@@ -63,42 +64,6 @@ def prompt_path(checkout: Path) -> Path:
     """The planner_prompt.py of a checkout (or the file itself when given)."""
     checkout = Path(checkout).expanduser()
     return checkout if checkout.is_file() else checkout / PROMPT_FILE
-
-
-def _parse(path: Path) -> ast.Module:
-    try:
-        return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    except SyntaxError as exc:
-        raise ConfigError(f"{path} is not Python (line {exc.lineno}: {exc.msg})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path} is not Python (not UTF-8 text)") from None
-
-
-def _module_strings(module: ast.Module) -> dict[str, str]:
-    """Module-level NAME = "text" (or an f-string of earlier such names), evaluated."""
-    known: dict[str, str] = {}
-    for node in module.body:
-        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
-            value = _constant_text(node.value, known)
-            if value is not None:
-                known[node.targets[0].id] = value
-    return known
-
-
-def _constant_text(node: ast.expr, known: dict[str, str]) -> str | None:
-    if isinstance(node, ast.Constant) and isinstance(node.value, str):
-        return node.value
-    if isinstance(node, ast.JoinedStr):
-        out = ""
-        for part in node.values:
-            if isinstance(part, ast.Constant) and isinstance(part.value, str):
-                out += part.value
-            elif isinstance(part, ast.FormattedValue) and isinstance(part.value, ast.Name) and part.value.id in known:
-                out += known[part.value.id]
-            else:
-                return None
-        return out
-    return None
 
 
 def _template_text(node: ast.JoinedStr, what: str, cut: str | None = None) -> str:
@@ -168,7 +133,7 @@ def _branch_assigned(branch: ast.If, name: str, what: str) -> ast.JoinedStr:
 
 
 def _agent_messages(module: ast.Module) -> dict[str, str]:
-    constants = _module_strings(module)
+    constants = assigned_texts(module.body)
     messages = {key: constants[name] for key, name in _AGENT_CONSTANTS.items() if name in constants}
     if len(messages) != len(_AGENT_CONSTANTS):
         missing = next(name for name in _AGENT_CONSTANTS.values() if name not in constants)
@@ -224,7 +189,7 @@ def import_official(checkout: Path) -> tuple[dict[str, Any], list[str]]:
         raise ConfigError(
             f"{path} does not exist; give the folder of your GengzeZhou/NavGPT checkout (it holds {PROMPT_FILE})"
         )
-    strings = _module_strings(_parse(path))
+    strings = assigned_texts(parse_python(path).body)
     missing = [name for name in (*_PROMPTS.values(), *_TOOLS.values()) if name not in strings]
     if missing:
         raise ConfigError(f"{path}: could not find {missing[0]}; is it NavGPT's planner_prompt.py?")
@@ -238,7 +203,7 @@ def import_official(checkout: Path) -> tuple[dict[str, Any], list[str]]:
     agent_path = path.parent.parent / AGENT_FILE.name
     if agent_path.is_file():
         try:
-            data["messages"] = _agent_messages(_parse(agent_path))
+            data["messages"] = _agent_messages(parse_python(agent_path))
         except _Missing as exc:
             raise ConfigError(f"{agent_path}: could not find {exc}; is it NavGPT's agent.py?") from None
     else:
