@@ -165,6 +165,13 @@ class _HTTPServer(ThreadingHTTPServer):
     request_queue_size = 256  # many clients connect at once in concurrency tests
     owner: LoopbackServer
 
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        # A client that hangs up mid-request (a run stopping, a killed process) is the normal end
+        # of a connection here, not a server fault worth a traceback on the shared stderr.
+        if isinstance(sys.exc_info()[1], ConnectionError):
+            return
+        super().handle_error(request, client_address)
+
 
 class LoopbackServer:
     """`with Sub(...) as srv:` serves on 127.0.0.1 at `srv.port` until the block ends."""

@@ -17,35 +17,47 @@ from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import Simulator
 
 
-def _walk(policy, sim: Simulator) -> list[str]:
-    async def go() -> None:
-        for step in range(40):
-            decision = await policy.decide(sim, step)
-            if decision.stop:
-                return
-            for viewpoint in decision.path:
-                sim.move_to(viewpoint)
+async def _walks_as(policy, sim: Simulator, expected: list[str]) -> bool:
+    """Whether the policy's walk visits exactly `expected`; gives up at the first step that leaves it."""
 
-    asyncio.run(go())
-    return [vp for vp, _, _ in sim.trajectory]
+    def visited() -> list[str]:
+        return [vp for vp, _, _ in sim.trajectory]
+
+    for step in range(40):
+        if visited() != expected[: len(visited())]:
+            return False
+        decision = await policy.decide(sim, step)
+        if decision.stop:
+            break
+        for viewpoint in decision.path:
+            sim.move_to(viewpoint)
+    return visited() == expected
 
 
 def test_random_policy_reproduces_the_official_random_agent(data_dir: Path, golden_dir: Path) -> None:
     """Given the same number of initial right turns, our walk equals the official trajectory."""
     episodes = {e.instr_id: e for e in load_episodes(data_dir, "r2r", "val_unseen")}
     golden = json.loads((golden_dir / "eval_reference" / "random_official.json").read_text())
-    reproduced = 0
-    for entry in golden:
-        ep = episodes[entry["instr_id"]]
-        scan = load_scan(data_dir, ep.scan)
-        expected = [entry["trajectory"][0][0]]
-        expected += [b[0] for a, b in zip(entry["trajectory"], entry["trajectory"][1:], strict=False) if b[0] != a[0]]
-        for turns in range(12):
-            policy = _RandomPolicy(scan=scan, heading_rad=discretize_heading(ep.start_heading_rad), turns_left=turns)
-            if _walk(policy, Simulator(scan, ep.start_viewpoint, ep.start_heading_rad)) == expected:
-                reproduced += 1
-                break
-    assert reproduced == len(golden)
+
+    async def count_reproduced() -> int:
+        reproduced = 0
+        for entry in golden:
+            ep = episodes[entry["instr_id"]]
+            scan = load_scan(data_dir, ep.scan)
+            expected = [entry["trajectory"][0][0]]
+            expected += [
+                b[0] for a, b in zip(entry["trajectory"], entry["trajectory"][1:], strict=False) if b[0] != a[0]
+            ]
+            for turns in range(12):
+                policy = _RandomPolicy(
+                    scan=scan, heading_rad=discretize_heading(ep.start_heading_rad), turns_left=turns
+                )
+                if await _walks_as(policy, Simulator(scan, ep.start_viewpoint, ep.start_heading_rad), expected):
+                    reproduced += 1
+                    break
+        return reproduced
+
+    assert asyncio.run(count_reproduced()) == len(golden)
 
 
 def test_random_agent_is_seeded_per_episode(data_dir: Path) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 
 from mapgpt_cli.llm import message_text
 from mapgpt_cli.testing import ScriptedHTTPError, parse_action_options
+from tests.support.cli import CliResult, run_mapgpt
 
 # `python -m mapgpt_cli` is the console script without depending on where pip put it.
 MAPGPT = (sys.executable, "-m", "mapgpt_cli")
@@ -96,13 +97,22 @@ def start_cli(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.Pop
     )
 
 
-def run_cli(args: list[str], env: dict[str, str], cwd: Path, timeout_s: float = 60) -> subprocess.CompletedProcess:
+def run_cli(args: list[str], env: dict[str, str], cwd: Path, timeout_s: float = 60) -> CliResult:
+    """`mapgpt ARGS` in this process (tests/support/cli.py); `timeout_s` bounds only a real process."""
+    del timeout_s  # nothing outside the process can stop an in-process run
+    return run_mapgpt(*args, env=env, cwd=cwd)
+
+
+def run_cli_process(
+    args: list[str], env: dict[str, str], cwd: Path, timeout_s: float = 60
+) -> subprocess.CompletedProcess:
+    """`mapgpt ARGS` as a child process, for a test whose subject is the process itself."""
     return subprocess.run(
         [*MAPGPT, *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout_s, preexec_fn=default_sigint
     )
 
 
-def stderr_lines(result: subprocess.CompletedProcess) -> list[str]:
+def stderr_lines(result: CliResult | subprocess.CompletedProcess) -> list[str]:
     return [line for line in result.stderr.splitlines() if line.strip()]
 
 

@@ -1,8 +1,9 @@
 """Bad input, tried the way a new user would: every case fails with one line that says what and what to do.
 
-Each case runs `python -m mapgpt_cli ...` as a subprocess and must exit non-zero, print exactly
-one non-empty line on stderr (starting with "error:") holding the listed fragments, and never a
-traceback. The cases run a few at a time in one module fixture; the tests only read results.
+Each case runs `mapgpt ...` in this process, through the console entry point and its error handler
+(tests/support/cli.py), and must exit non-zero, print exactly one non-empty line on stderr
+(starting with "error:") holding the listed fragments, and never a traceback. The cases run one
+after another in a module fixture; the tests only read results.
 """
 
 from __future__ import annotations
@@ -10,9 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import socket
-import subprocess
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -437,15 +436,15 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory, data_dir: Path) -> dict[s
             args = [a.format(**paths) for a in case.args]
             # The default retry backoff: failing fast must not depend on a test setting.
             env = cli_env(**case.env)
-            # Cases run four at a time; a folder each keeps their default run directories apart.
+            # A folder each keeps the cases' default run directories apart.
             cwd = work / "cwd" / hashlib.sha256(case.name.encode()).hexdigest()[:12]
             cwd.mkdir(parents=True, exist_ok=True)
             started = time.monotonic()
-            result: subprocess.CompletedProcess = run_cli(args, env, cwd, timeout_s=60)
+            result = run_cli(args, env, cwd)
             return {"result": result, "elapsed_s": time.monotonic() - started, "paths": paths}
 
-        with ThreadPoolExecutor(max_workers=4) as pool:
-            results = dict(zip((c.name for c in CASES), pool.map(attempt, CASES), strict=False))
+        # In-process runs share the interpreter's stdout, stderr and environment: one at a time.
+        results = {case.name: attempt(case) for case in CASES}
         results["_requests"] = {"refusing": refusing.requests}
     return results
 
