@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent_options import check_options, non_default, parse_assignments
+from mapgpt_cli.agent_options import check_options, non_default, option_fields, parse_assignments
 from mapgpt_cli.choices import ImageOverflow, MapMode, Objects, Observations, Output, Planning, ReasoningEffort
 from mapgpt_cli.config_flags import AGENT_PANEL, MODEL_PANEL, POSITIVE, ZERO_OR_MORE, _flag, _identity, _normalise
 from mapgpt_cli.errors import ConfigError
@@ -187,7 +187,7 @@ class AgentConfig:
     @property
     def options(self) -> dict[str, Any]:
         """The agent's options: its options class's defaults with what `--agent-option` set."""
-        return {**{f.name: f.default for f in fields(self.spec.options)}, **dict(self.agent_options)}
+        return {**{f.name: f.default for f in option_fields(self.spec.options)}, **dict(self.agent_options)}
 
     def run_label(self) -> str:
         """What names the run (folders, progress): the model for mapgpt, `agent-model` or the agent otherwise."""

@@ -8,6 +8,9 @@ metadata:
     @dataclass(frozen=True)
     class MyOptions:
         depth: int = field(default=2, metadata={"help": "places looked ahead"})
+
+A field whose metadata also names a `flag` (MapGPT's `map_mode`: `"flag": "--map"`) is set by that
+`mapgpt run` flag, not by `--agent-option`: it is left out of the options listed, checked and recorded here.
 """
 
 from __future__ import annotations
@@ -41,10 +44,17 @@ def _kinds(cls: type, name: str) -> tuple[tuple[type, ...], bool]:
     return tuple(m for m in members if m is not type(None)), type(None) in members
 
 
+def flag_bound(cls: type) -> dict[str, str]:
+    """The fields of an options class a run flag sets, with that flag (`{"map_mode": "--map"}`)."""
+    return {f.name: str(f.metadata["flag"]) for f in dataclasses.fields(cls) if "flag" in f.metadata}
+
+
 def option_fields(cls: type) -> list[OptionField]:
-    """The options of an options class, in declaration order."""
+    """The `--agent-option`s of an options class, in declaration order (the fields no run flag sets)."""
     out = []
     for f in dataclasses.fields(cls):
+        if "flag" in f.metadata:
+            continue
         kinds, optional = _kinds(cls, f.name)
         text = " | ".join(getattr(k, "__name__", str(k)) for k in kinds) + (" | None" if optional else "")
         default = f.default if f.default is not dataclasses.MISSING else None
@@ -88,8 +98,13 @@ def check_options(cls: type, agent: str, given: Mapping[str, Any]) -> dict[str, 
     known = {f.name: f for f in option_fields(cls)}
     valid = ", ".join(f"{f.name} ({f.type})" for f in known.values()) or "none"
     out: dict[str, Any] = {}
+    bound = flag_bound(cls)
     for key, value in given.items():
         option = known.get(key)
+        if option is None and key in bound:
+            raise ConfigError(
+                f"--agent-option {key}: agent {agent} takes {key} from {bound[key]}; its options: {valid}"
+            )
         if option is None:
             hint = did_you_mean(key, known)
             raise ConfigError(f"--agent-option {key}: agent {agent} has no option {key!r}{hint}; its options: {valid}")

@@ -20,7 +20,8 @@ from typing import Any
 
 from mapgpt_cli.agent.heuristic import HeuristicBackend
 from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig, MapGPTPolicy
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTPolicy
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.data.episodes import Episode, load_episodes
 from mapgpt_cli.llm.tokens import O200K, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
@@ -71,15 +72,13 @@ class MeteredAgent:
 
 def measure(data_dir: Path, episodes: list[Episode], observations: str, max_steps: int) -> dict[str, Any]:
     meter = Meter()
-    config = MapGPTConfig(
-        model="gpt-4o",
-        data_dir=data_dir,
+    options = MapGPTOptions(
         observations=observations,
         output="text",
         images_dir=data_dir if observations == "images" else None,  # stands in: no image is read
         image_limit=20 if observations == "images" else None,
     )
-    agent = MeteredAgent(MapGPTAgent(config, meter, image_loader=dry_image), meter)
+    agent = MeteredAgent(MapGPTAgent(options, meter, image_loader=dry_image, data_dir=data_dir, model="gpt-4o"), meter)
     for episode in episodes:
         asyncio.run(run_episode(agent, episode, load_scan(data_dir, episode.scan), max_steps=max_steps))
     total = meter.first_step_tokens + meter.later_tokens

@@ -12,7 +12,7 @@ import pytest
 
 from mapgpt_cli import config as config_module
 from mapgpt_cli.agent import task_description
-from mapgpt_cli.agent.mapgpt import MapGPTConfig
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions, run_flag_values
 from mapgpt_cli.config import (
     AgentConfig,
     CacheMode,
@@ -195,16 +195,25 @@ def test_every_config_field_names_its_flag() -> None:
     assert all(issubclass(c, Choice) and c.flag_name.startswith("--") for c in Choice.__subclasses__())
 
 
-def test_mapgpt_config_takes_the_prompt_settings_the_agent_config_makes() -> None:
+def test_mapgpt_options_take_the_run_flags_under_their_own_field_names() -> None:
     agent = AgentConfig(llm="gpt-4o", planning=Planning.NONE, captions_file=Path("c.json"), max_tokens=None)
-    overrides = MapGPTConfig.overrides_from(agent)
-    assert overrides == {
+    run = RunConfig(agent=agent)
+    assert run.agent.objects is not None  # the run resolves the object source
+    values = run_flag_values(run)
+    assert {k: v for k, v in values.items() if v is not None} == {
+        "objects": run.agent.objects.value,
+        "dataset": "r2r",
         "map_mode": "topological",
         "planning": "none",
         "stop_after": 3,
         "image_overflow": "describe",
-        "captions": Path("c.json"),
+        "captions_file": Path("c.json"),
     }
+    # Each flag field carries the flag of the run configuration field it is named after.
+    for f in fields(MapGPTOptions):
+        if "flag" in f.metadata:
+            part = AgentConfig if f.name in {g.name for g in fields(AgentConfig)} else RunConfig
+            assert {g.name: g.metadata.get("flag") for g in fields(part)}[f.name] == f.metadata["flag"], f.name
 
 
 def _package_imports(path: Path) -> set[str]:

@@ -16,16 +16,16 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
 
 EXPORTED = {
     "mapgpt_cli.agent": [
-        "Agent", "AgentHandle", "Decision", "EpisodeRun", "MapGPTAgent", "MapGPTConfig", "OracleAgent",
-        "PromptConfig", "RandomAgent", "StepRecord",
+        "Agent", "AgentHandle", "Decision", "EpisodeRun", "MapGPTAgent", "MapGPTOptions", "OracleAgent",
+        "RandomAgent", "StepRecord",
         "StopAgent", "TopologicalMap", "build_agent", "build_prompt", "heuristic_agent", "parse_action_options",
         "parse_reply", "run_episode",
     ],
     "mapgpt_cli.agent.heuristic": [
-        "Choice", "Clause", "HeuristicBackend", "HeuristicPolicy", "HeuristicState", "InstructionPlan", "MODEL_NAME",
+        "Choice", "Clause", "HeuristicAgent", "HeuristicBackend", "HeuristicPolicy", "HeuristicState", "InstructionPlan", "MODEL_NAME",
         "ObjectName", "PastStep", "PromptOption", "PromptView", "analyse_instruction", "content_stems",
-        "direction_cue", "heuristic_agent", "object_names", "read_prompt", "reply_for", "scene_stems",
-        "split_clauses", "stem", "target_stems",
+        "direction_cue", "heuristic_agent", "object_names", "read_prompt", "reply_for", "reply_to", "scene_stems",
+        "split_clauses", "stem", "target_stems", "view_of",
     ],
     "mapgpt_cli.agent.navgpt": [
         "NavGPTAgent", "NavGPTOptions", "NavGPTPolicy", "NavGPTSettings", "NavGPTTemplate", "build", "load_template",

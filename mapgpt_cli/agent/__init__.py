@@ -24,10 +24,9 @@ if TYPE_CHECKING:
     from mapgpt_cli.agent.loop import EpisodeRun as EpisodeRun
     from mapgpt_cli.agent.loop import run_episode as run_episode
     from mapgpt_cli.agent.mapgpt import MapGPTAgent as MapGPTAgent
-    from mapgpt_cli.agent.mapgpt import MapGPTConfig as MapGPTConfig
+    from mapgpt_cli.agent.mapgpt_options import MapGPTOptions as MapGPTOptions
     from mapgpt_cli.agent.parse import parse_reply as parse_reply
     from mapgpt_cli.agent.prompts import build_prompt as build_prompt
-    from mapgpt_cli.agent.task_description import PromptConfig as PromptConfig
     from mapgpt_cli.agent.topo_map import TopologicalMap as TopologicalMap
 
 __getattr__ = lazy_exports(__name__)

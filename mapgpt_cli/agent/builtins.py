@@ -9,42 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from mapgpt_cli.agent.base import Agent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions, run_flag_values, run_options
 from mapgpt_cli.agent.spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
-from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
-
-if TYPE_CHECKING:
-    from mapgpt_cli.agent.mapgpt import MapGPTConfig
-    from mapgpt_cli.llm.models import ModelSpec
-
-
-@dataclass(frozen=True)
-class MapGPTOptions:
-    """MapGPT's own settings beyond the prompt flags of `mapgpt run`."""
-
-    temperature: float = field(default=0.0, metadata={"help": "sampling temperature sent with every request"})
-    start_heading_zero: bool = field(
-        default=False,
-        metadata={"help": "measure step 0's directions from heading 0, as MapGPT's first release did"},
-    )
-
-
-def _mapgpt_config(
-    run: RunConfig, options: MapGPTOptions, data_dir: Path, model: ModelSpec, **extra: Any
-) -> MapGPTConfig:
-    """The prompt settings: the model's defaults, the run's prompt flags, then MapGPT's own options."""
-    from mapgpt_cli.agent.mapgpt import MapGPTConfig
-
-    overrides = {
-        **MapGPTConfig.overrides_from(run.agent),
-        "temperature": options.temperature,
-        "start_heading_zero": options.start_heading_zero,
-        **extra,
-    }
-    return MapGPTConfig.for_model(model, data_dir, dataset=run.dataset.value, **overrides)
 
 
 def build_mapgpt(ctx: BuildContext[MapGPTOptions]) -> Agent:
@@ -52,8 +22,8 @@ def build_mapgpt(ctx: BuildContext[MapGPTOptions]) -> Agent:
     from mapgpt_cli.agent.mapgpt import MapGPTAgent
 
     assert ctx.model is not None  # needs_model: the run always hands one
-    config = _mapgpt_config(ctx.config, ctx.options, ctx.data_dir, ctx.model.spec)
-    return MapGPTAgent(config, ctx.model, ctx.model.spec)
+    options = run_options(ctx.config, ctx.options, ctx.model.spec)
+    return MapGPTAgent(options, ctx.model, ctx.model.spec, data_dir=ctx.data_dir)
 
 
 def offline_mapgpt(ctx: OfflineContext[MapGPTOptions]) -> OfflineBuild:
@@ -73,9 +43,9 @@ def offline_mapgpt(ctx: OfflineContext[MapGPTOptions]) -> OfflineBuild:
             )
         if images_dir is None or not images_dir.is_dir():
             extra["images_dir"] = ctx.data_dir  # any existing folder stands in for the image root
-    config = _mapgpt_config(ctx.config, ctx.options, ctx.data_dir, ctx.model, **extra)
-    agent = MapGPTAgent(config, ctx.backend, ctx.model, image_loader=ctx.image_loader)
-    return OfflineBuild(agent, config.stop_after, Path(config.images_dir or ctx.data_dir), notes)
+    options = run_options(ctx.config, ctx.options, ctx.model, **extra)
+    agent = MapGPTAgent(options, ctx.backend, ctx.model, image_loader=ctx.image_loader, data_dir=ctx.data_dir)
+    return OfflineBuild(agent, options.stop_after, Path(options.images_dir or ctx.data_dir), notes)
 
 
 MAPGPT: AgentSpec[MapGPTOptions] = AgentSpec(
@@ -90,20 +60,25 @@ MAPGPT: AgentSpec[MapGPTOptions] = AgentSpec(
     offline=offline_mapgpt,
 )
 
+# The run flags the heuristic follows: it reads text and writes text (a JSON reply with --output json).
+HEURISTIC_FLAGS = (
+    "dataset",
+    "map_mode",
+    "planning",
+    "stop_after",
+    "output",
+    "captions_file",
+    "objects",
+    "prompts_file",
+)
+
 
 def build_heuristic(ctx: BuildContext[NoOptions]) -> Agent:
-    """MapGPT's prompts answered by rule instead of a model (agent/heuristic)."""
+    """MapGPT's prompts answered by rule instead of a model (agent/heuristic); it reads each prompt's parts."""
     from mapgpt_cli.agent.heuristic import heuristic_agent
-    from mapgpt_cli.agent.mapgpt import MapGPTConfig
 
-    agent = ctx.config.agent
-    if agent.prompts_file is not None:
-        # It reads the prompt back, and knows only mapgpt's own wording.
-        raise ConfigError("--prompts applies to model agents; --agent heuristic reads mapgpt's own wording only")
-    # The heuristic reads text and writes text; of the prompt flags it follows these.
-    followed = ("map_mode", "planning", "stop_after", "output", "captions", "objects")
-    overrides = {k: v for k, v in MapGPTConfig.overrides_from(agent).items() if k in followed}
-    return heuristic_agent(ctx.data_dir, ctx.config.dataset.value, **overrides)
+    given = {k: v for k, v in run_flag_values(ctx.config, HEURISTIC_FLAGS).items() if v is not None}
+    return heuristic_agent(ctx.data_dir, **given)
 
 
 HEURISTIC: AgentSpec[NoOptions] = AgentSpec(

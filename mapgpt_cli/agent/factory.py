@@ -47,7 +47,7 @@ def text_captions_file(config: RunConfig) -> Path | None:
     if spec.observations == "text":
         return agent.captions_file
     observations = agent.observations.value if agent.observations is not None else None
-    if observations is None:  # the model's default, as MapGPTConfig.for_model resolves it
+    if observations is None:  # the model's default, as MapGPTOptions.for_model resolves it
         from mapgpt_cli.agent.llm_setup import model_spec
 
         observations = model_spec(config).observations

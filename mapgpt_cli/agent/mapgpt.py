@@ -8,27 +8,17 @@ plan. The model is reached through any backend with `async complete(ChatRequest)
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Decision, StepRecord
-from mapgpt_cli.agent.observations import (
-    OBJECT_SOURCES,
-    ImageRef,
-    ObservationSource,
-    load_captions,
-    load_image,
-    missing_captions_message,
-)
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.observations import ImageRef, ObservationSource, load_captions, load_image
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompt_template import load_template
 from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, Prompt, build_prompt
-from mapgpt_cli.agent.task_description import PromptConfig
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
-from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
@@ -40,105 +30,6 @@ class ChatBackend(Protocol):
     async def complete(self, request: ChatRequest) -> ChatResponse: ...
 
 
-@dataclass(frozen=True)
-class MapGPTConfig:
-    """How the agent prompts its model; the ablation switches are map_mode and planning."""
-
-    model: str  # the `model` field sent to the server
-    data_dir: Path
-    dataset: str = "r2r"  # r2r, reverie or reverie-v2 (both REVERIE releases use the REVERIE prompt)
-    observations: str = "images"  # images (needs images_dir) or text
-    output: str = "text"  # text ("Thought: ... Action: B") or json
-    map_mode: str = "topological"  # none, coordinate or topological
-    planning: str = "adaptive"  # none, action (jumps to supplementary places) or adaptive (text plans)
-    stop_after: int = 3
-    max_tokens: int | None = 1000
-    temperature: float = 0.0
-    reasoning_effort: str | None = None  # sent as `reasoning_effort` to a reasoning model
-    images_dir: Path | None = None
-    captions: Path | None = None
-    # Where the text's objects come from: captions, annotations (REVERIE ground truth) or none.
-    # The run configuration always sets it (config.default_objects); this default keeps direct callers as before.
-    objects: str = "annotations"
-    image_limit: int | None = None
-    image_overflow: str = "describe"  # describe (places past the limit in text) or stop (the official GPT-4o rule)
-    # The current official code measures step-0 directions from the episode's start heading, as
-    # False (default) does; MapGPT's first release measured them from heading 0, which True reproduces.
-    start_heading_zero: bool = False
-    prompts_file: Path | None = None  # a prompt template (TOML); None: the built-in wording
-
-    def __post_init__(self) -> None:
-        if self.observations == "images" and self.images_dir is None:
-            raise ConfigError(
-                "image observations need --images DIR holding <scan>/<viewpoint>/<view_index>.jpg; "
-                "or use --observations text"
-            )
-        if self.images_dir is not None and self.observations == "images" and not Path(self.images_dir).is_dir():
-            raise ConfigError(f"images folder {self.images_dir} does not exist")
-        if self.image_overflow not in ("describe", "stop"):
-            raise ConfigError(f"--image-overflow must be describe or stop, got {self.image_overflow!r}")
-        if self.objects not in OBJECT_SOURCES:
-            raise ConfigError(f"--objects must be one of {', '.join(OBJECT_SOURCES)}, got {self.objects!r}")
-        if self.observations == "text" and self.objects == "captions" and self.captions is None:
-            raise ConfigError(missing_captions_message(self.dataset))
-        if self.max_tokens is not None and self.max_tokens <= 0:
-            raise ConfigError(f"max tokens must be positive, not {self.max_tokens}")
-        self.prompt_config()  # validates the remaining modes
-
-    @classmethod
-    def for_model(cls, spec: ModelSpec, data_dir: Path, **overrides: Any) -> MapGPTConfig:
-        """Defaults taken from the model table (observations, output, image limit), then the overrides."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(overrides) - known
-        if unknown:
-            raise TypeError(f"unknown MapGPTConfig fields: {', '.join(sorted(unknown))}")
-        values: dict[str, Any] = {
-            "model": spec.model,
-            "data_dir": data_dir,
-            "observations": spec.observations,
-            "output": spec.output,
-            "image_limit": spec.image_limit,
-        }
-        values.update({k: v for k, v in overrides.items() if v is not None})
-        if values.get("observations") == "images" and not spec.supports_images:
-            raise ConfigError(f"model {spec.alias} cannot read images; use --observations text")
-        return cls(**values)
-
-    @classmethod
-    def overrides_from(cls, agent: AgentConfig) -> dict[str, Any]:
-        """The prompt and request settings `agent` makes (None = the model's default), under this class's names."""
-        own = {f.name for f in fields(cls)}
-        named = {_RENAMED.get(f.name, f.name): getattr(agent, f.name) for f in fields(agent)}
-        return {name: value for name, value in named.items() if name in own and value is not None}
-
-    def prompt_config(self) -> PromptConfig:
-        # Both REVERIE releases use the REVERIE prompt; every other prompt field is this config's own.
-        same = {f.name: getattr(self, f.name) for f in fields(PromptConfig) if f.name not in ("dataset", "template")}
-        if self.image_overflow == "stop":
-            same["image_limit"] = None  # every place's image is sent; the episode ends before the limit is passed
-        same["template"] = load_template(self.prompts_file)
-        return PromptConfig(dataset="reverie" if self.dataset in ("reverie", "reverie-v2") else self.dataset, **same)
-
-    def images_overflow(self, places_on_map: int) -> bool:
-        """Whether --image-overflow stop ends the episode now, counting images as the official GPT-4o code does.
-
-        chen-judge/MapGPT vln/gpt_agent.py stops (action 0) when `len(node_imgs) > 20`, and
-        GPT/one_stage_prompt_manager.py keeps one entry of `node_imgs` per place on the map in place
-        order, place 0 (the start) holding an empty slot that still counts: so the count is the
-        number of places on the map, whether or not each has an image.
-        """
-        return (
-            self.image_overflow == "stop"
-            and self.observations == "images"
-            and self.image_limit is not None
-            and places_on_map > self.image_limit
-        )
-
-
-# AgentConfig fields whose MapGPTConfig counterpart has another name.
-_RENAMED = {"captions_file": "captions"}
-
-
 class MapGPTAgent:
     """The paper's agent; `start_episode` gives a fresh policy (map, history, plan) per episode."""
 
@@ -146,25 +37,37 @@ class MapGPTAgent:
 
     def __init__(
         self,
-        config: MapGPTConfig,
+        options: MapGPTOptions,
         backend: ChatBackend,
         model_spec: ModelSpec | None = None,
         image_loader: Callable[[int, Path], ImageRef] = load_image,
+        *,
+        data_dir: Path,
+        model: str | None = None,
     ) -> None:
-        self.config = config
+        """`model` is the `model` field sent to the server (default: the model spec's)."""
+        options.check_inputs()
+        if model is None:
+            if model_spec is None:
+                raise TypeError("MapGPTAgent needs model or model_spec")
+            model = model_spec.model
+        self.options = options
+        self.model = model
+        self.data_dir = Path(data_dir)
         self.backend = backend
         self.model_spec = model_spec
         self.image_loader = image_loader  # the dry-run estimate counts images without reading them
-        self.prompt_config = config.prompt_config()
-        self._captions = load_captions(config.captions) if config.captions is not None else None
+        self.template = load_template(options.prompts_file)
+        self._captions = load_captions(options.captions_file) if options.captions_file is not None else None
 
     def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
+        options = self.options
         source = ObservationSource(
-            self.config.data_dir,
+            self.data_dir,
             episode.scan,
             captions=self._captions,
-            objects=self.config.objects,
-            images_dir=self.config.images_dir if self.config.observations == "images" else None,
+            objects=options.objects,
+            images_dir=options.images_dir if options.observations == "images" else None,
         )
         return MapGPTPolicy(self, episode, scan, source)
 
@@ -174,6 +77,7 @@ class MapGPTPolicy:
 
     def __init__(self, agent: MapGPTAgent, episode: Episode, scan: Scan, source: ObservationSource) -> None:
         self.agent = agent
+        self.backend = agent.backend  # an agent may answer each episode's prompts itself (the heuristic)
         self.episode = episode
         self.scan = scan
         self.source = source
@@ -211,7 +115,8 @@ class MapGPTPolicy:
 
     async def decide(self, sim: Simulator, step: int) -> Decision:
         """Build the prompt, ask the model, parse the reply and say where to walk."""
-        config = self.agent.config
+        agent = self.agent
+        config = agent.options
         state = sim.state
         cands = self._update_map(sim)
         assert self.topo_map is not None
@@ -228,34 +133,35 @@ class MapGPTPolicy:
             )
             for c in cands
         ]
-        prompt_config = self.agent.prompt_config
+        template = agent.template
         prompt = build_prompt(
-            prompt_config,
+            config,
             instruction=self.episode.instruction,
             step=step,
             topo_map=self.topo_map,
             candidates=views,
             history=self.history,
             previous_planning=self.plans[-1] if self.plans else None,
-            surroundings=self.source.surroundings(state.viewpoint) if prompt_config.dataset == "reverie" else None,
-            image_loader=self.agent.image_loader,
+            surroundings=self.source.surroundings(state.viewpoint) if config.prompt_dataset == "reverie" else None,
+            image_loader=agent.image_loader,
+            template=template,
         )
         self.last_prompt = prompt
         request = prompt.request(
-            config.model,
+            agent.model,
             temperature=config.temperature,
             max_tokens=config.max_tokens,
             reasoning_effort=None if config.reasoning_effort is None else str(config.reasoning_effort),
         )
-        response = await self.agent.backend.complete(request)
+        response = await self.backend.complete(request)
         parsed = parse_reply(response.text, prompt.options, stop_allowed=prompt.stop_allowed)
         option = prompt.option(parsed.label)
         assert option is not None  # parse_reply only returns labels of the given options
-        phrases = prompt_config.template.phrases
-        if prompt_config.planning == "adaptive":
+        phrases = template.phrases
+        if config.planning == "adaptive":
             plan = parsed.plan or phrases.no_plan
-            self.plans.append(prompt_config.template.carried_plan(plan, prompt_config.output))
-        spec = self.agent.model_spec
+            self.plans.append(template.carried_plan(plan, config.output))
+        spec = agent.model_spec
         record = StepRecord(
             step=step,
             viewpoint=state.viewpoint,

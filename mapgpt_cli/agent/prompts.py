@@ -3,9 +3,11 @@
 D is the task description (system message); the user message holds the instruction I, the
 history H_t, the map M_t (trajectory, connectivity or coordinates, supplementary places), the
 previous planning P_{t-1} and the action options A_t, whose places carry their observations
-O_t (images labelled "Image i" for Place i, or text descriptions). Every word comes from the
-prompt template (PromptConfig.template); the request's layout (system message, then one user
-message of labelled images and the step text) is fixed here whatever the template.
+O_t (images labelled "Image i" for Place i, or text descriptions). Which parts there are comes
+from MapGPTOptions, every word from the prompt template; the request's layout (system message,
+then one user message of labelled images and the step text) is fixed here whatever the template.
+The prompt also keeps its parts as data (`Prompt.parts`, agent/prompt_parts.py), so a reader such
+as the heuristic never parses the wording back.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.observations import (
     NO_DESCRIPTION,
     NO_OBJECTS,
@@ -22,8 +25,9 @@ from mapgpt_cli.agent.observations import (
     choose_image_places,
     load_image,
 )
+from mapgpt_cli.agent.prompt_parts import PromptParts, ShownMove
 from mapgpt_cli.agent.prompt_template import Phrases, PromptTemplate, builtin_template
-from mapgpt_cli.agent.task_description import PromptConfig, answer_schema, task_description
+from mapgpt_cli.agent.task_description import answer_schema, task_description
 from mapgpt_cli.agent.topo_map import TopologicalMap
 from mapgpt_cli.llm.messages import image_part
 from mapgpt_cli.llm.types import ChatRequest
@@ -69,6 +73,7 @@ class ActionOption:
     viewpoint: str | None = None
     path: tuple[str, ...] = ()  # viewpoints to walk, each adjacent to the one before (the current one first excluded)
     direction: str | None = None
+    shown: ShownMove | None = None  # the move as data, as the text shows it; None for stop
 
     @property
     def is_stop(self) -> bool:
@@ -86,6 +91,7 @@ class Prompt:
     stop_allowed: bool = False
     response_format: str = "text"
     json_schema: dict[str, Any] | None = field(default=None)
+    parts: PromptParts | None = None  # what the user message shows, as data (None for a hand-made prompt)
 
     def option(self, label: str) -> ActionOption | None:
         for option in self.options:
@@ -139,6 +145,17 @@ class _PlaceText:
         obs: PlaceObservation | None = self.topo_map.observation(place_id)
         return ("plain", None) if obs is None else ("text", obs.text or NO_DESCRIPTION)
 
+    def shown(self, place_id: int, description: str | None = None) -> str | None:
+        """The text description this prompt shows of the place; None when its image or nothing stands for it."""
+        kind, seen = self._seen(place_id, description)
+        return seen if kind == "text" else None
+
+    def shown_move(
+        self, direction: str, place_id: int, via: Sequence[int] = (), description: str | None = None, *, jump: bool
+    ) -> ShownMove:
+        """What `move` writes, as data."""
+        return ShownMove(direction, place_id, tuple(via), self.shown(place_id, description), jump=jump)
+
     def describe(self, place_id: int) -> str:
         """'Place 3, which is corresponding to Image 3' or 'Place 3: a hallway, which also includes door'."""
         kind, description = self._seen(place_id)
@@ -160,7 +177,7 @@ class _PlaceText:
         return str(phrase.format(direction=direction, place=place_id, via=route, description=seen))
 
 
-def _image_priority(topo_map: TopologicalMap, candidates: Sequence[CandidateView], config: PromptConfig) -> list[int]:
+def _image_priority(topo_map: TopologicalMap, candidates: Sequence[CandidateView], config: MapGPTOptions) -> list[int]:
     if config.observations != "images":
         return []
 
@@ -177,23 +194,26 @@ def _image_priority(topo_map: TopologicalMap, candidates: Sequence[CandidateView
         [c.place_id for c in candidates if has_image(c.place_id)],
         [i for i in recent_first(topo_map.supplementary_ids()) if has_image(i)],
         [i for i in visit_order if has_image(i)],
-        config.image_limit,
+        config.prompt_image_limit,
     )
     return sorted(chosen)
 
 
 def _build_options(
-    config: PromptConfig,
+    config: MapGPTOptions,
     topo_map: TopologicalMap,
     candidates: Sequence[CandidateView],
     step: int,
     places: _PlaceText,
 ) -> tuple[list[ActionOption], bool]:
     """Stop (from stop_after on), the candidates, and with action planning the reachable supplementary places."""
-    moves: list[tuple[str, str, int, tuple[str, ...]]] = []  # direction, option text, place, path
-    phrases = config.template.phrases
+    moves: list[tuple[str, str, int, tuple[str, ...], ShownMove]] = []  # direction, option text, place, path, data
+    phrases = places.phrases
     for cand in candidates:
-        moves.append((cand.direction, places.move(cand.direction, cand.place_id), cand.place_id, (cand.viewpoint,)))
+        shown = places.shown_move(cand.direction, cand.place_id, jump=False)
+        moves.append(
+            (cand.direction, places.move(cand.direction, cand.place_id), cand.place_id, (cand.viewpoint,), shown)
+        )
     if config.planning == "action":
         here = topo_map.current_viewpoint
         for place_id in topo_map.supplementary_ids():
@@ -202,13 +222,14 @@ def _build_options(
                 continue
             via = [topo_map.place_id(vp) for vp in route[1:-1]]
             jump = phrases.jump
-            moves.append((jump, places.move(jump, place_id, via), place_id, tuple(route[1:])))
+            shown = places.shown_move(jump, place_id, via, jump=True)
+            moves.append((jump, places.move(jump, place_id, via), place_id, tuple(route[1:]), shown))
     # With nowhere to go, stopping is the only honest option whatever the step.
     stop_allowed = step >= config.stop_after or not moves
     options: list[ActionOption] = []
     if stop_allowed:
         options.append(ActionOption(label=option_label(0), text=phrases.stop, action=STOP))
-    for direction, text, place_id, path in moves:
+    for direction, text, place_id, path, shown in moves:
         options.append(
             ActionOption(
                 label=option_label(len(options)),
@@ -218,6 +239,7 @@ def _build_options(
                 viewpoint=topo_map.viewpoint_of(place_id),
                 path=path,
                 direction=direction,
+                shown=shown,
             )
         )
     return options, stop_allowed
@@ -234,21 +256,27 @@ def history_text(entries: Sequence[HistoryEntry], places: _PlaceText) -> str:
     )
 
 
-def _map_lines(config: PromptConfig, topo_map: TopologicalMap) -> list[str]:
+def _connections(topo_map: TopologicalMap) -> tuple[tuple[int, tuple[int, ...]], ...]:
+    """Each explored place with the places seen from it (the topological map's lines), in order."""
+    out = []
+    for place_id in topo_map.explored_ids():
+        neighbours = topo_map.observed_neighbours(topo_map.viewpoint_of(place_id))
+        if neighbours:
+            out.append((place_id, tuple(topo_map.place_id(vp) for vp in neighbours)))
+    return tuple(out)
+
+
+def _map_lines(config: MapGPTOptions, p: Phrases, topo_map: TopologicalMap) -> list[str]:
     """M_t's lines: each explored place's neighbours (topological) or each place's position (coordinate)."""
-    p = config.template.phrases
     if config.map_mode == "coordinate":
         return [
             p.coordinate.format(place=c.place_id, x=_metres(c.x_m), y=_metres(c.y_m), z=_metres(c.z_m))
             for c in topo_map.coordinates()
         ]
-    lines = []
-    for place_id in topo_map.explored_ids():
-        neighbours = topo_map.observed_neighbours(topo_map.viewpoint_of(place_id))
-        if neighbours:
-            ids = p.connectivity_join.join(str(topo_map.place_id(vp)) for vp in neighbours)
-            lines.append(p.connectivity.format(place=place_id, places=ids))
-    return lines
+    return [
+        p.connectivity.format(place=place_id, places=p.connectivity_join.join(str(i) for i in ids))
+        for place_id, ids in _connections(topo_map)
+    ]
 
 
 def _metres(value: float) -> str:
@@ -267,7 +295,7 @@ def _options_text(template: PromptTemplate, options: Sequence[ActionOption]) -> 
 
 
 def build_prompt(
-    config: PromptConfig,
+    config: MapGPTOptions,
     *,
     instruction: str,
     step: int,
@@ -277,28 +305,33 @@ def build_prompt(
     previous_planning: str | None = None,
     surroundings: str | None = None,
     image_loader: Callable[..., ImageRef] = load_image,  # (place id, image file); a dry run never reads it
+    template: PromptTemplate | None = None,  # the wording; None = mapgpt's own
 ) -> Prompt:
     """Build the full prompt for one step; `topo_map` must already hold this step's observations."""
-    template = config.template
+    template = template or builtin_template()
     p, lists = template.phrases, template.lists
     image_ids = _image_priority(topo_map, candidates, config)
     images = tuple(image_loader(i, topo_map.observation(i).image_path) for i in image_ids)
     places = _PlaceText(topo_map, set(image_ids), p)
     options, stop_allowed = _build_options(config, topo_map, candidates, step, places)
+    reverie = config.prompt_dataset == "reverie"
 
     shown_instruction = instruction.strip() if template.strip_instruction else instruction
-    sections: dict[str, str] = {"task": task_description(config), "instruction": shown_instruction}
+    sections: dict[str, str] = {"task": task_description(config, template), "instruction": shown_instruction}
     sections["history"] = history_text(history, places)
+    trajectory = connections = supplementary = None
     if config.map_mode != "none":
-        places_stood = p.trajectory_join.join(str(i) for i in topo_map.trajectory_ids)
-        sections["trajectory"] = p.trajectory.format(places=places_stood)
-        sections["map"] = _listed(_map_lines(config, topo_map), lists.map_item, lists.map_join)
+        trajectory = tuple(topo_map.trajectory_ids)
+        sections["trajectory"] = p.trajectory.format(places=p.trajectory_join.join(str(i) for i in trajectory))
+        sections["map"] = _listed(_map_lines(config, p, topo_map), lists.map_item, lists.map_join)
+        connections = _connections(topo_map) if config.map_mode == "topological" else ()
     if config.map_mode != "none" or config.planning == "action":
-        supp = [places.describe(i) for i in topo_map.supplementary_ids()]
+        supplementary = tuple((i, places.shown(i)) for i in topo_map.supplementary_ids())
+        supp = [places.describe(i) for i, _ in supplementary]
         sections["supplementary"] = (
             _listed(supp, lists.supplementary_item, lists.supplementary_join) if supp else p.no_supplementary
         )
-    if config.dataset == "reverie":
+    if reverie:
         sections["surroundings"] = surroundings if surroundings is not None else NO_OBJECTS
     if config.planning == "adaptive":
         sections["previous_planning"] = previous_planning or p.initial_planning
@@ -311,6 +344,20 @@ def build_prompt(
         {"role": "system", "content": sections["task"]},
         {"role": "user", "content": _user_content(user_text, images, p.image_label)},
     )
+    parts = PromptParts(
+        dataset=config.prompt_dataset,
+        instruction=shown_instruction,
+        step=step,
+        history=tuple(
+            (e.step, places.shown_move(e.direction, e.place_id, e.via, e.description, jump=e.direction == p.jump))
+            for e in history
+        ),
+        trajectory=trajectory,
+        connections=connections,
+        supplementary=supplementary,
+        surroundings=sections.get("surroundings"),
+        previous_planning=sections.get("previous_planning"),
+    )
     json_mode = config.output == "json"
     return Prompt(
         messages=messages,
@@ -319,7 +366,8 @@ def build_prompt(
         images=images,
         stop_allowed=stop_allowed,
         response_format="json_schema" if json_mode else "text",
-        json_schema=answer_schema(config, [o.label for o in options]) if json_mode else None,
+        json_schema=answer_schema(config, [o.label for o in options], template) if json_mode else None,
+        parts=parts,
     )
 
 

@@ -7,7 +7,7 @@ A package makes an agent available by naming its spec in the `mapgpt.agents` ent
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Generic, Literal, Protocol, TypeVar
@@ -20,7 +20,6 @@ from mapgpt_cli.sim.scan import Scan
 if TYPE_CHECKING:  # the model and prompt stacks load only for the agents that use them
     from mapgpt_cli.agent.model import ChatBackend, Model
     from mapgpt_cli.agent.observations import ImageRef
-    from mapgpt_cli.agent.prompts import Prompt
     from mapgpt_cli.llm.models import ModelSpec
 
 OptionsT = TypeVar("OptionsT")
@@ -62,11 +61,29 @@ class BuildContext(Generic[OptionsT]):
     model: Model | None  # connected before the first episode; None for an agent that needs no model
 
 
+class OfferedOption(Protocol):
+    """One option a prompt offers, as the dry run's walks choose among them (MapGPT's ActionOption is one)."""
+
+    @property
+    def label(self) -> str: ...
+    @property
+    def viewpoint(self) -> str | None: ...
+    @property
+    def is_stop(self) -> bool: ...
+
+
+class OfflinePrompt(Protocol):
+    """The prompt a policy last sent, as the dry run reads it: the options it offered (MapGPT's Prompt is one)."""
+
+    @property
+    def options(self) -> Sequence[OfferedOption]: ...
+
+
 class OfflinePolicy(EpisodePolicy, Protocol):
     """A policy the dry run can steer: the prompt it last sent (its options) and the viewpoints it walked."""
 
     @property
-    def last_prompt(self) -> Prompt | None: ...
+    def last_prompt(self) -> OfflinePrompt | None: ...
     @property
     def walked(self) -> list[str]: ...
 

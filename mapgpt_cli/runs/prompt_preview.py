@@ -12,7 +12,7 @@ from pathlib import Path
 
 from mapgpt_cli.agent.observations import load_image
 from mapgpt_cli.agent.offline import offline_agent, offline_model
-from mapgpt_cli.agent.prompts import Prompt
+from mapgpt_cli.agent.spec import OfflinePrompt
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir
@@ -31,7 +31,7 @@ class PromptPreview:
 
     episode: Episode
     request: ChatRequest
-    prompt: Prompt
+    prompt: OfflinePrompt
     images_read: bool  # False: image parts name their files instead of holding them
     image_root: Path  # the folder image paths start with
     response_format_sent: str  # what the run's first request asks for: the model's starting rung (llm/params.py)

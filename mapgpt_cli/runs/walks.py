@@ -17,8 +17,7 @@ from pathlib import Path
 
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.observations import ImageRef
-from mapgpt_cli.agent.prompts import ActionOption
-from mapgpt_cli.agent.spec import OfflineAgent, OfflinePolicy
+from mapgpt_cli.agent.spec import OfferedOption, OfflineAgent, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
@@ -38,11 +37,11 @@ def dry_image(place_id: int, path: Path) -> ImageRef:
     return ImageRef(place_id=place_id, path=path, sha256="", data_uri=f"dry-run:{path}")
 
 
-def _moves(prompt_options: Sequence[ActionOption]) -> list[ActionOption]:
+def _moves(prompt_options: Sequence[OfferedOption]) -> list[OfferedOption]:
     return [o for o in prompt_options if not o.is_stop]
 
 
-def _choose(walk: str, options: Sequence[ActionOption], trajectory: list[str], episode: Episode, scan: Scan) -> str:
+def _choose(walk: str, options: Sequence[OfferedOption], trajectory: list[str], episode: Episode, scan: Scan) -> str:
     """The option label the walk takes; stop only when nothing else is offered."""
     moves = _moves(options)
     if not moves:

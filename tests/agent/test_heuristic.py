@@ -25,7 +25,8 @@ from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.mapgpt import MapGPTAgent
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import render_user_text
-from mapgpt_cli.agent.task_description import PromptConfig, task_description
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.task_description import task_description
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import score_episode
 from mapgpt_cli.eval.summary import summarize
@@ -67,7 +68,7 @@ def _run(agent, episodes, data_dir):
 
 def _messages(dataset: str, sections: dict[str, str], step: int) -> tuple[dict, ...]:
     """A prompt in the real layout (system message and section order) from hand-written sections."""
-    config = PromptConfig(dataset=dataset, observations="text")
+    config = MapGPTOptions(dataset=dataset, observations="text")
     return (
         {"role": "system", "content": task_description(config)},
         {"role": "user", "content": render_user_text(sections, step)},
@@ -80,11 +81,11 @@ def _messages(dataset: str, sections: dict[str, str], step: int) -> tuple[dict, 
 def test_heuristic_agent_is_mapgpt_with_text_observations_and_output(data_dir):
     agent = heuristic_agent(data_dir, "reverie")
     assert isinstance(agent, MapGPTAgent) and isinstance(agent.backend, HeuristicBackend)
-    config = agent.config
-    assert (config.model, config.observations, config.output, config.dataset) == (MODEL_NAME, "text", "text", "reverie")
+    config = agent.options
+    assert (agent.model, config.observations, config.output, config.dataset) == (MODEL_NAME, "text", "text", "reverie")
     overridden = heuristic_agent(data_dir, "r2r", map_mode="none", planning=None, stop_after=0)
-    assert overridden.config.map_mode == "none" and overridden.config.planning == "adaptive"
-    assert overridden.config.stop_after == 0
+    assert overridden.options.map_mode == "none" and overridden.options.planning == "adaptive"
+    assert overridden.options.stop_after == 0
 
 
 def test_backend_response_has_no_tokens_cache_or_retries():

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT
-from mapgpt_cli.agent.mapgpt import MapGPTConfig
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.models import resolve_model
 from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.sim.simulator import Simulator, panorama_candidates
 from mapgpt_cli.testing import ScriptedChatServer
-from tests.agent.test_mapgpt_loop import OracleResponder, _run
+from tests.agent.test_mapgpt_loop import OracleResponder, Setup, _run
 
 
 @pytest.fixture()
@@ -47,7 +47,7 @@ def _image_counts(requests) -> list[int]:
 
 def _episode(data_dir, episode, scan, images_dir, *, overflow: str, limit: int):
     spec = resolve_model("gpt-4o")
-    config = MapGPTConfig.for_model(spec, data_dir, images_dir=images_dir, image_limit=limit, image_overflow=overflow)
+    config = Setup.for_model(spec, data_dir, images_dir=images_dir, image_limit=limit, image_overflow=overflow)
     responder = OracleResponder(episode, output="json")
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder, spec=spec))
@@ -83,7 +83,7 @@ def test_stop_counts_the_empty_slot_of_place_0(data_dir, episode, scan, images_d
 
 
 def test_stop_without_images_or_limit_never_ends_an_episode(data_dir):
-    text = MapGPTConfig(model="m", data_dir=data_dir, observations="text", image_limit=1, image_overflow="stop")
+    text = MapGPTOptions(observations="text", image_limit=1, image_overflow="stop")
     assert not text.images_overflow(100)
     with pytest.raises(ConfigError, match="--image-overflow must be describe or stop"):
-        MapGPTConfig(model="m", data_dir=data_dir, observations="text", image_overflow="halt")
+        MapGPTOptions(observations="text", image_overflow="halt")

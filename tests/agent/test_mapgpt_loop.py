@@ -5,12 +5,14 @@ from __future__ import annotations
 import asyncio
 import json
 import re
+from pathlib import Path
 
 import pytest
 from PIL import Image
 
 from mapgpt_cli.agent.loop import run_episode
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.mapgpt import MapGPTAgent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, LLMError
 from mapgpt_cli.llm import ChatClient, ChatResponse, resolve_model
@@ -71,6 +73,23 @@ class OracleResponder:
         return f"Thought: next is {label}.\nDistance: 3 m\nNew Planning: plan {len(self.seen)}\nAction: {label}"
 
 
+class Setup:
+    """MapGPT's options with the agent's other arguments (data folder, model name sent)."""
+
+    def __init__(self, data_dir: Path, model: str | None, **options) -> None:
+        self.options = MapGPTOptions(**options)
+        self.data_dir, self.model = data_dir, model
+
+    @classmethod
+    def for_model(cls, spec, data_dir: Path, **given) -> Setup:
+        setup = cls(data_dir, None)
+        setup.options = MapGPTOptions().for_model(spec, **given)
+        return setup
+
+    def agent(self, backend, spec=None, *, cls=MapGPTAgent, **kwargs):
+        return cls(self.options, backend, spec, data_dir=self.data_dir, model=self.model, **kwargs)
+
+
 class Recording(MapGPTAgent):
     """MapGPTAgent that hands each new policy to the responder."""
 
@@ -86,13 +105,13 @@ class Recording(MapGPTAgent):
 
 async def _run(base_url, config, episode, scan, responder, *, max_steps=10, spec=None, **client_kwargs):
     async with ChatClient(base_url, None, **client_kwargs) as client:
-        agent = Recording(config, client, spec, responder=responder)
+        agent = config.agent(client, spec, cls=Recording, responder=responder)
         return await run_episode(agent, episode, scan, max_steps=max_steps)
 
 
 def test_full_episode_follows_the_oracle_and_logs_every_step(data_dir, episode, scan):
     responder = OracleResponder(episode)
-    config = MapGPTConfig(model="gpt-4", data_dir=data_dir, observations="text")
+    config = Setup(data_dir, "gpt-4", observations="text")
     spec = resolve_model("gpt-4")
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder, spec=spec))
@@ -120,7 +139,7 @@ def test_full_episode_follows_the_oracle_and_logs_every_step(data_dir, episode, 
 
 def test_json_mode_sends_the_schema_and_parses_the_object(data_dir, episode, scan):
     responder = OracleResponder(episode, output="json")
-    config = MapGPTConfig(model="gpt-4o", data_dir=data_dir, observations="text", output="json")
+    config = Setup(data_dir, "gpt-4o", observations="text", output="json")
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder))
         formats = [r.response_format for r in server.requests]
@@ -133,7 +152,7 @@ def test_json_mode_sends_the_schema_and_parses_the_object(data_dir, episode, sca
 
 def test_json_mode_survives_a_server_without_json_schema(data_dir, episode, scan):
     responder = OracleResponder(episode, output="json")
-    config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", output="json")
+    config = Setup(data_dir, "m", observations="text", output="json")
     with ScriptedChatServer(responder, faults=FaultPlan(reject_json_schema=True)) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder))
         used = [r.response_format for r in server.requests if r.status == 200]
@@ -148,12 +167,12 @@ def test_unparseable_replies_fall_back_to_moving_then_stopping(data_dir, episode
         seen.append(request_json)
         return "I am not sure where to go."
 
-    config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", stop_after=2)
+    config = Setup(data_dir, "m", observations="text", stop_after=2)
     with ScriptedChatServer(mumble) as server:
 
         async def go():
             async with ChatClient(server.base_url, None) as client:
-                return await run_episode(MapGPTAgent(config, client), episode, scan, max_steps=10)
+                return await run_episode(config.agent(client), episode, scan, max_steps=10)
 
         run = asyncio.run(go())
     assert run.status == EpisodeStatus.PARSE_FALLBACK
@@ -179,12 +198,12 @@ def test_planning_jump_walks_adjacent_viewpoints(data_dir, episode, scan):
         moves = [lab for lab, text in options if text != "stop"]
         return f"Action: {moves[0]}"
 
-    config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", planning="action")
+    config = Setup(data_dir, "m", observations="text", planning="action")
     with ScriptedChatServer(jumper) as server:
 
         async def go():
             async with ChatClient(server.base_url, None) as client:
-                agent = MapGPTAgent(config, client)
+                agent = config.agent(client)
                 sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
                 policy = agent.start_episode(episode, scan)
                 decisions = []
@@ -220,8 +239,8 @@ def test_image_observations_respect_the_model_limit(data_dir, episode, scan, tmp
                 Image.new("RGB", (2, 2), (10, 20, 30)).save(path, "JPEG")
     responder = OracleResponder(episode, output="json")
     spec = resolve_model("gpt-4o")
-    config = MapGPTConfig.for_model(spec, data_dir, images_dir=tmp_path, image_limit=4)
-    assert (config.observations, config.output, config.image_limit) == ("images", "json", 4)
+    config = Setup.for_model(spec, data_dir, images_dir=tmp_path, image_limit=4)
+    assert (config.options.observations, config.options.output, config.options.image_limit) == ("images", "json", 4)
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder, spec=spec))
     counts = [sum(1 for p in r["messages"][1]["content"] if p["type"] == "image_url") for r in responder.seen]
@@ -234,7 +253,7 @@ def test_reverie_episode_prompts_carry_surroundings(data_dir):
     episode = load_episodes(data_dir, "reverie", "val_unseen")[0]
     scan = load_scan(data_dir, episode.scan)
     responder = OracleResponder(episode)
-    config = MapGPTConfig(model="m", data_dir=data_dir, dataset="reverie", observations="text")
+    config = Setup(data_dir, "m", dataset="reverie", observations="text")
     with ScriptedChatServer(responder) as server:
         run = asyncio.run(_run(server.base_url, config, episode, scan, responder))
     assert run.viewpoints == list(episode.gt_path)
@@ -245,14 +264,14 @@ def test_reverie_episode_prompts_carry_surroundings(data_dir):
 
 
 def test_api_errors_propagate_to_the_loop(data_dir, episode, scan):
-    config = MapGPTConfig(model="m", data_dir=data_dir, observations="text")
+    config = Setup(data_dir, "m", observations="text")
     with ScriptedChatServer(faults=FaultPlan(rate=1.0, kinds=("500",))) as server:
 
         async def go():
             async with ChatClient(
                 server.base_url, None, max_attempts=2, backoff_base_s=0.01, backoff_max_s=0.02
             ) as client:
-                agent = MapGPTAgent(config, client)
+                agent = config.agent(client)
                 policy = agent.start_episode(episode, scan)
                 with pytest.raises(LLMError):
                     await policy.decide(Simulator(scan, episode.start_viewpoint, episode.start_heading_rad), 0)
@@ -264,13 +283,13 @@ def test_api_errors_propagate_to_the_loop(data_dir, episode, scan):
 
 def test_config_errors_are_one_line(data_dir, tmp_path):
     with pytest.raises(ConfigError, match="--images DIR"):
-        MapGPTConfig(model="m", data_dir=data_dir)
+        Setup(data_dir, "m").agent(None)
     with pytest.raises(ConfigError, match="does not exist"):
-        MapGPTConfig(model="m", data_dir=data_dir, images_dir=tmp_path / "nope")
+        Setup(data_dir, "m", images_dir=tmp_path / "nope").agent(None)
     with pytest.raises(ConfigError, match="cannot read images"):
-        MapGPTConfig.for_model(resolve_model("gpt-3.5"), data_dir, observations="images", images_dir=tmp_path)
+        Setup.for_model(resolve_model("gpt-3.5"), data_dir, observations="images", images_dir=tmp_path)
     with pytest.raises(ConfigError, match="planning"):
-        MapGPTConfig(model="m", data_dir=data_dir, observations="text", planning="lookahead")
+        Setup(data_dir, "m", observations="text", planning="lookahead")
 
 
 class _Canned:
@@ -287,8 +306,8 @@ class _Canned:
 
 @pytest.mark.parametrize("zero", [False, True])
 def test_step0_directions_from_the_start_heading_or_the_official_zero(data_dir, episode, scan, zero):
-    config = MapGPTConfig(model="m", data_dir=data_dir, observations="text", start_heading_zero=zero)
-    policy = MapGPTAgent(config, _Canned("Action: A")).start_episode(episode, scan)
+    config = Setup(data_dir, "m", observations="text", start_heading_zero=zero)
+    policy = config.agent(_Canned("Action: A")).start_episode(episode, scan)
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     decision = asyncio.run(policy.decide(sim, 0))
     reference = 0.0 if zero else sim.state.heading_rad

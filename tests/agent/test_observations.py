@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mapgpt_cli.agent.mapgpt import MapGPTConfig
+from mapgpt_cli.agent.mapgpt import MapGPTAgent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.observations import (
     MAX_OBJECTS_PER_VIEW,
     NO_DESCRIPTION,
@@ -76,12 +77,12 @@ def test_reverie_surroundings_follow_the_object_source(data_dir):
 
 def test_text_observations_from_missing_captions_are_refused(data_dir):
     with pytest.raises(ConfigError) as refused:
-        MapGPTConfig(model="m", data_dir=data_dir, dataset="r2r", observations="text", objects="captions")
+        MapGPTAgent(MapGPTOptions(observations="text", objects="captions"), None, data_dir=data_dir, model="m")
     message = str(refused.value)
     assert "\n" not in message and "--captions" in message and "mapgpt views caption" in message
     assert message == missing_captions_message("r2r")
     assert "--objects annotations" in missing_captions_message("reverie")
     # Images carry their own content: only the overflow text lacks a description, which is allowed.
-    MapGPTConfig(model="m", data_dir=data_dir, dataset="r2r", observations="images", images_dir=data_dir)
+    MapGPTAgent(MapGPTOptions(observations="images", images_dir=data_dir), None, data_dir=data_dir, model="m")
     with pytest.raises(ConfigError, match="--objects must be one of captions, annotations, none"):
-        MapGPTConfig(model="m", data_dir=data_dir, dataset="r2r", observations="text", objects="labels")
+        MapGPTOptions(dataset="r2r", observations="text", objects="labels")

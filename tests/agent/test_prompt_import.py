@@ -14,7 +14,7 @@ from mapgpt_cli.agent.observations import ImageRef, PlaceObservation
 from mapgpt_cli.agent.prompt_import import import_official
 from mapgpt_cli.agent.prompt_template import template_from_data
 from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, build_prompt
-from mapgpt_cli.agent.task_description import PromptConfig
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase
@@ -37,7 +37,7 @@ def _image(place_id: int, path: Path) -> ImageRef:
 @pytest.mark.parametrize("output", ["text", "json"])
 def test_the_imported_template_words_each_step_as_the_manager_does(scan, episode, output: str) -> None:
     template = template_from_data(import_official(SHAPE), "imported")
-    config = PromptConfig(output=output, template=template)
+    config = MapGPTOptions(output=output)
     manager = _manager()
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     start = episode.start_viewpoint
@@ -89,6 +89,7 @@ def test_the_imported_template_words_each_step_as_the_manager_does(scan, episode
             candidates=views,
             history=history,
             image_loader=_image,
+            template=template,
         )
         content = prompt.messages[1]["content"]
         assert prompt.messages[0]["content"] == nav_input["task_description"]

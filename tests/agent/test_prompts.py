@@ -23,7 +23,8 @@ from mapgpt_cli.agent.prompts import (
     build_prompt,
     option_label,
 )
-from mapgpt_cli.agent.task_description import PromptConfig, task_description
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.task_description import task_description
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.data.captions import SceneCaption
 from mapgpt_cli.data.episodes import load_episodes
@@ -76,7 +77,7 @@ class Walk:
         self.sim.move_to(viewpoint)
         self._observe()
 
-    def prompt(self, config: PromptConfig, **kwargs):
+    def prompt(self, config: MapGPTOptions, **kwargs):
         return build_prompt(
             config,
             instruction=self.episode.instruction,
@@ -101,7 +102,7 @@ def _user_text(prompt) -> str:
 
 
 def test_task_description_explains_every_input_and_output():
-    r2r = task_description(PromptConfig(dataset="r2r"))
+    r2r = task_description(MapGPTOptions(dataset="r2r"))
     for name in (
         "'Instruction'",
         "'History'",
@@ -118,10 +119,10 @@ def test_task_description_explains_every_input_and_output():
     ):
         assert name in r2r, name
     assert "step after another" in r2r and "Surroundings" not in r2r
-    reverie = task_description(PromptConfig(dataset="reverie", observations="text"))
+    reverie = task_description(MapGPTOptions(dataset="reverie", observations="text"))
     assert "'Surroundings'" in reverie and "ignore that part" in reverie
     assert "'Distance'" not in reverie and "Image i" not in reverie
-    bare = task_description(PromptConfig(map_mode="none", planning="none", output="json"))
+    bare = task_description(MapGPTOptions(map_mode="none", planning="none", output="json"))
     for absent in ("'Trajectory'", "'Map'", "'Supplementary Info'", "'Previous Planning'", "'new_planning'"):
         assert absent not in bare, absent
     assert "JSON" in bare and "'action'" in bare
@@ -129,7 +130,7 @@ def test_task_description_explains_every_input_and_output():
 
 def test_first_step_prompt_has_the_paper_sections(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 0)
-    prompt = walk.prompt(PromptConfig(observations="text"))
+    prompt = walk.prompt(MapGPTOptions(observations="text"))
     text = _user_text(prompt)
     assert prompt.messages[0] == {"role": "system", "content": prompt.sections["task"]}
     assert text.startswith(
@@ -161,18 +162,18 @@ def test_first_step_prompt_has_the_paper_sections(scan, episode, data_dir):
 
 def test_stop_is_offered_from_stop_after(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 3)
-    prompt = walk.prompt(PromptConfig(observations="text"))
+    prompt = walk.prompt(MapGPTOptions(observations="text"))
     assert prompt.stop_allowed and prompt.options[0].is_stop
     assert prompt.sections["action_options"].splitlines()[0] == "A. stop"
     assert len(prompt.options) == len(walk.views) + 1
-    early = walk.prompt(PromptConfig(observations="text", stop_after=4))
+    early = walk.prompt(MapGPTOptions(observations="text", stop_after=4))
     assert not early.stop_allowed and all(not o.is_stop for o in early.options)
-    assert walk.prompt(PromptConfig(observations="text", stop_after=0)).stop_allowed
+    assert walk.prompt(MapGPTOptions(observations="text", stop_after=0)).stop_allowed
 
 
 def test_history_trajectory_map_and_supplementary_after_moves(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 2)
-    prompt = walk.prompt(PromptConfig(observations="text"), previous_planning="Go past the bar, then left.")
+    prompt = walk.prompt(MapGPTOptions(observations="text"), previous_planning="Go past the bar, then left.")
     topo = walk.topo
     p1, p2 = topo.place_id(episode.gt_path[1]), topo.place_id(episode.gt_path[2])
     history = prompt.sections["history"]
@@ -187,10 +188,10 @@ def test_history_trajectory_map_and_supplementary_after_moves(scan, episode, dat
 
 def test_map_ablations(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 2)
-    none = walk.prompt(PromptConfig(observations="text", map_mode="none"))
+    none = walk.prompt(MapGPTOptions(observations="text", map_mode="none"))
     assert not {"trajectory", "map", "supplementary"} & set(none.sections)
     assert "Map:" not in _user_text(none) and "Trajectory:" not in _user_text(none)
-    coord = walk.prompt(PromptConfig(observations="text", map_mode="coordinate"))
+    coord = walk.prompt(MapGPTOptions(observations="text", map_mode="coordinate"))
     lines = coord.sections["map"].splitlines()
     assert len(lines) == len(walk.topo) and lines[0] == "Place 0 is at x=0.0, y=0.0, z=0.0"
     assert all(re.fullmatch(r"Place \d+ is at x=-?\d+\.\d, y=-?\d+\.\d, z=-?\d+\.\d", line) for line in lines)
@@ -199,10 +200,10 @@ def test_map_ablations(scan, episode, data_dir):
 
 def test_planning_ablations(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 3)
-    none = walk.prompt(PromptConfig(observations="text", planning="none"))
+    none = walk.prompt(MapGPTOptions(observations="text", planning="none"))
     assert "previous_planning" not in none.sections and "New Planning" not in none.sections["task"]
     assert all(len(o.path) <= 1 for o in none.options)
-    action = walk.prompt(PromptConfig(observations="text", planning="action"))
+    action = walk.prompt(MapGPTOptions(observations="text", planning="action"))
     jumps = [o for o in action.options if len(o.path) > 1]
     assert {o.place_id for o in jumps} == set(walk.topo.supplementary_ids())
     here = walk.sim.state.viewpoint
@@ -216,13 +217,13 @@ def test_planning_ablations(scan, episode, data_dir):
 
 def test_json_output_asks_for_a_schema_limited_to_the_labels(scan, episode, data_dir):
     walk = _walk(scan, episode, data_dir, 3)
-    prompt = walk.prompt(PromptConfig(observations="text", output="json"))
+    prompt = walk.prompt(MapGPTOptions(observations="text", output="json"))
     assert prompt.response_format == "json_schema"
     schema = prompt.json_schema["schema"]
     assert schema["required"] == ["thought", "distance", "new_planning", "action"]
     assert schema["properties"]["action"]["enum"] == list(prompt.labels)
     assert "JSON" in prompt.sections["task"]
-    assert walk.prompt(PromptConfig(observations="text")).response_format == "text"
+    assert walk.prompt(MapGPTOptions(observations="text")).response_format == "text"
 
 
 def test_reverie_prompt_has_surroundings(data_dir):
@@ -230,7 +231,7 @@ def test_reverie_prompt_has_surroundings(data_dir):
     scan = load_scan(data_dir, episode.scan)
     source = ObservationSource(data_dir, episode.scan)
     walk = Walk(scan, episode, source)
-    config = PromptConfig(dataset="reverie", observations="text", output="json")
+    config = MapGPTOptions(dataset="reverie", observations="text", output="json")
     prompt = walk.prompt(config, surroundings=source.surroundings(episode.start_viewpoint))
     text = _user_text(prompt)
     assert f"Surroundings: {prompt.sections['surroundings']}\n" in text
@@ -311,7 +312,7 @@ def _image_parts(prompt):
 def test_images_are_labelled_and_embedded_as_data_uris(scan, episode, data_dir, tmp_path):
     _write_images(tmp_path, scan, episode.gt_path)
     walk = _walk(scan, episode, data_dir, 2, images_dir=tmp_path)
-    prompt = walk.prompt(PromptConfig(observations="images"))
+    prompt = walk.prompt(MapGPTOptions(observations="images"))
     labels, images = _image_parts(prompt)
     # Every place with an observation gets its image: all but the start, which was never a candidate here.
     with_image = [i for i in range(len(walk.topo)) if walk.topo.observation(i) is not None]
@@ -337,7 +338,7 @@ def test_image_budget_keeps_candidates_first_then_recent_supplementary(scan, epi
     assert len(supp) >= 2
     newest_supp = max(supp, key=lambda i: (walk.topo.last_seen_step(i), i))
     limit = len(cand_ids) + 1
-    prompt = walk.prompt(PromptConfig(observations="images", image_limit=limit))
+    prompt = walk.prompt(MapGPTOptions(observations="images", image_limit=limit))
     shown = sorted(img.place_id for img in prompt.images)
     assert shown == sorted([*cand_ids, newest_supp])
     assert len(_image_parts(prompt)[1]) == limit
@@ -353,20 +354,20 @@ def test_image_budget_keeps_candidates_first_then_recent_supplementary(scan, epi
 def test_image_budget_smaller_than_candidates_never_forces_a_stop(scan, episode, data_dir, tmp_path):
     _write_images(tmp_path, scan, episode.gt_path)
     walk = _walk(scan, episode, data_dir, 2, images_dir=tmp_path)
-    prompt = walk.prompt(PromptConfig(observations="images", image_limit=1))
+    prompt = walk.prompt(MapGPTOptions(observations="images", image_limit=1))
     assert [img.place_id for img in prompt.images] == [walk.views[0].place_id]
     assert not prompt.stop_allowed and len(prompt.options) == len(walk.views)
     second = walk.views[1]
     assert (
         f"Place {second.place_id}: {walk.topo.observation(second.place_id).text}" in prompt.sections["action_options"]
     )
-    none = walk.prompt(PromptConfig(observations="images", image_limit=0))
+    none = walk.prompt(MapGPTOptions(observations="images", image_limit=0))
     assert none.images == () and isinstance(none.messages[1]["content"], str)
 
 
 def test_text_beyond_the_image_budget_follows_the_object_source(scan, episode, data_dir, tmp_path):
     _write_images(tmp_path, scan, episode.gt_path)
-    config = PromptConfig(observations="images", image_limit=1)
+    config = MapGPTOptions(observations="images", image_limit=1)
     rows = {}
     for objects in ("annotations", "captions", "none"):
         walk = _walk(scan, episode, data_dir, 2, images_dir=tmp_path, objects=objects)
@@ -382,14 +383,14 @@ def test_text_beyond_the_image_budget_follows_the_object_source(scan, episode, d
 def test_missing_image_names_the_file(scan, episode, data_dir, tmp_path):
     walk = _walk(scan, episode, data_dir, 0, images_dir=tmp_path)
     with pytest.raises(DataError, match=re.escape(str(tmp_path / episode.scan / episode.start_viewpoint))):
-        walk.prompt(PromptConfig(observations="images"))
+        walk.prompt(MapGPTOptions(observations="images"))
 
 
 def test_bad_config_is_a_config_error():
     with pytest.raises(ConfigError, match="map mode"):
-        PromptConfig(map_mode="grid")
+        MapGPTOptions(map_mode="grid")
     with pytest.raises(ConfigError, match="planning"):
-        PromptConfig(planning="greedy")
+        MapGPTOptions(planning="greedy")
 
 
 def test_option_labels_go_past_z():

@@ -19,7 +19,8 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.mapgpt import MapGPTAgent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.data.episodes import Episode, load_episodes
 from mapgpt_cli.errors import FatalLLMError
 from mapgpt_cli.llm.batch import BatchClient, BatchInfo
@@ -62,7 +63,7 @@ def _open_store(run_dir: Path, data_dir: Path) -> RunStore:
 async def _direct(data_dir: Path, episodes: list[Episode], spec: ModelSpec, base_url: str, run_dir: Path) -> None:
     store = _open_store(run_dir, data_dir)
     client = ChatClient(base_url, **FAST)
-    agent = MapGPTAgent(MapGPTConfig.for_model(spec, data_dir), client, spec)
+    agent = MapGPTAgent(MapGPTOptions().for_model(spec), client, spec, data_dir=data_dir)
     try:
         await run_episodes(agent, episodes, store, data_dir=data_dir, max_concurrency=4)
     finally:
@@ -95,7 +96,7 @@ async def _batched(
         **backend_kw,
     )
     priced = batch_priced(spec)
-    agent = MapGPTAgent(MapGPTConfig.for_model(priced, data_dir), backend, priced)
+    agent = MapGPTAgent(MapGPTOptions().for_model(priced), backend, priced, data_dir=data_dir)
     try:
         await run_episodes(agent, episodes, store, data_dir=data_dir, max_concurrency=len(episodes), tracker=backend)
     finally:

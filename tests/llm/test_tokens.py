@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mapgpt_cli.agent.task_description import PromptConfig, task_description
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.task_description import task_description
 from mapgpt_cli.llm.tokens import (
     CL100K,
     O200K,
@@ -60,7 +61,7 @@ def test_a_real_system_message_is_pinned() -> None:
     # Regression values of bpe-openai's two tables on the R2R image-mode task description
     # (2319 characters): about 4.6 characters a token, as OpenAI quotes for English. A change
     # here means the tables or the prompt changed; the cookbook test above anchors the tables.
-    text = task_description(PromptConfig())
+    text = task_description(MapGPTOptions())
     assert len(text) == 2319
     assert (count_text_tokens(text, O200K), count_text_tokens(text, CL100K)) == (502, 503)
 

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.baselines import OracleAgent, RandomAgent
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.mapgpt import MapGPTAgent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.data.episodes import Episode, load_episodes
 from mapgpt_cli.llm import ChatRequest, ChatResponse
 from mapgpt_cli.runs.manifest import build_manifest
@@ -102,8 +103,8 @@ def write_run(
     elif agent == "random":
         runner_agent = RandomAgent(seed=0)
     else:
-        config = MapGPTConfig(model="gpt-4", data_dir=data_dir, dataset=dataset, observations="text", map_mode=map_mode)
-        runner_agent = RecordingMapGPT(config, GreedyBackend(data_dir, garbled_step))
+        options = MapGPTOptions(dataset=dataset, observations="text", map_mode=map_mode)
+        runner_agent = RecordingMapGPT(options, GreedyBackend(data_dir, garbled_step), data_dir=data_dir, model="gpt-4")
     config = {"dataset": dataset, "split": split, "subset_seed": 0, "max_steps": 15, "llm": agent}
     manifest = build_manifest(config, {"limit": None, "episodes": ids, "count": len(ids)}, data_dir, {})
     store = RunStore.open(out, manifest)

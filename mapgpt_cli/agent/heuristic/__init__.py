@@ -3,8 +3,10 @@
 It is a chat backend: it reads only the request's messages (so it proves the prompt carries
 enough to navigate), and replies in the format an LLM would ("Thought: ...\nNew Planning:
 ...\nAction: B", or a JSON object when the request asks for one). Per step it
-1. reads the prompt back: instruction, history, trajectory, map, supplementary places,
-   surroundings, previous planning and the lettered options;
+1. reads what the prompt shows: instruction, history, trajectory, map, supplementary places,
+   surroundings, previous planning and the lettered options, from the parts the prompt builder
+   keeps (`view_of`: any template's wording), or parsed back from the built-in wording's text
+   (`read_prompt`: a prompt that arrives as messages only);
 2. reads the instruction: clauses with their direction cues and landmarks (R2R), or the
    target object and where it is (REVERIE), matched against the object names the prompt shows;
 3. stops when the target is in view (REVERIE) or the route looks done (R2R), else scores each
@@ -27,14 +29,15 @@ from mapgpt_cli.agent.heuristic.instructions import (
 )
 from mapgpt_cli.agent.heuristic.lexicon import ObjectName, content_stems, object_names, scene_stems, stem
 from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy, HeuristicState
-from mapgpt_cli.agent.heuristic.prompt_reader import PastStep, PromptOption, PromptView, read_prompt
-from mapgpt_cli.agent.heuristic.reply import HeuristicBackend, heuristic_agent, reply_for
+from mapgpt_cli.agent.heuristic.prompt_reader import PastStep, PromptOption, PromptView, read_prompt, view_of
+from mapgpt_cli.agent.heuristic.reply import HeuristicAgent, HeuristicBackend, heuristic_agent, reply_for, reply_to
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 
 __all__ = [
     "MODEL_NAME",
     "Choice",
     "Clause",
+    "HeuristicAgent",
     "HeuristicBackend",
     "HeuristicPolicy",
     "HeuristicState",
@@ -50,8 +53,10 @@ __all__ = [
     "object_names",
     "read_prompt",
     "reply_for",
+    "reply_to",
     "scene_stems",
     "split_clauses",
     "stem",
     "target_stems",
+    "view_of",
 ]

@@ -1,4 +1,9 @@
-"""Reading a MapGPT prompt back into its parts: options, history, map, supplementary places."""
+"""What the heuristic sees of a MapGPT prompt: its parts as data (`view_of`), or read back from its text.
+
+`view_of` takes the parts the prompt builder keeps (agent/prompt_parts.py), so any template's
+wording drives the heuristic alike; `read_prompt` parses the built-in wording back from the
+messages, for a prompt that arrives as text only (a loopback server, a hand-written prompt).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mapgpt_cli.agent.action_options import parse_action_options
+from mapgpt_cli.agent.prompt_parts import ShownMove
+from mapgpt_cli.agent.prompts import Prompt
 from mapgpt_cli.llm.messages import message_text
 
 # -- reading the prompt ---------------------------------------------------------------
@@ -159,8 +166,7 @@ def read_prompt(messages: Sequence[Mapping[str, Any]]) -> PromptView:
     if "trajectory" in sections:
         trajectory = tuple(int(t) for t in re.findall(r"\d+", sections["trajectory"])) or (0,)
     else:
-        # Without a map the history is the only record of where the agent has been.
-        trajectory = (0, *(place for s in history for place in (*s.via, s.place_id)))
+        trajectory = _trajectory_from_history(history)
     connections: dict[int, tuple[int, ...]] = {}
     for line in sections.get("map", "").splitlines():
         match = _CONNECTION.match(line.strip())
@@ -184,4 +190,56 @@ def read_prompt(messages: Sequence[Mapping[str, Any]]) -> PromptView:
         surroundings=sections.get("surroundings"),
         previous_planning=sections.get("previous_planning"),
         has_planning="previous_planning" in sections,
+    )
+
+
+# -- the prompt's parts as data ---------------------------------------------------------
+
+
+def _concept_words(move: ShownMove) -> str:
+    """The direction as the text reader takes it: 'turn left to' -> 'turn left'; a planning jump -> 'go'."""
+    return "go" if move.jump else move.direction.removesuffix(" to").strip()
+
+
+def _trajectory_from_history(history: Sequence[PastStep]) -> tuple[int, ...]:
+    """Without a map the history is the only record of where the agent has been."""
+    return (0, *(place for s in history for place in (*s.via, s.place_id)))
+
+
+def view_of(prompt: Prompt) -> PromptView | None:
+    """The prompt's parts as the heuristic reads them, whatever the wording; None for a prompt without parts."""
+    parts = prompt.parts
+    if parts is None:
+        return None
+    options = []
+    for option in prompt.options:
+        move = option.shown
+        if move is None:
+            options.append(PromptOption(label=option.label, text=option.text.strip(), is_stop=True))
+            continue
+        options.append(
+            PromptOption(
+                label=option.label,
+                text=option.text.strip(),
+                direction=_concept_words(move),
+                place_id=move.place_id,
+                via=move.via,
+                description=move.description,
+            )
+        )
+    history = tuple(
+        PastStep(step, _concept_words(move), move.place_id, move.via, move.description) for step, move in parts.history
+    )
+    return PromptView(
+        dataset=parts.dataset,
+        instruction=parts.instruction.strip(),
+        step=parts.step,
+        options=tuple(options),
+        history=history,
+        trajectory=parts.trajectory or _trajectory_from_history(history),
+        connections=dict(parts.connections or ()),
+        supplementary=dict(parts.supplementary or ()),
+        surroundings=None if parts.surroundings is None else parts.surroundings.strip(),
+        previous_planning=None if parts.previous_planning is None else parts.previous_planning.strip(),
+        has_planning=parts.previous_planning is not None,
     )

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy
-from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt
+from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt, view_of
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
-from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
+from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTPolicy
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.prompts import Prompt
+from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
+from mapgpt_cli.sim.scan import Scan
 
 # -- the reply ------------------------------------------------------------------------
 
@@ -53,8 +57,12 @@ def reply_for(
     response_format: str = "text",
     json_schema: Mapping[str, Any] | None = None,
 ) -> str:
-    """The heuristic's reply to one prompt, in the prompt's output format."""
-    view = read_prompt(messages)
+    """The heuristic's reply to one prompt read back from its messages, in the prompt's output format."""
+    return reply_to(read_prompt(messages), response_format=response_format, json_schema=json_schema)
+
+
+def reply_to(view: PromptView, *, response_format: str = "text", json_schema: Mapping[str, Any] | None = None) -> str:
+    """The heuristic's reply to what a prompt shows, in the prompt's output format."""
     if not view.options:
         return "Thought: The prompt offers no options.\nAction: A"
     policy = HeuristicPolicy(view)
@@ -77,11 +85,23 @@ def reply_for(
 
 
 class HeuristicBackend:
-    """A chat backend that answers MapGPT prompts with the heuristic; no network, no tokens."""
+    """A chat backend that answers MapGPT prompts with the heuristic; no network, no tokens.
+
+    With `prompt_of` (the policy's last prompt) it reads that prompt's parts, so any template's
+    wording works; without it, or for a prompt without parts, it reads the messages' text back.
+    """
+
+    def __init__(self, prompt_of: Callable[[], Prompt | None] | None = None) -> None:
+        self.prompt_of = prompt_of
+
+    def _view(self, request: ChatRequest) -> PromptView:
+        prompt = self.prompt_of() if self.prompt_of is not None else None
+        view = view_of(prompt) if prompt is not None and prompt.messages == request.messages else None
+        return view if view is not None else read_prompt(request.messages)
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         started = time.perf_counter()
-        text = reply_for(request.messages, response_format=request.response_format, json_schema=request.json_schema)
+        text = reply_to(self._view(request), response_format=request.response_format, json_schema=request.json_schema)
         return ChatResponse(
             text=text,
             prompt_tokens=None,
@@ -94,9 +114,19 @@ class HeuristicBackend:
         )
 
 
-def heuristic_agent(data_dir: Path, dataset: str, **prompt_overrides: Any) -> MapGPTAgent:
-    """MapGPTAgent on the heuristic backend: text observations and text output unless overridden."""
+class HeuristicAgent(MapGPTAgent):
+    """MapGPTAgent answered by the heuristic: each episode's policy reads the parts of the prompts it builds."""
+
+    def start_episode(self, episode: Episode, scan: Scan) -> MapGPTPolicy:
+        policy = super().start_episode(episode, scan)
+        policy.backend = HeuristicBackend(lambda: policy.last_prompt)
+        return policy
+
+
+def heuristic_agent(data_dir: Path, dataset: str = "r2r", **given: Any) -> HeuristicAgent:
+    """The heuristic agent: MapGPT's prompts (text observations and text output unless given) answered by rule."""
     values: dict[str, Any] = {"observations": "text", "output": "text"}
-    values.update({k: v for k, v in prompt_overrides.items() if v is not None})
-    config = MapGPTConfig(model=MODEL_NAME, data_dir=Path(data_dir), dataset=dataset, **values)
-    return MapGPTAgent(config, HeuristicBackend())
+    values.update({k: v for k, v in given.items() if v is not None})
+    return HeuristicAgent(
+        MapGPTOptions(dataset=dataset, **values), HeuristicBackend(), data_dir=Path(data_dir), model=MODEL_NAME
+    )
