@@ -13,7 +13,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "mapgpt_cli"
 NAMES = {"mapgpt", "heuristic", "oracle", "random", "stop", "navgpt"}
 # The registry declares the names; an agent's own modules may use its words. MapGPT's parse and
-# agent modules compare "stop" as the stop action and the --image-overflow mode, not as an agent.
+# agent and options modules compare "stop" as the stop action and the --image-overflow mode, not as an agent.
 ALLOWED = {
     "plugins.py",
     "agent/registry.py",
@@ -21,6 +21,7 @@ ALLOWED = {
     "agent/builtins.py",
     "agent/baselines.py",
     "agent/mapgpt.py",
+    "agent/mapgpt_options.py",
     "agent/parse.py",
 }
 ALLOWED_DIRS = (
@@ -71,3 +72,47 @@ def test_no_agent_name_is_compared_outside_the_registry_and_the_agents_own_modul
         offenders += [f"{relative}:{line}: {name!r}" for line, name in name_comparisons(source)]
         offenders += [f"{relative}: {word}" for word in ("BASELINE_LLMS", "is_baseline") if word in source]
     assert not offenders, "ask the agent's spec instead:\n" + "\n".join(offenders)
+
+
+# MapGPT's own modules: its options, policy, prompt builder and wording, and the heuristic on top of them.
+MAPGPT_MODULES = (
+    "mapgpt_cli.agent.mapgpt",  # mapgpt.py and mapgpt_options.py
+    "mapgpt_cli.agent.prompts",
+    "mapgpt_cli.agent.prompt_parts",
+    "mapgpt_cli.agent.task_description",
+    "mapgpt_cli.agent.heuristic",
+)
+
+
+def mapgpt_imports(source: str) -> list[tuple[int, str]]:
+    """(line, module) of every import of MapGPT's own modules in `source`, deferred imports included."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        hits = [n for n in names if n.startswith(MAPGPT_MODULES)]
+        if hits:
+            found.append((node.lineno, hits[0]))
+    return found
+
+
+def test_the_import_scan_sees_each_form() -> None:
+    source = (
+        "from mapgpt_cli.agent.mapgpt_options import MapGPTOptions\n"
+        "import mapgpt_cli.agent.prompts\n"
+        "from mapgpt_cli.agent import mapgpt\n"
+        "from mapgpt_cli.agent.spec import OfflinePrompt\n"
+        "def f():\n    from mapgpt_cli.agent.heuristic.reply import reply_to\n"
+    )
+    assert [line for line, _ in mapgpt_imports(source)] == [1, 2, 3, 6]
+
+
+def test_runs_imports_nothing_of_mapgpt_and_asks_the_spec_instead() -> None:
+    offenders = []
+    for path in sorted((PACKAGE / "runs").rglob("*.py")):
+        relative = path.relative_to(PACKAGE).as_posix()
+        offenders += [f"{relative}:{line}: {module}" for line, module in mapgpt_imports(path.read_text("utf-8"))]
+    assert not offenders, "go through the agent's spec (agent/spec.py) instead:\n" + "\n".join(offenders)

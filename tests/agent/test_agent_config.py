@@ -90,3 +90,27 @@ def test_a_sweep_grids_agents_and_their_options(tmp_path) -> None:
     assert [c.config.agent.agent_name for c in both] == ["mapgpt", "heuristic"]
     with pytest.raises(ConfigError, match="sweep cell agent.moves-x: --agent-option moves=x"):
         build_spec(None, {"out": tmp_path, "agent": "random"}, grid=["agent.moves=x"]).cells()
+
+
+def test_mapgpt_takes_its_flag_fields_from_the_run_flags_and_not_from_agent_options() -> None:
+    with pytest.raises(
+        ConfigError, match=r"agent mapgpt takes map_mode from --map; its options: temperature"
+    ) as caught:
+        AgentConfig(llm="gpt-4o", agent_options=("map_mode=none",))
+    assert "\n" not in str(caught.value)
+    # The options instance holds the --agent-option values; the run's flags fill the rest when it is built.
+    assert options_of(AgentConfig(llm="gpt-4o", agent_options=("temperature=0.5",))).temperature == 0.5
+
+
+def test_mapgpt_options_are_the_model_defaults_then_the_run_flags_then_the_agent_options() -> None:
+    from mapgpt_cli.agent.mapgpt_options import run_options
+    from mapgpt_cli.choices import MapMode, Output
+    from mapgpt_cli.llm.models import resolve_model
+
+    spec = resolve_model("gpt-4o")
+    agent = AgentConfig(llm="gpt-4o", map_mode=MapMode.NONE, output=Output.TEXT, agent_options=("temperature=0.3",))
+    run = RunConfig(agent=agent)
+    options = run_options(run, options_of(run.agent), spec)
+    assert (options.map_mode, options.output, options.temperature) == ("none", "text", 0.3)
+    assert (options.observations, options.image_limit) == (spec.observations, spec.image_limit)  # the model's
+    assert options.dataset == "r2r" and options.planning == "adaptive" and options.max_tokens == 1000

@@ -23,9 +23,9 @@ from mapgpt_cli.agent.heuristic import (
 )
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.mapgpt import MapGPTAgent
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompts import render_user_text
-from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.task_description import task_description
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.eval.metrics import score_episode

@@ -10,11 +10,11 @@ from typing import Any
 
 import pytest
 
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.observations import ImageRef, PlaceObservation
 from mapgpt_cli.agent.prompt_import import import_official
 from mapgpt_cli.agent.prompt_template import template_from_data
 from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, build_prompt
-from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.sim.simulator import Simulator, direction_phrase

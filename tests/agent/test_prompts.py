@@ -8,6 +8,7 @@ import re
 import pytest
 from PIL import Image
 
+from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.observations import (
     MAX_OBJECTS_PER_VIEW,
     NO_DESCRIPTION,
@@ -23,7 +24,6 @@ from mapgpt_cli.agent.prompts import (
     build_prompt,
     option_label,
 )
-from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
 from mapgpt_cli.agent.task_description import task_description
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.data.captions import SceneCaption
