@@ -63,10 +63,19 @@ def test_a_run_records_the_templates_sha256_and_a_resume_refuses_another(tmp_pat
     assert again.exit_code != 0 and "prompts_sha256" in str(again.exception)
 
 
-def test_the_heuristic_refuses_a_template(tmp_path: Path) -> None:
-    template = _import(tmp_path)
-    result = runner.invoke(app, ["run", "--split", "demo", "--llm", "heuristic", "--prompts", str(template)])
-    assert result.exit_code != 0 and "--prompts" in str(result.exception)
+def test_the_heuristic_follows_a_template_to_the_same_replies(tmp_path: Path) -> None:
+    template = _import(tmp_path)  # the official wording: other headers, options as a Python list
+    replies, prompts = [], []
+    for name, extra in (("builtin", []), ("official", ["--prompts", str(template)])):
+        out = tmp_path / name
+        args = ["run", "--split", "demo", "--agent", "heuristic", "--quiet", "--out", str(out), *extra]
+        result = runner.invoke(app, args, catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+        lines = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+        replies.append([[step["raw_reply"] for step in line["steps"]] for line in lines])
+        prompts.append(lines[0]["steps"][0]["prompt"]["action_options"])
+    assert replies[0] == replies[1] and all(replies[0])
+    assert prompts[1].startswith("['A) ") and not prompts[0].startswith("[")
 
 
 def test_show_says_what_the_runs_first_request_sends() -> None:
