@@ -82,12 +82,25 @@ class _StepLineRequired(TypedDict):
     error: Annotated[str | None, "the API error that ended the episode"]
 
 
+class _ModelCallRequired(TypedDict):
+    request_sha256: Annotated[str, "sha256 of what the request asked (its messages and reply format, not the model)"]
+    reply: Annotated[str, "the reply's text as received"]
+
+
+class ModelCall(_ModelCallRequired, total=False):
+    """One model call of a step, in order: what `mapgpt fork` answers the agent's calls with."""
+
+    temperature: Annotated[float, "the sampling temperature; only when above 0"]
+
+
 class StepLine(_StepLineRequired, total=False):
     """One StepRecord (agent/base.py) as an episode line holds it."""
 
     cached_prompt_tokens: Annotated[int | None, "of prompt_tokens, served from the provider's prompt cache"]
     reasoning_tokens: Annotated[int, "of completion_tokens, a reasoning model's hidden thinking; only when reported"]
     extra: Annotated[JsonObject, "the agent's own fields of this step (JSON values); only when it set some"]
+    model_calls: Annotated[list[ModelCall], "every model call of the step, in order; absent when it asked none"]
+    replayed: Annotated[bool, "true for a fork's step replayed from its parent's log (nothing was sent); only then"]
 
 
 class MetricsLine(TypedDict):
@@ -124,6 +137,14 @@ class Tokens(_TokensRequired, total=False):
     reasoning: Annotated[int, "of completion, hidden reasoning; only when a model reported some"]
 
 
+class ForkNote(TypedDict):
+    """The run a forked episode branched from, and where."""
+
+    parent_run: Annotated[str, "the parent run directory, as given to `mapgpt fork`"]
+    parent_config_digest: Annotated[str, "the parent's config_digest"]
+    at_step: Annotated[int, "the steps replayed from the parent before the fork's configuration decided (--at)"]
+
+
 class _EpisodeRecordRequired(TypedDict):
     instr_id: Annotated[str, "the episode's id (path id and instruction index)"]
     scan: Annotated[str, "the Matterport3D scan"]
@@ -148,6 +169,7 @@ class EpisodeRecord(_EpisodeRecordRequired, total=False):
 
     schema_version: Annotated[int, "the record's format; absent in version 1"]
     ended_by: Annotated[str, '"image_limit" when --image-overflow stop ended the episode; only then']
+    fork: Annotated[ForkNote, "the parent run and fork step of a `mapgpt fork` episode; only then"]
 
 
 # -- manifest.json --------------------------------------------------------------------------------
@@ -215,6 +237,7 @@ class RunIdentity(TypedDict, total=False):
     captions_file: Annotated[str | None, "--captions-file"]
     episodes_file_sha256: Annotated[str, "sha256 of --episodes-file, so other contents under one path are refused"]
     prompts_sha256: Annotated[str, "sha256 of --prompts-file, so an edited template is refused"]
+    fork: Annotated[JsonObject, "a fork's parent_config_digest and at_step, so a resume forks the same way"]
 
 
 class _ManifestRequired(TypedDict):
@@ -244,6 +267,7 @@ class Manifest(_ManifestRequired, total=False):
     episodes_file: Annotated[FileRecord, "--episodes-file"]
     prompts: Annotated[FileRecord, "--prompts-file"]
     request: Annotated[JsonObject, "where each request parameter's fallback ladder ended"]
+    fork: Annotated[ForkNote, "the run `mapgpt fork` branched from and the step it branched at; only for a fork"]
 
 
 # -- summary.json ---------------------------------------------------------------------------------

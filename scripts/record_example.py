@@ -6,6 +6,11 @@ prompt shows, and writes "Thought / Distance / New Planning / Action" text the w
 The runs use the packaged demo house (`--split demo`), so they need no data folder; the cache
 lets anyone (and CI) reproduce them exactly with `--cache read-only` and no server.
 
+A second policy, `scripted-gpt-patient` on a second loopback server, walks the R2R episodes too
+(`run-r2r-patient`): it stops only when it sees the goal or three steps past the route's end.
+`fork-r2r-patient-at2` is `mapgpt fork` of `run-r2r` at step 2 onto that policy: the worked
+example of docs/analysis.md, replayed like the runs (its first two steps come from run-r2r's log).
+
 A third run shows the views as images (`run-r2r-images`): they are rendered small from the
 packaged demo skyboxes and the views of the walked viewpoints are shipped in `images/`, since the
 cache key hashes the image bytes.
@@ -34,6 +39,10 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO / "examples" / "scripted-gpt"
 DEFAULT_PORT = 18571
 MODEL = "openai:scripted-gpt"
+PATIENT_MODEL = "openai:scripted-gpt-patient"  # the second policy, served one port up
+PATIENT_RUN = "run-r2r-patient"
+FORK_RUN = "fork-r2r-patient-at2"
+FORK_AT = "2"
 CACHE_FILE = "responses.sqlite"
 RUN_ARGS_FILE = "run_args.json"
 # Fixed episodes of the demo house: different routes, rooms and target objects.
@@ -75,6 +84,7 @@ _DIRECTION_CUES = {
 }
 # When nothing it looks for is in view, it still stops once the route should be over.
 R2R_EXTRA_STEPS = 1  # beyond one step per clause of the instruction
+PATIENT_EXTRA_STEPS = 3  # the patient policy's
 REVERIE_STEP_BUDGET = 8
 
 
@@ -150,7 +160,12 @@ def _join(items: list[str]) -> str:
     return ", ".join(items[:-1]) + " and " + items[-1]
 
 
-def scripted_gpt_reply(request: dict[str, Any]) -> str:
+def patient_gpt_reply(request: dict[str, Any]) -> str:
+    """The second policy: as scripted_gpt_reply, but it walks on longer before it stops unseen."""
+    return scripted_gpt_reply(request, extra_steps=PATIENT_EXTRA_STEPS)
+
+
+def scripted_gpt_reply(request: dict[str, Any], extra_steps: int = R2R_EXTRA_STEPS) -> str:
     """A GPT-style answer to one MapGPT prompt, chosen by matching the instruction against what is seen."""
     text = _user_text(request)
     options = parse_action_options(text)
@@ -178,7 +193,7 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
         _objects("includes " + _section(text, "Surroundings")) if reverie else _objects(here_view), goal_words
     )
     clauses = len([c for c in re.split(r"[.,;!?]|\bthen\b|\band\b", instruction) if c.strip()])
-    out_of_route = step >= (REVERIE_STEP_BUDGET if reverie else clauses + R2R_EXTRA_STEPS)
+    out_of_route = step >= (REVERIE_STEP_BUDGET if reverie else clauses + extra_steps)
     dead_end = all(option == "stop" for _, option in options)
     if stop is not None and (seen_here or out_of_route or dead_end):
         if seen_here:
@@ -255,7 +270,7 @@ def scripted_gpt_reply(request: dict[str, Any]) -> str:
 # -- recording --------------------------------------------------------------------------------
 
 
-def run_args(dataset: str, base_url: str) -> list[str]:
+def run_args(dataset: str, base_url: str, model: str = MODEL) -> list[str]:
     """The `mapgpt run` arguments of one example run (without --out, --cache and --cache-dir)."""
     return [
         "run",
@@ -264,7 +279,7 @@ def run_args(dataset: str, base_url: str) -> list[str]:
         "--dataset",
         dataset,
         "--llm",
-        MODEL,
+        model,
         "--base-url",
         base_url,
         "--episodes",
@@ -279,6 +294,11 @@ def image_run_args(base_url: str, images: str) -> list[str]:
     args = run_args("r2r", base_url)
     args[args.index("--episodes") + 1] = ",".join(IMAGE_EPISODES)
     return [*args, "--observations", "images", "--images", images, "--image-limit", IMAGE_LIMIT]
+
+
+def fork_args(parent: str, base_url: str) -> list[str]:
+    """`mapgpt fork` of the parent run at step 2 onto the patient policy (without --out and the cache flags)."""
+    return ["fork", parent, "--at", FORK_AT, "--all", "--llm", PATIENT_MODEL, "--base-url", base_url]
 
 
 def render_args(out: Path, viewpoints: list[str] | None = None) -> list[str]:
@@ -343,7 +363,7 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
     if out.exists() and any(out.iterdir()):
         if not force:
             raise SystemExit(f"error: {out} already holds an example; pass --force to record it again")
-        for name in ("cache", "run-r2r", "run-reverie", IMAGE_RUN, IMAGES_DIR, RUN_ARGS_FILE):
+        for name in ("cache", "run-r2r", "run-reverie", PATIENT_RUN, FORK_RUN, IMAGE_RUN, IMAGES_DIR, RUN_ARGS_FILE):
             target = out / name
             if target.is_dir():
                 shutil.rmtree(target)
@@ -353,8 +373,11 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
     cache_dir = out / "cache"
     try:
         server = ScriptedChatServer(scripted_gpt_reply, port=port).start()
+        patient = ScriptedChatServer(patient_gpt_reply, port=port + 1).start()
     except OSError as exc:
-        raise SystemExit(f"error: cannot listen on 127.0.0.1:{port} ({exc.strerror}); free it or pass --port") from None
+        raise SystemExit(
+            f"error: cannot listen on 127.0.0.1:{port} or {port + 1} ({exc.strerror}); free them or pass --port"
+        ) from None
     base_url = server.base_url
     runs: dict[str, list[str]] = {}
     try:
@@ -363,10 +386,19 @@ def record(out: Path, port: int, force: bool) -> dict[str, Any]:
             name = f"run-{dataset}"
             _mapgpt([*args, "--cache-dir", str(cache_dir), "--out", str(out / name), "--quiet"])
             runs[name] = args
+        runs[PATIENT_RUN] = run_args("r2r", patient.base_url, PATIENT_MODEL)
+        _mapgpt([*runs[PATIENT_RUN], "--cache-dir", str(cache_dir), "--out", str(out / PATIENT_RUN), "--quiet"])
+        # The parent named as the README's commands name it, from the repository root.
+        parent = out / "run-r2r"
+        runs[FORK_RUN] = fork_args(
+            str(parent.relative_to(REPO) if parent.is_relative_to(REPO) else parent), patient.base_url
+        )
+        _mapgpt([*runs[FORK_RUN], "--cache-dir", str(cache_dir), "--out", str(out / FORK_RUN), "--quiet"])
         runs[IMAGE_RUN] = _record_image_run(out, cache_dir, base_url)
     finally:
-        calls = server.request_count
+        calls = server.request_count + patient.request_count
         server.stop()
+        patient.stop()
     compact_cache(cache_dir / CACHE_FILE)
     for lock in out.glob("*/.lock"):  # a run directory's writer lock: nothing to ship
         lock.unlink()

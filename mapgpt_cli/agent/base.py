@@ -47,6 +47,9 @@ class StepRecord:
     error: str | None = None  # an API error that ended the episode
     # The agent's own fields of this step (JSON values): logged as the step's `extra` when not empty, shown by replay.
     extra: dict[str, Any] = field(default_factory=dict)
+    # Every model call the step made ({request_sha256, reply[, temperature]}), filled in by the loop: what a fork replays.
+    model_calls: tuple[dict[str, Any], ...] = ()
+    replayed: bool = False  # a fork's step taken from its parent run's log (no request was sent)
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,30 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, field, replace
+from typing import Any
 
-from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Agent, StepRecord
+from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Agent, Decision, StepRecord
+from mapgpt_cli.agent.replay import ReplayMismatch, StepReplay, journal_calls, replaying
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.records import ENDED_BY_IMAGE_LIMIT, EpisodeStatus
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator
+
+
+@dataclass(frozen=True)
+class EpisodeReplay:
+    """A fork's first steps: the parent's logged steps, replayed at the model handle before the new config decides.
+
+    `check_requests`: each request must be the parent's (same fingerprint); False when the fork
+    changed a prompt flag, and then only the decisions are checked.
+    """
+
+    steps: Sequence[Mapping[str, Any]]
+    check_requests: bool = True
 
 
 @dataclass(frozen=True)
@@ -28,11 +44,37 @@ class EpisodeRun:
         return [vp for vp, _, _ in self.trajectory]
 
 
-async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: int) -> EpisodeRun:
+def _replay_of(replay: EpisodeReplay | None, episode: Episode, step: int) -> StepReplay | None:
+    if replay is None or step >= len(replay.steps):
+        return None
+    calls = replay.steps[step].get("model_calls") or ()
+    return StepReplay(where=f"episode {episode.instr_id} step {step}", calls=calls, check=replay.check_requests)
+
+
+def _check_replayed(parent: Mapping[str, Any], answered: StepReplay, decision: Decision) -> None:
+    """The replayed step used every logged reply and went where the parent went, or ReplayMismatch."""
+    if answered.used < len(answered.calls):
+        raise ReplayMismatch(
+            f"fork: {answered.where} made {answered.used} of the parent's {len(answered.calls)} model calls; "
+            "the agent does not repeat its parent's steps"
+        )
+    record = decision.record
+    went = (record.action, list(record.moved_to)) if record is not None else None
+    if went is not None and went != (parent.get("action"), list(parent.get("moved_to") or ())):
+        raise ReplayMismatch(
+            f"fork: at {answered.where} the parent's reply leads the agent to {went[0]!r}, "
+            f"not to the parent's {parent.get('action')!r}; the flags given change what its options mean before --at"
+        )
+
+
+async def run_episode(
+    agent: Agent, episode: Episode, scan: Scan, *, max_steps: int, replay: EpisodeReplay | None = None
+) -> EpisodeRun:
     """Drive one episode; an API error ends it early and is recorded, never raised.
 
     The exception is FatalLLMError (an unreachable server, a refused key): it would fail every
-    episode alike, so it propagates and stops the run.
+    episode alike, so it propagates and stops the run. With `replay` (a fork), the first steps'
+    model calls are answered from the parent's log; a step that departs from it raises ReplayMismatch.
     """
     sim = Simulator(scan, episode.start_viewpoint, episode.start_heading_rad)
     policy = agent.start_episode(episode, scan)
@@ -41,19 +83,25 @@ async def run_episode(agent: Agent, episode: Episode, scan: Scan, *, max_steps: 
     error: str | None = None
     ended_by: str | None = None
     for step in range(max_steps):
+        answered = _replay_of(replay, episode, step)
+        scope: AbstractContextManager[Any] = replaying(answered) if answered is not None else nullcontext()
         try:
-            decision = await policy.decide(sim, step)
+            with journal_calls() as journal, scope:
+                decision = await policy.decide(sim, step)
         except LLMError as exc:
             if isinstance(exc, FatalLLMError):
                 raise
             status, error = EpisodeStatus.API_ERROR, str(exc)
             steps.append(StepRecord(step=step, viewpoint=sim.state.viewpoint, action="error", error=error))
             break
+        if answered is not None and replay is not None:
+            _check_replayed(replay.steps[step], answered, decision)
         if decision.record is not None:
-            steps.append(decision.record)
-            if decision.record.parse_status.startswith("fallback") and status == EpisodeStatus.OK:
+            record = replace(decision.record, model_calls=tuple(journal.calls), replayed=answered is not None)
+            steps.append(record)
+            if record.parse_status.startswith("fallback") and status == EpisodeStatus.OK:
                 status = EpisodeStatus.PARSE_FALLBACK
-            if decision.record.parse_status == PARSE_IMAGE_LIMIT:
+            if record.parse_status == PARSE_IMAGE_LIMIT:
                 ended_by = ENDED_BY_IMAGE_LIMIT
         if decision.stop:
             break

@@ -38,9 +38,17 @@ class Model:
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The model's answer to `request`; an LLMError ends the episode (FatalLLMError the run)."""
-        if self._backend is None:
-            raise RuntimeError("the model is connected when the run starts, not while the agent is built")
-        return await self._backend.complete(request)
+        from mapgpt_cli.agent.replay import active_replay, note_call
+
+        replay = active_replay()  # a fork's steps before --at: answered from the parent's log, nothing sent
+        if replay is not None:
+            response = replay.answer(request)
+        else:
+            if self._backend is None:
+                raise RuntimeError("the model is connected when the run starts, not while the agent is built")
+            response = await self._backend.complete(request)
+        note_call(request, response)
+        return response
 
     def cost_usd(self, response: ChatResponse) -> float:
         """What `response` cost at this model's price (0 for a cached reply)."""

@@ -119,6 +119,8 @@ class AgentSpec(Generic[OptionsT]):
     legacy_llm: bool = False
     # Builds it on a local backend: `mapgpt run --dry-run` walks it, `mapgpt prompts show` takes its first prompt.
     offline: Callable[[OfflineContext[OptionsT]], OfflineBuild] | None = None
+    # False: its steps depend on more than its model's replies (a clock, an unseeded draw), so `mapgpt fork` refuses it.
+    replayable: bool = True
 
     def needs(self) -> str:
         """What it needs, for `mapgpt agents`: 'model, images or text, connectivity'."""

@@ -53,6 +53,7 @@ COMMAND_MODULES = (
     "export",
     "compare",
     "analyze",
+    "fork",
     "report",
     "replay",
     "views",

@@ -10,16 +10,25 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol, TypeVar, cast
 
 from mapgpt_cli.agent.base import Agent
-from mapgpt_cli.agent.loop import EpisodeRun, run_episode
+from mapgpt_cli.agent.loop import EpisodeReplay, EpisodeRun, run_episode
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.eval.metrics import score_episode
-from mapgpt_cli.records import SCHEMA_VERSION, EpisodeRecord, EpisodeStatus, MetricsLine, StepLine, Tokens
+from mapgpt_cli.records import (
+    SCHEMA_VERSION,
+    EpisodeRecord,
+    EpisodeStatus,
+    ForkNote,
+    MetricsLine,
+    ModelCall,
+    StepLine,
+    Tokens,
+)
 from mapgpt_cli.runs.store import RunStore
 from mapgpt_cli.sim.scan import load_scan
 
@@ -99,6 +108,12 @@ def episode_line(run: EpisodeRun, metrics: MetricsLine | None, agent_name: str, 
             step.pop("reasoning_tokens", None)
         if not step.get("extra"):  # an agent's own fields, only when it set some: other lines stay as they were
             step.pop("extra", None)
+        if step.get("model_calls"):  # what a fork replays; absent for a step that asked no model
+            step["model_calls"] = [cast(ModelCall, dict(call)) for call in step["model_calls"]]
+        else:
+            step.pop("model_calls", None)
+        if not step.get("replayed"):  # only a fork's steps taken from its parent carry it
+            step.pop("replayed", None)
     _log_task_once(steps)
     reasoning_tokens = sum(s.reasoning_tokens or 0 for s in run.steps)
     prompt_tokens = sum(s.prompt_tokens or 0 for s in run.steps)
@@ -179,6 +194,9 @@ class EpisodeJob:
     reverie_spl: str = "annotated"
     on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None
     tracker: EpisodeTracker | None = None
+    # A fork (runs/fork.py): each episode's first steps replayed from its parent, and the note its records carry.
+    replay: Mapping[str, EpisodeReplay] | None = None
+    fork: ForkNote | None = None
 
 
 def interleave(queues: Sequence[Sequence[T]]) -> list[tuple[int, T]]:
@@ -231,7 +249,8 @@ async def run_schedule(
             started = time.perf_counter()
             scan = load_scan(job.data_dir, ep.scan)
             try:
-                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps)
+                replay = job.replay.get(ep.instr_id) if job.replay is not None else None
+                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps, replay=replay)
             finally:
                 if job.tracker is not None:
                     job.tracker.episode_done()
@@ -241,6 +260,8 @@ async def run_schedule(
                     MetricsLine, asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
                 )
             line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
+            if job.fork is not None:
+                line["fork"] = job.fork
             job.store.append(line)
             outcome.progress.add(line)
             outcome.new_lines.append(line)
