@@ -34,7 +34,7 @@ MAPGPT = str(Path(sys.executable).parent / "mapgpt")
 STEP_TIMING_FIELDS = ("latency_s", "cache_hit")
 EPISODE_TIMING_FIELDS = ("duration_s",)
 # Counters of how replies were obtained (server or cache), not of what the agent did.
-SUMMARY_RUN_SOURCE_FIELDS = ("llm",)
+SUMMARY_RUN_SOURCE_FIELDS = ("llm", "wall_time_s")  # and how long that took
 
 runner = CliRunner()
 
@@ -102,13 +102,15 @@ def test_replay_from_cache_reproduces_the_stored_run(
     assert stored and set(replayed) == set(stored)
     for instr_id, line in stored.items():
         assert replayed[instr_id].pop("schema_version") == SCHEMA_VERSION  # the one field a new format adds
+        assert line.pop("schema_version", SCHEMA_VERSION) == SCHEMA_VERSION  # recorded before or after it existed
         assert without_new_empty_fields(without_timing(replayed[instr_id]), line) == without_timing(line), instr_id
     assert all(step["cache_hit"] for line in replayed.values() for step in line["steps"])
 
     stored_summary = json.loads((EXAMPLE / name / "summary.json").read_text())
     replayed_summary = json.loads((out / "summary.json").read_text())
     stored_run, replayed_run = stored_summary.pop("run"), replayed_summary.pop("run")
-    assert replayed_summary.pop("schema_version") == SCHEMA_VERSION and "schema_version" not in stored_summary
+    assert replayed_summary.pop("schema_version") == SCHEMA_VERSION
+    assert stored_summary.pop("schema_version", SCHEMA_VERSION) == SCHEMA_VERSION
     assert replayed_summary == stored_summary
     # Counters a newer toolkit adds are not in an older recording; the shared ones must agree.
     shared = (set(stored_run) & set(replayed_run)) - set(SUMMARY_RUN_SOURCE_FIELDS)
