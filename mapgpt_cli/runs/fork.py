@@ -104,6 +104,7 @@ def fork_config(given: RunConfig, parent: LoadedRun, flags_given: Collection[str
 
 def _refuse_unreplayable(parent: LoadedRun, line: EpisodeRecord, at_step: int) -> None:
     """A one-line error when the first `at_step` steps of `line` cannot be replayed."""
+    asked_a_model = parent.manifest.get("model") is not None
     where = f"episode {line['instr_id']} of {parent.path}"
     for step in line["steps"][:at_step]:
         if step.get("error") is not None or step.get("action") == "error":
@@ -112,7 +113,7 @@ def _refuse_unreplayable(parent: LoadedRun, line: EpisodeRecord, at_step: int) -
                 f"re-run it first (mapgpt run --retry-failed {parent.path})"
             )
         calls = step.get("model_calls") or []
-        if not calls and step.get("raw_reply") is not None:
+        if asked_a_model and not calls and step.get("raw_reply") is not None:
             raise ConfigError(
                 f"fork: {where} was recorded before mapgpt logged each model call (no model_calls at step "
                 f"{step['step']}); its log cannot be replayed: run it again with this mapgpt to fork it"
@@ -123,6 +124,21 @@ def _refuse_unreplayable(parent: LoadedRun, line: EpisodeRecord, at_step: int) -
                 f"fork: {where} was sampled at temperature {sampled:g} (step {step['step']}), so its replies are "
                 "one draw, not the agent's state: fork a greedy run (temperature 0)"
             )
+
+
+def _replayed_steps(line: EpisodeRecord, at_step: int, *, fork_asks: bool) -> list[dict[str, Any]]:
+    """The parent's first steps with the calls the fork's agent is answered with.
+
+    An agent without a model answers itself (nothing to replay, only its moves are checked); a parent
+    without a model (the heuristic) logged its reply as raw_reply, which then answers the fork's one call.
+    """
+    steps: list[dict[str, Any]] = []
+    for step in line["steps"][:at_step]:
+        calls: list[Any] = list(step.get("model_calls") or [])
+        if not calls and step.get("raw_reply") is not None:
+            calls = [{"reply": step["raw_reply"]}]
+        steps.append({**step, "model_calls": calls if fork_asks else []})
+    return steps
 
 
 def choose_episodes(parent: LoadedRun, choice: ForkChoice, data_dir: Path | None) -> tuple[Path, list[Any]]:
@@ -181,10 +197,12 @@ def plan_fork(config: RunConfig, parent: LoadedRun, choice: ForkChoice, at_step:
     note: ForkNote = {"parent_run": str(parent.path), "parent_config_digest": parent_digest, "at_step": at_step}
     manifest["fork"] = note
     same_prompts = _prompt_keys(identity) == _prompt_keys(cast(Mapping[str, Any], parent.manifest.get("config") or {}))
-    replay = {
-        ep.instr_id: EpisodeReplay(steps=lines[ep.instr_id]["steps"][:at_step], check_requests=same_prompts)
-        for ep in chosen
-    }
+    replay: dict[str, EpisodeReplay] = {}
+    for ep in chosen:
+        steps = _replayed_steps(lines[ep.instr_id], at_step, fork_asks=spec.needs_model)
+        # A reply logged without its request (a model-free parent) can only be checked by where it leads.
+        fingerprinted = all("request_sha256" in call for step in steps for call in step["model_calls"])
+        replay[ep.instr_id] = EpisodeReplay(steps=steps, check_requests=same_prompts and fingerprinted)
     return ForkPlan(plan.config, plan.data_dir, plan.episodes, plan.run_dir, manifest, replay, note)
 
 

@@ -233,3 +233,31 @@ def _has_lost(loaded: Any) -> bool:
         for ep in episodes
         if ep.instr_id in lines
     )
+
+
+def test_a_model_free_parent_forks_onto_a_model_and_onto_itself(tmp_path: Path) -> None:
+    """The heuristic logs its replies without a model: they answer a model agent's first K calls."""
+    parent = tmp_path / "heuristic"
+    execute_run(RunConfig(agent=AgentConfig(agent="heuristic"), split="demo", limit=8, out=parent))
+    loaded = load_parent(parent)
+    theirs = {line["instr_id"]: line for line in loaded.episodes}
+    with ScriptedChatServer(first_option) as server_b:
+        given = RunConfig(
+            agent=AgentConfig(agent="mapgpt", llm="openai:model-b"),
+            client=ClientConfig(base_url=server_b.base_url, cache_mode="off"),
+            out=tmp_path / "onto-mapgpt",
+        )
+        config = fork_config(given, loaded, ["agent", "llm", "base_url", "cache_mode", "out"])
+        onto_model = execute_fork(plan_fork(config, loaded, ForkChoice(all=True), AT))
+        assert server_b.requests and min(_step_of(r.body) for r in server_b.requests if r.body) == AT
+    same = execute_fork(
+        plan_fork(fork_config(RunConfig(out=tmp_path / "same"), loaded, ["out"]), loaded, ForkChoice(all=True), AT)
+    )
+    for result in (onto_model, same):
+        for line in load_run(result.run_dir).episodes:
+            parent_steps = theirs[line["instr_id"]]["steps"][:AT]
+            assert [s["moved_to"] for s in line["steps"][: len(parent_steps)]] == [s["moved_to"] for s in parent_steps]
+    # The heuristic forked onto itself is its own run again: the same walk everywhere.
+    assert {line["instr_id"]: line["trajectory"] for line in load_run(same.run_dir).episodes} == {
+        i: line["trajectory"] for i, line in theirs.items()
+    }
