@@ -1,4 +1,4 @@
-"""Record examples/scripted-gpt: two small demo-house runs and the response cache that replays them.
+"""Record examples/scripted-gpt: small demo-house runs by two scripted policies, a fork, and the cache that replays them.
 
 The replies come from a SCRIPTED responder behind a loopback Chat Completions server, not from
 a real model: it reads MapGPT's prompt, matches the instruction's words against the objects the

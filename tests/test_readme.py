@@ -70,6 +70,9 @@ CHECKED = {
         "needs a finished gpt-4o run to be --like"
     ),
     "mapgpt sweep examples/sweeps/table5.toml": "1,944 gpt-4o episodes against api.openai.com",
+    "mapgpt fork runs/a --class lost --at 2 --llm gpt-4o --out runs/a-b": (
+        "needs a model run runs/a and gpt-4o (tests/cli/test_fork_cli.py forks the recorded example)"
+    ),
     "mapgpt sweep examples/sweeps/table5.toml --table --format latex": "needs a finished sweep",
     "mapgpt sweep --split 72scenes --llm gpt-4o --images views --out sweeps/table5 "
     "--grid map=none,coordinate,topological --grid planning=none,action,adaptive "

@@ -25,10 +25,9 @@ from mapgpt_cli.testing.scripted_server import ScriptedChatServer
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA_DIR = ROOT / "docs" / "schema"
-RECORDED = sorted(
-    [p for p in (ROOT / "tests" / "fixtures" / "previous_release").iterdir() if p.is_dir()]
-    + [p for p in (ROOT / "examples").glob("*/run-*") if p.is_dir()]
-)
+PREVIOUS = sorted(p for p in (ROOT / "tests" / "fixtures" / "previous_release").iterdir() if p.is_dir())
+# The recorded examples (runs and forks), written by this release.
+EXAMPLES = sorted(p.parent for p in (ROOT / "examples").glob("*/*/manifest.json"))
 
 
 def _make_schema() -> Any:
@@ -79,10 +78,16 @@ def test_the_line_types_have_the_fields_of_the_dataclasses_written_into_them() -
     assert set(RetryRecord.__annotations__) == {f.name for f in fields(RetryTally)}
 
 
-@pytest.mark.parametrize("run_dir", RECORDED, ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.parametrize("run_dir", PREVIOUS, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_recorded_runs_of_the_previous_release_match_the_schema(run_dir: Path) -> None:
     _check_run_dir(run_dir)
     assert record_version(read_manifest(run_dir)) == 1  # written before the field existed, and still read
+
+
+@pytest.mark.parametrize("run_dir", EXAMPLES, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_the_recorded_examples_match_the_schema(run_dir: Path) -> None:
+    _check_run_dir(run_dir)
+    assert record_version(read_manifest(run_dir)) == SCHEMA_VERSION
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from mapgpt_cli.eval.outcomes import OUTCOMES, classify_episode
 from mapgpt_cli.records import EpisodeRecord, ForkNote, Manifest, RunIdentity
 from mapgpt_cli.runs.execute import RunResult, finish_run, plan_run, stopped_error
 from mapgpt_cli.runs.lookup import run_episodes
-from mapgpt_cli.runs.manifest import config_digest
+from mapgpt_cli.runs.manifest import config_digest, recorded_spec
 from mapgpt_cli.runs.retry import server_record
 from mapgpt_cli.runs.runner import EpisodeJob, RunProgress, run_schedule
 from mapgpt_cli.runs.store import MANIFEST, LoadedRun, RunFileWarning, RunStore, load_run
@@ -104,7 +104,8 @@ def fork_config(given: RunConfig, parent: LoadedRun, flags_given: Collection[str
 
 def _refuse_unreplayable(parent: LoadedRun, line: EpisodeRecord, at_step: int) -> None:
     """A one-line error when the first `at_step` steps of `line` cannot be replayed."""
-    asked_a_model = parent.manifest.get("model") is not None
+    recorded = recorded_spec(parent.manifest)
+    asked_a_model = parent.manifest.get("model") is not None or (recorded is not None and recorded.needs_model)
     where = f"episode {line['instr_id']} of {parent.path}"
     for step in line["steps"][:at_step]:
         if step.get("error") is not None or step.get("action") == "error":

@@ -96,7 +96,8 @@ def recorded_agent(manifest: Manifest) -> str:
     return legacy_agent(llm) or (DEFAULT_AGENT if llm else "?")
 
 
-def _recorded_spec(manifest: Manifest) -> AgentSpec[Any] | None:
+def recorded_spec(manifest: Manifest) -> AgentSpec[Any] | None:
+    """The spec of the agent a manifest names; None when that agent is no longer installed."""
     try:
         return agent_spec(recorded_agent(manifest))
     except ConfigError:  # an agent no longer installed: its run still scores and replays
@@ -106,7 +107,7 @@ def _recorded_spec(manifest: Manifest) -> AgentSpec[Any] | None:
 def object_source_label(manifest: Manifest) -> str | None:
     """The run's object source as `mapgpt run` showed it; None for agents that observe nothing but the graph."""
     config = manifest.get("config") or {}
-    spec = _recorded_spec(manifest)
+    spec = recorded_spec(manifest)
     if spec is None or "objects" not in spec.run_flags:
         return None
     recorded = config.get("objects")
@@ -132,7 +133,7 @@ def agent_label(manifest: Manifest) -> str:
     """
     config = manifest.get("config") or {}
     name = recorded_agent(manifest)
-    spec = _recorded_spec(manifest)
+    spec = recorded_spec(manifest)
     if spec is None:
         return name if not config.get("llm") or name == config.get("llm") else f"{name} on {config['llm']}"
     if spec.needs_model:

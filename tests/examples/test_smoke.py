@@ -1,6 +1,6 @@
 """CI smoke test: examples/scripted-gpt replays exactly from its response cache, with no server.
 
-The example holds three demo-house runs made by scripts/record_example.py with scripted (not
+The example holds demo-house runs (and a fork) made by scripts/record_example.py with scripted (not
 model) replies, one of them with image observations read from the views shipped in images/. Replaying them with `--cache read-only` must give the same episodes and
 metrics; a request the cache does not hold must fail the run with one line. The cache is
 copied to tmp_path first, so the test never writes into the repository.
