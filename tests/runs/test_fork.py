@@ -27,6 +27,8 @@ from tests.reliability._support import HashedModel, user_text
 
 AT = 2
 EPISODES = 20
+# NavGPT's planner (once, at step 0) and its history rewrite (after every move): three calls in a step.
+NAVGPT_EXTRA_CALLS = (("history_chain", True), ("planner", True))
 
 
 def first_option(request: dict[str, Any]) -> str:
@@ -261,3 +263,39 @@ def test_a_model_free_parent_forks_onto_a_model_and_onto_itself(tmp_path: Path) 
     assert {line["instr_id"]: line["trajectory"] for line in load_run(same.run_dir).episodes} == {
         i: line["trajectory"] for i, line in theirs.items()
     }
+
+
+def test_navgpt_steps_of_several_calls_are_replayed_call_by_call(tmp_path: Path) -> None:
+    """NavGPT asks its planner and its history prompt besides the step: every call is logged and replayed."""
+    parent = tmp_path / "navgpt"
+    with ScriptedChatServer() as server_a:  # its default responder answers NavGPT's prompts
+        client = ClientConfig(base_url=server_a.base_url, cache_mode="off")
+        execute_run(
+            RunConfig(
+                agent=AgentConfig(agent="navgpt", llm="openai:a", agent_options=NAVGPT_EXTRA_CALLS),
+                client=client,
+                split="demo",
+                limit=6,
+                out=parent,
+            )
+        )
+    loaded = load_parent(parent)
+    assert any(len(step.get("model_calls", [])) > 1 for line in loaded.episodes for step in line["steps"][:AT])
+    with ScriptedChatServer() as server_b:
+        given = RunConfig(
+            agent=AgentConfig(llm="openai:b"),
+            client=ClientConfig(base_url=server_b.base_url, cache_mode="off"),
+            out=tmp_path / "fork",
+        )
+        config = fork_config(given, loaded, ["llm", "base_url", "cache_mode", "out"])
+        result = execute_fork(plan_fork(config, loaded, ForkChoice(all=True), AT))
+        asked = server_b.request_count
+    forks = load_run(result.run_dir).episodes
+    theirs = {line["instr_id"]: line for line in loaded.episodes}
+    for line in forks:
+        parent_steps = theirs[line["instr_id"]]["steps"][:AT]
+        assert [s["moved_to"] for s in line["steps"][: len(parent_steps)]] == [s["moved_to"] for s in parent_steps]
+        for mine, logged in zip(line["steps"], parent_steps, strict=False):
+            assert [c["reply"] for c in mine["model_calls"]] == [c["reply"] for c in logged["model_calls"]]
+    # Server B answered exactly the calls of the steps from K on: none of the replayed ones.
+    assert asked == sum(len(s.get("model_calls", [])) for line in forks for s in line["steps"] if not s.get("replayed"))
