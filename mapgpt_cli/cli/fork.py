@@ -20,7 +20,7 @@ FORK_OPTIONS = options_of(
     AgentConfig,
     RunConfig,
     panels=True,
-    skip=("limit", "shard", "episodes_file"),
+    skip=("dataset", "split", "subset_seed", "limit", "shard", "episodes_file"),  # RUN's episodes are the choice
     help={"episode_ids": "Comma-separated instruction ids of RUN to fork.", "out": "The fork's run directory."},
 )
 
@@ -42,7 +42,10 @@ def fork_command(
     ),
     quiet: bool = quiet_option(OUTPUT_PANEL),
 ) -> None:
-    """Re-run RUN's episodes from step K with other run flags (--llm, --agent, --prompts, ...); writes a run directory."""
+    """Re-run RUN's episodes from step K with other run flags (--llm, --agent, --prompts, ...); writes a run directory.
+
+    A flag not given keeps RUN's recorded value (the defaults shown are those of `mapgpt run`).
+    """
     given_config = RunConfig.from_flags(flags)
     given = [name for name in flags if _from_command_line(ctx, name)]
     parent = load_parent(run)
