@@ -96,7 +96,9 @@ def fork_config(given: RunConfig, parent: LoadedRun, flags_given: Collection[str
         names = {f.name for f in fields(part)} & set(flags_given)
         if part is AgentConfig and "agent" in names:
             names.add("agent_options")  # another agent starts from its own options
-        picks[part] = {name: getattr(source, name) for name in names if name not in ("agent", "client")}
+        if part is RunConfig:
+            names -= {"agent", "client"}  # its parts, taken above (--agent is AgentConfig's `agent`)
+        picks[part] = {name: getattr(source, name) for name in names}
     agent = replace(recorded.agent, **picks[AgentConfig])
     client = replace(client, **picks[ClientConfig])
     return replace(recorded, agent=agent, client=client, **picks[RunConfig])

@@ -299,3 +299,20 @@ def test_navgpt_steps_of_several_calls_are_replayed_call_by_call(tmp_path: Path)
             assert [c["reply"] for c in mine["model_calls"]] == [c["reply"] for c in logged["model_calls"]]
     # Server B answered exactly the calls of the steps from K on: none of the replayed ones.
     assert asked == sum(len(s.get("model_calls", [])) for line in forks for s in line["steps"] if not s.get("replayed"))
+
+
+def test_fork_config_takes_the_flags_given_and_keeps_the_parents_others(parent: Path) -> None:
+    loaded = load_parent(parent)
+    recorded_url = loaded.manifest["server"]["base_url"]
+    given = RunConfig(
+        agent=AgentConfig(agent="navgpt", llm="openai:b", agent_options=()),
+        client=ClientConfig(base_url="http://127.0.0.1:9/v1"),
+        max_steps=7,
+    )
+    kept = fork_config(given, loaded, ["llm"])
+    assert kept.agent.agent_name == "mapgpt" and kept.agent.llm == "openai:b" and kept.max_steps == 15
+    assert kept.split == "val_unseen" and kept.agent.objects.value == "annotations"
+    assert kept.client.base_url == recorded_url  # the parent's server unless --base-url is given
+    changed = fork_config(given, loaded, ["agent", "llm", "base_url", "max_steps"])
+    assert changed.agent.agent_name == "navgpt" and changed.max_steps == 7
+    assert changed.client.base_url == "http://127.0.0.1:9/v1"
