@@ -131,6 +131,15 @@ class AgentConfig:
         key="prompts_file",
         new=True,
     )
+    # REVERIE's remote grounding: name an object where the agent stops (one more request for a model agent).
+    grounding: bool = _flag(
+        False,
+        "--grounding",
+        help="REVERIE: when the agent stops, name the target object among those visible there (predObjId; RGS, RGSPL).",
+        panel=AGENT_PANEL,
+        key="grounding",
+        new=True,
+    )
     seed: int = _flag(  # in the identity of the random baseline only
         0, "--seed", help="Seed of the random agent.", panel=AGENT_PANEL, key="seed"
     )
@@ -163,6 +172,8 @@ class AgentConfig:
             )
         options = self.agent_options
         given = dict(options) if isinstance(options, Mapping) else _option_pairs(options)
+        if self.grounding and not spec.grounds:
+            raise ConfigError(f"--grounding: agent {spec.name} has no grounding step (its spec does not set grounds=True)")
         checked = check_options(spec.options, spec.name, given)
         object.__setattr__(self, "agent_options", tuple(sorted(checked.items())))
         _normalise(self)
@@ -213,6 +224,8 @@ class AgentConfig:
             out["agent"] = spec.name
         keys = {f.metadata["key"] for f in fields(self) if f.name in spec.run_flags}
         out.update({k: v for k, v in _identity(self).items() if k in keys})
+        if self.grounding:  # only when on, so runs made before the flag keep their identity
+            out["grounding"] = True
         options = non_default(spec.options, dict(self.agent_options))
         if options:
             out["agent_options"] = options

@@ -51,6 +51,7 @@ from mapgpt_cli.choices import (
     ReverieSpl,
     SystemMessage,
 )
+from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.config_flags import (
     AGENT_PANEL,
     AT_LEAST_ONE,
@@ -291,6 +292,8 @@ class RunConfig:
         _normalise(self)
         if self.agent.objects is None:
             object.__setattr__(self, "agent", replace(self.agent, objects=self.default_objects()))
+        if self.agent.grounding and self.dataset == Dataset.R2R:
+            raise ConfigError("--grounding needs --dataset reverie or reverie-v2: R2R episodes name no target object")
 
     def default_objects(self) -> Objects:
         """The object source of this dataset, split and agent when --objects is not given."""

@@ -33,6 +33,7 @@ class EpisodeStatus(str, Enum):
 # The statuses `--retry-failed` runs again and `mapgpt export` counts as failed.
 FAILED_STATUSES = frozenset({EpisodeStatus.API_ERROR, EpisodeStatus.PARSE_FALLBACK})
 STOP_ACTION = "stop"  # a step's `action` when the agent stopped there
+GROUND_ACTION = "ground"  # a step's `action` when --grounding named an object after the stop
 ENDED_BY_IMAGE_LIMIT = "image_limit"  # the episode line's `ended_by`: --image-overflow stop ended it
 
 
@@ -90,9 +91,7 @@ class StepLine(_StepLineRequired, total=False):
     extra: Annotated[JsonObject, "the agent's own fields of this step (JSON values); only when it set some"]
 
 
-class MetricsLine(TypedDict):
-    """The scores of one episode (eval/metrics.py's EpisodeMetrics)."""
-
+class _MetricsLineRequired(TypedDict):
     instr_id: Annotated[str, "the episode's id"]
     scan: Annotated[str, "the Matterport3D scan"]
     dataset: Annotated[str, "r2r or reverie"]
@@ -110,6 +109,13 @@ class MetricsLine(TypedDict):
     backtracked: Annotated[bool, "whether the walk returned to a viewpoint farther from the goal"]
     backtrack_corrected: Annotated[bool | None, "whether a backtracking walk then got closer; null otherwise"]
     final_viewpoint: Annotated[str, "where the agent stopped"]
+
+
+class MetricsLine(_MetricsLineRequired, total=False):
+    """The scores of one episode (eval/metrics.py's EpisodeMetrics)."""
+
+    rgs: Annotated[int, "REVERIE remote grounding success: 1 when predObjId is the target; only for --grounding runs"]
+    rgspl: Annotated[float, "RGS weighted by path length as SPL is, in [0, 1]; only for --grounding runs"]
 
 
 class _TokensRequired(TypedDict):
@@ -148,6 +154,9 @@ class EpisodeRecord(_EpisodeRecordRequired, total=False):
 
     schema_version: Annotated[int, "the record's format; absent in version 1"]
     ended_by: Annotated[str, '"image_limit" when --image-overflow stop ended the episode; only then']
+    pred_obj_id: Annotated[
+        int | None, "the object the agent named where it stopped (predObjId); null: none; only in --grounding runs"
+    ]
 
 
 # -- manifest.json --------------------------------------------------------------------------------
@@ -211,6 +220,7 @@ class RunIdentity(TypedDict, total=False):
     split: Annotated[str, "the split"]
     max_steps: Annotated[int, "--max-steps"]
     seed: Annotated[int, "--seed"]
+    grounding: Annotated[bool, "--grounding (REVERIE: name the target object at the stop); only when on"]
     objects: Annotated[str, "--objects, only when not the default of the dataset and split"]
     captions_file: Annotated[str | None, "--captions-file"]
     episodes_file_sha256: Annotated[str, "sha256 of --episodes-file, so other contents under one path are refused"]
@@ -307,3 +317,5 @@ class RunSummary(_RunSummaryRequired, total=False):
     """summary.json: the benchmark scores of the finished episodes and the run's totals."""
 
     schema_version: Annotated[int, "the file's format; absent in version 1"]
+    rgs: Annotated[float | None, "REVERIE remote grounding success, %; only for --grounding runs"]
+    rgspl: Annotated[float | None, "RGS weighted by path length, %; only for --grounding runs"]

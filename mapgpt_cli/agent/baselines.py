@@ -8,10 +8,13 @@ on R2R val_unseen) check the whole pipeline.
 from __future__ import annotations
 
 import random
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from mapgpt_cli.agent.base import Decision, StepRecord
+from mapgpt_cli.agent.grounding import Grounding, ground_record
 from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.objects import ObjectSighting
 from mapgpt_cli.sim.geometry import HEADING_INCREMENT_RAD, discretize_heading
 from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator, navigable_locations
@@ -30,6 +33,10 @@ class _StopPolicy:
     async def decide(self, sim: Simulator, step: int) -> Decision:
         return Decision(stop=True, record=StepRecord(step=step, viewpoint=sim.state.viewpoint, action="stop"))
 
+    async def ground(self, sim: Simulator, step: int, objects: Sequence[ObjectSighting]) -> Grounding:
+        """Names no object: the floor of RGS (0)."""
+        return Grounding(None, ground_record(step, sim.state.viewpoint, None))
+
 
 class StopAgent:
     """Stays at the start."""
@@ -43,6 +50,12 @@ class StopAgent:
 @dataclass
 class _OraclePolicy:
     route: list[str]
+    target: str | None = None  # REVERIE's annotated object
+
+    async def ground(self, sim: Simulator, step: int, objects: Sequence[ObjectSighting]) -> Grounding:
+        """Names the annotated target when it is visible from where it stopped, else none."""
+        found = next((o for o in objects if o.obj_id == self.target), None)
+        return Grounding(found.obj_id if found else None, ground_record(step, sim.state.viewpoint, found))
 
     async def decide(self, sim: Simulator, step: int) -> Decision:
         here = sim.state.viewpoint
@@ -63,7 +76,8 @@ class OracleAgent:
     name = "oracle"
 
     def start_episode(self, episode: Episode, scan: Scan) -> _OraclePolicy:
-        return _OraclePolicy(route=scan.shortest_path(episode.start_viewpoint, goal_for(episode, scan)))
+        route = scan.shortest_path(episode.start_viewpoint, goal_for(episode, scan))
+        return _OraclePolicy(route=route, target=episode.target_obj_id)
 
 
 @dataclass
@@ -73,6 +87,13 @@ class _RandomPolicy:
     turns_left: int
     moves_left: int = 5
     iterations_left: int = 30
+    ground_rng: random.Random | None = None
+
+    async def ground(self, sim: Simulator, step: int, objects: Sequence[ObjectSighting]) -> Grounding:
+        """Names one of the visible objects uniformly at random (seeded per episode); none when none is visible."""
+        assert self.ground_rng is not None
+        found = self.ground_rng.choice(list(objects)) if objects else None
+        return Grounding(found.obj_id if found else None, ground_record(step, sim.state.viewpoint, found))
 
     async def decide(self, sim: Simulator, step: int) -> Decision:
         # The official R2R RandomAgent: turn right a random number of 30-degree steps, then go
@@ -117,4 +138,6 @@ class RandomAgent:
             turns_left=rng.randrange(12),
             moves_left=self.moves,
             iterations_left=self.actions,
+            # Its own stream, so grounding leaves the walk exactly as it is without --grounding.
+            ground_rng=random.Random(f"random-ground:{self.seed}:{episode.instr_id}"),
         )

@@ -87,6 +87,7 @@ MAPGPT: AgentSpec[MapGPTOptions] = AgentSpec(
     observations="model",
     data=("connectivity", "captions or views"),
     run_flags=PROMPT_FLAGS,
+    grounds=True,
     offline=offline_mapgpt,
 )
 
@@ -155,6 +156,7 @@ ORACLE: AgentSpec[NoOptions] = AgentSpec(
     build=build_oracle,
     options=NoOptions,
     legacy_llm=True,
+    grounds=True,
 )
 STOP: AgentSpec[NoOptions] = AgentSpec(
     name="stop",
@@ -162,6 +164,7 @@ STOP: AgentSpec[NoOptions] = AgentSpec(
     build=build_stop,
     options=NoOptions,
     legacy_llm=True,
+    grounds=True,
 )
 RANDOM: AgentSpec[RandomOptions] = AgentSpec(
     name="random",
@@ -170,4 +173,5 @@ RANDOM: AgentSpec[RandomOptions] = AgentSpec(
     options=RandomOptions,
     run_flags=("seed",),
     legacy_llm=True,
+    grounds=True,
 )

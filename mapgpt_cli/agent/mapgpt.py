@@ -7,12 +7,14 @@ plan. The model is reached through any backend with `async complete(ChatRequest)
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Decision, StepRecord
+from mapgpt_cli.agent.grounding import GROUND_ACTION, Grounding, ground_extra, ground_record
+from mapgpt_cli.agent.grounding_prompt import grounding_options, grounding_prompt
 from mapgpt_cli.agent.observations import (
     OBJECT_SOURCES,
     ImageRef,
@@ -28,6 +30,7 @@ from mapgpt_cli.agent.task_description import PromptConfig
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.objects import ObjectSighting
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.models import ModelSpec
@@ -292,3 +295,52 @@ class MapGPTPolicy:
             )
         )
         return Decision(stop=False, path=option.path, record=record, extra=extra)
+
+    async def ground(self, sim: Simulator, step: int, objects: Sequence[ObjectSighting]) -> Grounding:
+        """--grounding: ask the model which of the visible objects the instruction means (agent/grounding_prompt.py)."""
+        config = self.agent.config
+        state = sim.state
+        if not objects:  # nothing to choose from: no request
+            return Grounding(None, ground_record(step, state.viewpoint, None))
+        options = grounding_options(objects, state.heading_rad)
+        images = (Path(config.images_dir), self.episode.scan, state.viewpoint) if self.source.images_dir else None
+        prompt = grounding_prompt(
+            self.episode.instruction,
+            options,
+            output=config.output,
+            images=images,
+            image_loader=self.agent.image_loader,
+        )
+        self.last_prompt = prompt
+        request = prompt.request(
+            config.model,
+            temperature=config.temperature,
+            max_tokens=config.max_tokens,
+            reasoning_effort=None if config.reasoning_effort is None else str(config.reasoning_effort),
+        )
+        response = await self.agent.backend.complete(request)
+        parsed = parse_reply(response.text, prompt.options, stop_allowed=False)
+        # A reply that names no option grounds nothing: the navigation fallback's guess is not an answer.
+        chosen = next((o for o in options if o.option.label == parsed.label), None) if parsed.ok else None
+        obj = chosen.obj if chosen is not None else None
+        spec = self.agent.model_spec
+        record = StepRecord(
+            step=step,
+            viewpoint=state.viewpoint,
+            action=GROUND_ACTION,
+            action_label=chosen.option.label if chosen is not None else None,
+            parse_status=parsed.status,
+            prompt=dict(prompt.sections),
+            raw_reply=response.text,
+            thought=parsed.thought,
+            prompt_tokens=response.prompt_tokens,
+            completion_tokens=response.completion_tokens,
+            cached_prompt_tokens=response.cached_prompt_tokens,
+            reasoning_tokens=response.reasoning_tokens,
+            cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
+            latency_s=response.latency_s,
+            cache_hit=response.cache_hit,
+            retries=response.retries,
+            extra={**ground_extra(obj), "images": len(prompt.images), "options": len(options)},
+        )
+        return Grounding(obj.obj_id if obj is not None else None, record)

@@ -117,6 +117,8 @@ class AgentSpec(Generic[OptionsT]):
     run_flags: tuple[str, ...] = ()
     # Chosen with `--llm NAME` before `--agent` existed: its runs record `llm: NAME` (their identity is kept).
     legacy_llm: bool = False
+    # Its policies have `ground(sim, step, objects)` (agent/grounding.py): it may run with --grounding (REVERIE).
+    grounds: bool = False
     # Builds it on a local backend: `mapgpt run --dry-run` walks it, `mapgpt prompts show` takes its first prompt.
     offline: Callable[[OfflineContext[OptionsT]], OfflineBuild] | None = None
 

@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="The submission JSON file to write."),
         data_dir: Path | None = DataDirOption,
     ) -> None:
-        """Write a run's trajectories as a leaderboard submission: [{"instr_id", "trajectory"}] (R2R and REVERIE)."""
+        """Write a run's trajectories as a leaderboard submission: [{"instr_id", "trajectory"}], REVERIE with predObjId after --grounding."""
         written = export_run(run, out, data_dir=data_dir)
         for note in written.notes:
             _warn(note)
@@ -35,5 +35,8 @@ def register(app: typer.Typer) -> None:
                 f"{written.failed} of them ended with an API error or an unparseable reply; "
                 f"`mapgpt run --retry-failed {run}` re-runs them before you submit"
             )
-        kind = "navigation only: no predObjId" if written.dataset.startswith("reverie") else "R2R format"
+        if written.grounded:
+            kind = "with predObjId"
+        else:
+            kind = "navigation only: no predObjId" if written.dataset.startswith("reverie") else "R2R format"
         typer.echo(f"wrote {out}: {written.entries} trajectories of {written.dataset} {written.split} ({kind})")

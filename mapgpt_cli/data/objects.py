@@ -75,6 +75,14 @@ def sightings_at(data_dir: Path | str, scan: str, viewpoint: str) -> tuple[Objec
     return _load(str(data_dir), scan).get(viewpoint, ())
 
 
+def visible_objects(data_dir: Path | str, scan: str, viewpoint: str) -> tuple[ObjectSighting, ...]:
+    """The objects a grounding step may name at a viewpoint: those inside at least one of its 36 views, in file order.
+
+    The official evaluation's rule: an annotation with an empty `visible_pos` is not seen from there.
+    """
+    return tuple(s for s in sightings_at(data_dir, scan, viewpoint) if s.area_by_view)
+
+
 def _ranked_names(scored: list[tuple[str, float]]) -> list[str]:
     """Names by descending area, each once (its largest area counts); ties keep file order."""
     best: dict[str, float] = {}

@@ -23,6 +23,11 @@ nDTW, sDTW and CLS follow the reference implementations (google-research `r4r/dt
   consecutive repeats (turns in place) collapsed, so the scores do not depend on how many turn
   entries a submission logs; R is `episode.gt_path`, PL a path's length along shortest paths.
 
+REVERIE remote grounding (REVERIE's `tasks/REVERIE/eval_release.py`, DUET's `reverie/env.py`
+`_eval_item`): RGS is 1 when the submitted `predObjId` equals the episode's `objId` (compared as
+strings; a missing one never matches), not gated on navigation success; RGSPL = RGS * sp / max(length,
+sp), with sp the same reference length as SPL (both official scripts weight RGSPL exactly as their SPL).
+
 Backtracking (the MapGPT paper's analysis): an episode backtracks when its trajectory returns to
 a viewpoint it already visited (staying put does not count). It corrected (None when it did not
 backtrack) when, after the first revisit, it reaches a viewpoint strictly closer (shortest-path
@@ -69,6 +74,9 @@ class EpisodeMetrics:
     backtracked: bool
     backtrack_corrected: bool | None
     final_viewpoint: str
+    # REVERIE remote grounding (--grounding runs, or a submission with predObjId); None: not grounded.
+    rgs: int | None = None
+    rgspl: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -195,10 +203,31 @@ def _start_to_goal(scan: Scan, episode: Episode) -> float:
     return float(min(from_start[scan.index[g]] for g in goals))
 
 
+def grounding_scores(episode: Episode, pred_obj_id: int | str | None, spl_weight: float) -> tuple[int, float]:
+    """(RGS, RGSPL) of one REVERIE episode: RGS 1 when the named id is the target's; RGSPL = RGS * the SPL weight.
+
+    As REVERIE's `eval_release.py` and DUET's `_eval_item` compare `str(pred) == str(target)`, an
+    episode that names none (None) scores 0, and RGS is not gated on navigation success.
+    """
+    if not is_reverie(episode) or episode.target_obj_id is None:
+        raise DataError(f"episode {episode.instr_id} has no target object (REVERIE only); it cannot be scored for RGS")
+    rgs = int(pred_obj_id is not None and str(pred_obj_id) == str(episode.target_obj_id))
+    return rgs, rgs * spl_weight
+
+
 def score_episode(
-    scan: Scan, episode: Episode, trajectory: list[str], *, reverie_spl: str = "annotated"
+    scan: Scan,
+    episode: Episode,
+    trajectory: list[str],
+    *,
+    reverie_spl: str = "annotated",
+    grounding: bool = False,
+    pred_obj_id: int | str | None = None,
 ) -> EpisodeMetrics:
-    """Score one trajectory (viewpoint ids, start first) against its episode; see the module docstring for the rules."""
+    """Score one trajectory (viewpoint ids, start first) against its episode; see the module docstring for the rules.
+
+    `grounding`: also score the object named (`pred_obj_id`, None = none) as RGS / RGSPL (REVERIE).
+    """
     if reverie_spl not in REVERIE_SPL_MODES:
         raise ConfigError(
             f"unknown REVERIE SPL reference {reverie_spl!r}; choose one of {', '.join(REVERIE_SPL_MODES)}"
@@ -236,7 +265,9 @@ def score_episode(
 
     longest = max(trajectory_length, sp_length)
     # A start that already is the goal (sp 0) walked without moving: the best possible path.
-    spl = success * (sp_length / longest if longest > 0 else 1.0)
+    weight = sp_length / longest if longest > 0 else 1.0
+    spl = success * weight
+    rgs, rgspl = grounding_scores(episode, pred_obj_id, weight) if grounding else (None, None)
     ndtw = normalized_dtw(cost)
     backtracked, corrected = backtracking(walk_goal_dist, walk)
     return EpisodeMetrics(
@@ -257,4 +288,6 @@ def score_episode(
         backtracked=backtracked,
         backtrack_corrected=corrected,
         final_viewpoint=walk[-1],
+        rgs=rgs,
+        rgspl=rgspl,
     )

@@ -18,9 +18,14 @@ import numpy as np
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.metrics import EpisodeMetrics
-from mapgpt_cli.eval.summary import MEAN_FIELDS, PERCENT_KEYS
+from mapgpt_cli.eval.summary import GROUNDING_KEYS, MEAN_FIELDS, PERCENT_KEYS, grounded
 
 CI_KEYS = ("sr", "osr", "spl", "ne", "ndtw", "sdtw", "cls", "tl")  # the metrics that get an interval
+
+
+def ci_keys(*sides: Sequence[EpisodeMetrics]) -> tuple[str, ...]:
+    """The metrics with an interval for these episodes: CI_KEYS, and RGS / RGSPL when every side grounded."""
+    return CI_KEYS + GROUNDING_KEYS if sides and all(grounded(side) for side in sides) else CI_KEYS
 DEFAULT_RESAMPLES = 10_000
 DEFAULT_SEED = 0
 CONFIDENCE = 0.95
@@ -117,9 +122,10 @@ def percentile_interval(samples: np.ndarray, confidence: float = CONFIDENCE) -> 
 
 
 def bootstrap_intervals(
-    metrics: Sequence[EpisodeMetrics], bootstrap: Bootstrap = DEFAULT_BOOTSTRAP, keys: Sequence[str] = CI_KEYS
+    metrics: Sequence[EpisodeMetrics], bootstrap: Bootstrap = DEFAULT_BOOTSTRAP, keys: Sequence[str] | None = None
 ) -> dict[str, Interval]:
-    """95 % percentile bootstrap interval of each summary metric, resampling episodes."""
+    """95 % percentile bootstrap interval of each summary metric (default `ci_keys`), resampling episodes."""
+    keys = ci_keys(metrics) if keys is None else keys
     means = bootstrap_means(episode_values(metrics, keys), bootstrap.resamples, bootstrap.seed)
     return dict(zip(keys, percentile_interval(means), strict=True))
 
@@ -194,15 +200,19 @@ def paired_comparison(
     baseline: Sequence[EpisodeMetrics],
     run: Sequence[EpisodeMetrics],
     bootstrap: Bootstrap = DEFAULT_BOOTSTRAP,
-    keys: Sequence[str] = CI_KEYS,
+    keys: Sequence[str] | None = None,
 ) -> PairedComparison:
-    """Pair two runs' episodes by instruction id (baseline order) and compare every metric and success."""
+    """Pair two runs' episodes by instruction id (baseline order) and compare every metric and success.
+
+    `keys` default: `ci_keys` of both sides (RGS and RGSPL when both runs grounded).
+    """
     run_by_id = {m.instr_id: m for m in run}
     base_ids = {m.instr_id for m in baseline}
     left = [m for m in baseline if m.instr_id in run_by_id]
     if not left:
         raise ConfigError("the two runs have no episode in common; compare runs of the same dataset and split")
     right = [run_by_id[m.instr_id] for m in left]
+    keys = ci_keys(left, right) if keys is None else keys
     base_values, run_values = episode_values(left, keys), episode_values(right, keys)
     intervals = paired_bootstrap_intervals(left, right, bootstrap, keys)
     with np.errstate(invalid="ignore"):  # inf - inf when both never reach the goal: shown as not a number

@@ -1,7 +1,9 @@
 """Reading R2R-format submissions and scoring trajectories against a split.
 
 A submission is `[{"instr_id": ..., "trajectory": [[viewpoint, heading, elevation], ...]}, ...]`.
-As the official evaluation does, only the first entry of an instruction id counts.
+As the official evaluation does, only the first entry of an instruction id counts. A REVERIE
+entry may carry `predObjId` (an integer, or null: none named), the object it grounds; when any
+entry does, the score adds RGS and RGSPL, entries without one naming none.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ class Submission:
     source: str
     trajectories: dict[str, list[str]]
     duplicate_ids: tuple[str, ...] = ()
+    # instr_id -> predObjId (None: none named) when any entry grounds; None when none does (navigation only).
+    pred_obj_ids: dict[str, int | None] | None = None
 
 
 @dataclass(frozen=True)
@@ -80,10 +84,27 @@ def _viewpoints(trajectory: Any, where: str) -> list[str]:
     return viewpoints
 
 
+# The grounded object's key: the leaderboard's in a submission file, the run record's in episodes.jsonl.
+PRED_OBJ_KEYS = ("predObjId", "pred_obj_id")
+
+
+def _pred_obj_id(value: Any, where: str) -> int | None:
+    """predObjId as an integer (digits in a string accepted, as the official script compares strings); None stays."""
+    if value is None:
+        return None
+    if isinstance(value, str) and value.strip().lstrip("-").isdigit():
+        return int(value.strip())
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise DataError(f"{where}: predObjId is {value!r}; expected an object id (an integer) or null")
+    return value
+
+
 def trajectories_from_records(records: Iterable[Any], source: str) -> Submission:
-    """Collect `{"instr_id", "trajectory"}` records; a malformed one raises DataError naming `source`."""
+    """Collect `{"instr_id", "trajectory"}` records (and `predObjId`); a malformed one raises DataError naming `source`."""
     trajectories: dict[str, list[str]] = {}
     duplicates: dict[str, None] = {}
+    named: dict[str, int | None] = {}
+    grounds = False
     for n, record in enumerate(records):
         if not isinstance(record, Mapping) or "instr_id" not in record or "trajectory" not in record:
             raise DataError(f"{source}: entry {n} must be an object with 'instr_id' and 'trajectory'")
@@ -96,7 +117,16 @@ def trajectories_from_records(records: Iterable[Any], source: str) -> Submission
             duplicates[instr_id] = None
             continue
         trajectories[instr_id] = viewpoints
-    return Submission(source=source, trajectories=trajectories, duplicate_ids=tuple(duplicates))
+        key = next((k for k in PRED_OBJ_KEYS if k in record), None)
+        if key is not None:
+            grounds = True
+            named[instr_id] = _pred_obj_id(record[key], f"{source}: entry {n} (instr_id {instr_id})")
+    return Submission(
+        source=source,
+        trajectories=trajectories,
+        duplicate_ids=tuple(duplicates),
+        pred_obj_ids={i: named.get(i) for i in trajectories} if grounds else None,
+    )
 
 
 def parse_submission(path: Path | str) -> Submission:
@@ -133,6 +163,7 @@ def score_trajectories(
     selected_ids: Sequence[str] | None = None,
     limit: int | None = None,
     episodes: Sequence[Episode] | None = None,
+    pred_obj_ids: Mapping[str, int | None] | None = None,
 ) -> ScoreReport:
     """Score trajectories (instr_id -> viewpoints) against every episode of a split, or of `episodes` when given.
 
@@ -140,6 +171,7 @@ def score_trajectories(
     unless `allow_partial`, which scores the episodes that have one and reports both id lists.
     `selected_ids` / `limit` (a run's --episodes / --limit) narrow the episodes expected to those.
     `episodes` (an --episodes-file's) replaces the split's; `split` then only names them in messages.
+    `pred_obj_ids` (instr_id -> the object named, None = none): REVERIE episodes also get RGS / RGSPL.
     """
     if reverie_spl not in REVERIE_SPL_MODES:
         raise ConfigError(
@@ -172,8 +204,17 @@ def score_trajectories(
     scored = [ep for ep in episodes if ep.instr_id in trajectories]
     if not scored:
         raise DataError(f"{label}: no trajectory matches an episode of {dataset} {split}; check --dataset / --split")
+    grounding = pred_obj_ids is not None and dataset.startswith("reverie")
+    named = pred_obj_ids or {}
     metrics = tuple(
-        score_episode(load_scan(data_path, ep.scan), ep, list(trajectories[ep.instr_id]), reverie_spl=reverie_spl)
+        score_episode(
+            load_scan(data_path, ep.scan),
+            ep,
+            list(trajectories[ep.instr_id]),
+            reverie_spl=reverie_spl,
+            grounding=grounding,
+            pred_obj_id=named.get(ep.instr_id),
+        )
         for ep in scored
     )
     return ScoreReport(

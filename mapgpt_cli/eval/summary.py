@@ -1,5 +1,8 @@
 """Many episodes' metrics -> a per-episode table and the benchmark summary.
 
+REVERIE runs that ground (`--grounding`, or a submission with `predObjId`) add `rgs` and `rgspl`
+(percent) after the other keys; other summaries have neither.
+
 Summary units: `ne` and `tl` in metres, `steps` in moves per episode, `episodes` a count, every
 other value a percentage (SR 16.01 means 16.01 %, not 0.1601). `backtrack_corrected_ratio` is the
 share of the backtracking episodes that corrected, None when no episode backtracked.
@@ -33,7 +36,19 @@ SUMMARY_KEYS = (
     "backtrack_ratio",
     "backtrack_corrected_ratio",
 )
-PERCENT_KEYS = ("osr", "sr", "spl", "ndtw", "sdtw", "cls", "backtrack_ratio", "backtrack_corrected_ratio")
+# REVERIE remote grounding: in a summary only when its episodes were grounded (--grounding, or predObjId).
+GROUNDING_KEYS = ("rgs", "rgspl")
+PERCENT_KEYS = (
+    "osr",
+    "sr",
+    "spl",
+    "ndtw",
+    "sdtw",
+    "cls",
+    "backtrack_ratio",
+    "backtrack_corrected_ratio",
+    *GROUNDING_KEYS,
+)
 SUMMARY_UNITS = {key: "%" for key in PERCENT_KEYS} | {"episodes": "count", "ne": "m", "tl": "m", "steps": "moves"}
 GROUP_KEYS = ("scan",)
 
@@ -49,7 +64,14 @@ MEAN_FIELDS = {
     "tl": "trajectory_length",
     "steps": "steps",
     "backtrack_ratio": "backtracked",
+    "rgs": "rgs",
+    "rgspl": "rgspl",
 }
+
+
+def grounded(metrics: Sequence[EpisodeMetrics]) -> bool:
+    """Whether these episodes carry grounding scores (RGS, RGSPL): all of them, and at least one."""
+    return bool(metrics) and all(m.rgs is not None for m in metrics)
 
 
 def episodes_frame(metrics: Sequence[EpisodeMetrics]) -> pd.DataFrame:
@@ -63,7 +85,10 @@ def episodes_frame(metrics: Sequence[EpisodeMetrics]) -> pd.DataFrame:
 def summarize(metrics: Sequence[EpisodeMetrics]) -> dict[str, float | int | None]:
     """The benchmark summary of a set of episodes; see the module docstring for units."""
     summary: dict[str, float | int | None] = {"episodes": len(metrics)}
+    keys = SUMMARY_KEYS + GROUNDING_KEYS if grounded(metrics) else SUMMARY_KEYS
     for key, field_name in MEAN_FIELDS.items():
+        if key not in keys:
+            continue
         if not metrics:
             summary[key] = None
             continue
@@ -71,7 +96,7 @@ def summarize(metrics: Sequence[EpisodeMetrics]) -> dict[str, float | int | None
         summary[key] = mean * 100.0 if key in PERCENT_KEYS else mean
     corrected = [m.backtrack_corrected for m in metrics if m.backtracked]
     summary["backtrack_corrected_ratio"] = 100.0 * sum(map(bool, corrected)) / len(corrected) if corrected else None
-    return {key: summary[key] for key in SUMMARY_KEYS}
+    return {key: summary[key] for key in keys}
 
 
 def summarize_lines(lines: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -104,6 +129,7 @@ def summary_frame(metrics: Sequence[EpisodeMetrics], by: str = "scan") -> pd.Dat
     """The `summarize_by` breakdown as a DataFrame indexed by group."""
     import pandas as pd
 
-    table = pd.DataFrame.from_dict(summarize_by(metrics, by), orient="index", columns=list(SUMMARY_KEYS))
+    keys = SUMMARY_KEYS + GROUNDING_KEYS if grounded(metrics) else SUMMARY_KEYS
+    table = pd.DataFrame.from_dict(summarize_by(metrics, by), orient="index", columns=list(keys))
     table.index.name = by
     return table

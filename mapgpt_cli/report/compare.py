@@ -34,6 +34,8 @@ LABELS = {
     "sdtw": "sDTW↑",
     "cls": "CLS↑",
     "tl": "TL",
+    "rgs": "RGS↑",
+    "rgspl": "RGSPL↑",
 }
 _DIGITS = 2
 

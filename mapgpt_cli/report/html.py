@@ -29,7 +29,7 @@ from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, 
 from mapgpt_cli.report.html_analysis import analysis_view, build_analysis
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
 from mapgpt_cli.report.sweep_table import SweepTable, sweep_page_rows
-from mapgpt_cli.report.tables import COLUMNS, score_cells
+from mapgpt_cli.report.tables import columns_for, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.manifest import agent_label
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
@@ -185,7 +185,7 @@ def build_report(
             dataset=manifest.get("dataset", "?"),
             split=manifest.get("split", "?"),
             agents=[agent_label(run.manifest) for run in runs],
-            headers=[header for _, header, _ in COLUMNS],
+            headers=[header for _, header, _ in columns_for(scored)],
             score_rows=score_cells(scored, bootstrap) if scored else [],
             unscored=[name for name, r in zip(names, reports, strict=True) if r is None],
             ci=bootstrap,

@@ -23,7 +23,7 @@ from rich.text import Text
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import CI_KEYS, Bootstrap, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
-from mapgpt_cli.eval.summary import SUMMARY_KEYS, group_metrics
+from mapgpt_cli.eval.summary import GROUNDING_KEYS, SUMMARY_KEYS, group_metrics
 
 FORMATS = ("table", "json", "csv", "markdown")
 
@@ -42,6 +42,18 @@ COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("backtrack_ratio", "backtrack%", 2),
     ("backtrack_corrected_ratio", "corrected%", 2),
 )
+# REVERIE remote grounding, shown when a report has it (a --grounding run, a submission with predObjId).
+GROUNDING_COLUMNS: tuple[tuple[str, str, int], ...] = (("rgs", "RGS↑", 2), ("rgspl", "RGSPL↑", 2))
+
+
+def has_grounding(reports: Sequence[ScoreReport]) -> bool:
+    """Whether any of the reports carries RGS / RGSPL."""
+    return any("rgs" in report.summary for report in reports)
+
+
+def columns_for(reports: Sequence[ScoreReport]) -> tuple[tuple[str, str, int], ...]:
+    """COLUMNS, with the grounding columns after them when any report grounds."""
+    return COLUMNS + GROUNDING_COLUMNS if has_grounding(reports) else COLUMNS
 
 
 CI_DIGITS = 1  # with intervals a cell reads "47.7 [41.2, 54.2]": one decimal keeps the table readable
@@ -76,13 +88,18 @@ def _cell(value: Any, digits: int, interval: Interval | None = None) -> str:
     return f"{value:.{digits}f}" if digits else str(int(value))
 
 
-def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> list[str]:
-    return [_cell(summary[key], digits, intervals.get(key)) for key, _, digits in COLUMNS]
+def _cells(
+    summary: Mapping[str, Any], intervals: Mapping[str, Interval], columns: Sequence[tuple[str, str, int]] = COLUMNS
+) -> list[str]:
+    return [_cell(summary.get(key), digits, intervals.get(key)) for key, _, digits in columns]
 
 
 def score_cells(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> list[tuple[str, list[str]]]:
-    """(run name, the COLUMNS cells as text) per report, as the table and markdown show them."""
-    return [(report.name, _cells(summary, intervals)) for report, _, summary, intervals in _rows(reports, None, ci)]
+    """(run name, the `columns_for` cells as text) per report, as the table and markdown show them."""
+    columns = columns_for(reports)
+    return [
+        (report.name, _cells(summary, intervals, columns)) for report, _, summary, intervals in _rows(reports, None, ci)
+    ]
 
 
 # Rich's default box with (0, 1) padding: each column costs its content plus 3 cells, the table 1 more.
@@ -97,8 +114,9 @@ class ScoreTable:
         self.title = _title(reports, ci)
         self.by = by
         rows = _rows(reports, by, ci)
+        self.columns = columns_for(reports)
         self.lead = [[report.name] + ([group or "all"] if by else []) for report, group, _, _ in rows]
-        self.cells = [_cells(summary, intervals) for _, _, summary, intervals in rows]
+        self.cells = [_cells(summary, intervals, self.columns) for _, _, summary, intervals in rows]
         self.sections = [bool(by) and group is None for _, group, _, _ in rows]
 
     @property
@@ -106,7 +124,7 @@ class ScoreTable:
         return len(self.cells)
 
     def _width(self, column: int) -> int:
-        header = COLUMNS[column][1]
+        header = self.columns[column][1]
         return max([cell_len(header)] + [cell_len(row[column]) for row in self.cells])
 
     def tables(self, max_width: int) -> list[Table]:
@@ -117,7 +135,7 @@ class ScoreTable:
         longest_name = max([3] + [cell_len(lead[0]) for lead in self.lead])
         run_width = min(longest_name, max(_RUN_MIN_WIDTH, max_width // 4))
         room = max_width - 1 - group_width - (run_width + _COLUMN_OVERHEAD)
-        widths = [self._width(column) + _COLUMN_OVERHEAD for column in range(len(COLUMNS))]
+        widths = [self._width(column) + _COLUMN_OVERHEAD for column in range(len(self.columns))]
         chunks = _pack(widths, room)
         # As many tables, but as even as they can be: no lone column in the last one.
         even = max(max(widths), -(-sum(widths) // len(chunks)))
@@ -132,7 +150,7 @@ class ScoreTable:
         if self.by:
             table.add_column(self.by, no_wrap=True)
         for column in columns:
-            table.add_column(COLUMNS[column][1], justify="right", no_wrap=True, min_width=self._width(column))
+            table.add_column(self.columns[column][1], justify="right", no_wrap=True, min_width=self._width(column))
         for lead, cells, section in zip(self.lead, self.cells, self.sections, strict=True):
             # Text, not str: a run name such as "run[2]" must not be read as rich markup.
             table.add_row(*(Text(v) for v in lead), *(cells[c] for c in columns), end_section=section)
@@ -168,24 +186,25 @@ def _title(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> str:
 
 def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """A GitHub-flavoured markdown table with the same rows and columns as the rich table."""
-    headers = ["run"] + ([by] if by else []) + [header for _, header, _ in COLUMNS]
+    columns = columns_for(reports)
+    headers = ["run"] + ([by] if by else []) + [header for _, header, _ in columns]
     lines = [
         "| " + " | ".join(headers) + " |",
-        "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(COLUMNS)) + "|",
+        "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(columns)) + "|",
     ]
     for report, group, summary, intervals in _rows(reports, by, ci):
         cells = [report.name.replace("|", "\\|")] + ([group or "all"] if by else [])
-        cells += _cells(summary, intervals)
+        cells += _cells(summary, intervals, columns)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _csv_keys(ci: Bootstrap | None) -> list[str]:
+def _csv_keys(ci: Bootstrap | None, grounding: bool = False) -> list[str]:
     """Summary keys, each interval metric followed by its `<key>_ci_lo`, `<key>_ci_hi` columns under --ci."""
     keys: list[str] = []
-    for key in SUMMARY_KEYS:
+    for key in SUMMARY_KEYS + (GROUNDING_KEYS if grounding else ()):
         keys.append(key)
-        if ci is not None and key in CI_KEYS:
+        if ci is not None and key in CI_KEYS + GROUNDING_KEYS:
             keys += [f"{key}_ci_lo", f"{key}_ci_hi"]
     return keys
 
@@ -204,7 +223,7 @@ def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootst
     """One CSV row per report (and per group), full-precision summary values under their summary keys."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    keys = _csv_keys(ci)
+    keys = _csv_keys(ci, has_grounding(reports))
     writer.writerow(["name", "dataset", "split"] + ([by] if by else []) + keys)
     for report, group, summary, intervals in _rows(reports, by, ci):
         lead = [report.name, report.dataset, report.split] + ([group or "all"] if by else [])

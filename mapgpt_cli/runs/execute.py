@@ -431,6 +431,7 @@ async def _run(
             reverie_spl=config.reverie_spl.value,
             on_episode=on_episode,
             tracker=handle.tracker,
+            grounding=config.agent.grounding,
         )
     finally:
         if handle.aclose is not None:

@@ -2,13 +2,15 @@
 
 R2R (the EvalAI test server, and `mapgpt score FILE`): a JSON list of
 `{"instr_id": "4332_0", "trajectory": [[viewpoint, heading, elevation], ...]}`, start first.
-REVERIE: the same navigation entries under its `<id>_<k>` instruction ids. Its leaderboard
-also reads a `predObjId` (the object the agent grounds) for the grounding metrics; MapGPT
-navigates only, so the export leaves that key out and the file scores navigation alone.
+REVERIE: the same navigation entries under its `<id>_<k>` instruction ids, each with the
+`predObjId` its leaderboard reads for RGS / RGSPL (an integer, or null where the agent named none)
+when the run grounded (`--grounding`). A run without grounding (MapGPT's own setting: it
+navigates only) has no object to write: its entries leave the key out and score navigation alone.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,19 +35,32 @@ class Export:
     split_size: int
     failed: int  # entries of episodes that ended with an API error or a parse fallback
     notes: tuple[str, ...] = ()
+    grounded: bool = False  # the entries hold predObjId (a REVERIE run made with --grounding)
 
 
-def submission_entries(lines: list[EpisodeRecord], order: list[str]) -> list[dict[str, Any]]:
-    """One `{"instr_id", "trajectory"}` per finished episode, in the split's order (unknown ids last)."""
+def submission_entries(lines: list[EpisodeRecord], order: list[str], *, grounded: bool = False) -> list[dict[str, Any]]:
+    """One `{"instr_id", "trajectory"}` per finished episode, in the split's order (unknown ids last).
+
+    `grounded`: each entry also holds `predObjId`, the episode's `pred_obj_id` (null when it named none).
+    """
     rank = {instr_id: k for k, instr_id in enumerate(order)}
     ordered = sorted(lines, key=lambda line: rank.get(str(line["instr_id"]), len(rank)))
-    return [
-        {
+    entries: list[dict[str, Any]] = []
+    for line in ordered:
+        entry: dict[str, Any] = {
             "instr_id": str(line["instr_id"]),
             "trajectory": [[str(vp), float(h), float(e)] for vp, h, e in line["trajectory"]],
         }
-        for line in ordered
-    ]
+        if grounded:
+            entry["predObjId"] = line.get("pred_obj_id")
+        entries.append(entry)
+    return entries
+
+
+def run_grounds(manifest: Mapping[str, Any], lines: list[EpisodeRecord]) -> bool:
+    """Whether a run named objects: its configuration says --grounding, or a record holds pred_obj_id."""
+    config = manifest.get("config") or {}
+    return bool(config.get("grounding")) or any("pred_obj_id" in line for line in lines)
 
 
 def export_run(run_dir: Path, out: Path, *, data_dir: Path | None = None) -> Export:
@@ -58,8 +73,11 @@ def export_run(run_dir: Path, out: Path, *, data_dir: Path | None = None) -> Exp
     manifest = run.manifest
     dataset, split = str(manifest.get("dataset") or "r2r"), str(manifest.get("split") or "")
     episodes = recorded_episodes(manifest, resolve_data_dir(run_data_dir(data_dir, manifest), split=split))
-    entries = submission_entries(run.episodes, [ep.instr_id for ep in episodes])
+    grounded = dataset.startswith("reverie") and run_grounds(manifest, run.episodes)
+    entries = submission_entries(run.episodes, [ep.instr_id for ep in episodes], grounded=grounded)
     atomic_write_json(out, entries)
+    if dataset.startswith("reverie") and not grounded:
+        notes = (*notes, "the run did not ground (no --grounding): no predObjId, the file scores navigation only")
     failed = sum(1 for line in run.episodes if line.get("status") in FAILED_STATUSES)
     return Export(
         path=out,
@@ -69,4 +87,5 @@ def export_run(run_dir: Path, out: Path, *, data_dir: Path | None = None) -> Exp
         split_size=len(episodes),
         failed=failed,
         notes=notes,
+        grounded=grounded,
     )

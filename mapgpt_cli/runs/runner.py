@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from functools import partial
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,7 +19,8 @@ from typing import Protocol, TypeVar, cast
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeRun, run_episode
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.eval.metrics import score_episode
+from mapgpt_cli.data.objects import visible_objects
+from mapgpt_cli.eval.metrics import EpisodeMetrics, score_episode
 from mapgpt_cli.records import SCHEMA_VERSION, EpisodeRecord, EpisodeStatus, MetricsLine, StepLine, Tokens
 from mapgpt_cli.runs.store import RunStore
 from mapgpt_cli.sim.scan import load_scan
@@ -128,6 +130,17 @@ def episode_line(run: EpisodeRun, metrics: MetricsLine | None, agent_name: str, 
     }
     if run.ended_by is not None:
         line["ended_by"] = run.ended_by  # only when set, so lines of runs made before the field stay as they were
+    if run.grounded:  # a --grounding run's answer (null: none named); other runs' lines stay as they were
+        line["pred_obj_id"] = run.pred_obj_id
+    return line
+
+
+def metrics_line(metrics: EpisodeMetrics) -> MetricsLine:
+    """An episode's scores as its record holds them; the grounding scores only when the run grounds."""
+    line = cast(MetricsLine, asdict(metrics))
+    if metrics.rgs is None:
+        line.pop("rgs", None)
+        line.pop("rgspl", None)
     return line
 
 
@@ -156,13 +169,14 @@ async def run_episodes(
     reverie_spl: str = "annotated",
     on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None,
     tracker: EpisodeTracker | None = None,
+    grounding: bool = False,
 ) -> RunOutcome:
     """Run every episode the store still needs (unfinished, or marked for a re-run), at most `max_concurrency` at a time.
 
     A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
     the cost limit), so it always knows how many are still live.
     """
-    job = EpisodeJob(agent, episodes, store, data_dir, max_steps, reverie_spl, on_episode, tracker)
+    job = EpisodeJob(agent, episodes, store, data_dir, max_steps, reverie_spl, on_episode, tracker, grounding)
     (outcome,) = await run_schedule([job], max_concurrency=max_concurrency, cost_limit_usd=cost_limit_usd)
     return outcome
 
@@ -179,6 +193,7 @@ class EpisodeJob:
     reverie_spl: str = "annotated"
     on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None
     tracker: EpisodeTracker | None = None
+    grounding: bool = False  # --grounding: name an object at the stop (REVERIE)
 
 
 def interleave(queues: Sequence[Sequence[T]]) -> list[tuple[int, T]]:
@@ -231,15 +246,17 @@ async def run_schedule(
             started = time.perf_counter()
             scan = load_scan(job.data_dir, ep.scan)
             try:
-                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps)
+                objects_at = partial(visible_objects, job.data_dir, ep.scan) if job.grounding else None
+                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps, grounding=objects_at)
             finally:
                 if job.tracker is not None:
                     job.tracker.episode_done()
             metrics: MetricsLine | None = None
             if ep.has_goal:
-                metrics = cast(
-                    MetricsLine, asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
+                scores = score_episode(
+                    scan, ep, run.viewpoints, reverie_spl=job.reverie_spl, grounding=run.grounded, pred_obj_id=run.pred_obj_id
                 )
+                metrics = metrics_line(scores)
             line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
             job.store.append(line)
             outcome.progress.add(line)

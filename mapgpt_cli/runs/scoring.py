@@ -62,6 +62,7 @@ def score_path(path: Path | str, options: ScoreOptions = ScoreOptions(), *, name
         allow_partial=options.allow_partial,
         reverie_spl=options.reverie_spl,
         name=label,
+        pred_obj_ids=submission.pred_obj_ids,
     )
     return replace(report, duplicate_ids=submission.duplicate_ids)
 
@@ -98,6 +99,7 @@ def score_run(
             name=name or run.path.resolve().name,
             selected_ids=list(selection.get("episodes") or ()),
             limit=selection.get("limit"),
+            pred_obj_ids=submission.pred_obj_ids,
         )
 
     # The episodes of unreadable lines are left out with a note; any other gap is refused as usual.

@@ -129,6 +129,7 @@ def _job(
         max_steps=plan.config.max_steps,
         reverie_spl=plan.config.reverie_spl.value,
         on_episode=told,
+        grounding=plan.config.agent.grounding,
     )
 
 
