@@ -76,8 +76,6 @@ def export_run(run_dir: Path, out: Path, *, data_dir: Path | None = None) -> Exp
     grounded = dataset.startswith("reverie") and run_grounds(manifest, run.episodes)
     entries = submission_entries(run.episodes, [ep.instr_id for ep in episodes], grounded=grounded)
     atomic_write_json(out, entries)
-    if dataset.startswith("reverie") and not grounded:
-        notes = (*notes, "the run did not ground (no --grounding): no predObjId, the file scores navigation only")
     failed = sum(1 for line in run.episodes if line.get("status") in FAILED_STATUSES)
     return Export(
         path=out,

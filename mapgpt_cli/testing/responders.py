@@ -98,3 +98,57 @@ def first_move_responder(request_json: dict[str, Any]) -> str:
             {"thought": thought, "new_planning": "Explore the nearest unvisited place.", "action": action}
         )
     return f"Thought: {thought}\nNew Planning: Explore the nearest unvisited place.\nAction: {action}"
+
+
+GROUNDING_HEADER = "Candidate objects:"  # agent/grounding_prompt.py's list of lettered objects
+
+
+def grounding_options(text: str) -> list[tuple[str, str]]:
+    """(label, text) of the lettered objects of a grounding prompt's user text; empty for any other prompt."""
+    lines = text.splitlines()
+    if GROUNDING_HEADER not in lines:
+        return []
+    options = []
+    for line in lines[lines.index(GROUNDING_HEADER) + 1 :]:
+        label, dot, rest = line.partition(". ")
+        if not dot or not label.isalpha() or not label.isupper() or len(label) > 2:
+            break
+        options.append((label, rest))
+    return options
+
+
+def _instruction(text: str) -> str:
+    return next((line.partition(":")[2] for line in text.splitlines() if line.startswith("Instruction:")), "")
+
+
+def _reply(request_json: Mapping[str, Any], action: str, thought: str) -> str:
+    """A reply naming `action` in the request's format (a JSON schema's fields, or MapGPT's text)."""
+    fmt = request_json.get("response_format")
+    if isinstance(fmt, dict) and fmt.get("type") == "json_schema":
+        wrapper = fmt.get("json_schema") or {}
+        schema = wrapper.get("schema", wrapper) if isinstance(wrapper, dict) else {}
+        return json.dumps(_fill_schema(schema, action, thought))
+    return f"Thought: {thought}\nAction: {action}"
+
+
+def stop_and_ground_responder(request_json: dict[str, Any]) -> str:
+    """Stop as soon as stopping is offered (else the first way forward); then ground by the instruction's words.
+
+    A grounding prompt (agent/grounding_prompt.py) is answered with the first object whose name
+    shares a word with the instruction, else option A: a REVERIE run with --grounding ends every
+    episode with a predObjId.
+    """
+    messages = [m for m in request_json.get("messages", []) if isinstance(m, dict)]
+    user = next((message_text(m.get("content")) for m in reversed(messages) if m.get("role") == "user"), "")
+    objects = grounding_options(user)
+    if objects:
+        words = set(_instruction(user).lower().replace(".", " ").replace(",", " ").split())
+        # The option text is "<direction> to <name>": the name follows the direction's " to ".
+        named = [(label, text.partition(" to ")[2] or text) for label, text in objects]
+        label = next((lb for lb, name in named if words & set(name.lower().split())), objects[0][0])
+        return _reply(request_json, label, f"Scripted grounding: option {label} matches the instruction.")
+    options = parse_action_options(user)
+    stop = next((label for label, text in options if text.lower().startswith("stop")), None)
+    if stop is not None:
+        return _reply(request_json, stop, "Scripted reply: stopping here.")
+    return first_move_responder(request_json)

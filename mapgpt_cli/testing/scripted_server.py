@@ -27,7 +27,13 @@ from typing import Any
 from mapgpt_cli.testing.faults import FaultPlan
 from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until_interrupted
 from mapgpt_cli.testing.limits import ProviderLimits
-from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
+from mapgpt_cli.testing.responders import (
+    Responder,
+    ScriptedHTTPError,
+    estimate_usage,
+    first_move_responder,
+    stop_and_ground_responder,
+)
 from mapgpt_cli.testing.server_profiles import ServerProfile
 from mapgpt_cli.testing.usage import TokenUsage
 
@@ -264,6 +270,11 @@ def main(argv: list[str] | None = None) -> int:
         help="with --tpm/--rpm: 429s carry only Retry-After, no x-ratelimit-*",
     )
     parser.add_argument("--quota-exhausted", action="store_true", help="answer every request 429 insufficient_quota")
+    parser.add_argument(
+        "--stop-and-ground",
+        action="store_true",
+        help="stop as soon as stopping is offered, and answer --grounding requests (REVERIE) by the instruction's words",
+    )
     args = parser.parse_args(argv)
     if args.latency < 0 or not 0.0 <= args.fault_rate <= 1.0:
         parser.error("--latency must be >= 0 and --fault-rate within [0, 1]")
@@ -275,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             tpm=args.tpm, rpm=args.rpm, headers=not args.no_limit_headers, quota_exhausted=args.quota_exhausted
         )
     server = ScriptedChatServer(
+        stop_and_ground_responder if args.stop_and_ground else None,
         latency_s=args.latency,
         port=args.port,
         faults=FaultPlan(rate=args.fault_rate, seed=args.seed),
