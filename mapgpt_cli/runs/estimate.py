@@ -41,7 +41,7 @@ from mapgpt_cli.llm.tokens import (
 from mapgpt_cli.records import EpisodeStatus
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.store import load_run
-from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, walk_tokens
+from mapgpt_cli.runs.walks import WALKS, DryBackend, StepTokens, dry_image, ground_tokens, walk_tokens
 from mapgpt_cli.sim.scan import load_scan
 
 # Without --like: completion tokens per step of the paper's answer format (Thought, Distance,
@@ -261,6 +261,7 @@ def estimate_run(
     output_per_step = like_run.output_tokens_per_step if like_run else Range(*DEFAULT_OUTPUT_TOKENS_PER_STEP)
     totals = {name: 0.0 for name in ("in_low", "in_exp", "in_high", "cached_low", "cached_exp", "calls_exp")}
     calls_low = calls_high = 0.0
+    ground_calls = 0
     for number, episode in enumerate(episodes, start=1):
         scan = load_scan(data_dir, episode.scan)
         if like_run is not None:
@@ -291,9 +292,21 @@ def estimate_run(
         totals["in_high"] += max(_at(inputs[w], steps.high) for w in high_walks)
         calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in low_walks)
         calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in high_walks)
+        grounded = ground_tokens(agent, backend, episode, scan, data_dir) if run.agent.grounding else None
+        if grounded is not None:  # --grounding: one more request per episode, counted in every bound
+            for key in ("in_low", "in_exp", "in_high"):
+                totals[key] += grounded.input_tokens
+            totals["calls_exp"] += 1
+            calls_low += 1
+            calls_high += 1
+            ground_calls += 1
         if progress is not None:
             progress(number, len(episodes))
     calls = Range(calls_low, totals["calls_exp"], calls_high)
+    if ground_calls:
+        notes.append(
+            f"--grounding: {ground_calls} grounding requests are included, each asked where the episode's path ends"
+        )
     input_tokens = Range(totals["in_low"], totals["in_exp"], totals["in_high"])
     cached = Range(totals["cached_low"], totals["cached_exp"], 0.0)  # the high cost assumes no cache hit
     output_tokens = calls * output_per_step

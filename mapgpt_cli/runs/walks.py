@@ -15,14 +15,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from mapgpt_cli.agent.grounding import GroundingPolicy
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.prompts import ActionOption
 from mapgpt_cli.agent.spec import OfflineAgent, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
+from mapgpt_cli.data.objects import visible_objects
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan
+from mapgpt_cli.sim.simulator import Simulator
 
 WALKS = ("backtrack", "route", "explore")  # slow, expected and fast prompt growth
 
@@ -97,7 +100,10 @@ class DryBackend:
         assert self.policy is not None and self.policy.last_prompt is not None
         assert self.scan is not None and self.episode is not None
         prompt = self.policy.last_prompt
-        label = _choose(self.walk, prompt.options, self.policy.walked, self.episode, self.scan)
+        if all(o.viewpoint is None for o in prompt.options):  # a grounding prompt: its options are objects
+            label = prompt.options[0].label
+        else:
+            label = _choose(self.walk, prompt.options, self.policy.walked, self.episode, self.scan)
         fields = {"thought": "Dry run.", "distance": "unknown", "new_planning": self.plan, "action": label}
         if request.response_format == "text":
             text = f"Thought: Dry run.\nDistance: unknown\nNew Planning: {self.plan}\nAction: {label}"
@@ -136,3 +142,21 @@ def walk_tokens(
     backend.start(walk, scan)
     asyncio.run(run_episode(DryAgent(agent, backend), episode, scan, max_steps=max_steps))
     return list(backend.steps)
+
+
+def ground_tokens(
+    agent: OfflineAgent, backend: DryBackend, episode: Episode, scan: Scan, data_dir: Path
+) -> StepTokens | None:
+    """The grounding request (--grounding) an episode ends with, asked where its annotated path ends; None: none sent.
+
+    The stop is the route's end, where a successful agent stands; its visible objects make the options.
+    """
+    policy = agent.start_episode(episode, scan)
+    if not isinstance(policy, GroundingPolicy):
+        return None
+    backend.start("route", scan)
+    backend.policy, backend.episode = policy, episode
+    end = episode.gt_path[-1] if episode.gt_path else episode.start_viewpoint
+    sim = Simulator(scan, end, episode.start_heading_rad)
+    asyncio.run(policy.ground(sim, 1, visible_objects(data_dir, episode.scan, end)))
+    return backend.steps[-1] if backend.steps else None
