@@ -173,7 +173,9 @@ class AgentConfig:
         options = self.agent_options
         given = dict(options) if isinstance(options, Mapping) else _option_pairs(options)
         if self.grounding and not spec.grounds:
-            raise ConfigError(f"--grounding: agent {spec.name} has no grounding step (its spec does not set grounds=True)")
+            raise ConfigError(
+                f"--grounding: agent {spec.name} has no grounding step (its spec does not set grounds=True)"
+            )
         checked = check_options(spec.options, spec.name, given)
         object.__setattr__(self, "agent_options", tuple(sorted(checked.items())))
         _normalise(self)

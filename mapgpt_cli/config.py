@@ -51,7 +51,6 @@ from mapgpt_cli.choices import (
     ReverieSpl,
     SystemMessage,
 )
-from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.config_flags import (
     AGENT_PANEL,
     AT_LEAST_ONE,
@@ -67,6 +66,7 @@ from mapgpt_cli.config_flags import (
     _identity,
     _normalise,
 )
+from mapgpt_cli.errors import ConfigError
 
 
 def default_objects(dataset: str, split: str, model_free: bool) -> Objects:

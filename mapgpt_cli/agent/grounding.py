@@ -17,7 +17,15 @@ from mapgpt_cli.data.objects import ObjectSighting
 from mapgpt_cli.records import GROUND_ACTION
 from mapgpt_cli.sim.simulator import Simulator
 
-__all__ = ["GROUND_ACTION", "Grounding", "GroundingPolicy", "ObjectSighting", "ground_extra", "ground_record", "pred_obj_id"]
+__all__ = [
+    "GROUND_ACTION",
+    "Grounding",
+    "GroundingPolicy",
+    "ObjectSighting",
+    "ground_extra",
+    "ground_record",
+    "pred_obj_id",
+]
 
 
 @dataclass(frozen=True)

@@ -32,9 +32,7 @@ GROUNDING_TASK = (
 )
 _IMAGES_CLAUSE = ", and the image of the view that shows it is given before the options, labelled with its letter"
 _TEXT_FORMAT = "Your answer must be in this format:\nThought: your reasoning\nAction: the letter of one option"
-_JSON_FORMAT = (
-    'Your answer must be a JSON object: {"thought": "your reasoning", "action": "the letter of one option"}'
-)
+_JSON_FORMAT = 'Your answer must be a JSON object: {"thought": "your reasoning", "action": "the letter of one option"}'
 
 
 @dataclass(frozen=True)
@@ -72,7 +70,12 @@ def _schema(labels: Sequence[str]) -> dict[str, Any]:
     return {
         "name": "grounding_decision",
         "strict": True,
-        "schema": {"type": "object", "properties": properties, "required": list(properties), "additionalProperties": False},
+        "schema": {
+            "type": "object",
+            "properties": properties,
+            "required": list(properties),
+            "additionalProperties": False,
+        },
     }
 
 

@@ -303,7 +303,8 @@ class MapGPTPolicy:
         if not objects:  # nothing to choose from: no request
             return Grounding(None, ground_record(step, state.viewpoint, None))
         options = grounding_options(objects, state.heading_rad)
-        images = (Path(config.images_dir), self.episode.scan, state.viewpoint) if self.source.images_dir else None
+        folder = self.source.images_dir  # set when the run shows views as images
+        images = (folder, self.episode.scan, state.viewpoint) if folder is not None else None
         prompt = grounding_prompt(
             self.episode.instruction,
             options,

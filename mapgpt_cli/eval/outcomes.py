@@ -34,7 +34,7 @@ from mapgpt_cli.eval.metrics import (
     goal_distances,
     is_reverie,
 )
-from mapgpt_cli.records import STOP_ACTION
+from mapgpt_cli.records import GROUND_ACTION, STOP_ACTION
 from mapgpt_cli.sim.scan import Scan
 
 # The episode statuses agent/loop.py writes; every other one ended the episode on an error.
@@ -83,10 +83,11 @@ def first_difference(a: Sequence[Move], b: Sequence[Move]) -> int | None:
 
 
 def _records(line: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The episode's navigation decisions: its steps without the --grounding step after the stop."""
     steps = line.get("steps")
     if not isinstance(steps, list) or not all(isinstance(s, Mapping) for s in steps):
         raise DataError(f"episode {line.get('instr_id', '?')} has no list of steps; it was not written by mapgpt")
-    return steps
+    return [s for s in steps if s.get("action") != GROUND_ACTION]
 
 
 def _visits(line: Mapping[str, Any], start: str) -> list[tuple[str, int | None]]:

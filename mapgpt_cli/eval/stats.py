@@ -26,6 +26,8 @@ CI_KEYS = ("sr", "osr", "spl", "ne", "ndtw", "sdtw", "cls", "tl")  # the metrics
 def ci_keys(*sides: Sequence[EpisodeMetrics]) -> tuple[str, ...]:
     """The metrics with an interval for these episodes: CI_KEYS, and RGS / RGSPL when every side grounded."""
     return CI_KEYS + GROUNDING_KEYS if sides and all(grounded(side) for side in sides) else CI_KEYS
+
+
 DEFAULT_RESAMPLES = 10_000
 DEFAULT_SEED = 0
 CONFIDENCE = 0.95

@@ -9,9 +9,10 @@ the two runs' decisions differ. `analysis_render.py` lays it out.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from mapgpt_cli.runs.store import LoadedRun
 from mapgpt_cli.sim.scan import Scan, load_scan
 
 EXAMPLES = 3  # episode ids shown per class
+RGS_TAG = "rgs"  # the tag of a --grounding run's episodes that named the target object
 SUCCESS = "success"
 
 
@@ -36,6 +38,7 @@ class RunOutcomes:
     outcomes: tuple[EpisodeOutcome, ...]
     moves: dict[str, tuple[Move, ...]]
     notes: tuple[str, ...] = ()
+    rgs: tuple[int, ...] | None = None  # a --grounding run's RGS per episode (1: it named the target); None otherwise
 
 
 @dataclass(frozen=True)
@@ -110,12 +113,14 @@ def classify_run(run: LoadedRun, name: str, data_dir: Path | None = None) -> Run
         if episode.scan not in scans:
             scans[episode.scan] = load_scan(folder, episode.scan)
         outcomes.append(classify_episode(scans[episode.scan], episode, line))
+    scores: list[Mapping[str, Any]] = [line.get("metrics") or {} for line in run.episodes]
     return RunOutcomes(
         name=name,
         dataset=str(run.manifest.get("dataset")),
         split=str(run.manifest.get("split")),
         outcomes=tuple(outcomes),
         moves={str(line.get("instr_id")): moves(line) for line in run.episodes},
+        rgs=tuple(int(m["rgs"]) for m in scores) if all("rgs" in m for m in scores) else None,
     )
 
 
@@ -149,6 +154,8 @@ def summarize_run(run: RunOutcomes, bootstrap: Bootstrap = DEFAULT_BOOTSTRAP) ->
             )
         )
     tags = {tag: sum(tag in o.tags for o in run.outcomes) for tag in TAGS}
+    if run.rgs is not None:  # a grounding run: the episodes that named their target (the share is RGS)
+        tags[RGS_TAG] = sum(run.rgs)
     return RunSummary(run.name, run.dataset, run.split, n, tuple(rows), tags)
 
 
@@ -208,3 +215,8 @@ def analyze_paths(
 ) -> Analysis:
     """Read, classify and summarise run directories (the first is the baseline of the transitions)."""
     return analyze_runs([load_outcomes(Path(p), n, data_dir) for p, n in zip(paths, names, strict=True)], bootstrap)
+
+
+def tags_of(summaries: Sequence[RunSummary]) -> tuple[str, ...]:
+    """The tags the runs have: TAGS, and the RGS tag when any run grounded (--grounding)."""
+    return TAGS + (RGS_TAG,) if any(RGS_TAG in s.tags for s in summaries) else TAGS

@@ -19,8 +19,8 @@ from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.eval.outcomes import OUTCOMES, TAGS
-from mapgpt_cli.report.analysis import Analysis, Change, ClassRow, RunSummary, Transition
+from mapgpt_cli.eval.outcomes import OUTCOMES
+from mapgpt_cli.report.analysis import Analysis, Change, ClassRow, RunSummary, Transition, tags_of
 from mapgpt_cli.report.sweep_table import _tex
 
 FORMATS = ("table", "markdown", "csv", "json", "latex")
@@ -59,6 +59,8 @@ CLASS_HEADERS = ("class", "episodes", "share %", "steps", "cost", "examples")
 
 
 def _tag_cell(summary: RunSummary, tag: str) -> str:
+    if tag not in summary.tags:  # the RGS tag of a run that did not ground
+        return "-"
     count = summary.tags[tag]
     return f"{count} ({100.0 * count / summary.episodes:.1f} %)"
 
@@ -105,10 +107,11 @@ def render_analysis_table(analysis: Analysis) -> Group:
     parts.append(classes)
     tags = Table(title="tags (episodes; they overlap)", title_justify="left")
     tags.add_column("run", overflow="fold")
-    for tag in TAGS:
+    shown = tags_of(analysis.summaries)
+    for tag in shown:
         tags.add_column(tag, justify="right")
     for summary in analysis.summaries:
-        tags.add_row(Text(summary.name), *(_tag_cell(summary, tag) for tag in TAGS))
+        tags.add_row(Text(summary.name), *(_tag_cell(summary, tag) for tag in shown))
     parts.append(tags)
     for t in analysis.transitions:
         matrix = Table(title=_matrix_title(t), title_justify="left")
@@ -139,7 +142,8 @@ def render_analysis_markdown(analysis: Analysis) -> str:
     rows = [[s.name, *_class_cells(r)] for s in analysis.summaries for r in s.rows]
     lines += _md_table(["run", *CLASS_HEADERS], rows, left=(0, 1, len(CLASS_HEADERS)))
     lines += ["", "**tags** (episodes; they overlap)", ""]
-    lines += _md_table(["run", *TAGS], [[s.name, *(_tag_cell(s, t) for t in TAGS)] for s in analysis.summaries])
+    shown = tags_of(analysis.summaries)
+    lines += _md_table(["run", *shown], [[s.name, *(_tag_cell(s, t) for t in shown)] for s in analysis.summaries])
     for t in analysis.transitions:
         lines += ["", f"**{_matrix_title(t)}**", ""]
         lines += _md_table(["", *OUTCOMES, "total"], _matrix_rows(t))
@@ -179,7 +183,7 @@ def render_analysis_csv(analysis: Analysis) -> str:
                 [s.name, "class", r.outcome, r.count, r.share, r.ci[0], r.ci[1]]
                 + [blank(r.mean_steps), blank(r.mean_cost_usd), "", " ".join(r.examples)]
             )
-        for tag in TAGS:
+        for tag in (t for t in tags_of(analysis.summaries) if t in s.tags):
             writer.writerow([s.name, "tag", tag, s.tags[tag], 100.0 * s.tags[tag] / s.episodes, "", "", "", "", "", ""])
     for t in analysis.transitions:
         for a in OUTCOMES:
@@ -292,10 +296,9 @@ def render_analysis_latex(analysis: Analysis) -> str:
         ]
         lines.append(" & ".join([_tex(outcome), *cells]) + " \\\\")
     lines.append("\\midrule")
-    for tag in TAGS:
-        lines.append(
-            " & ".join([_tex(tag), *(f"{100.0 * s.tags[tag] / s.episodes:.1f}" for s in analysis.summaries)]) + " \\\\"
-        )
+    for tag in tags_of(analysis.summaries):
+        shares = (f"{100.0 * s.tags[tag] / s.episodes:.1f}" if tag in s.tags else "--" for s in analysis.summaries)
+        lines.append(" & ".join([_tex(tag), *shares]) + " \\\\")
     lines += ["\\bottomrule", "\\end{tabular}"]
     for t in analysis.transitions:
         lines += ["", "% " + _tex(_matrix_title(t)), f"\\begin{{tabular}}{{l{'r' * (len(OUTCOMES) + 1)}}}", "\\toprule"]

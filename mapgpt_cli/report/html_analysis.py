@@ -11,9 +11,17 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.eval.outcomes import OUTCOMES, TAGS
+from mapgpt_cli.eval.outcomes import OUTCOMES
 from mapgpt_cli.eval.stats import Bootstrap
-from mapgpt_cli.report.analysis import Analysis, RunOutcomes, Transition, classify_run, summarize_run, transition
+from mapgpt_cli.report.analysis import (
+    Analysis,
+    RunOutcomes,
+    Transition,
+    classify_run,
+    summarize_run,
+    tags_of,
+    transition,
+)
 from mapgpt_cli.runs.store import LoadedRun
 
 
@@ -56,8 +64,13 @@ def analysis_view(analysis: Analysis, why_no_transitions: str | None) -> dict[st
         for k, outcome in enumerate(OUTCOMES)
     ]
     tags = [
-        {"name": tag, "cells": [f"{s.tags[tag]} ({100.0 * s.tags[tag] / s.episodes:.1f} %)" for s in summaries]}
-        for tag in TAGS
+        {
+            "name": tag,
+            "cells": [
+                f"{s.tags[tag]} ({100.0 * s.tags[tag] / s.episodes:.1f} %)" if tag in s.tags else "-" for s in summaries
+            ],
+        }
+        for tag in tags_of(summaries)
     ]
     transitions = [
         {

@@ -24,6 +24,7 @@ from rich.text import Text
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_BOOTSTRAP, Bootstrap, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
+from mapgpt_cli.eval.summary import GROUNDING_KEYS
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_dict, compare_reports, format_p
 from mapgpt_cli.report.tables import CI_DIGITS
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path
@@ -69,10 +70,14 @@ class SweepTable:
         )
 
 
+# The metrics a sweep table may show: RGS / RGSPL have values in cells that ground (--grounding), "-" elsewhere.
+TABLE_KEYS = CI_KEYS + GROUNDING_KEYS
+
+
 def check_metrics(metrics: Sequence[str]) -> tuple[str, ...]:
-    unknown = [m for m in metrics if m not in CI_KEYS]
+    unknown = [m for m in metrics if m not in TABLE_KEYS]
     if unknown:
-        raise ConfigError(f"--metrics: unknown metric {unknown[0]!r}; choose from {', '.join(CI_KEYS)}")
+        raise ConfigError(f"--metrics: unknown metric {unknown[0]!r}; choose from {', '.join(TABLE_KEYS)}")
     return tuple(dict.fromkeys(metrics))
 
 
@@ -87,8 +92,8 @@ def build_sweep_table(
 ) -> SweepTable:
     """Score every cell, put intervals on its metrics, and compare it with the baseline cell."""
     metrics = check_metrics(metrics)
-    if delta not in CI_KEYS:
-        raise ConfigError(f"--delta: unknown metric {delta!r}; choose from {', '.join(CI_KEYS)}")
+    if delta not in TABLE_KEYS:
+        raise ConfigError(f"--delta: unknown metric {delta!r}; choose from {', '.join(TABLE_KEYS)}")
     options = ScoreOptions(data_dir=data_dir, allow_partial=True)
     reports = {cell.name: _score(cell, options) for cell in cells}
     base = reports.get(baseline) if baseline else None
@@ -102,6 +107,8 @@ def build_sweep_table(
         if base is not None and report is not None and cell.name != baseline and report.metrics:
             (comparison,) = compare_reports(base, [report], bootstrap)
         rows.append(SweepRow(cell=cell, report=report, intervals=intervals, comparison=comparison))
+    if tuple(metrics) == DEFAULT_METRICS and any(r.report is not None and "rgs" in r.report.summary for r in rows):
+        metrics = (*metrics, *GROUNDING_KEYS)  # a grounding sweep shows its grounding scores by default
     axes = tuple(key for key, _ in cells[0].values) if cells else ()
     return SweepTable(axes=axes, metrics=metrics, rows=rows, baseline=baseline, bootstrap=bootstrap, delta=delta)
 
@@ -146,7 +153,9 @@ def _delta_cells(table: SweepTable, row: SweepRow) -> tuple[str, str, str]:
     """(delta, its interval, McNemar p on success) as text."""
     if row.comparison is None:
         return ("baseline", "", "") if row.cell.name == table.baseline else ("-", "", "")
-    d = row.comparison.result.metrics[table.delta]
+    d = row.comparison.result.metrics.get(table.delta)
+    if d is None:  # --delta rgs / rgspl where the cell or the baseline did not ground
+        return "-", "", format_p(row.comparison.result.success.mcnemar_p)
     if math.isnan(d.delta):
         return "-", "", format_p(row.comparison.result.success.mcnemar_p)
     ci = f"[{_num(d.ci[0], True)}, {_num(d.ci[1], True)}]"
@@ -286,7 +295,7 @@ def sweep_dict(table: SweepTable) -> dict[str, Any]:
             "values": dict(row.cell.values),
             "run_dir": str(row.cell.run_dir),
             "episodes": len(row.report.metrics) if row.report is not None else 0,
-            "summary": {k: _finite(_value(row, k)) for k in CI_KEYS},
+            "summary": {k: _finite(_value(row, k)) for k in TABLE_KEYS if k in CI_KEYS or _value(row, k) is not None},
             "ci": {k: [_finite(lo), _finite(hi)] for k, (lo, hi) in row.intervals.items()},
             "baseline": row.cell.name == table.baseline,
         }

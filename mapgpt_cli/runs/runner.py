@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import asyncio
 import time
-from functools import partial
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Protocol, TypeVar, cast
 
@@ -254,7 +254,12 @@ async def run_schedule(
             metrics: MetricsLine | None = None
             if ep.has_goal:
                 scores = score_episode(
-                    scan, ep, run.viewpoints, reverie_spl=job.reverie_spl, grounding=run.grounded, pred_obj_id=run.pred_obj_id
+                    scan,
+                    ep,
+                    run.viewpoints,
+                    reverie_spl=job.reverie_spl,
+                    grounding=run.grounded,
+                    pred_obj_id=run.pred_obj_id,
                 )
                 metrics = metrics_line(scores)
             line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
