@@ -17,6 +17,10 @@ The pieces, in the order an episode uses them:
   `panorama_candidates`), and what was walked (`sim.trajectory`);
 - the policy answers a `Decision`: stop, or a `path` of adjacent viewpoints to walk, with a
   `StepRecord` the log writes (its `extra` dict holds the agent's own fields; replay shows them).
+- with `--grounding` (REVERIE), a spec with `grounds=True` has policies with
+  `async ground(sim, step, objects) -> Grounding`: after the stop, the loop hands it the annotated
+  `ObjectSighting`s visible there and logs its `Grounding.record` (`ground_record` for a rule-based
+  answer); `Grounding.obj_id` becomes the episode's `pred_obj_id` (predObjId), scored as RGS / RGSPL;
 - an agent with an `offline` hook (for `--dry-run` and `prompts show`) keeps the `Prompt` it last
   sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them).
 """
@@ -29,6 +33,9 @@ from mapgpt_cli.agent.base import Agent as Agent
 from mapgpt_cli.agent.base import Decision as Decision
 from mapgpt_cli.agent.base import EpisodePolicy as EpisodePolicy
 from mapgpt_cli.agent.base import StepRecord as StepRecord
+from mapgpt_cli.agent.grounding import Grounding as Grounding
+from mapgpt_cli.agent.grounding import GroundingPolicy as GroundingPolicy
+from mapgpt_cli.agent.grounding import ground_record as ground_record
 from mapgpt_cli.agent.model import ChatBackend as ChatBackend
 from mapgpt_cli.agent.model import Model as Model
 from mapgpt_cli.agent.observations import ObservationSource as ObservationSource
@@ -45,6 +52,7 @@ from mapgpt_cli.agent.spec import OfflineContext as OfflineContext
 from mapgpt_cli.agent.spec import OfflinePolicy as OfflinePolicy
 from mapgpt_cli.config import RunConfig as RunConfig
 from mapgpt_cli.data.episodes import Episode as Episode
+from mapgpt_cli.data.objects import ObjectSighting as ObjectSighting
 from mapgpt_cli.llm.types import ChatRequest as ChatRequest
 from mapgpt_cli.llm.types import ChatResponse as ChatResponse
 from mapgpt_cli.sim.scan import Scan as Scan
@@ -72,9 +80,12 @@ __all__ = [
     "Decision",
     "Episode",
     "EpisodePolicy",
+    "Grounding",
+    "GroundingPolicy",
     "Model",
     "NavigableLocation",
     "NoOptions",
+    "ObjectSighting",
     "ObservationSource",
     "OfflineBuild",
     "OfflineContext",
@@ -85,6 +96,7 @@ __all__ = [
     "Simulator",
     "StepRecord",
     "direction_phrase",
+    "ground_record",
     "load_captions",
     "navigable_locations",
     "panorama_candidates",
