@@ -65,8 +65,8 @@ from mapgpt_cli.config_flags import (
     _from_identity,
     _identity,
     _normalise,
+    require,
 )
-from mapgpt_cli.errors import ConfigError
 
 
 def default_objects(dataset: str, split: str, model_free: bool) -> Objects:
@@ -292,8 +292,10 @@ class RunConfig:
         _normalise(self)
         if self.agent.objects is None:
             object.__setattr__(self, "agent", replace(self.agent, objects=self.default_objects()))
-        if self.agent.grounding and self.dataset == Dataset.R2R:
-            raise ConfigError("--grounding needs --dataset reverie or reverie-v2: R2R episodes name no target object")
+        require(
+            not (self.agent.grounding and self.dataset == Dataset.R2R),
+            "--grounding needs --dataset reverie or reverie-v2: R2R episodes name no target object",
+        )
 
     def default_objects(self) -> Objects:
         """The object source of this dataset, split and agent when --objects is not given."""

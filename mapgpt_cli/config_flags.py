@@ -133,3 +133,9 @@ def _from_identity(part: Any, stored: Mapping[str, Any]) -> Any:
     """`part` with every identity field `stored` records (the rest kept); values are checked as flags are."""
     by_key = {f.metadata["key"]: f.name for f in fields(part) if f.metadata.get("key")}
     return replace(part, **{by_key[k]: v for k, v in stored.items() if k in by_key})
+
+
+def require(ok: bool, message: str) -> None:
+    """A check across fields (a flag that needs another's value): the one-line error unless `ok`."""
+    if not ok:
+        raise ConfigError(message)
