@@ -65,6 +65,7 @@ from mapgpt_cli.config_flags import (
     _from_identity,
     _identity,
     _normalise,
+    require,
 )
 
 
@@ -291,6 +292,10 @@ class RunConfig:
         _normalise(self)
         if self.agent.objects is None:
             object.__setattr__(self, "agent", replace(self.agent, objects=self.default_objects()))
+        require(
+            not (self.agent.grounding and self.dataset == Dataset.R2R),
+            "--grounding needs --dataset reverie or reverie-v2: R2R episodes name no target object",
+        )
 
     def default_objects(self) -> Objects:
         """The object source of this dataset, split and agent when --objects is not given."""

@@ -57,6 +57,7 @@ MAPGPT: AgentSpec[MapGPTOptions] = AgentSpec(
     observations="model",
     data=("connectivity", "captions or views"),
     run_flags=PROMPT_FLAGS,
+    grounds=True,
     offline=offline_mapgpt,
 )
 
@@ -130,6 +131,7 @@ ORACLE: AgentSpec[NoOptions] = AgentSpec(
     build=build_oracle,
     options=NoOptions,
     legacy_llm=True,
+    grounds=True,
 )
 STOP: AgentSpec[NoOptions] = AgentSpec(
     name="stop",
@@ -137,6 +139,7 @@ STOP: AgentSpec[NoOptions] = AgentSpec(
     build=build_stop,
     options=NoOptions,
     legacy_llm=True,
+    grounds=True,
 )
 RANDOM: AgentSpec[RandomOptions] = AgentSpec(
     name="random",
@@ -145,4 +148,5 @@ RANDOM: AgentSpec[RandomOptions] = AgentSpec(
     options=RandomOptions,
     run_flags=("seed",),
     legacy_llm=True,
+    grounds=True,
 )

@@ -237,6 +237,7 @@ def execute_fork(plan: ForkPlan, *, on_start: Any = None, on_episode: Any = None
         on_episode=on_episode,
         replay=plan.replay,
         fork=plan.note,
+        grounding=config.agent.grounding,
     )
 
     async def schedule() -> RunProgress:

@@ -12,13 +12,15 @@ import asyncio
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Protocol, TypeVar, cast
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.loop import EpisodeReplay, EpisodeRun, run_episode
 from mapgpt_cli.data.episodes import Episode
-from mapgpt_cli.eval.metrics import score_episode
+from mapgpt_cli.data.objects import visible_objects
+from mapgpt_cli.eval.metrics import EpisodeMetrics, score_episode
 from mapgpt_cli.records import (
     SCHEMA_VERSION,
     EpisodeRecord,
@@ -143,6 +145,17 @@ def episode_line(run: EpisodeRun, metrics: MetricsLine | None, agent_name: str, 
     }
     if run.ended_by is not None:
         line["ended_by"] = run.ended_by  # only when set, so lines of runs made before the field stay as they were
+    if run.grounded:  # a --grounding run's answer (null: none named); other runs' lines stay as they were
+        line["pred_obj_id"] = run.pred_obj_id
+    return line
+
+
+def metrics_line(metrics: EpisodeMetrics) -> MetricsLine:
+    """An episode's scores as its record holds them; the grounding scores only when the run grounds."""
+    line = cast(MetricsLine, asdict(metrics))
+    if metrics.rgs is None:
+        line.pop("rgs", None)
+        line.pop("rgspl", None)
     return line
 
 
@@ -171,13 +184,14 @@ async def run_episodes(
     reverie_spl: str = "annotated",
     on_episode: Callable[[EpisodeRecord, RunProgress], None] | None = None,
     tracker: EpisodeTracker | None = None,
+    grounding: bool = False,
 ) -> RunOutcome:
     """Run every episode the store still needs (unfinished, or marked for a re-run), at most `max_concurrency` at a time.
 
     A `tracker` hears of every episode to run up front and of each one's end (or abandonment at
     the cost limit), so it always knows how many are still live.
     """
-    job = EpisodeJob(agent, episodes, store, data_dir, max_steps, reverie_spl, on_episode, tracker)
+    job = EpisodeJob(agent, episodes, store, data_dir, max_steps, reverie_spl, on_episode, tracker, grounding=grounding)
     (outcome,) = await run_schedule([job], max_concurrency=max_concurrency, cost_limit_usd=cost_limit_usd)
     return outcome
 
@@ -197,6 +211,7 @@ class EpisodeJob:
     # A fork (runs/fork.py): each episode's first steps replayed from its parent, and the note its records carry.
     replay: Mapping[str, EpisodeReplay] | None = None
     fork: ForkNote | None = None
+    grounding: bool = False  # --grounding: name an object at the stop (REVERIE)
 
 
 def interleave(queues: Sequence[Sequence[T]]) -> list[tuple[int, T]]:
@@ -250,15 +265,24 @@ async def run_schedule(
             scan = load_scan(job.data_dir, ep.scan)
             try:
                 replay = job.replay.get(ep.instr_id) if job.replay is not None else None
-                run = await run_episode(job.agent, ep, scan, max_steps=job.max_steps, replay=replay)
+                objects_at = partial(visible_objects, job.data_dir, ep.scan) if job.grounding else None
+                run = await run_episode(
+                    job.agent, ep, scan, max_steps=job.max_steps, replay=replay, grounding=objects_at
+                )
             finally:
                 if job.tracker is not None:
                     job.tracker.episode_done()
             metrics: MetricsLine | None = None
             if ep.has_goal:
-                metrics = cast(
-                    MetricsLine, asdict(score_episode(scan, ep, run.viewpoints, reverie_spl=job.reverie_spl))
+                scores = score_episode(
+                    scan,
+                    ep,
+                    run.viewpoints,
+                    reverie_spl=job.reverie_spl,
+                    grounding=run.grounded,
+                    pred_obj_id=run.pred_obj_id,
                 )
+                metrics = metrics_line(scores)
             line = episode_line(run, metrics, job.agent.name, time.perf_counter() - started)
             if job.fork is not None:
                 line["fork"] = job.fork
