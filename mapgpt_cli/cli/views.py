@@ -40,7 +40,12 @@ def render_command(
     ),
     scans: str | None = typer.Option(None, "--scans", help="Comma-separated scan ids (instead of --split)."),
     viewpoints: str | None = typer.Option(None, "--viewpoints", help="Only these viewpoints (comma-separated)."),
-    views: str = typer.Option("needed", "--views", help="needed (the views of each viewpoint's candidates) or all 36."),
+    views: str = typer.Option(
+        "needed",
+        "--views",
+        help="needed (the views of each viewpoint's candidates), all 36, or navgpt (NavGPT's 8 directions x 3 "
+        "elevations, images 36..59).",
+    ),
     width: int = typer.Option(640, "--width", help="Image width in pixels."),
     height: int = typer.Option(480, "--height", help="Image height in pixels."),
     vfov: float = typer.Option(60.0, "--vfov", help="Vertical field of view in degrees."),

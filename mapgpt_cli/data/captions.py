@@ -1,8 +1,9 @@
 """The captions file: one JSON object mapping a view (or a place) to its scene and objects.
 
-Keys are `<scan>_<viewpoint>_<view_index>` (one of the 36 views of that viewpoint's panorama)
-or `<scan>_<viewpoint>` (a place as a whole). Values are a plain scene string or
-`{"scene": "...", "objects": ["...", ...]}`; `mapgpt views caption` writes the second form.
+Keys are `<scan>_<viewpoint>_<view_index>` (one of the 36 views of that viewpoint's panorama,
+or 36..59: one of NavGPT's 24 views, 8 directions x 3 elevations) or `<scan>_<viewpoint>` (a
+place as a whole). Values are a plain scene string or `{"scene": "...", "objects": [...]}`;
+`mapgpt views caption` writes the second form.
 Written atomically (temp file, fsync, rename), so a reader never sees half a file.
 """
 
@@ -20,6 +21,8 @@ from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.errors import DataError
 
 VIEW_COUNT = 36  # views per panorama (12 headings x 3 elevations), as sim/geometry numbers them
+# Indices 36..59 are NavGPT's 8 directions x 3 elevations (sim/geometry.py: navgpt_view_index).
+KEY_VIEW_COUNT = VIEW_COUNT + 24
 # Scan ids are letters and digits (the demo house's has an underscore, other datasets' a hyphen);
 # viewpoint ids are letters and digits (hex in Matterport3D).
 _VIEW_KEY = re.compile(r"^(?P<scan>[A-Za-z0-9][\w-]*)_(?P<viewpoint>[A-Za-z0-9]+)_(?P<view>\d{1,2})$")
@@ -52,10 +55,10 @@ def place_key(scan: str, viewpoint: str) -> str:
 
 
 def is_caption_key(key: str) -> bool:
-    """True for `<scan>_<viewpoint>_<view_index>` (index 0..35) and `<scan>_<viewpoint>`."""
+    """True for `<scan>_<viewpoint>_<view_index>` (index 0..59: the 36, then NavGPT's 24) and `<scan>_<viewpoint>`."""
     view = _VIEW_KEY.match(key)
     if view is not None:
-        return int(view.group("view")) < VIEW_COUNT
+        return int(view.group("view")) < KEY_VIEW_COUNT
     return _PLACE_KEY.match(key) is not None
 
 
@@ -82,7 +85,7 @@ def parse_captions(data: object, path: Path | str) -> dict[str, SceneCaption]:
         if not is_caption_key(key):
             raise DataError(
                 f"captions file {path}: key {key!r} is not of the form '<scan>_<viewpoint>_<view_index>' "
-                "(view index 0..35) or '<scan>_<viewpoint>'"
+                "(view index 0..59) or '<scan>_<viewpoint>'"
             )
         caption = as_caption(value)
         if caption is None:

@@ -104,6 +104,28 @@ def view_elevation(index: int) -> float:
     return (index // HEADING_COUNT - 1) * ELEVATION_INCREMENT_RAD
 
 
+# NavGPT's views: 8 directions 45 degrees apart (heading 0 first, clockwise) seen from the same
+# three elevations as the 36 views (-30, 0, +30 degrees). They are numbered after those 36, row
+# by row as the simulator numbers its own (36..43 look down, 44..51 at the horizon, 52..59 up),
+# so a rendered image and its caption key keep the one `<ix>` scheme.
+NAVGPT_DIRECTION_COUNT = 8
+NAVGPT_VIEW_BASE = VIEW_COUNT
+NAVGPT_VIEW_COUNT = NAVGPT_DIRECTION_COUNT * ELEVATION_COUNT
+ALL_VIEW_COUNT = NAVGPT_VIEW_BASE + NAVGPT_VIEW_COUNT
+
+
+def navgpt_view_index(direction: int, row: int) -> int:
+    """The index of NavGPT's view of `direction` (0..7, 0 = heading 0) at elevation `row` (0 down .. 2 up)."""
+    return NAVGPT_VIEW_BASE + row * NAVGPT_DIRECTION_COUNT + direction
+
+
+def navgpt_view_angles(index: int) -> tuple[float, float]:
+    """Heading and elevation (radians) of NavGPT view `index` (36..59)."""
+    offset = index - NAVGPT_VIEW_BASE
+    direction, row = offset % NAVGPT_DIRECTION_COUNT, offset // NAVGPT_DIRECTION_COUNT
+    return direction * (TWO_PI / NAVGPT_DIRECTION_COUNT), (row - 1) * ELEVATION_INCREMENT_RAD
+
+
 def discretized_pose(heading_rad: float, elevation_rad: float) -> Pose:
     """The simulator's setHeadingElevation in discretised mode (elevation limits ignored)."""
     step, row = heading_step(heading_rad), elevation_row(elevation_rad)

@@ -16,7 +16,14 @@ from functools import lru_cache
 import numpy as np
 
 from mapgpt_cli.errors import DataError
-from mapgpt_cli.sim.geometry import CAMERA_HEIGHT_PX, CAMERA_VFOV_RAD, CAMERA_WIDTH_PX, VIEW_COUNT
+from mapgpt_cli.sim.geometry import (
+    ALL_VIEW_COUNT,
+    CAMERA_HEIGHT_PX,
+    CAMERA_VFOV_RAD,
+    CAMERA_WIDTH_PX,
+    VIEW_COUNT,
+    navgpt_view_angles,
+)
 from mapgpt_cli.sim.geometry import view_elevation as sim_view_elevation
 from mapgpt_cli.sim.geometry import view_heading as sim_view_heading
 
@@ -39,9 +46,11 @@ class Camera:
 
 
 def view_angles(view_index: int) -> tuple[float, float]:
-    """Heading and elevation (radians) of one of the 36 discretised views: the simulator's doubles."""
-    if not 0 <= view_index < VIEW_COUNT:
-        raise DataError(f"view index must be 0..{VIEW_COUNT - 1}, got {view_index}")
+    """Heading and elevation (radians) of a view: 0..35 the simulator's discretised sweep, 36..59 NavGPT's 8 directions."""
+    if not 0 <= view_index < ALL_VIEW_COUNT:
+        raise DataError(f"view index must be 0..{ALL_VIEW_COUNT - 1}, got {view_index}")
+    if view_index >= VIEW_COUNT:
+        return navgpt_view_angles(view_index)
     return sim_view_heading(view_index), sim_view_elevation(view_index)
 
 
@@ -136,7 +145,7 @@ def render_discretized(
     camera: Camera = Camera(),
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """View `view_index` (0..35) of the simulator's discretised sweep."""
+    """View `view_index`: 0..35 of the simulator's discretised sweep, 36..59 NavGPT's (view_angles)."""
     heading, elevation = view_angles(view_index)
     return render_view(
         cube, pose_rotation, heading, elevation, camera.width_px, camera.height_px, camera.vfov_rad, out=out

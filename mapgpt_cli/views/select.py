@@ -1,5 +1,6 @@
 """Which views to render: the viewpoints of the chosen scans, their pose rotations, and per
-viewpoint either the views an agent can be shown (its MapGPT candidates' views) or all 36."""
+viewpoint either the views an agent can be shown (its MapGPT candidates' views), all 36, or
+NavGPT's 24 (8 directions at 45 degree steps, 3 elevations; indices 36..59, sim/geometry.py)."""
 
 from __future__ import annotations
 
@@ -13,13 +14,15 @@ from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.data.jsonio import read_json
 from mapgpt_cli.data.paths import connectivity_file
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.sim.geometry import VIEW_COUNT
+from mapgpt_cli.sim.geometry import NAVGPT_VIEW_BASE, NAVGPT_VIEW_COUNT, VIEW_COUNT
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.sim.simulator import candidate_sets_for_scan
 
 VIEWS_NEEDED = "needed"
 VIEWS_ALL = "all"
-VIEW_MODES = (VIEWS_NEEDED, VIEWS_ALL)
+VIEWS_NAVGPT = "navgpt"
+VIEW_MODES = (VIEWS_NEEDED, VIEWS_ALL, VIEWS_NAVGPT)
+NAVGPT_VIEWS = tuple(range(NAVGPT_VIEW_BASE, NAVGPT_VIEW_BASE + NAVGPT_VIEW_COUNT))
 
 
 @dataclass(frozen=True)
@@ -79,7 +82,10 @@ def select_views(
             if wanted is not None and vp not in wanted:
                 continue
             found.add(vp)
-            indices = views[vp] if views is not None else tuple(range(VIEW_COUNT))
+            if views is not None:
+                indices = views[vp]
+            else:
+                indices = NAVGPT_VIEWS if mode == VIEWS_NAVGPT else tuple(range(VIEW_COUNT))
             if indices:
                 result.append(ViewpointViews(scan, vp, rotations[vp], indices))
     if wanted is not None and wanted - found:

@@ -20,7 +20,8 @@ VP = "c9e8dc09263e4d0da77d16de0ecddd39"
         (f"8194nk5LbLH_{VP}_35", True),
         (f"8194nk5LbLH_{VP}", True),  # a place as a whole
         (f"demo_house_{VP}_3", True),  # the demo scan's id holds an underscore
-        (f"8194nk5LbLH_{VP}_36", False),  # there are 36 views, 0..35
+        (f"8194nk5LbLH_{VP}_36", True),  # NavGPT's views follow the 36: 36..59
+        (f"8194nk5LbLH_{VP}_60", False),
         (f"8194nk5LbLH_{VP}_-1", False),
         ("kitchen", False),
         (f"8194nk5LbLH {VP}_3", False),

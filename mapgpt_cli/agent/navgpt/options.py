@@ -42,6 +42,16 @@ class NavGPTOptions:
         default=False, metadata={"help": "wrap candidate headings before binning (the official code drops some)"}
     )
     temperature: float = field(default=0.0, metadata={"help": "sampling temperature sent with every request"})
+    # The official agent reads LLM summaries of its views (obs_summarizer.py, run beforehand with
+    # gpt-3.5-turbo), so its GPT-4 setting sees summaries: on by default, false sends the captions.
+    summarize: bool = field(
+        default=True,
+        metadata={"help": "summarise each direction's captions and each viewpoint with the model (obs_summarizer)"},
+    )
+    summary_llm: str | None = field(
+        default=None,
+        metadata={"help": "the model that summarises (e.g. openai:gpt-3.5-turbo), on the run's server; default --llm"},
+    )
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -51,6 +61,10 @@ class NavGPTOptions:
         if (self.back_tracer or self.tool_chain) and self.template == "gpt35":
             # The official code offers back_tracer only with its orchestrator prompt.
             raise ConfigError("navgpt back_tracer and tool_chain use the orchestrator prompt, not gpt35")
+        if self.summary_llm is not None and not self.summary_llm.strip():
+            raise ConfigError("navgpt summary_llm must name a model, e.g. summary_llm=openai:gpt-3.5-turbo")
+        if self.summary_llm is not None and not self.summarize:
+            raise ConfigError("navgpt summary_llm is the model of the summaries; it needs summarize=true")
 
 
 @dataclass(frozen=True)

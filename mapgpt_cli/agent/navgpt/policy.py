@@ -5,7 +5,8 @@ observation, scratchpad), asks the model, cuts the reply at the executor's stop 
 it with the official parser's rules and runs the tool it names. A refused reply or an unknown ID
 costs a step and moves nothing; 'Final Answer' stops; after `max_iterations` model calls the
 episode stops where it stands (the executor's limit). The planner and the history chain add a
-call of their own (at the first step, after each move).
+call of their own (at the first step, after each move). With `summarize` on, a viewpoint's
+captions are summarised (agent/navgpt/summary.py) before its observation is first written.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from mapgpt_cli.agent.base import PARSE_OK, Decision, StepRecord
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions, NavGPTSettings
 from mapgpt_cli.agent.navgpt.perception import CaptionPerception, Perception
 from mapgpt_cli.agent.navgpt.react import Step, cut_at_stop, parse_chain_answer, parse_reply, scratchpad, thought_of
+from mapgpt_cli.agent.navgpt.summary import ObsSummarizer, SummaryModel
 from mapgpt_cli.agent.navgpt.template import NavGPTTemplate, load_template
 from mapgpt_cli.agent.navgpt.tools import NavState, ToolResult
 from mapgpt_cli.agent.observations import load_captions
@@ -77,25 +79,41 @@ class NavGPTAgent:
         model_spec: ModelSpec | None = None,
         template: NavGPTTemplate | None = None,
         captions: Mapping[str, SceneCaption] | None = None,
+        summary_spec: ModelSpec | None = None,
     ) -> None:
         self.options, self.settings, self.backend, self.model_spec = options, settings, backend, model_spec
         self.template = template or load_template(settings.prompts_file)
         if captions is None and settings.captions is not None:
             captions = load_captions(settings.captions)
         self.captions: Mapping[str, SceneCaption] = captions or {}
+        self.summarizer: ObsSummarizer | None = None
+        if options.summarize:
+            name = summary_spec.model if summary_spec is not None else settings.model
+            spec = summary_spec if summary_spec is not None else model_spec
+
+            async def ask_summary(prompt: str) -> ChatResponse:
+                return await self.ask(prompt, model=name)
+
+            self.summarizer = ObsSummarizer(SummaryModel(name, spec, ask_summary), self.template)
 
     def perception(self, scan: str) -> Perception:
-        """The seam where rendered views and summaries will plug in; captions and annotations for now."""
+        """Captions (NavGPT's views or the horizon's) and the object source; summaries are laid over by `prepare`."""
         return CaptionPerception(self.settings.data_dir, scan, self.captions, self.settings.objects)
+
+    async def prepare(self, perception: Perception, viewpoint: str, usage: _Usage) -> None:
+        """Summarise a viewpoint before its observation is written (summarize=true, a captions perception)."""
+        if self.summarizer is None or not isinstance(perception, CaptionPerception):
+            return
+        await self.summarizer.prepare(perception, viewpoint, lambda r, spec: usage.add("summary", r, spec))
 
     def start_episode(self, episode: Episode, scan: Scan) -> NavGPTPolicy:
         """A fresh executor for one episode."""
         return NavGPTPolicy(self, episode, scan)
 
-    async def ask(self, prompt: str) -> ChatResponse:
-        """One completion-style call: the whole prompt as one user message."""
+    async def ask(self, prompt: str, model: str | None = None) -> ChatResponse:
+        """One completion-style call: the whole prompt as one user message (to `model`, default the run's)."""
         request = ChatRequest(
-            model=self.settings.model,
+            model=model or self.settings.model,
             messages=({"role": "user", "content": prompt},),
             temperature=self.options.temperature,
             max_tokens=self.settings.max_tokens,
@@ -107,19 +125,16 @@ class NavGPTPolicy:
     """One episode's executor: the state the tools share, the steps taken, the action plan."""
 
     def __init__(self, agent: NavGPTAgent, episode: Episode, scan: Scan) -> None:
-        self.agent, self.episode = agent, episode
+        self.agent, self.episode, self.scan = agent, episode, scan
         template, options = agent.template, agent.options
-        self.state = NavState(
-            scan, episode.start_viewpoint, episode.start_heading_rad, agent.perception(scan.scan_id), template, options
-        )
+        self.perception = agent.perception(scan.scan_id)
+        self._state: NavState | None = None  # made at the first decide, once the start is summarised
         self.steps: list[Step] = []
         self.action_plan: str | None = None
         self.iterations = 0
         self._finished = False  # the executor finished in a decide that also walked (the tool-chain opening)
         self.last_prompt: str | None = None
-        # The tool-chain mode opens with the start's summary, the other modes with its full observation.
-        start = self.state.perception.percept(episode.start_viewpoint).summary
-        self._initial = start if options.tool_chain else self.state.initial_observation()
+        self._initial = ""
         self._walked = [episode.start_viewpoint]
         tools = [template.tools["action_maker"]]
         descriptions = [f"{template.tools['action_maker']}: {template.tools['action_maker_description']}"]
@@ -128,6 +143,33 @@ class NavGPTPolicy:
             descriptions.append(f"{template.tools['back_tracer']}: {template.tools['back_tracer_description']}")
         self.tool_names, self.tool_descriptions = ", ".join(tools), "\n".join(descriptions)
         self.prompt_key = "orchestrator" if options.back_tracer or options.tool_chain else options.template
+
+    @property
+    def state(self) -> NavState:
+        """The tools' shared state (made at the first decide)."""
+        assert self._state is not None, "the state is made at the first decide"
+        return self._state
+
+    async def _begin(self, usage: _Usage) -> None:
+        episode, agent = self.episode, self.agent
+        await agent.prepare(self.perception, episode.start_viewpoint, usage)
+        self._state = NavState(
+            self.scan,
+            episode.start_viewpoint,
+            episode.start_heading_rad,
+            self.perception,
+            agent.template,
+            agent.options,
+        )
+        # The tool-chain mode opens with the start's summary, the other modes with its full observation.
+        start = self.perception.percept(episode.start_viewpoint).summary
+        self._initial = start if agent.options.tool_chain else self._state.initial_observation()
+
+    async def _prepare_target(self, tool_input: str, usage: _Usage) -> None:
+        """Summarise the viewpoint a tool is about to walk to (the tools read its percept at once)."""
+        target = tool_input.strip(" ").strip('"').strip("'")
+        if target in self.scan:
+            await self.agent.prepare(self.perception, target, usage)
 
     @property
     def walked(self) -> list[str]:
@@ -161,6 +203,8 @@ class NavGPTPolicy:
         usage = _Usage()
         plan = None
         opening: tuple[str, ...] = ()
+        if self._state is None:
+            await self._begin(usage)
         if self.action_plan is None:
             self.action_plan = self.episode.instruction
             if agent.options.planner:
@@ -250,6 +294,7 @@ class NavGPTPolicy:
             "action_chain",
             usage,
         )
+        await self._prepare_target(target, usage)
         return await self._after_move(state.action_maker(target, chain_thought=thought), usage)
 
     async def _after_move(self, result: ToolResult, usage: _Usage) -> ToolResult:
@@ -273,6 +318,7 @@ class NavGPTPolicy:
         if tool == template.tools["action_maker"]:
             if chain:  # the reply's ID is not used: the tool asks the model itself
                 return await self._chain_action(usage)
+            await self._prepare_target(tool_input, usage)
             return await self._after_move(state.action_maker(tool_input), usage)
         if tool == template.tools["back_tracer"] and (agent.options.back_tracer or chain):
             if chain:
@@ -287,7 +333,9 @@ class NavGPTPolicy:
                     "back_trace_chain",
                     usage,
                 )
+                await self._prepare_target(target, usage)
                 return state.back_tracer(target, chain_thought=thought)
+            await self._prepare_target(tool_input, usage)
             return state.back_tracer(tool_input)
         return ToolResult(template.message("invalid_tool", tool=tool))
 
@@ -303,8 +351,9 @@ def build(
     objects: str = "annotations",
     prompts_file: Path | None = None,
     max_tokens: int | None = None,
+    summary_spec: ModelSpec | None = None,
 ) -> NavGPTAgent:
-    """NavGPT on `backend`, reading captions and objects from the given sources."""
+    """NavGPT on `backend`, reading captions and objects from the given sources (`summary_spec`: summary_llm's model)."""
     settings = NavGPTSettings(
         model=model,
         data_dir=data_dir,
@@ -313,4 +362,4 @@ def build(
         prompts_file=prompts_file,
         max_tokens=max_tokens,
     )
-    return NavGPTAgent(options, settings, backend, model_spec)
+    return NavGPTAgent(options, settings, backend, model_spec, summary_spec=summary_spec)

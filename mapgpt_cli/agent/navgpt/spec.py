@@ -2,10 +2,25 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions
-from mapgpt_cli.agent.spec import AgentSpec, BuildContext
+from mapgpt_cli.agent.spec import AgentSpec, BuildContext, OfflineContext
 from mapgpt_cli.errors import ConfigError
+
+if TYPE_CHECKING:
+    from mapgpt_cli.llm.models import ModelSpec
+
+
+def summary_model(ctx: BuildContext[NavGPTOptions] | OfflineContext[NavGPTOptions]) -> ModelSpec | None:
+    """The table entry of `summary_llm` (with the run's --prices), or None for the run's own model."""
+    if ctx.options.summary_llm is None:
+        return None
+    from mapgpt_cli.llm.models import load_prices, resolve_model
+
+    prices = load_prices(ctx.config.client.prices_file) if ctx.config.client.prices_file else None
+    return resolve_model(ctx.options.summary_llm, prices)
 
 
 def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
@@ -24,6 +39,7 @@ def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
         )
     return build(
         ctx.options,
+        summary_spec=summary_model(ctx),
         model=ctx.model.name,
         data_dir=ctx.data_dir,
         backend=ctx.model,

@@ -40,6 +40,9 @@ FIELDS: dict[str, dict[str, tuple[frozenset[str], frozenset[str]]]] = {
             frozenset({"action_plan", "history", "observation", "navigable_viewpoints"}),
             frozenset({"observation"}),
         ),
+        # The obs_summarizer step (nav_src/scripts/obs_summarizer.py): one direction's views, a viewpoint.
+        "summary_direction": (frozenset({"description"}), frozenset({"description"})),
+        "summary_viewpoint": (frozenset({"description"}), frozenset({"description"})),
     },
     "tools": {
         "action_maker": (frozenset(), frozenset()),
