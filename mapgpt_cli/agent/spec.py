@@ -7,7 +7,7 @@ A package makes an agent available by naming its spec in the `mapgpt.agents` ent
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Generic, Literal, Protocol, TypeVar
@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # the model and prompt stacks load only for the agents that u
     from mapgpt_cli.agent.observations import ImageRef
     from mapgpt_cli.agent.prompts import Prompt
     from mapgpt_cli.llm.models import ModelSpec
+    from mapgpt_cli.llm.types import ChatRequest
 
 OptionsT = TypeVar("OptionsT")
 
@@ -63,10 +64,11 @@ class BuildContext(Generic[OptionsT]):
 
 
 class OfflinePolicy(EpisodePolicy, Protocol):
-    """A policy the dry run can steer: the prompt it last sent (its options) and the viewpoints it walked."""
+    """A policy the dry run can steer: the prompt it last sent (a MapGPT Prompt with its options, or
+    a text prompt answered by its build's `dry_reply`) and the viewpoints it walked."""
 
     @property
-    def last_prompt(self) -> Prompt | None: ...
+    def last_prompt(self) -> Prompt | str | None: ...
     @property
     def walked(self) -> list[str]: ...
 
@@ -92,6 +94,20 @@ class OfflineContext(Generic[OptionsT]):
     read_images: bool
 
 
+# Where a walk goes next: given the viewpoints a step may walk to, the one the walk takes.
+Choose = Callable[[Sequence[str]], str]
+
+
+class DryReply(Protocol):
+    """The dry run's answer to an agent whose prompts are not MapGPT's lettered options.
+
+    Called with the policy, the request and the walk's chooser; returns the reply text, which must
+    walk where the chooser says (or stop when nothing is offered).
+    """
+
+    def __call__(self, policy: OfflinePolicy, request: ChatRequest, choose: Choose) -> str: ...
+
+
 @dataclass(frozen=True)
 class OfflineBuild:
     """The agent built on the local backend, and what the estimate reads of its settings."""
@@ -100,6 +116,8 @@ class OfflineBuild:
     stop_after: int  # the first step that may stop
     image_root: Path  # where image paths start
     notes: tuple[str, ...] = ()
+    dry_reply: DryReply | None = None  # None: MapGPT's answer format, read from the Prompt's options
+    step_limit: int | None = None  # the agent's own cap on steps per episode (below --max-steps)
 
 
 @dataclass(frozen=True)
@@ -115,6 +133,9 @@ class AgentSpec(Generic[OptionsT]):
     data: tuple[str, ...] = ("connectivity",)  # the data it reads besides the episodes
     # The `mapgpt run` flags (AgentConfig fields) it reads: they enter its run's identity.
     run_flags: tuple[str, ...] = ()
+    # What a text run's captions file must describe: each viewpoint's candidate views (MapGPT's
+    # prompt) or its 8 directions (NavGPT's); runs/caption_check.py counts it before the run.
+    captions_cover: Literal["candidates", "directions"] = "candidates"
     # Chosen with `--llm NAME` before `--agent` existed: its runs record `llm: NAME` (their identity is kept).
     legacy_llm: bool = False
     # Builds it on a local backend: `mapgpt run --dry-run` walks it, `mapgpt prompts show` takes its first prompt.

@@ -100,20 +100,21 @@ def show_command(
     config = RunConfig.from_flags(flags)
     preview = preview_prompt(config)
     request = preview.request
-    system, user = request.messages[0]["content"], request.messages[1]["content"]
     typer.echo(f"# {preview.episode.instr_id} ({preview.episode.scan}), model {request.model}, step 0")
-    typer.echo("## system")
-    typer.echo(system)
-    typer.echo("## user")
-    parts: list[dict[str, Any]] = [{"type": "text", "text": user}] if isinstance(user, str) else list(user)
-    for part in parts:
-        if part["type"] == "text":
-            typer.echo(part["text"])
-        else:
-            url = part["image_url"]["url"]
-            named = Path(url.removeprefix("dry-run:"))
-            shown = url[:40] + "..." if preview.images_read else f"--images/{named.relative_to(preview.image_root)}"
-            typer.echo(f"[image, detail {part['image_url']['detail']}: {shown}]")
+    if preview.requests_before:
+        typer.echo(f"# after {preview.requests_before} earlier request(s) of the same step (summaries, plan)")
+    for message in request.messages:  # MapGPT: system, then user; NavGPT: one user message
+        typer.echo(f"## {message['role']}")
+        content = message["content"]
+        parts: list[dict[str, Any]] = [{"type": "text", "text": content}] if isinstance(content, str) else list(content)
+        for part in parts:
+            if part["type"] == "text":
+                typer.echo(part["text"])
+            else:
+                url = part["image_url"]["url"]
+                named = Path(url.removeprefix("dry-run:"))
+                shown = url[:40] + "..." if preview.images_read else f"--images/{named.relative_to(preview.image_root)}"
+                typer.echo(f"[image, detail {part['image_url']['detail']}: {shown}]")
     # What the run's first request sends: a snapshot older than structured outputs starts at json_object.
     sent = ", ".join(
         f"{name} {value:g}" if isinstance(value, float) else f"{name} {value}"

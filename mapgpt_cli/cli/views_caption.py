@@ -64,7 +64,9 @@ def caption_command(
     dataset: str = typer.Option("r2r", "--dataset", help="r2r, reverie (original release) or reverie-v2."),
     split: str | None = typer.Option(None, "--split", help="Caption the scans of this split's episodes."),
     scans: str | None = typer.Option(None, "--scans", help="Or caption these scans (comma-separated)."),
-    views: str = typer.Option("needed", "--views", help="needed (the views an agent is shown), all 36, or navgpt (NavGPT's 24 views, 36..59)."),
+    views: str = typer.Option(
+        "needed", "--views", help="needed (the views an agent is shown), all 36, or navgpt (NavGPT's 24 views, 36..59)."
+    ),
     data_dir: Path | None = DataDirOption,
     max_connections: int = typer.Option(8, "--max-connections", help="Requests in flight at once."),
     max_tokens: int = typer.Option(300, "--max-tokens", help="Completion token limit per view."),

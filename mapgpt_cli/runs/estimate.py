@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -245,7 +245,10 @@ def estimate_run(
     like_run = read_like_run(like) if like is not None else None
     backend = DryBackend(tokenizer, (like_run.plan if like_run and like_run.plan else DEFAULT_PLAN))
     built = offline_agent(run, spec, data_dir, backend, dry_image, read_images=False)
+    backend.dry_reply = built.dry_reply
     agent, stop_after = built.agent, built.stop_after
+    if built.step_limit is not None and built.step_limit < run.max_steps:
+        run = replace(run, max_steps=built.step_limit)  # the agent stops itself before --max-steps
     notes = [*built.notes, *_price_notes(spec), *([tokenizer.note] if tokenizer.note else [])]
     if like_run is not None:
         # An agent without MapGPT's prompt flags has none of them in its identity: compare what both hold.
@@ -277,11 +280,13 @@ def estimate_run(
         walks = {walk: walk_tokens(agent, backend, episode, scan, walk, lengths[walk]) for walk in WALKS}
         inputs = {w: _cumulative(walks[w], "input_tokens") for w in WALKS}
         cached_sums = {w: _cumulative(walks[w], "cached_tokens") for w in WALKS}
+        # A step may make several requests (an agent's summaries, plan, history rewrite).
+        call_sums = {w: _cumulative(walks[w], "calls") for w in WALKS}
         route_in, route_cached = inputs["route"], cached_sums["route"]
         # A walk that had to stop early (a dead end) makes fewer calls than k.
         totals["in_exp"] += statistics.fmean(_at(route_in, k) for k in ks)
         totals["cached_exp"] += statistics.fmean(_at(route_cached, k) for k in ks)
-        totals["calls_exp"] += statistics.fmean(min(k, len(route_in) - 1) for k in ks)
+        totals["calls_exp"] += statistics.fmean(_at(call_sums["route"], k) for k in ks)
         # No walk bounds every episode: low and high take the extremes of the walks built that far.
         low_walks = ("backtrack", "route")
         high_walks = ("explore", "route") if lengths["route"] >= lengths["explore"] else ("explore",)
@@ -289,8 +294,8 @@ def estimate_run(
         totals["in_low"] += _at(inputs[lowest], steps.low)
         totals["cached_low"] += _at(cached_sums[lowest], steps.low)
         totals["in_high"] += max(_at(inputs[w], steps.high) for w in high_walks)
-        calls_low += min(min(steps.low, len(inputs[w]) - 1) for w in low_walks)
-        calls_high += max(min(steps.high, len(inputs[w]) - 1) for w in high_walks)
+        calls_low += min(_at(call_sums[w], steps.low) for w in low_walks)
+        calls_high += max(_at(call_sums[w], steps.high) for w in high_walks)
         if progress is not None:
             progress(number, len(episodes))
     calls = Range(calls_low, totals["calls_exp"], calls_high)

@@ -1,7 +1,8 @@
 """`mapgpt prompts show` as a function: the request the run's agent would send at step 0 of one episode.
 
 Nothing is sent: the run's agent (its spec's offline hook) builds its first prompt against a
-local backend that keeps the request. Without `--images` the images are named, not read (as the dry run counts them).
+local backend that keeps the requests; the one shown is the step's last (for NavGPT the ReAct
+turn, after the summaries and the plan that step asks first). Without `--images` the images are named, not read (as the dry run counts them).
 """
 
 from __future__ import annotations
@@ -31,21 +32,26 @@ class PromptPreview:
 
     episode: Episode
     request: ChatRequest
-    prompt: Prompt
+    prompt: Prompt | str  # MapGPT's Prompt, or a text-prompt agent's whole prompt
     images_read: bool  # False: image parts name their files instead of holding them
     image_root: Path  # the folder image paths start with
     response_format_sent: str  # what the run's first request asks for: the model's starting rung (llm/params.py)
     parameters_sent: dict[str, object]  # temperature and the completion-token field, as the first request sends them
+    requests_before: int = 0  # what the step asked before it (NavGPT: summaries, the planner)
 
 
 class _Keeper:
-    """A chat backend that keeps the request and answers nothing useful (the step is never taken)."""
+    """A chat backend that keeps the requests and answers nothing useful (the step is never taken)."""
 
     def __init__(self) -> None:
-        self.request: ChatRequest | None = None
+        self.requests: list[ChatRequest] = []
+
+    @property
+    def request(self) -> ChatRequest | None:
+        return self.requests[-1] if self.requests else None
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
-        self.request = request
+        self.requests.append(request)
         return ChatResponse("", None, None, False, 0.0, 0, request.response_format, {})
 
 
@@ -78,4 +84,5 @@ def preview_prompt(config: RunConfig) -> PromptPreview:
         image_root=built.image_root,
         response_format_sent=level,
         parameters_sent=sent,
+        requests_before=len(keeper.requests) - 1,
     )

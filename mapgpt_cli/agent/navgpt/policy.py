@@ -145,6 +145,11 @@ class NavGPTPolicy:
         self.prompt_key = "orchestrator" if options.back_tracer or options.tool_chain else options.template
 
     @property
+    def started(self) -> bool:
+        """True once the first decide made the state."""
+        return self._state is not None
+
+    @property
     def state(self) -> NavState:
         """The tools' shared state (made at the first decide)."""
         assert self._state is not None, "the state is made at the first decide"

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions
-from mapgpt_cli.agent.spec import AgentSpec, BuildContext, OfflineContext
+from mapgpt_cli.agent.spec import AgentSpec, BuildContext, OfflineBuild, OfflineContext
 from mapgpt_cli.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -23,11 +23,8 @@ def summary_model(ctx: BuildContext[NavGPTOptions] | OfflineContext[NavGPTOption
     return resolve_model(ctx.options.summary_llm, prices)
 
 
-def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
-    """NavGPT on the run's model, reading the run's captions file and object source."""
-    from mapgpt_cli.agent.navgpt.policy import build
-
-    assert ctx.model is not None  # needs_model: the run always hands one
+def _checked_objects(ctx: BuildContext[NavGPTOptions] | OfflineContext[NavGPTOptions]) -> str:
+    """The object source, once the run's flags are known to suit NavGPT; a one-line error otherwise."""
     agent = ctx.config.agent
     if agent.observations is not None and agent.observations.value != "text":
         raise ConfigError("--agent navgpt reads text descriptions; use --observations text (or leave it out)")
@@ -37,6 +34,15 @@ def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
             "--agent navgpt with --objects captions needs --captions FILE (scene and objects per view); "
             "or use --objects annotations"
         )
+    return objects
+
+
+def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
+    """NavGPT on the run's model, reading the run's captions file and object source."""
+    from mapgpt_cli.agent.navgpt.policy import build
+
+    assert ctx.model is not None  # needs_model: the run always hands one
+    agent = ctx.config.agent
     return build(
         ctx.options,
         summary_spec=summary_model(ctx),
@@ -45,9 +51,37 @@ def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
         backend=ctx.model,
         model_spec=ctx.model.spec,
         captions=agent.captions_file,
-        objects=objects,
+        objects=_checked_objects(ctx),
         prompts_file=agent.prompts_file,
         max_tokens=agent.max_tokens,
+    )
+
+
+def offline_navgpt(ctx: OfflineContext[NavGPTOptions]) -> OfflineBuild:
+    """NavGPT on a local backend: the dry run's walks (agent/navgpt/dry_run.py) and `prompts show`."""
+    from mapgpt_cli.agent.navgpt.dry_run import DryNavGPT, dry_notes, dry_reply
+    from mapgpt_cli.agent.navgpt.policy import build
+
+    agent = ctx.config.agent
+    built = build(
+        ctx.options,
+        summary_spec=summary_model(ctx),
+        model=ctx.model.model,
+        data_dir=ctx.data_dir,
+        backend=ctx.backend,
+        model_spec=ctx.model,
+        captions=agent.captions_file,
+        objects=_checked_objects(ctx),
+        prompts_file=agent.prompts_file,
+        max_tokens=agent.max_tokens,
+    )
+    return OfflineBuild(
+        DryNavGPT(built),
+        stop_after=0,  # 'Final Answer' may come at the first turn
+        image_root=ctx.data_dir,  # NavGPT reads no image
+        notes=dry_notes(built),
+        dry_reply=dry_reply,
+        step_limit=ctx.options.max_iterations,
     )
 
 
@@ -60,4 +94,6 @@ NAVGPT: AgentSpec[NavGPTOptions] = AgentSpec(
     observations="text",
     data=("connectivity", "captions", "objects"),
     run_flags=("observations", "captions_file", "objects", "prompts_file", "max_tokens"),
+    offline=offline_navgpt,
+    captions_cover="directions",
 )

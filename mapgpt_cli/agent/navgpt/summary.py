@@ -42,9 +42,7 @@ def direction_description(scenes: list[str]) -> str:
 
 def viewpoint_description(directions: tuple[str, ...]) -> str:
     """The 8 directions' texts, labelled by absolute direction (0 = heading 0), as the viewpoint prompt lists them."""
-    return "\n".join(
-        f"{DIRECTIONS[i]} of heading 0: {text}" for i, text in enumerate(directions) if text.strip()
-    )
+    return "\n".join(f"{DIRECTIONS[i]} of heading 0: {text}" for i, text in enumerate(directions) if text.strip())
 
 
 def clean_summary(text: str) -> str:
@@ -60,6 +58,10 @@ class ObsSummarizer:
         self._texts: dict[tuple[str, str, int], str] = {}
         self._pending: dict[tuple[str, str, int], asyncio.Future[str]] = {}
         self.requests = 0  # requests sent (each text once)
+
+    def forget(self) -> None:
+        """Drop the summaries asked so far (the dry run counts each episode's as if it were the first)."""
+        self._texts.clear()
 
     async def _text(self, key: tuple[str, str, int], prompt: str, account: Account) -> str:
         done = self._texts.get(key)
@@ -92,9 +94,7 @@ class ObsSummarizer:
         scan = perception.scan
         described = {d: perception.direction_views(viewpoint, d) for d in range(DIRECTION_COUNT)}
         prompts = {
-            d: self.template.prompt(
-                "summary_direction", description=direction_description([c.scene for _, c in views])
-            )
+            d: self.template.prompt("summary_direction", description=direction_description([c.scene for _, c in views]))
             for d, views in described.items()
             if views
         }
