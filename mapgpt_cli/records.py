@@ -67,7 +67,8 @@ class _StepLineRequired(TypedDict):
     parse_status: Annotated[
         str,
         '"ok"; "fallback:<reason>" when the reply had no valid action; "n/a" for agents without a model; '
-        '"image_limit" when --image-overflow stop ended the episode',
+        '"image_limit" when --image-overflow stop ended the episode; NavGPT: "max_iterations" when its limit '
+        'stopped it, "invalid_id" / "invalid_tool" when its tool answered an unknown viewpoint ID or tool name',
     ]
     prompt: Annotated[JsonObject | None, "the prompt's sections by name (images referenced, not embedded)"]
     raw_reply: Annotated[str | None, "the model's reply as received"]

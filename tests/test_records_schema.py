@@ -82,7 +82,9 @@ def test_the_line_types_have_the_fields_of_the_dataclasses_written_into_them() -
 @pytest.mark.parametrize("run_dir", RECORDED, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_recorded_runs_of_the_previous_release_match_the_schema(run_dir: Path) -> None:
     _check_run_dir(run_dir)
-    assert record_version(read_manifest(run_dir)) == 1  # written before the field existed, and still read
+    # Written before the field existed, and still read; the NavGPT example was recorded with this release.
+    expected = SCHEMA_VERSION if run_dir.parent.name == "navgpt-scripted" else 1
+    assert record_version(read_manifest(run_dir)) == expected
 
 
 @pytest.fixture(scope="module")

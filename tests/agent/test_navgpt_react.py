@@ -108,7 +108,7 @@ def test_an_unknown_id_moves_nothing_and_answers_with_the_choices(data_dir, epis
     backend = Scripted([f'Thought: x\nAction: action_maker\nAction Input: "{bad}"', "Final Answer: Finished!"])
     run = _run(data_dir, episode, scan, backend)
     assert run.viewpoints == [episode.start_viewpoint]
-    assert run.steps[0].parse_status == "fallback:invalid_id" and run.steps[0].moved_to == ()
+    assert run.steps[0].parse_status == "invalid_id" and run.steps[0].moved_to == ()
     second = backend.prompts[1]
     choices = str([n for n in (c for c in re.findall(r"'([0-9a-f]{32})': '", backend.prompts[0]))])
     assert T.message("invalid_observation", viewpoint=bad, choices="").split(":")[0] in second

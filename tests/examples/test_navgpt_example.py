@@ -68,6 +68,6 @@ def test_the_recorded_navgpt_run_shows_its_pipeline() -> None:
     # The direction texts are the scripted summaries of NavGPT's own views, not raw captions.
     assert all("'This direction shows " in p for p in prompts)
     statuses = [s["parse_status"] for line in episodes for s in line["steps"]]
-    assert "fallback:invalid_id" in statuses and all(line["status"] != "api_error" for line in episodes)
+    assert "invalid_id" in statuses and all(line["status"] != "api_error" for line in episodes)
     captions = json.loads((EXAMPLE / "captions.json").read_text())
     assert captions and all(36 <= int(key.rsplit("_", 1)[1]) < 60 for key in captions)

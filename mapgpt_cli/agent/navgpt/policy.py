@@ -33,6 +33,8 @@ from mapgpt_cli.sim.scan import Scan
 from mapgpt_cli.sim.simulator import Simulator
 
 PARSE_MAX_ITERATIONS = "max_iterations"  # the executor's limit ended the episode (no model call)
+PARSE_INVALID_ID = "invalid_id"  # the reply's ID is no viewpoint the agent can reach: NavGPT's message answered it
+PARSE_INVALID_TOOL = "invalid_tool"  # the reply named no tool of the prompt: the executor's message answered it
 
 
 class ChatBackend(Protocol):
@@ -236,9 +238,11 @@ class NavGPTPolicy:
             self.steps.append(Step(parsed.log, parsed.tool, parsed.observation))
         else:
             result = await self._run_tool(parsed.tool, parsed.tool_input, usage)
-            status = "fallback:invalid_id" if result.refused else PARSE_OK
+            # A read reply naming an unknown ID or tool is answered by the tool, as the official
+            # executor does: the episode goes on, and it is no parse failure (no fallback was taken).
+            status = PARSE_INVALID_ID if result.refused else PARSE_OK
             if parsed.tool not in self._tools():
-                status = "fallback:invalid_tool"
+                status = PARSE_INVALID_TOOL
             action = f"{parsed.tool} {parsed.tool_input}"
             self._walked.extend(result.path)
             self.steps.append(Step(parsed.log, parsed.tool, result.observation))
