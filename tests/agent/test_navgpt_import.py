@@ -27,6 +27,9 @@ def test_every_prompt_and_tool_text_is_the_module_constant() -> None:
     assert data["prompts"]["action"] == constants["ACTION_PROMPT"]
     assert data["tools"]["action_maker_description"] == constants["MAKE_ACTION_TOOL_DESCRIPTION"]
     assert data["tools"]["back_tracer"] == "return_tool"
+    # nav_src/scripts/obs_summarizer.py's two sum_type branches
+    assert data["prompts"]["summary_direction"] == "Three views of one side:\n{description}\nOne sentence:"
+    assert data["prompts"]["summary_viewpoint"] == "Sum this place up.\n\n{description}\n\nIt is a"
     assert kept == ["messages.incomplete", "messages.invalid_tool"]
 
 

@@ -19,6 +19,9 @@ from mapgpt_cli.errors import ConfigError
 
 PROMPT_FILE = Path("nav_src") / "prompt" / "planner_prompt.py"
 AGENT_FILE = Path("nav_src") / "agent.py"
+SUMMARIZER_FILE = Path("nav_src") / "scripts" / "obs_summarizer.py"
+# The summarizer's `--sum_type` branches: "list" summarises one direction's views, "single" a viewpoint.
+_SUMMARY_TYPES = {"list": "summary_direction", "single": "summary_viewpoint"}
 # template key -> the official module constant.
 _PROMPTS = {
     "gpt4": "VLN_GPT4_PROMPT",
@@ -182,6 +185,23 @@ def _agent_messages(module: ast.Module) -> dict[str, str]:
     return messages
 
 
+def _summary_prompts(tree: ast.Module) -> dict[str, str]:
+    """The `PromptTemplate(template=...)` text of each `sum_type` branch of obs_summarizer.py, by template key."""
+    found: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.If) or not isinstance(node.test, ast.Compare):
+            continue
+        compared = [c.value for c in node.test.comparators if isinstance(c, ast.Constant)]
+        key = _SUMMARY_TYPES.get(compared[0]) if compared and isinstance(compared[0], str) else None
+        if key is None:
+            continue
+        for call in (n for stmt in node.body for n in ast.walk(stmt) if isinstance(n, ast.Call)):
+            for keyword in call.keywords:
+                if keyword.arg == "template" and isinstance(keyword.value, ast.Constant):
+                    found.setdefault(key, str(keyword.value.value))
+    return found
+
+
 def import_official(checkout: Path) -> tuple[dict[str, Any], list[str]]:
     """The template data of the checkout's official wording, and the parts that keep mapgpt's wording."""
     path = prompt_path(checkout)
@@ -208,4 +228,8 @@ def import_official(checkout: Path) -> tuple[dict[str, Any], list[str]]:
             raise ConfigError(f"{agent_path}: could not find {exc}; is it NavGPT's agent.py?") from None
     else:
         kept.insert(0, "messages (no nav_src/agent.py beside nav_src/prompt/)")
+    summarizer = path.parent.parent / SUMMARIZER_FILE.relative_to("nav_src")
+    summaries = _summary_prompts(parse_python(summarizer)) if summarizer.is_file() else {}
+    data["prompts"].update(summaries)
+    kept += [f"prompts.{key}" for key in _SUMMARY_TYPES.values() if key not in summaries]
     return data, kept
