@@ -159,3 +159,10 @@ def test_prompts_show_prints_the_first_react_turn(tmp_path: Path) -> None:
     assert text.endswith("Thought: I will start by following the instruction, ")
     assert "'This direction shows " not in text  # the preview's backend answers nothing: captions stay
     assert "Front Left, range (" in text and isinstance(preview.prompt, str) and preview.prompt == text
+
+
+def test_an_unknown_summary_model_is_a_one_line_error(tmp_path: Path) -> None:
+    from mapgpt_cli.runs.estimate import estimate_run
+
+    with pytest.raises(ConfigError, match="^navgpt summary_llm: unknown model 'nonsense'"):
+        estimate_run(_config(tmp_path, agent_options=("summary_llm=nonsense",)))

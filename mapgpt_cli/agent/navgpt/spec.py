@@ -20,7 +20,10 @@ def summary_model(ctx: BuildContext[NavGPTOptions] | OfflineContext[NavGPTOption
     from mapgpt_cli.llm.models import load_prices, resolve_model
 
     prices = load_prices(ctx.config.client.prices_file) if ctx.config.client.prices_file else None
-    return resolve_model(ctx.options.summary_llm, prices)
+    try:
+        return resolve_model(ctx.options.summary_llm, prices)
+    except ConfigError as exc:  # the model table's message names --llm; this name came from the option
+        raise ConfigError(f"navgpt summary_llm: {exc}".replace("unknown --llm ", "unknown model ")) from None
 
 
 def _checked_objects(ctx: BuildContext[NavGPTOptions] | OfflineContext[NavGPTOptions]) -> str:
