@@ -18,7 +18,9 @@ The pieces, in the order an episode uses them:
 - the policy answers a `Decision`: stop, or a `path` of adjacent viewpoints to walk, with a
   `StepRecord` the log writes (its `extra` dict holds the agent's own fields; replay shows them).
 - an agent with an `offline` hook (for `--dry-run` and `prompts show`) keeps the `Prompt` it last
-  sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them).
+  sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them);
+  one whose prompts are plain text gives its `OfflineBuild` a `dry_reply` that writes the reply
+  walking where the walk's chooser says (agent/navgpt/dry_run.py is one).
 """
 
 from __future__ import annotations
