@@ -41,6 +41,8 @@ from mapgpt_cli.sim.geometry import (
     CAMERA_WIDTH_PX,
     ELEVATION_COUNT,
     HEADING_COUNT,
+    NAVGPT_VIEW_BASE,
+    navgpt_view_angles,
     navgpt_view_index,
 )
 
@@ -180,6 +182,6 @@ class CaptionPerception:
 
 def view_heading_deg(view: int) -> float:
     """The absolute heading of a captioned view: one of the 36 (30 degree steps) or of NavGPT's 24 (45 degree steps)."""
-    if view >= HEADING_COUNT * ELEVATION_COUNT:
-        return ((view - HEADING_COUNT * ELEVATION_COUNT) % DIRECTION_COUNT) * 360.0 / DIRECTION_COUNT
+    if view >= NAVGPT_VIEW_BASE:
+        return math.degrees(navgpt_view_angles(view)[0])
     return (view % HEADING_COUNT) * VIEW_STEP_DEG
