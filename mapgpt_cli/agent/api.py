@@ -22,7 +22,9 @@ The pieces, in the order an episode uses them:
   `ObjectSighting`s visible there and logs its `Grounding.record` (`ground_record` for a rule-based
   answer); `Grounding.obj_id` becomes the episode's `pred_obj_id` (predObjId), scored as RGS / RGSPL;
 - an agent with an `offline` hook (for `--dry-run` and `prompts show`) keeps the `Prompt` it last
-  sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them).
+  sent, whose `ActionOption`s say where each option leads (the dry run's walks choose among them);
+  one whose prompts are plain text gives its `OfflineBuild` a `dry_reply` that writes the reply
+  walking where the walk's chooser says (agent/navgpt/dry_run.py is one).
 """
 
 from __future__ import annotations
