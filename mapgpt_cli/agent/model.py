@@ -38,8 +38,9 @@ class Model:
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The model's answer to `request`; an LLMError ends the episode (FatalLLMError the run)."""
-        from mapgpt_cli.agent.replay import active_replay, note_call
+        from mapgpt_cli.agent.replay import active_replay, reserve_call
 
+        noted = reserve_call()
         replay = active_replay()  # a fork's steps before --at: answered from the parent's log, nothing sent
         if replay is not None:
             response = replay.answer(request)
@@ -47,7 +48,7 @@ class Model:
             if self._backend is None:
                 raise RuntimeError("the model is connected when the run starts, not while the agent is built")
             response = await self._backend.complete(request)
-        note_call(request, response)
+        noted(request, response)
         return response
 
     def cost_usd(self, response: ChatResponse) -> float:

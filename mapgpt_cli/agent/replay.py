@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass, field
@@ -39,15 +39,30 @@ def request_sha256(request: ChatRequest) -> str:
 
 @dataclass
 class CallJournal:
-    """The model calls of one step, in order: (request fingerprint, reply text, temperature)."""
+    """The model calls of one step in the order they were made: (request fingerprint, reply text, temperature).
 
-    calls: list[dict[str, Any]] = field(default_factory=list)
+    A call takes its place when it is made and is filled in when answered: calls a step makes
+    concurrently (NavGPT's summaries) are answered in any order, and a fork replays them in the
+    order they are made.
+    """
 
-    def note(self, request: ChatRequest, response: ChatResponse) -> None:
+    _slots: list[dict[str, Any] | None] = field(default_factory=list)
+
+    @property
+    def calls(self) -> list[dict[str, Any]]:
+        """The answered calls (a call that failed leaves no entry)."""
+        return [call for call in self._slots if call is not None]
+
+    def reserve(self) -> int:
+        """The place of a call being made now."""
+        self._slots.append(None)
+        return len(self._slots) - 1
+
+    def fill(self, slot: int, request: ChatRequest, response: ChatResponse) -> None:
         call: dict[str, Any] = {"request_sha256": request_sha256(request), "reply": response.text}
         if request.temperature:  # only when sampled, so greedy lines stay short
             call["temperature"] = request.temperature
-        self.calls.append(call)
+        self._slots[slot] = call
 
 
 @dataclass
@@ -121,8 +136,10 @@ def active_replay() -> StepReplay | None:
     return _REPLAY.get()
 
 
-def note_call(request: ChatRequest, response: ChatResponse) -> None:
-    """Record a call in this task's journal, when one is open."""
+def reserve_call() -> Callable[[ChatRequest, ChatResponse], None]:
+    """A call's place in this task's journal, taken as the call is made; the function records its answer."""
     journal = _JOURNAL.get()
-    if journal is not None:
-        journal.note(request, response)
+    if journal is None:
+        return lambda request, response: None
+    slot = journal.reserve()
+    return lambda request, response: journal.fill(slot, request, response)

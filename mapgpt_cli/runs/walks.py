@@ -210,4 +210,5 @@ def ground_tokens(
     end = episode.gt_path[-1] if episode.gt_path else episode.start_viewpoint
     sim = Simulator(scan, end, episode.start_heading_rad)
     asyncio.run(policy.ground(sim, 1, visible_objects(data_dir, episode.scan, end)))
+    backend.end_step()
     return backend.steps[-1] if backend.steps else None

@@ -98,15 +98,25 @@ def test_the_summaries_replace_the_captions_once_per_viewpoint_and_are_paid_for(
     assert run.steps[0].prompt_tokens == 10 * (9 + 1 + 9)
 
 
-def test_summaries_are_shared_by_the_episodes_of_a_run() -> None:
+def test_each_episode_asks_its_own_summaries_so_its_requests_do_not_depend_on_the_others() -> None:
+    """A fork replays a step's logged calls: an episode must ask the same whichever episodes ran before."""
+    episodes = load_episodes(DEMO_DATA_DIR, "r2r", DEMO_SPLIT)[:3]
     backend = Recording()
-    runs = _run(NavGPTOptions(), backend, episodes=3)
-    summaries = [
-        str(r.messages[0]["content"]) for r in backend.requests if is_summary_prompt(str(r.messages[0]["content"]))
-    ]
-    assert len(summaries) == len(set(summaries))
-    walked = {vp for run in runs for vp in run.viewpoints}
-    assert len(summaries) == 9 * len(walked)
+    agent = build(NavGPTOptions(), model="gpt-4", data_dir=DEMO_DATA_DIR, backend=backend)
+    agent.captions = _captions()
+    sent_before_each = []
+    for episode in episodes:
+        sent_before_each.append(len(backend.requests))
+        asyncio.run(run_episode(agent, episode, load_scan(DEMO_DATA_DIR, episode.scan), max_steps=15))
+    after_two = [r.messages for r in backend.requests[sent_before_each[2] :]]
+    alone_backend = Recording()
+    solo = build(NavGPTOptions(), model="gpt-4", data_dir=DEMO_DATA_DIR, backend=alone_backend)
+    solo.captions = _captions()
+    run = asyncio.run(run_episode(solo, episodes[2], load_scan(DEMO_DATA_DIR, episodes[2].scan), max_steps=15))
+    assert [r.messages for r in alone_backend.requests] == after_two
+    # Within the episode each viewpoint is summarised once: 9 requests (8 directions and the place).
+    summaries = [t for r in alone_backend.requests if is_summary_prompt(t := str(r.messages[0]["content"]))]
+    assert len(summaries) == len(set(summaries)) == 9 * len(set(run.viewpoints))
 
 
 def test_summarize_false_sends_the_captions_and_summary_llm_names_its_model() -> None:

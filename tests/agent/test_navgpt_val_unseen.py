@@ -74,8 +74,11 @@ def test_every_episode_is_ok_and_every_request_is_navgpts(navgpt_run) -> None:
         assert "Action Input:" in text and "Final Answer: Finished!" in text and "\nInstruction: " in text
         assert "Front Left, range (" in text and "Rear, range (" in text
     assert len(steps) == sum(1 for line in lines for s in line["steps"] if s["raw_reply"] is not None)
-    # Summaries: one per captioned direction and viewpoint, each asked once in the run.
-    assert summaries and len(summaries) == len(set(summaries))
+    # Summaries: each episode asks its own (a fork replays a step's logged calls), at most 8
+    # directions and the place for every viewpoint it stood on (tests/agent/test_navgpt_summary.py
+    # checks once each); with --cache off the server hears every episode's.
+    walked = sum(len({vp for vp, _, _ in line["trajectory"]}) for line in lines)
+    assert 0 < len(summaries) <= 9 * walked
     # The summaries reached the prompts in place of the captions.
     assert all("'This direction shows a " in text for text in steps)
 

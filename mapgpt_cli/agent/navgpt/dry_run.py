@@ -51,9 +51,7 @@ class DryNavGPT:
         self.name = agent.name
 
     def start_episode(self, episode: Episode, scan: Scan) -> NavGPTPolicy:
-        """A fresh executor; the summaries of earlier walks are forgotten, so every walk counts its own."""
-        if self.agent.summarizer is not None:
-            self.agent.summarizer.forget()
+        """A fresh executor, with a summarizer of its own: every walk counts its own summaries."""
         return self.agent.start_episode(episode, scan)
 
 

@@ -88,7 +88,7 @@ class NavGPTAgent:
         if captions is None and settings.captions is not None:
             captions = load_captions(settings.captions)
         self.captions: Mapping[str, SceneCaption] = captions or {}
-        self.summarizer: ObsSummarizer | None = None
+        self.summary_model: SummaryModel | None = None
         if options.summarize:
             name = summary_spec.model if summary_spec is not None else settings.model
             spec = summary_spec if summary_spec is not None else model_spec
@@ -96,17 +96,27 @@ class NavGPTAgent:
             async def ask_summary(prompt: str) -> ChatResponse:
                 return await self.ask(prompt, model=name)
 
-            self.summarizer = ObsSummarizer(SummaryModel(name, spec, ask_summary), self.template)
+            self.summary_model = SummaryModel(name, spec, ask_summary)
+
+    def new_summarizer(self) -> ObsSummarizer | None:
+        """An episode's own summarizer (None with summarize=false).
+
+        Episodes never share summaries in memory: which step's log holds a summary request must not
+        depend on which episode asked first, or a fork could not replay a step's logged calls. The
+        response cache shares them across episodes (and runs) instead."""
+        return ObsSummarizer(self.summary_model, self.template) if self.summary_model is not None else None
 
     def perception(self, scan: str) -> Perception:
         """Captions (NavGPT's views or the horizon's) and the object source; summaries are laid over by `prepare`."""
         return CaptionPerception(self.settings.data_dir, scan, self.captions, self.settings.objects)
 
-    async def prepare(self, perception: Perception, viewpoint: str, usage: _Usage) -> None:
+    async def prepare(
+        self, summarizer: ObsSummarizer | None, perception: Perception, viewpoint: str, usage: _Usage
+    ) -> None:
         """Summarise a viewpoint before its observation is written (summarize=true, a captions perception)."""
-        if self.summarizer is None or not isinstance(perception, CaptionPerception):
+        if summarizer is None or not isinstance(perception, CaptionPerception):
             return
-        await self.summarizer.prepare(perception, viewpoint, lambda r, spec: usage.add("summary", r, spec))
+        await summarizer.prepare(perception, viewpoint, lambda r, spec: usage.add("summary", r, spec))
 
     def start_episode(self, episode: Episode, scan: Scan) -> NavGPTPolicy:
         """A fresh executor for one episode."""
@@ -130,6 +140,7 @@ class NavGPTPolicy:
         self.agent, self.episode, self.scan = agent, episode, scan
         template, options = agent.template, agent.options
         self.perception = agent.perception(scan.scan_id)
+        self.summarizer = agent.new_summarizer()
         self._state: NavState | None = None  # made at the first decide, once the start is summarised
         self.steps: list[Step] = []
         self.action_plan: str | None = None
@@ -159,7 +170,7 @@ class NavGPTPolicy:
 
     async def _begin(self, usage: _Usage) -> None:
         episode, agent = self.episode, self.agent
-        await agent.prepare(self.perception, episode.start_viewpoint, usage)
+        await agent.prepare(self.summarizer, self.perception, episode.start_viewpoint, usage)
         self._state = NavState(
             self.scan,
             episode.start_viewpoint,
@@ -176,7 +187,7 @@ class NavGPTPolicy:
         """Summarise the viewpoint a tool is about to walk to (the tools read its percept at once)."""
         target = tool_input.strip(" ").strip('"').strip("'")
         if target in self.scan:
-            await self.agent.prepare(self.perception, target, usage)
+            await self.agent.prepare(self.summarizer, self.perception, target, usage)
 
     @property
     def walked(self) -> list[str]:

@@ -51,7 +51,7 @@ def clean_summary(text: str) -> str:
 
 
 class ObsSummarizer:
-    """Summaries per (scan, viewpoint, direction), each asked of the model once per run."""
+    """One episode's summaries per (scan, viewpoint, direction), each asked of the model once."""
 
     def __init__(self, model: SummaryModel, template: NavGPTTemplate) -> None:
         self.model, self.template = model, template
@@ -59,16 +59,12 @@ class ObsSummarizer:
         self._pending: dict[tuple[str, str, int], asyncio.Future[str]] = {}
         self.requests = 0  # requests sent (each text once)
 
-    def forget(self) -> None:
-        """Drop the summaries asked so far (the dry run counts each episode's as if it were the first)."""
-        self._texts.clear()
-
     async def _text(self, key: tuple[str, str, int], prompt: str, account: Account) -> str:
         done = self._texts.get(key)
         if done is not None:
             return done
         pending = self._pending.get(key)
-        if pending is not None:  # another episode asked for it first: wait for that answer
+        if pending is not None:  # another request of this viewpoint asked for it first: wait for that answer
             return await asyncio.shield(pending)
         future: asyncio.Future[str] = asyncio.get_running_loop().create_future()
         self._pending[key] = future
