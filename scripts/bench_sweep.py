@@ -26,8 +26,8 @@ from bench_concurrency import MODEL, ServerProcess  # the same server process an
 
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.runs.execute import execute_run
-from mapgpt_cli.runs.sweep import execute_sweep
-from mapgpt_cli.runs.sweep_spec import build_spec
+from mapgpt_cli.sweep.scheduling import execute_sweep
+from mapgpt_cli.sweep.sweep_spec import build_spec
 
 GRID = ["map=none,coordinate,topological", "planning=none,action,adaptive"]
 

@@ -62,6 +62,10 @@ EXPORTED = {
         "plan_render", "prepare_out_dir", "render_discretized", "render_view", "resolve_scans", "run_render",
         "run_captions", "select_views", "view_angles", "view_path",
     ],
+    "mapgpt_cli.sweep": [
+        "SweepCell", "SweepSpec", "SweepTable", "build_spec", "build_sweep_table", "estimate_sweep", "execute_sweep",
+        "merge_sweep", "render_sweep", "sweep_status",
+    ],
     "mapgpt_cli.testing": [
         "CHAT_PATH", "Exchange", "FAULT_KINDS", "FaultPlan", "LOOPBACK", "LoopbackServer", "MODELS_PATH",
         "PROFILES", "ProviderLimits", "RecordedRequest", "Responder", "ScriptedChatServer", "ScriptedHTTPError",
@@ -140,7 +144,7 @@ def test_importing_the_faces_pulls_no_heavy_dependency() -> None:
     code = (
         "import sys\n"
         "import mapgpt_cli.agent, mapgpt_cli.data, mapgpt_cli.eval, mapgpt_cli.llm, mapgpt_cli.report\n"
-        "import mapgpt_cli.runs, mapgpt_cli.sim, mapgpt_cli.views\n"
+        "import mapgpt_cli.runs, mapgpt_cli.sim, mapgpt_cli.sweep, mapgpt_cli.views\n"
         "heavy = ('httpx', 'numpy', 'pandas', 'scipy', 'matplotlib', 'rich', 'typer', 'tenacity', 'numba', 'cv2')\n"
         "print(','.join(m for m in heavy if m in sys.modules))"
     )

@@ -20,7 +20,7 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.runs.runner import RunProgress
-from mapgpt_cli.runs.sweep_spec import (
+from mapgpt_cli.sweep.sweep_spec import (
     SPEC_FILE,
     SWEEP_WIDE,
     SweepCell,
@@ -124,19 +124,19 @@ def sweep_command(
     if table:
         _print_table(spec, fmt, metrics, delta, Bootstrap(resamples, ci_seed), html, out)
     elif status:
-        from mapgpt_cli.report.sweep_status import render_status, status_json
-        from mapgpt_cli.runs.sweep_merge import sweep_status
+        from mapgpt_cli.sweep.status import render_status, status_json
+        from mapgpt_cli.sweep.merging import sweep_status
 
         statuses = sweep_status(spec)
         _emit(out, status_json(statuses) if fmt == "json" else render_status(statuses))
     elif merge:
-        from mapgpt_cli.runs.sweep_merge import merge_sweep
+        from mapgpt_cli.sweep.merging import merge_sweep
 
         for merged in merge_sweep(spec):
             typer.echo(f"{merged.cell.run_dir}: {merged.episodes} episodes from {merged.shards} shards")
     elif dry_run:
-        from mapgpt_cli.report.sweep_status import render_sweep_estimate, sweep_estimate_json
-        from mapgpt_cli.runs.sweep_estimate import estimate_sweep
+        from mapgpt_cli.sweep.status import render_sweep_estimate, sweep_estimate_json
+        from mapgpt_cli.sweep.estimate import estimate_sweep
 
         estimate = estimate_sweep(spec, like=like, latency_guess_s=latency_guess)
         _emit(out, sweep_estimate_json(estimate) if fmt == "json" else render_sweep_estimate(estimate))
@@ -154,7 +154,7 @@ def _emit(out: Console, output: Any) -> None:
 def _print_table(
     spec: SweepSpec, fmt: str, metrics: str, delta: str, bootstrap: Bootstrap, html: Path | None, out: Console
 ) -> None:
-    from mapgpt_cli.report.sweep_table import SweepCellRun, build_sweep_table, render_sweep
+    from mapgpt_cli.sweep.table import SweepCellRun, build_sweep_table, render_sweep
 
     cells = spec.cells()
     base = spec.baseline_cell(cells)
@@ -177,7 +177,7 @@ def _print_table(
 
 
 def _run(spec: SweepSpec, quiet: bool) -> None:
-    from mapgpt_cli.runs.sweep import execute_sweep
+    from mapgpt_cli.sweep.scheduling import execute_sweep
 
     console = Console(stderr=True)
     progress = None
@@ -209,8 +209,8 @@ def _run(spec: SweepSpec, quiet: bool) -> None:
             fg="yellow",
         )
         raise typer.Exit(130) from None
-    from mapgpt_cli.report.sweep_status import render_status
-    from mapgpt_cli.runs.sweep_merge import sweep_status
+    from mapgpt_cli.sweep.status import render_status
+    from mapgpt_cli.sweep.merging import sweep_status
 
     Console(highlight=False, width=None if console.is_terminal else _TABLE_WIDTH).print(
         render_status(sweep_status(spec))

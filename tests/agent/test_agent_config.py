@@ -8,7 +8,7 @@ from mapgpt_cli.agent.registry import options_of, spec_of
 from mapgpt_cli.config import AgentConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import default_run_dir
-from mapgpt_cli.runs.sweep_spec import build_spec
+from mapgpt_cli.sweep.sweep_spec import build_spec
 
 
 def test_the_agent_comes_from_agent_else_from_an_old_style_llm_else_it_is_mapgpt() -> None:

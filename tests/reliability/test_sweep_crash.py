@@ -20,8 +20,8 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.runs.sweep import execute_sweep
-from mapgpt_cli.runs.sweep_spec import build_spec
+from mapgpt_cli.sweep.scheduling import execute_sweep
+from mapgpt_cli.sweep.sweep_spec import build_spec
 from mapgpt_cli.testing import ScriptedChatServer, ScriptedHTTPError
 from tests.reliability._support import FAST_BACKOFF, HashedModel, behaviour, cli_env, lines_by_id, run_cli, start_cli
 

@@ -9,8 +9,8 @@ import pytest
 
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.runner import interleave
-from mapgpt_cli.runs.sweep import execute_sweep
-from mapgpt_cli.runs.sweep_spec import build_spec
+from mapgpt_cli.sweep.scheduling import execute_sweep
+from mapgpt_cli.sweep.sweep_spec import build_spec
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import HashedModel, behaviour, lines_by_id
 

@@ -22,7 +22,7 @@ from mapgpt_cli.records import EpisodeRecord, RunSummary
 from mapgpt_cli.runs.execute import RunPlan, finish_run, plan_run, stopped_error
 from mapgpt_cli.runs.runner import EpisodeJob, RunOutcome, RunProgress, run_schedule
 from mapgpt_cli.runs.store import RunStore, atomic_write_json
-from mapgpt_cli.runs.sweep_spec import SPEC_FILE, SweepCell, SweepSpec
+from mapgpt_cli.sweep.sweep_spec import SPEC_FILE, SweepCell, SweepSpec
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from mapgpt_cli.agent.registry import spec_of
 from mapgpt_cli.runs.estimate import Estimate, Range, estimate_run
-from mapgpt_cli.runs.sweep_spec import SweepCell, SweepSpec
+from mapgpt_cli.sweep.sweep_spec import SweepCell, SweepSpec
 
 ZERO = Range(0.0, 0.0, 0.0)
 

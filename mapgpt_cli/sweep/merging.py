@@ -19,8 +19,8 @@ from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.runs.execute import finish_run, plan_run
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.store import MANIFEST, RunStore, load_run
-from mapgpt_cli.runs.sweep import write_spec_record
-from mapgpt_cli.runs.sweep_spec import SHARDS_DIR, SweepCell, SweepSpec
+from mapgpt_cli.sweep.scheduling import write_spec_record
+from mapgpt_cli.sweep.sweep_spec import SHARDS_DIR, SweepCell, SweepSpec
 
 _SHARD_DIR = re.compile(r"(\d+)of(\d+)")
 

@@ -12,8 +12,8 @@ from rich.text import Text
 
 from mapgpt_cli.report.estimate import _duration
 from mapgpt_cli.runs.estimate import Range
-from mapgpt_cli.runs.sweep_estimate import SweepEstimate
-from mapgpt_cli.runs.sweep_merge import CellStatus
+from mapgpt_cli.sweep.estimate import SweepEstimate
+from mapgpt_cli.sweep.merging import CellStatus
 
 
 def render_status(statuses: Sequence[CellStatus]) -> Table:

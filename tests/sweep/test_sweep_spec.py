@@ -9,7 +9,7 @@ import pytest
 from mapgpt_cli.cli.run import NOT_CONFIG_OPTIONS, run_command
 from mapgpt_cli.config import MapMode, Planning, RunConfig
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.sweep_spec import REFUSED, build_spec, field_for, read_spec_file
+from mapgpt_cli.sweep.sweep_spec import REFUSED, build_spec, field_for, read_spec_file
 
 TABLE5 = {
     "split": "demo",
