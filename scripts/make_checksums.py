@@ -18,7 +18,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mapgpt_cli.data.manifest import sha256_file  # noqa: E402
+from mapgpt_cli.data.checksums import sha256_file  # noqa: E402
 from mapgpt_cli.data.sources import classify  # noqa: E402
 from mapgpt_cli.errors import DataError  # noqa: E402
 

@@ -12,8 +12,8 @@ from rich.table import Table
 
 from mapgpt_cli.cli.options import DataDirOption, QuietOption
 from mapgpt_cli.data.check import DataReport, SplitReport, check_data
+from mapgpt_cli.data.checksums import load_manifest
 from mapgpt_cli.data.download import DownloadReport, download_data
-from mapgpt_cli.data.manifest import load_manifest
 from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.data.sources import GROUPS, MIRROR_ENV, parse_selection, plan_download, resolve_mirror
 from mapgpt_cli.data.transfer import ProgressEvent

@@ -14,6 +14,8 @@ if TYPE_CHECKING:
     from mapgpt_cli.data.check import DataReport as DataReport
     from mapgpt_cli.data.check import SplitReport as SplitReport
     from mapgpt_cli.data.check import check_data as check_data
+    from mapgpt_cli.data.checksums import FileChecksum as FileChecksum
+    from mapgpt_cli.data.checksums import load_manifest as load_manifest
     from mapgpt_cli.data.download import DownloadReport as DownloadReport
     from mapgpt_cli.data.download import download_data as download_data
     from mapgpt_cli.data.episodes import DEFAULT_SUBSET_SEED as DEFAULT_SUBSET_SEED
@@ -22,8 +24,6 @@ if TYPE_CHECKING:
     from mapgpt_cli.data.episodes import load_episodes as load_episodes
     from mapgpt_cli.data.episodes import select_episodes as select_episodes
     from mapgpt_cli.data.jsonio import read_json as read_json
-    from mapgpt_cli.data.manifest import FileChecksum as FileChecksum
-    from mapgpt_cli.data.manifest import load_manifest as load_manifest
     from mapgpt_cli.data.objects import objects_at as objects_at
     from mapgpt_cli.data.objects import readable_name as readable_name
     from mapgpt_cli.data.paths import DEMO_DATA_DIR as DEMO_DATA_DIR

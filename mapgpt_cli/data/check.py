@@ -19,8 +19,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.data.checksums import PART_SUFFIX, FileChecksum, load_manifest
 from mapgpt_cli.data.episodes import BASE_SPLITS, DATASETS, split_file
-from mapgpt_cli.data.manifest import PART_SUFFIX, FileChecksum, load_manifest
 from mapgpt_cli.data.paths import bbox_file, connectivity_file
 from mapgpt_cli.errors import DataError
 from mapgpt_cli.sim.scan import parse_connectivity

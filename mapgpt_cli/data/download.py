@@ -1,6 +1,6 @@
 """Fetch the public connectivity graphs and R2R / REVERIE annotations into a data folder.
 
-Every file is checked against the sha256 manifest shipped in the package (data/manifest.py).
+Every file is checked against the sha256 manifest shipped in the package (data/checksums.py).
 Transfers stream into `<file>.part` and continue with an HTTP Range request after an
 interruption; verified files are renamed into place atomically and skipped on the next run.
 Where the files come from is data/sources.py.
@@ -21,7 +21,7 @@ from typing import Any, Literal
 import httpx
 
 from mapgpt_cli import __version__
-from mapgpt_cli.data.manifest import PART_SUFFIX, FileChecksum, file_matches, load_manifest, sha256_file
+from mapgpt_cli.data.checksums import PART_SUFFIX, FileChecksum, file_matches, load_manifest, sha256_file
 from mapgpt_cli.data.sources import (
     DataFile,
     bbox_viewpoint_location,

@@ -13,7 +13,7 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from mapgpt_cli.data.manifest import FileChecksum
+from mapgpt_cli.data.checksums import FileChecksum
 from mapgpt_cli.errors import ConfigError, DataError
 
 MIRROR_ENV = "MAPGPT_DOWNLOAD_BASE"

@@ -28,13 +28,13 @@ from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_reports, format_p
 from mapgpt_cli.report.html_analysis import analysis_view, build_analysis
 from mapgpt_cli.report.html_data import ImageTable, episode_record, other_outcomes, outcome
-from mapgpt_cli.sweep.table import SweepTable, sweep_page_rows
 from mapgpt_cli.report.tables import COLUMNS, score_cells
 from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.manifest import agent_label
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
+from mapgpt_cli.sweep.table import SweepTable, sweep_page_rows
 
 TEMPLATE = "report.html.j2"
 SWEEP_TEMPLATE = "sweep.html.j2"

@@ -24,8 +24,8 @@ from urllib.parse import unquote
 
 import pytest
 
+from mapgpt_cli.data.checksums import load_manifest
 from mapgpt_cli.data.download import download_data, merge_bbox
-from mapgpt_cli.data.manifest import load_manifest
 from mapgpt_cli.data.sources import (
     MIRROR_ENV,
     bbox_viewpoint_location,
