@@ -15,7 +15,7 @@ from mapgpt_cli.eval.stats import DEFAULT_RESAMPLES, DEFAULT_SEED, Bootstrap
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
-from mapgpt_cli.report.usage import usage_lines
+from mapgpt_cli.report.usage_lines import usage_lines
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run

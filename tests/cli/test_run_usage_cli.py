@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.report.usage import duration_text
+from mapgpt_cli.report.usage_lines import duration_text
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import FAST_BACKOFF, HashedModel, cli_env, run_cli
 
