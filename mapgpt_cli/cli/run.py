@@ -24,9 +24,9 @@ from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.report.usage_lines import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
 from mapgpt_cli.runs.retry import RetryInterrupted, retry_config
+from mapgpt_cli.runs.run_usage import run_usage
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes
-from mapgpt_cli.runs.usage import run_usage
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus

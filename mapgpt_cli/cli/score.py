@@ -17,9 +17,9 @@ from mapgpt_cli.eval.summary import GROUP_KEYS
 from mapgpt_cli.report.tables import FORMATS, render, render_table
 from mapgpt_cli.report.usage_lines import usage_lines
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
+from mapgpt_cli.runs.run_usage import RunUsage
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
-from mapgpt_cli.runs.usage import RunUsage
 
 _TABLE_WIDTH = 200  # wide enough for every column when stdout is not a terminal
 _CI_TABLE_WIDTH = 260  # the same with "47.7 [41.2, 54.2]" cells

@@ -51,7 +51,7 @@ class ScoreReport:
     duplicate_ids: tuple[str, ...] = ()
     split_size: int = 0  # episodes expected (the split, or the run's selection), scored or not
     notes: tuple[str, ...] = ()  # warnings raised while reading the input (e.g. a torn last line)
-    usage: dict[str, Any] | None = None  # a model run's cost, tokens and requests (runs/usage.py); None otherwise
+    usage: dict[str, Any] | None = None  # a model run's cost, tokens and requests (runs/run_usage.py); None otherwise
     unreadable_ids: tuple[
         str, ...
     ] = ()  # of missing_ids, those whose run record is an unreadable line (a note says so)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mapgpt_cli.runs.usage import RunUsage
+from mapgpt_cli.runs.run_usage import RunUsage
 
 
 def duration_text(seconds: float) -> str:

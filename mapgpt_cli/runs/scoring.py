@@ -15,8 +15,8 @@ from mapgpt_cli.data.paths import resolve_data_dir
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.submission import ScoreReport, parse_submission, score_trajectories, trajectories_from_records
 from mapgpt_cli.runs.lookup import load_run_quietly
+from mapgpt_cli.runs.run_usage import run_usage
 from mapgpt_cli.runs.store import LoadedRun, read_summary
-from mapgpt_cli.runs.usage import run_usage
 
 
 @dataclass(frozen=True)
