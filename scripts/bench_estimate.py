@@ -22,7 +22,7 @@ from mapgpt_cli.llm.tokens import count_text_tokens
 from mapgpt_cli.runs.estimate import estimate_run
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
-from mapgpt_cli.testing.usage import TokenUsage
+from mapgpt_cli.testing.token_usage import TokenUsage
 
 
 def timed(label: str, fn):  # type: ignore[no-untyped-def]

@@ -34,6 +34,6 @@ if TYPE_CHECKING:
     from mapgpt_cli.testing.scripted_server import PROFILES as PROFILES
     from mapgpt_cli.testing.scripted_server import ScriptedChatServer as ScriptedChatServer
     from mapgpt_cli.testing.server_profiles import ServerProfile as ServerProfile
-    from mapgpt_cli.testing.usage import TokenUsage as TokenUsage
+    from mapgpt_cli.testing.token_usage import TokenUsage as TokenUsage
 
 __getattr__ = lazy_exports(__name__)

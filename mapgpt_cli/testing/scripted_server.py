@@ -29,9 +29,9 @@ from mapgpt_cli.testing.http_server import Exchange, LoopbackServer, serve_until
 from mapgpt_cli.testing.limits import ProviderLimits
 from mapgpt_cli.testing.responders import Responder, ScriptedHTTPError, estimate_usage, first_move_responder
 from mapgpt_cli.testing.server_profiles import ServerProfile
-from mapgpt_cli.testing.usage import TokenUsage
+from mapgpt_cli.testing.token_usage import TokenUsage
 
-# (request body, reply) -> the completion's `usage` object; see testing/usage.TokenUsage.
+# (request body, reply) -> the completion's `usage` object; see testing/token_usage.TokenUsage.
 UsageCounter = Callable[[dict[str, Any], str], dict[str, Any]]
 
 CHAT_PATH = "/v1/chat/completions"

@@ -13,7 +13,7 @@ from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.store import load_run
 from mapgpt_cli.sim.scan import load_scan
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
-from mapgpt_cli.testing.usage import TokenUsage
+from mapgpt_cli.testing.token_usage import TokenUsage
 
 # Long scene captions make prompts pass OpenAI's 1024-token caching threshold part-way through
 # an episode, as real captions do.

@@ -21,7 +21,7 @@ from mapgpt_cli.runs.estimate import (
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.walks import dry_image
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
-from mapgpt_cli.testing.usage import TokenUsage
+from mapgpt_cli.testing.token_usage import TokenUsage
 
 MODEL = "openai:scripted-gpt"
 PRICES = {"scripted-gpt": {"input_per_1m": 2.5, "output_per_1m": 10.0, "cached_input_per_1m": 1.25}}

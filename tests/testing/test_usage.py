@@ -7,7 +7,7 @@ from mapgpt_cli.llm.models import resolve_model
 from mapgpt_cli.llm.tokens import CL100K, O200K, count_request_tokens, count_text_tokens, request_token_ids
 from mapgpt_cli.llm.types import ChatRequest
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
-from mapgpt_cli.testing.usage import TokenUsage
+from mapgpt_cli.testing.token_usage import TokenUsage
 from tests.llm._support import OPTIONS_PROMPT, fast_client, image_part, run, user_request
 
 REPLY = "Thought: the kitchen is ahead.\nAction: C"
