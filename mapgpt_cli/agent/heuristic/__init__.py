@@ -13,10 +13,11 @@ enough to navigate), and replies in the format an LLM would ("Thought: ...\nNew 
 Its progress (clause, backtracking goal, where the target was seen) is written into New
 Planning as a `[state: ...]` tag and read back at the next step.
 
-Modules: tuning (weights), lexicon (stems, object names), prompt_reader, instructions, policy,
+Modules: tuning (weights), lexicon (stems, object names), prompt_reader, instructions, heuristic_policy,
 reply (the reply text, the chat backend and the agent).
 """
 
+from mapgpt_cli.agent.heuristic.heuristic_policy import Choice, HeuristicPolicy, HeuristicState
 from mapgpt_cli.agent.heuristic.instructions import (
     Clause,
     InstructionPlan,
@@ -26,7 +27,6 @@ from mapgpt_cli.agent.heuristic.instructions import (
     target_stems,
 )
 from mapgpt_cli.agent.heuristic.lexicon import ObjectName, content_stems, object_names, scene_stems, stem
-from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy, HeuristicState
 from mapgpt_cli.agent.heuristic.prompt_reader import PastStep, PromptOption, PromptView, read_prompt
 from mapgpt_cli.agent.heuristic.reply import HeuristicBackend, heuristic_agent, reply_for
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME

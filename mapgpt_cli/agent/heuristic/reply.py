@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy
+from mapgpt_cli.agent.heuristic.heuristic_policy import Choice, HeuristicPolicy
 from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
