@@ -15,7 +15,7 @@ from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.endpoint import API_KEY_ENV
 from mapgpt_cli.llm.params import refused_parameter
-from mapgpt_cli.llm.retry import TransientError
+from mapgpt_cli.llm.retry_policy import TransientError
 from mapgpt_cli.llm.wire import one_line
 
 

@@ -20,7 +20,7 @@ from tenacity import RetryCallState
 from mapgpt_cli.errors import FatalLLMError, LLMError
 from mapgpt_cli.http_headers import retry_after_from
 from mapgpt_cli.llm.batch_files import CHAT_ENDPOINT
-from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, failure, retrying
+from mapgpt_cli.llm.retry_policy import Backoff, TransientError, budget_spent, failure, retrying
 from mapgpt_cli.llm.wire import KeyedHTTPClient, one_line
 
 log = logging.getLogger("mapgpt.llm.batch")

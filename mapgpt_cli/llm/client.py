@@ -52,7 +52,7 @@ from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint
 from mapgpt_cli.llm.prompt_check import CHECKED_ANSWERS, dropped_prompt
 from mapgpt_cli.llm.ratelimit import RateLimiter, estimate_request_tokens
 from mapgpt_cli.llm.ratelimit_headers import is_quota_error, limit_headers
-from mapgpt_cli.llm.retry import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
+from mapgpt_cli.llm.retry_policy import Backoff, RateLimited, TransientError, budget_spent, failure, retrying
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse, ClientStats
 from mapgpt_cli.llm.wire import (
     KeyedHTTPClient,

@@ -16,7 +16,7 @@ from mapgpt_cli.llm.client import ChatClient, resolve_api_key, resolve_base_url
 from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.params import RequestShape
 from mapgpt_cli.llm.ratelimit import RateLimiter
-from mapgpt_cli.llm.retry import Backoff
+from mapgpt_cli.llm.retry_policy import Backoff
 
 # Seconds of the first retry's backoff (doubling after each failure). Tests and local servers
 # set it small; the default suits a hosted API.

@@ -32,7 +32,7 @@ from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.buckets import Bucket, LearnedPace, ServerBucket
 from mapgpt_cli.llm.image_size import data_uri_image_size
 from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
-from mapgpt_cli.llm.retry import Backoff
+from mapgpt_cli.llm.retry_policy import Backoff
 from mapgpt_cli.llm.tokens import image_tokens
 
 CHARS_PER_TOKEN = 4

@@ -21,7 +21,7 @@ from mapgpt_cli.llm.ratelimit import (
     estimate_request_tokens,
 )
 from mapgpt_cli.llm.ratelimit_headers import LimitHeaders, LimitState
-from mapgpt_cli.llm.retry import Backoff
+from mapgpt_cli.llm.retry_policy import Backoff
 from tests.llm._support import image_part, run
 from tests.support.virtual_time import run_virtual
 

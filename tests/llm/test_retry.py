@@ -8,7 +8,7 @@ import random
 import pytest
 from tenacity import AsyncRetrying, RetryCallState
 
-from mapgpt_cli.llm.retry import Backoff, TransientError, budget_spent, retrying
+from mapgpt_cli.llm.retry_policy import Backoff, TransientError, budget_spent, retrying
 
 
 def test_backoff_doubles_up_to_its_ceiling_with_half_of_it_random() -> None:
