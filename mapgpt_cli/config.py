@@ -268,7 +268,7 @@ class RunConfig:
         panel=DATA_PANEL,
     )
     # Re-run the episodes `out` holds as failed. On the command line `--retry-failed RUN` names that
-    # run (cli/run.py declares it: runs/retry.py sets this field and `out`), so no option is generated.
+    # run (cli/run.py declares it: runs/retry_failed.py sets this field and `out`), so no option is generated.
     retry_failed: bool = _flag(False, "--retry-failed", cli=False)
     # The Batch API changes how replies are fetched and priced, not which: never part of the identity.
     batch: bool = _flag(

@@ -19,7 +19,7 @@ from mapgpt_cli.eval.metrics import EpisodeMetrics
 from mapgpt_cli.records import SCHEMA_VERSION, EpisodeStatus, MetricsLine, RetryRecord, StepLine, record_version
 from mapgpt_cli.records_schema import record_schema
 from mapgpt_cli.runs.execute import execute_run
-from mapgpt_cli.runs.retry import RetryTally
+from mapgpt_cli.runs.retry_failed import RetryTally
 from mapgpt_cli.runs.store import load_run, read_manifest, read_summary
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
 

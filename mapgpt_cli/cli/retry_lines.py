@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mapgpt_cli.runs.retry import RetryTally
+from mapgpt_cli.runs.retry_failed import RetryTally
 
 
 def _episodes(count: int, what: str = "episodes") -> str:

@@ -23,7 +23,7 @@ from mapgpt_cli.llm.ratelimit_headers import format_seconds
 from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.report.usage_lines import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
-from mapgpt_cli.runs.retry import RetryInterrupted, retry_config
+from mapgpt_cli.runs.retry_failed import RetryInterrupted, retry_config
 from mapgpt_cli.runs.run_usage import run_usage
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes

@@ -34,7 +34,7 @@ from mapgpt_cli.runs.caption_check import check_caption_coverage
 from mapgpt_cli.runs.episode_source import resolve_episodes_file, select_run_episodes
 from mapgpt_cli.runs.lookup import DEFAULT_RUNS_ROOT
 from mapgpt_cli.runs.manifest import agent_record, build_manifest, config_digest, data_checksums, now_iso
-from mapgpt_cli.runs.retry import (
+from mapgpt_cli.runs.retry_failed import (
     RetryInterrupted,
     RetryStart,
     RetryTally,

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from mapgpt_cli.cli.retry_lines import interrupted_retry_message, retry_notes
-from mapgpt_cli.runs.retry import RetryTally
+from mapgpt_cli.runs.retry_failed import RetryTally
 
 
 def _tally(failed: int = 0, re_ran: int = 0, failed_again: int = 0, unfinished_run: int = 0) -> RetryTally:

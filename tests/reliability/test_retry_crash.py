@@ -27,7 +27,7 @@ from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes
 from mapgpt_cli.data.paths import DEMO_DATA_DIR
 from mapgpt_cli.runs.execute import execute_run
-from mapgpt_cli.runs.retry import retry_config
+from mapgpt_cli.runs.retry_failed import retry_config
 from mapgpt_cli.runs.scoring import score_path
 from mapgpt_cli.testing import ScriptedChatServer
 from tests.reliability._support import (

@@ -13,7 +13,7 @@ from mapgpt_cli.data.episodes_file import FILE_SPLIT
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.runs.episode_source import resolve_episodes_file
 from mapgpt_cli.runs.execute import default_run_dir, execute_run
-from mapgpt_cli.runs.retry import retry_config
+from mapgpt_cli.runs.retry_failed import retry_config
 from mapgpt_cli.runs.scoring import score_path
 from tests.data.test_episodes_file import annotation_file
 

@@ -12,7 +12,7 @@ import pytest
 from mapgpt_cli.config import AgentConfig, ClientConfig, Dataset, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import default_run_dir, execute_run
-from mapgpt_cli.runs.retry import retry_config
+from mapgpt_cli.runs.retry_failed import retry_config
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "scripted-gpt"
