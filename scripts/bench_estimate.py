@@ -19,7 +19,7 @@ from pathlib import Path
 
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.llm.tokens import count_text_tokens
-from mapgpt_cli.runs.estimate import estimate_run
+from mapgpt_cli.runs.dry_run import estimate_run
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.testing.scripted_server import ScriptedChatServer
 from mapgpt_cli.testing.token_usage import TokenUsage

@@ -108,7 +108,7 @@ def run_command(
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
         from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
         from mapgpt_cli.report.estimate import estimate_json, render_estimate
-        from mapgpt_cli.runs.estimate import estimate_run
+        from mapgpt_cli.runs.dry_run import estimate_run
 
         if retry_failed is not None:
             raise ConfigError("--dry-run estimates a new run; drop --retry-failed")

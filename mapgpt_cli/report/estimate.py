@@ -8,7 +8,7 @@ from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
-from mapgpt_cli.runs.estimate import Estimate, Range
+from mapgpt_cli.runs.dry_run import Estimate, Range
 
 FORMATS = ("table", "json")
 

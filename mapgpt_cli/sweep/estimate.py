@@ -1,4 +1,4 @@
-"""`mapgpt sweep --dry-run`: every cell priced by `estimate_run` (runs/estimate.py), and the sweep's total."""
+"""`mapgpt sweep --dry-run`: every cell priced by `estimate_run` (runs/dry_run.py), and the sweep's total."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mapgpt_cli.agent.registry import spec_of
-from mapgpt_cli.runs.estimate import Estimate, Range, estimate_run
+from mapgpt_cli.runs.dry_run import Estimate, Range, estimate_run
 from mapgpt_cli.sweep.sweep_spec import SweepCell, SweepSpec
 
 ZERO = Range(0.0, 0.0, 0.0)

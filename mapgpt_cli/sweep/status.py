@@ -11,7 +11,7 @@ from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.report.estimate import _duration
-from mapgpt_cli.runs.estimate import Range
+from mapgpt_cli.runs.dry_run import Range
 from mapgpt_cli.sweep.estimate import SweepEstimate
 from mapgpt_cli.sweep.merging import CellStatus
 

@@ -12,7 +12,7 @@ import pytest
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import load_episodes
 from mapgpt_cli.errors import ConfigError, DataError
-from mapgpt_cli.runs.estimate import (
+from mapgpt_cli.runs.dry_run import (
     DEFAULT_OUTPUT_TOKENS_PER_STEP,
     Range,
     estimate_run,
