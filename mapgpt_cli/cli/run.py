@@ -106,8 +106,8 @@ def run_command(
         config = replace(config, out=named_run_dir(name, out=flags["out"]))
     if dry_run:
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
-        from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
-        from mapgpt_cli.report.estimate import estimate_json, render_estimate
+        from mapgpt_cli.report.dry_run_table import FORMATS as ESTIMATE_FORMATS
+        from mapgpt_cli.report.dry_run_table import estimate_json, render_estimate
         from mapgpt_cli.runs.dry_run import estimate_run
 
         if retry_failed is not None:

@@ -10,7 +10,7 @@ from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
-from mapgpt_cli.report.estimate import _duration
+from mapgpt_cli.report.dry_run_table import _duration
 from mapgpt_cli.runs.dry_run import Range
 from mapgpt_cli.sweep.estimate import SweepEstimate
 from mapgpt_cli.sweep.merging import CellStatus
