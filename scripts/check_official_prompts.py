@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from mapgpt_cli.agent.action_options import parse_action_options
-from mapgpt_cli.agent.prompt_import import import_official
+from mapgpt_cli.agent.mapgpt_import import import_official
 from mapgpt_cli.agent.prompt_toml import dumps
 from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.data.episodes import Episode, load_episodes

@@ -1,6 +1,6 @@
 """Reading an official repository's Python without running it: parse a file, and evaluate its string constants.
 
-Shared by `prompts import-official` for MapGPT (agent/prompt_import.py) and NavGPT
+Shared by `prompts import-official` for MapGPT (agent/mapgpt_import.py) and NavGPT
 (agent/navgpt/prompt_import.py): both take wording from assignments whose value is known without
 executing anything (string constants, `+` and f-strings of earlier such names).
 """

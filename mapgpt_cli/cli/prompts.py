@@ -18,7 +18,7 @@ prompts_app = typer.Typer(
 
 
 def _import_mapgpt(checkout: Path, out: Path) -> tuple[dict[str, Any], Path, str, str]:
-    from mapgpt_cli.agent.prompt_import import import_official, manager_path
+    from mapgpt_cli.agent.mapgpt_import import import_official, manager_path
     from mapgpt_cli.agent.prompt_template import template_from_data
 
     data = import_official(checkout)

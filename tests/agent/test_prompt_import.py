@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
+from mapgpt_cli.agent.mapgpt_import import import_official
 from mapgpt_cli.agent.observations import ImageRef, PlaceObservation
-from mapgpt_cli.agent.prompt_import import import_official
 from mapgpt_cli.agent.prompt_template import template_from_data
 from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, build_prompt
 from mapgpt_cli.agent.task_description import PromptConfig
