@@ -2,7 +2,7 @@
 
 A leaf module like config.py (it imports nothing of the package but errors.py): config.py asks it
 which agent a run names and what that agent reads, so every layer sees the same registry. Each
-entry point names an agent spec object (mapgpt_cli/agent/spec.py `AgentSpec`); the built-in agents
+entry point names an agent spec object (mapgpt_cli/agent/agent_spec.py `AgentSpec`); the built-in agents
 are declared in pyproject.toml exactly as a third-party package declares its own:
 
     [project.entry-points."mapgpt.agents"]
@@ -32,7 +32,7 @@ DEFAULT_AGENT = "mapgpt"  # what `--agent` means when neither it nor a legacy `-
 
 
 class AgentTraits(Protocol):
-    """What the run configuration reads of an agent spec (mapgpt_cli.agent.spec.AgentSpec has all of it)."""
+    """What the run configuration reads of an agent spec (mapgpt_cli.agent.agent_spec.AgentSpec has all of it)."""
 
     @property
     def name(self) -> str: ...

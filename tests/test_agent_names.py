@@ -17,7 +17,7 @@ NAMES = {"mapgpt", "heuristic", "oracle", "random", "stop", "navgpt"}
 ALLOWED = {
     "plugins.py",
     "agent/registry.py",
-    "agent/spec.py",
+    "agent/agent_spec.py",
     "agent/builtins.py",
     "agent/baselines.py",
     "agent/mapgpt.py",

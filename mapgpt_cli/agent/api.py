@@ -23,6 +23,13 @@ The pieces, in the order an episode uses them:
 
 from __future__ import annotations
 
+from mapgpt_cli.agent.agent_spec import PROMPT_FLAGS as PROMPT_FLAGS
+from mapgpt_cli.agent.agent_spec import AgentSpec as AgentSpec
+from mapgpt_cli.agent.agent_spec import BuildContext as BuildContext
+from mapgpt_cli.agent.agent_spec import NoOptions as NoOptions
+from mapgpt_cli.agent.agent_spec import OfflineBuild as OfflineBuild
+from mapgpt_cli.agent.agent_spec import OfflineContext as OfflineContext
+from mapgpt_cli.agent.agent_spec import OfflinePolicy as OfflinePolicy
 from mapgpt_cli.agent.base import PARSE_NA as PARSE_NA
 from mapgpt_cli.agent.base import PARSE_OK as PARSE_OK
 from mapgpt_cli.agent.base import Agent as Agent
@@ -36,13 +43,6 @@ from mapgpt_cli.agent.observations import load_captions as load_captions
 from mapgpt_cli.agent.observations import text_observation as text_observation
 from mapgpt_cli.agent.prompts import ActionOption as ActionOption
 from mapgpt_cli.agent.prompts import Prompt as Prompt
-from mapgpt_cli.agent.spec import PROMPT_FLAGS as PROMPT_FLAGS
-from mapgpt_cli.agent.spec import AgentSpec as AgentSpec
-from mapgpt_cli.agent.spec import BuildContext as BuildContext
-from mapgpt_cli.agent.spec import NoOptions as NoOptions
-from mapgpt_cli.agent.spec import OfflineBuild as OfflineBuild
-from mapgpt_cli.agent.spec import OfflineContext as OfflineContext
-from mapgpt_cli.agent.spec import OfflinePolicy as OfflinePolicy
 from mapgpt_cli.config import RunConfig as RunConfig
 from mapgpt_cli.data.episodes import Episode as Episode
 from mapgpt_cli.llm.types import ChatRequest as ChatRequest

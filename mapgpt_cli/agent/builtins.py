@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from mapgpt_cli.agent.agent_spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
 from mapgpt_cli.agent.base import Agent
-from mapgpt_cli.agent.spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from mapgpt_cli.agent.agent_spec import BuildContext
 from mapgpt_cli.agent.handle import AgentHandle
 from mapgpt_cli.agent.registry import options_of, spec_of
-from mapgpt_cli.agent.spec import BuildContext
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
 

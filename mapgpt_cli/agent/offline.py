@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from mapgpt_cli.agent.agent_spec import OfflineBuild, OfflineContext
 from mapgpt_cli.agent.llm_setup import model_spec
 from mapgpt_cli.agent.model import ChatBackend
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.registry import options_of, spec_of
-from mapgpt_cli.agent.spec import OfflineBuild, OfflineContext
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.models import ModelSpec

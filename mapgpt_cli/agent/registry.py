@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from mapgpt_cli.agent.spec import AgentSpec
+from mapgpt_cli.agent.agent_spec import AgentSpec
 from mapgpt_cli.config import AgentConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.plugins import AgentEntry, agent_entries, legacy_agent, load_agent, load_all_agents

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from mapgpt_cli import __version__
+from mapgpt_cli.agent.agent_spec import AgentSpec
 from mapgpt_cli.agent.registry import agent_spec
-from mapgpt_cli.agent.spec import AgentSpec
 from mapgpt_cli.config import Objects, RunConfig, default_objects
 from mapgpt_cli.data.episodes import Episode, split_file
 from mapgpt_cli.data.paths import bbox_file, connectivity_file

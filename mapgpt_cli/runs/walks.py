@@ -15,10 +15,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from mapgpt_cli.agent.agent_spec import OfflineAgent, OfflinePolicy
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.observations import ImageRef
 from mapgpt_cli.agent.prompts import ActionOption
-from mapgpt_cli.agent.spec import OfflineAgent, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from mapgpt_cli.agent.agent_spec import AgentSpec, BuildContext
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions
-from mapgpt_cli.agent.spec import AgentSpec, BuildContext
 from mapgpt_cli.errors import ConfigError
 
 
