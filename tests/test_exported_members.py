@@ -22,8 +22,8 @@ EXPORTED = {
         "parse_reply", "run_episode",
     ],
     "mapgpt_cli.agent.heuristic": [
-        "Choice", "Clause", "HeuristicBackend", "HeuristicPolicy", "HeuristicState", "InstructionPlan", "MODEL_NAME",
-        "ObjectName", "PastStep", "PromptOption", "PromptView", "analyse_instruction", "content_stems",
+        "Clause", "HeuristicBackend", "HeuristicPolicy", "HeuristicState", "InstructionPlan", "MODEL_NAME",
+        "ObjectName", "PastStep", "PickedOption", "PromptOption", "PromptView", "analyse_instruction", "content_stems",
         "direction_cue", "heuristic_agent", "object_names", "read_prompt", "reply_for", "scene_stems",
         "split_clauses", "stem", "target_stems",
     ],

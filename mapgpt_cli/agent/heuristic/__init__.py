@@ -17,7 +17,7 @@ Modules: tuning (weights), lexicon (stems, object names), prompt_reader, instruc
 reply (the reply text, the chat backend and the agent).
 """
 
-from mapgpt_cli.agent.heuristic.heuristic_policy import Choice, HeuristicPolicy, HeuristicState
+from mapgpt_cli.agent.heuristic.heuristic_policy import HeuristicPolicy, HeuristicState, PickedOption
 from mapgpt_cli.agent.heuristic.instructions import (
     Clause,
     InstructionPlan,
@@ -33,7 +33,6 @@ from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 
 __all__ = [
     "MODEL_NAME",
-    "Choice",
     "Clause",
     "HeuristicBackend",
     "HeuristicPolicy",
@@ -41,6 +40,7 @@ __all__ = [
     "InstructionPlan",
     "ObjectName",
     "PastStep",
+    "PickedOption",
     "PromptOption",
     "PromptView",
     "analyse_instruction",

@@ -80,7 +80,7 @@ class HeuristicState:
 
 
 @dataclass(frozen=True)
-class Choice:
+class PickedOption:
     """The option picked and why, for the reply's Thought."""
 
     option: PromptOption
@@ -229,14 +229,14 @@ class HeuristicPolicy:
         return score, why
 
     # -- the rule ---------------------------------------------------------------------
-    def decide(self) -> Choice:
+    def decide(self) -> PickedOption:
         view, state = self.view, self.state
         stop = view.stop_option
         moves = [o for o in view.options if not o.is_stop and o.place_id is not None]
         if not moves:
             # Only stop is offered, or no move could be read: the first option is the honest answer.
             fallback = stop if stop is not None else view.options[0]
-            return Choice(fallback, "there is nowhere else to go", state)
+            return PickedOption(fallback, "there is nowhere else to go", state)
         if self.reverie:
             return self._decide_reverie(stop, moves)
         return self._decide_r2r(stop, moves)
@@ -246,13 +246,13 @@ class HeuristicPolicy:
         (score, why), _, option = max(scored, key=lambda item: (item[0][0], -item[1]))
         return option, score, why
 
-    def _backtrack(self, stems: frozenset[str], head_only: bool) -> Choice | None:
+    def _backtrack(self, stems: frozenset[str], head_only: bool) -> PickedOption | None:
         """Head back towards the best supplementary place: matching objects first, then the nearest."""
         view, state = self.view, self.state
         if state.goal is not None and state.goal in view.supplementary:
             option = _first_step_towards(view, state.goal)
             if option is not None:
-                return Choice(option, f"keep walking back to Place {state.goal}", state)
+                return PickedOption(option, f"keep walking back to Place {state.goal}", state)
         hops, _ = _shortest_hops(view.known_graph(), view.here)
         ranked = []
         for place, description in view.supplementary.items():
@@ -265,10 +265,12 @@ class HeuristicPolicy:
             option = _first_step_towards(view, place)
             if option is not None:
                 new_state = replace(state, goal=place)
-                return Choice(option, f"every place nearby is explored, so walk back towards Place {place}", new_state)
+                return PickedOption(
+                    option, f"every place nearby is explored, so walk back towards Place {place}", new_state
+                )
         return None
 
-    def _decide_reverie(self, stop: PromptOption | None, moves: Sequence[PromptOption]) -> Choice:
+    def _decide_reverie(self, stop: PromptOption | None, moves: Sequence[PromptOption]) -> PickedOption:
         view, state, plan = self.view, self.state, self.plan
         if self._target_in_view():
             # A target without the room's landmarks is often another object of the same name.
@@ -281,35 +283,35 @@ class HeuristicPolicy:
                 reason = "the target is among the surroundings" + (
                     "" if in_room else ", and I have searched long enough"
                 )
-                return Choice(stop, reason, replace(state, goal=None))
+                return PickedOption(stop, reason, replace(state, goal=None))
         known = state.target_at
         if known is None and view.moves >= REVERIE_PATIENCE:
             known = state.maybe_at
         if stop is not None and known is not None and known != view.here:
             option = _first_step_towards(view, known)
             if option is not None:
-                return Choice(option, f"the target was seen at Place {known}; go back there", state)
+                return PickedOption(option, f"the target was seen at Place {known}; go back there", state)
         if stop is not None and view.moves >= MAX_REVERIE_MOVES:
-            return Choice(stop, "searched long enough", state)
+            return PickedOption(stop, "searched long enough", state)
         best, score, why = self._best(moves)
         if best.place_id in view.visited:
             back = self._backtrack(plan.target, head_only=True)
             if back is not None:
                 return back
         goal = state.goal if state.goal in view.supplementary and best.place_id != state.goal else None
-        return Choice(best, "; ".join(why) or "it leads to a place not explored yet", replace(state, goal=goal))
+        return PickedOption(best, "; ".join(why) or "it leads to a place not explored yet", replace(state, goal=goal))
 
-    def _decide_r2r(self, stop: PromptOption | None, moves: Sequence[PromptOption]) -> Choice:
+    def _decide_r2r(self, stop: PromptOption | None, moves: Sequence[PromptOption]) -> PickedOption:
         view, state, plan = self.view, self.state, self.plan
         budget = plan.estimated_moves if plan.estimated_moves is not None else R2R_MIN_MOVES
         remaining_m = AVERAGE_MOVE_M * max(budget - view.moves, 0)
         if stop is not None:
             if view.moves >= budget:
-                return Choice(stop, f"{view.moves} moves made, about as long as the route", state, 0.0)
+                return PickedOption(stop, f"{view.moves} moves made, about as long as the route", state, 0.0)
             goal_seen = _matches(self.here_names, plan.goal_landmarks)
             near_end = view.moves >= budget - R2R_LANDMARK_EARLY and state.clause >= len(plan.clauses) - 2
             if goal_seen and near_end:
-                return Choice(stop, f"the final landmark ({', '.join(sorted(goal_seen))}) is here", state, 0.0)
+                return PickedOption(stop, f"the final landmark ({', '.join(sorted(goal_seen))}) is here", state, 0.0)
         best, _, why = self._best(moves)
         if best.place_id in view.visited:
             back = self._backtrack(plan.landmarks, head_only=False)
@@ -322,4 +324,4 @@ class HeuristicPolicy:
         nxt = min(last, state.clause + 1) if done or state.stay >= R2R_MAX_STAY else state.clause
         new_state = replace(state, clause=nxt, goal=None, stay=state.stay + 1 if nxt == state.clause else 0)
         reason = "; ".join(why) or "nothing stands out, so keep going"
-        return Choice(best, reason, new_state, max(remaining_m - AVERAGE_MOVE_M, 0.0))
+        return PickedOption(best, reason, new_state, max(remaining_m - AVERAGE_MOVE_M, 0.0))

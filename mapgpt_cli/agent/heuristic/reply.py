@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.heuristic.heuristic_policy import Choice, HeuristicPolicy
+from mapgpt_cli.agent.heuristic.heuristic_policy import HeuristicPolicy, PickedOption
 from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTConfig
@@ -17,7 +17,7 @@ from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 # -- the reply ------------------------------------------------------------------------
 
 
-def _thought(view: PromptView, policy: HeuristicPolicy, choice: Choice) -> str:
+def _thought(view: PromptView, policy: HeuristicPolicy, choice: PickedOption) -> str:
     plan = policy.plan
     parts = [f"I am at Place {view.here} after {view.moves} move{'s' if view.moves != 1 else ''}."]
     if policy.reverie:
@@ -33,7 +33,7 @@ def _thought(view: PromptView, policy: HeuristicPolicy, choice: Choice) -> str:
     return " ".join(parts)
 
 
-def _planning(policy: HeuristicPolicy, choice: Choice) -> str:
+def _planning(policy: HeuristicPolicy, choice: PickedOption) -> str:
     plan, state = policy.plan, choice.state
     if choice.option.is_stop:
         text = "Navigation finished."
