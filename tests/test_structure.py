@@ -1,14 +1,21 @@
-"""The package's shape: modules of one job (none over 450 lines) and no import cycles, deferred imports included."""
+"""The package's shape: unique module names, every module in docs/architecture.md, no import cycles.
+
+Module sizes are a report (`python scripts/module_sizes.py`), not a cap: cohesion comes first, and
+only a module past HARD_LIMIT lines, far beyond any in the package, fails here.
+"""
 
 from __future__ import annotations
 
 import ast
+import re
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "mapgpt_cli"
-MAX_MODULE_LINES = 450
+ARCHITECTURE = PACKAGE_DIR.parent / "docs" / "architecture.md"
+HARD_LIMIT = 900  # twice the largest module today: a backstop against a dumping ground, not a style rule
 
 
 def _module_name(path: Path) -> str:
@@ -91,9 +98,82 @@ def _cycle_path(graph: dict[str, set[str]], members: list[str]) -> str:
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
-def test_no_module_is_over_450_lines(name: str) -> None:
+def test_no_module_is_past_the_hard_limit(name: str) -> None:
     lines = len(MODULES[name].read_text(encoding="utf-8").splitlines())
-    assert lines <= MAX_MODULE_LINES, f"{MODULES[name]} has {lines} lines; split it by responsibility"
+    assert lines <= HARD_LIMIT, f"{MODULES[name]} has {lines} lines; does it hold more than one job?"
+
+
+def _name_clashes(paths: list[Path]) -> dict[str, list[str]]:
+    """File names shared by two or more modules outside cli/ (whose modules are named after commands)."""
+    by_name: dict[str, list[str]] = defaultdict(list)
+    for path in paths:
+        relative = path.relative_to(PACKAGE_DIR)
+        if path.name != "__init__.py" and relative.parts[0] != "cli":
+            by_name[path.name].append(relative.as_posix())
+    return {name: sorted(where) for name, where in by_name.items() if len(where) > 1}
+
+
+def test_a_name_clash_is_found() -> None:
+    paths = [PACKAGE_DIR / p for p in ("runs/retry.py", "llm/retry.py", "cli/run.py", "runs/run.py", "a/__init__.py")]
+    assert _name_clashes(paths) == {"retry.py": ["llm/retry.py", "runs/retry.py"]}
+
+
+def test_no_two_modules_outside_cli_share_a_file_name() -> None:
+    clashes = _name_clashes(list(MODULES.values()))
+    assert not clashes, "rename one of each (say what it holds):\n" + "\n".join(
+        f"{name}: {', '.join(where)}" for name, where in sorted(clashes.items())
+    )
+
+
+# docs/architecture.md's tree: a line `  pkg/` or `  pkg/sub/` (two spaces) opens a package's entry,
+# a line `  name.py` one of the top-level modules; deeper-indented lines continue the entry above.
+_PACKAGE_LINE = re.compile(r"^  ([a-z_]+(?:/[a-z_]+)*)/(?:\s|$)")
+_MODULE_LINE = re.compile(r"^  [a-z_]+\.py\b")
+
+
+def _doc_entries(doc: str) -> dict[str, str]:
+    """Package path ("" for the top level) -> the text of its entries in the doc's first code block."""
+    tree = doc.split("```", 2)[1]
+    entries: dict[str, str] = defaultdict(str)
+    current: str | None = None
+    for line in tree.splitlines():
+        if match := _PACKAGE_LINE.match(line):
+            current = match.group(1)
+        elif _MODULE_LINE.match(line):
+            current = ""
+        if current is not None:
+            entries[current] += line + "\n"
+    return dict(entries)
+
+
+def _undocumented(paths: list[Path], doc: str) -> list[str]:
+    """Modules the doc's tree does not name: a package's by bare name in its entry, a top-level one as `name.py`."""
+    entries = _doc_entries(doc)
+    missing = []
+    for path in paths:
+        relative = path.relative_to(PACKAGE_DIR)
+        if path.name == "__init__.py" or path.name == "__main__.py":
+            continue
+        package = relative.parent.as_posix() if relative.parent.parts else ""
+        word = path.name if not package else path.stem
+        if not re.search(rf"(?<![\w/.]){re.escape(word)}(?!\w)", entries.get(package, "")):
+            missing.append(relative.as_posix())
+    return sorted(missing)
+
+
+def test_an_undocumented_module_is_found() -> None:
+    doc = "```\nmapgpt_cli/\n  config.py the configuration; choices.py\n  llm/      types, client\n            (cache)\n```\n"
+    paths = [PACKAGE_DIR / p for p in ("config.py", "choices.py", "errors.py", "llm/types.py", "llm/cache.py")]
+    paths += [PACKAGE_DIR / p for p in ("llm/retry_policy.py", "sim/types.py", "llm/__init__.py")]
+    assert _undocumented(paths, doc) == ["errors.py", "llm/retry_policy.py", "sim/types.py"]
+
+
+def test_the_architecture_doc_names_every_module() -> None:
+    doc = ARCHITECTURE.read_text(encoding="utf-8")
+    missing = _undocumented(list(MODULES.values()), doc)
+    assert not missing, "docs/architecture.md's tree misses:\n" + "\n".join(missing)
+    stale = sorted(p for p in _doc_entries(doc) if p and not (PACKAGE_DIR / p / "__init__.py").is_file())
+    assert not stale, f"docs/architecture.md names packages that do not exist: {stale}"
 
 
 def test_the_graph_sees_deferred_and_from_package_imports() -> None:
