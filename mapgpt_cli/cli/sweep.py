@@ -124,8 +124,7 @@ def sweep_command(
     if table:
         _print_table(spec, fmt, metrics, delta, Bootstrap(resamples, ci_seed), html, out)
     elif status:
-        from mapgpt_cli.sweep.merging import sweep_status
-        from mapgpt_cli.sweep.status import render_status, status_json
+        from mapgpt_cli.sweep.status import render_status, status_json, sweep_status
 
         statuses = sweep_status(spec)
         _emit(out, status_json(statuses) if fmt == "json" else render_status(statuses))
@@ -135,8 +134,7 @@ def sweep_command(
         for merged in merge_sweep(spec):
             typer.echo(f"{merged.cell.run_dir}: {merged.episodes} episodes from {merged.shards} shards")
     elif dry_run:
-        from mapgpt_cli.sweep.estimate import estimate_sweep
-        from mapgpt_cli.sweep.status import render_sweep_estimate, sweep_estimate_json
+        from mapgpt_cli.sweep.estimate import estimate_sweep, render_sweep_estimate, sweep_estimate_json
 
         estimate = estimate_sweep(spec, like=like, latency_guess_s=latency_guess)
         _emit(out, sweep_estimate_json(estimate) if fmt == "json" else render_sweep_estimate(estimate))
@@ -209,8 +207,7 @@ def _run(spec: SweepSpec, quiet: bool) -> None:
             fg="yellow",
         )
         raise typer.Exit(130) from None
-    from mapgpt_cli.sweep.merging import sweep_status
-    from mapgpt_cli.sweep.status import render_status
+    from mapgpt_cli.sweep.status import render_status, sweep_status
 
     Console(highlight=False, width=None if console.is_terminal else _TABLE_WIDTH).print(
         render_status(sweep_status(spec))

@@ -13,8 +13,8 @@ from mapgpt_cli._lazy import lazy_exports
 if TYPE_CHECKING:
     from mapgpt_cli.sweep.estimate import estimate_sweep as estimate_sweep
     from mapgpt_cli.sweep.merging import merge_sweep as merge_sweep
-    from mapgpt_cli.sweep.merging import sweep_status as sweep_status
     from mapgpt_cli.sweep.scheduling import execute_sweep as execute_sweep
+    from mapgpt_cli.sweep.status import sweep_status as sweep_status
     from mapgpt_cli.sweep.sweep_spec import SweepCell as SweepCell
     from mapgpt_cli.sweep.sweep_spec import SweepSpec as SweepSpec
     from mapgpt_cli.sweep.sweep_spec import build_spec as build_spec

@@ -1,4 +1,4 @@
-"""A sweep's state and its shards: `--status` (how far each cell is) and `--merge` (shards -> whole cells).
+"""A sweep's shards: `--merge` (shards -> whole cells).
 
 With `--shard I/N` every cell runs part I of its episodes in `OUT/shards/IofN/<cell>`; `--merge`
 checks each cell's N parts as `score --merge` does (runs/merge.py: one configuration, no overlap,
@@ -10,64 +10,17 @@ the records of episodes a shard has re-run since (appended, so a crash leaves th
 from __future__ import annotations
 
 import re
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.records import EpisodeRecord
 from mapgpt_cli.runs.execute import finish_run, plan_run
 from mapgpt_cli.runs.merge import load_shard_runs, merge_runs
-from mapgpt_cli.runs.store import MANIFEST, RunStore, load_run
+from mapgpt_cli.runs.store import MANIFEST, RunStore
 from mapgpt_cli.sweep.scheduling import write_spec_record
 from mapgpt_cli.sweep.sweep_spec import SHARDS_DIR, SweepCell, SweepSpec
 
 _SHARD_DIR = re.compile(r"(\d+)of(\d+)")
-
-
-@dataclass(frozen=True)
-class CellStatus:
-    """How far one cell is: episodes selected and finished, successes among those scored, money spent."""
-
-    cell: SweepCell
-    selected: int
-    finished: int
-    scored: int
-    successes: int
-    cost_usd: float
-    complete: bool  # its summary is written for the whole selection
-
-    @property
-    def sr(self) -> float | None:
-        return 100.0 * self.successes / self.scored if self.scored else None
-
-
-def sweep_status(spec: SweepSpec) -> list[CellStatus]:
-    """Each cell's progress, read from its run directory without changing it (a sweep may be writing it)."""
-    out = []
-    for cell in spec.cells():
-        selected = len(plan_run(cell.config).episodes)
-        lines: list[EpisodeRecord] = []
-        complete = False
-        if (cell.run_dir / MANIFEST).is_file():
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # a line being written now is not a torn line
-                run = load_run(cell.run_dir)
-            lines = run.episodes
-            complete = bool(run.manifest.get("finished_at")) and len(lines) >= selected
-        metrics = [line["metrics"] for line in lines if isinstance(line.get("metrics"), dict)]
-        out.append(
-            CellStatus(
-                cell=cell,
-                selected=selected,
-                finished=len(lines),
-                scored=len(metrics),
-                successes=sum(1 for m in metrics if isinstance(m, dict) and m.get("success")),
-                cost_usd=sum(float(line.get("cost_usd") or 0.0) for line in lines),
-                complete=complete,
-            )
-        )
-    return out
 
 
 def shard_count(spec: SweepSpec) -> int:

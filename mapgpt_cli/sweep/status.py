@@ -1,19 +1,64 @@
-"""A sweep's progress per cell (`--status`, and after a sweep) and its dry-run prices (`--dry-run`)."""
+"""A sweep's progress per cell (`--status`, and after a sweep): read from the cells' run directories, rendered."""
 
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
 
-from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
-from mapgpt_cli.report.dry_run_table import _duration
-from mapgpt_cli.runs.dry_run import Range
-from mapgpt_cli.sweep.estimate import SweepEstimate
-from mapgpt_cli.sweep.merging import CellStatus
+from mapgpt_cli.records import EpisodeRecord
+from mapgpt_cli.runs.execute import plan_run
+from mapgpt_cli.runs.store import MANIFEST, load_run
+from mapgpt_cli.sweep.sweep_spec import SweepCell, SweepSpec
+
+
+@dataclass(frozen=True)
+class CellStatus:
+    """How far one cell is: episodes selected and finished, successes among those scored, money spent."""
+
+    cell: SweepCell
+    selected: int
+    finished: int
+    scored: int
+    successes: int
+    cost_usd: float
+    complete: bool  # its summary is written for the whole selection
+
+    @property
+    def sr(self) -> float | None:
+        return 100.0 * self.successes / self.scored if self.scored else None
+
+
+def sweep_status(spec: SweepSpec) -> list[CellStatus]:
+    """Each cell's progress, read from its run directory without changing it (a sweep may be writing it)."""
+    out = []
+    for cell in spec.cells():
+        selected = len(plan_run(cell.config).episodes)
+        lines: list[EpisodeRecord] = []
+        complete = False
+        if (cell.run_dir / MANIFEST).is_file():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a line being written now is not a torn line
+                run = load_run(cell.run_dir)
+            lines = run.episodes
+            complete = bool(run.manifest.get("finished_at")) and len(lines) >= selected
+        metrics = [line["metrics"] for line in lines if isinstance(line.get("metrics"), dict)]
+        out.append(
+            CellStatus(
+                cell=cell,
+                selected=selected,
+                finished=len(lines),
+                scored=len(metrics),
+                successes=sum(1 for m in metrics if isinstance(m, dict) and m.get("success")),
+                cost_usd=sum(float(line.get("cost_usd") or 0.0) for line in lines),
+                complete=complete,
+            )
+        )
+    return out
 
 
 def render_status(statuses: Sequence[CellStatus]) -> Table:
@@ -60,64 +105,3 @@ def status_json(statuses: Sequence[CellStatus]) -> str:
         )
         + "\n"
     )
-
-
-def _three(rng: Range, fmt: str) -> list[str]:
-    return [fmt.format(v) for v in (rng.low, rng.expected, rng.high)]
-
-
-def render_sweep_estimate(estimate: SweepEstimate) -> Group:
-    """Per cell and in total: calls (expected) and cost low / expected / high; the sweep's wall time."""
-    cells = estimate.cells
-    axes = [key for key, _ in cells[0].cell.values] if cells else []
-    table = Table()
-    for key in axes:
-        table.add_column(key)
-    for header in ("episodes", "calls", "cost low", "cost expected", "cost high"):
-        table.add_column(header, justify="right")
-    for c in cells:
-        lead = [Text(v) for _, v in c.cell.values]
-        if c.estimate is None:
-            table.add_row(*lead, "-", "0", "no model: $0.00", "", "")
-            continue
-        e = c.estimate
-        table.add_row(*lead, str(e.episodes), f"{e.calls.expected:,.0f}", *_three(e.cost_usd, "${:,.2f}"))
-    table.add_row(
-        *([Text("total", style="bold")] + [Text("")] * (len(axes) - 1) if axes else []),
-        str(sum(c.estimate.episodes for c in cells if c.estimate)),
-        f"{estimate.calls.expected:,.0f}",
-        *_three(estimate.cost_usd, "${:,.2f}"),
-        end_section=True,
-    )
-    wall = estimate.wall_time_s
-    notes = sorted({note for c in cells if c.estimate for note in c.estimate.notes})
-    lines = [
-        f"dry run of {len(cells)} cells; nothing was sent or written",
-        f"wall time of the sweep at {estimate.max_connections} connections: "
-        f"{_duration(wall.low)} / {_duration(wall.expected)} / {_duration(wall.high)} (low / expected / high)",
-        *(f"note: {note}" for note in notes),
-    ]
-    return Group(Text(lines[0]), table, *(Text(line) for line in lines[1:]))
-
-
-def sweep_estimate_json(estimate: SweepEstimate) -> str:
-    """The `--dry-run --format json` text: every cell's estimate and the totals."""
-    payload: dict[str, Any] = {
-        "cells": [
-            {
-                "name": c.cell.name,
-                "values": dict(c.cell.values),
-                "estimate": c.estimate.as_dict() if c.estimate else None,
-            }
-            for c in estimate.cells
-        ],
-        "total": {
-            "calls": estimate.calls.as_dict(1),
-            "input_tokens": estimate.input_tokens.as_dict(0),
-            "output_tokens": estimate.output_tokens.as_dict(0),
-            "cost_usd": estimate.cost_usd.as_dict(4),
-            "wall_time_s": estimate.wall_time_s.as_dict(1),
-        },
-        "max_connections": estimate.max_connections,
-    }
-    return json.dumps(payload, indent=2) + "\n"
