@@ -1,38 +1,36 @@
-"""Prompt templates as TOML text (the standard library reads TOML but does not write it) and their differences."""
+"""Prompt templates as TOML text (written with tomli-w; the standard library only reads TOML) and their differences."""
 
 from __future__ import annotations
 
-import json
-import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+import tomli_w
+
+# tomli-w writes every key and value (quoting, escapes, multi-line strings); the layout around them
+# stays here, because tomli-w's own (every dict a [section], every array one item a line) would pull
+# a `when` condition away from the text it selects and spread a two-item layout row over four lines.
 
 
 def _key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else _string(key)
+    return tomli_w.dumps({key: 0}).rsplit(" = ", 1)[0]
 
 
-def _string(text: str) -> str:
-    # A JSON string is a TOML basic string, but for DEL, which TOML wants escaped.
-    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+def _scalar(value: Any, *, multiline: bool = False) -> str:
+    # multi-line strings only as a section's own values: inside `{ }` and `[ ]` each item stays on its line
+    return tomli_w.dumps({"v": value}, multiline_strings=multiline)[len("v = ") : -1]
 
 
-def _value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    if isinstance(value, str):
-        return _string(value)
+def _value(value: Any, *, multiline: bool = False) -> str:
     if isinstance(value, Mapping):
         return "{ " + ", ".join(f"{_key(k)} = {_value(v)}" for k, v in value.items()) + " }" if value else "{}"
-    if isinstance(value, Sequence):
+    if isinstance(value, Sequence) and not isinstance(value, str):
         items = [_value(v) for v in value]
         if value and all(isinstance(v, list) for v in value):  # a table of rows: one row a line
             return "[\n" + "".join(f"  {item},\n" for item in items) + "]"
         return "[" + ", ".join(items) + "]"
+    if isinstance(value, bool | int | float | str):
+        return _scalar(value, multiline=multiline)
     raise TypeError(f"cannot write {type(value).__name__} as TOML")
 
 
@@ -45,7 +43,7 @@ def _section(table: Mapping[str, Any], path: str, header: str, out: list[str]) -
     plain = {k: v for k, v in table.items() if not _is_sub(k, v)}
     if header:
         out.append(header)
-    out.extend(f"{_key(k)} = {_value(v)}" for k, v in plain.items())
+    out.extend(f"{_key(k)} = {_value(v, multiline=True)}" for k, v in plain.items())
     for key, value in table.items():
         if not _is_sub(key, value):
             continue

@@ -73,6 +73,15 @@ def test_templates_go_to_toml_and_back_unchanged(tmp_path: Path) -> None:
     assert tomllib.loads(dumps(odd)) == odd
 
 
+def test_a_written_template_keeps_texts_of_several_lines_readable() -> None:
+    data = {"phrases": {"stop": "line one\nline two \"quoted\"\n"}, "layout": [["a", "x\ny"]], "when": {"k": "v"}}
+    text = dumps(data)
+    assert tomllib.loads(text) == data
+    assert 'stop = """\nline one\nline two \\"quoted\\"\n"""' in text  # a section's own text: its lines as lines
+    assert 'layout = [\n  ["a", "x\\ny"],\n]' in text  # a row stays on one line
+    assert 'when = { k = "v" }' in text
+
+
 def test_python_list_options_read_back_like_option_lines() -> None:
     options = ["A. stop", "B. turn left to Place 1 which is corresponding to Image 1", "C. go to Place 2's door"]
     listed = f"Instruction: Go.\nAction options (step 3): {options!r}"
