@@ -47,6 +47,7 @@ from mapgpt_cli.llm.endpoint import (
     resolve_api_key,
     resolve_base_url,
 )
+from mapgpt_cli.llm.first_answer import FirstAnswerGate
 from mapgpt_cli.llm.messages import fold_system_messages
 from mapgpt_cli.llm.params import RESPONSE_FORMAT, RequestShape, refusal_hint
 from mapgpt_cli.llm.prompt_check import CHECKED_ANSWERS, dropped_prompt
@@ -153,11 +154,11 @@ class ChatClient(KeyedHTTPClient):
         self.stats = ClientStats()
         # The rung each adaptable parameter stands on (shared with the Batch API backend).
         self.shape = shape or RequestShape()
-        self._answered = False  # has the server given one usable Chat Completions answer yet?
+        # Opened by the first usable Chat Completions answer (a 429 or a refused parameter is not one).
+        self._gate = FirstAnswerGate()
         self.system_message = str(system_message)
         self._prompt_checks_left = CHECKED_ANSWERS  # answers whose prompt tokens are still to be compared
         self._fatal: FatalLLMError | None = None  # once a refusal ends the run, no request is sent again
-        self._probe: tuple[asyncio.AbstractEventLoop, asyncio.Lock] | None = None
         self._sent_at: dict[int, float] = {}  # requests on the wire: id -> monotonic start
         self._connect(
             api_key,
@@ -178,12 +179,6 @@ class ChatClient(KeyedHTTPClient):
         """(requests waiting for their answer now, seconds the oldest has waited), for a progress display."""
         sent = list(self._sent_at.values())
         return len(sent), (time.monotonic() - min(sent)) if sent else 0.0
-
-    def _probe_lock(self) -> asyncio.Lock:
-        loop = asyncio.get_running_loop()
-        if self._probe is None or self._probe[0] is not loop:
-            self._probe = (loop, asyncio.Lock())
-        return self._probe[1]
 
     def prepare(self, request: ChatRequest) -> ChatRequest:
         """The request as this server is sent it (and cached): with `as-user`, no system message of its own."""
@@ -219,11 +214,10 @@ class ChatClient(KeyedHTTPClient):
                     f"(cache {self.cache.path}); record it with cache mode read-write"
                 )
         probe = None
-        if not self._answered:
-            # Until the server has answered once, one request at a time: a refusal every request
-            # would meet is then met once, and answered once, instead of once per request in flight.
-            async with self._probe_lock():
-                if not self._answered:
+        if not self._gate.answered:
+            # Until the server has answered once, one request at a time (llm/first_answer.py).
+            async with self._gate.turn() as alone:
+                if alone:
                     probe = await self._send(request)
         raw, used, retries = probe or await self._send(request)
         if self.cache is not None and key is not None and self.cache_mode == "read-write":
@@ -285,7 +279,7 @@ class ChatClient(KeyedHTTPClient):
         if isinstance(exc, RateLimited):
             # Waiting out a 429 spends no fault budget; the limiter's wait budget stops the run instead.
             return False
-        if isinstance(exc, TransientError) and exc.connect and not self._answered:
+        if isinstance(exc, TransientError) and exc.connect and not self._gate.answered:
             return state.attempt_number - held.attempts >= min(self.max_connect_attempts, self.max_attempts)
         return budget_spent(state, self.max_attempts + held.attempts, self.max_retry_time_s + held.seconds)
 
@@ -330,7 +324,7 @@ class ChatClient(KeyedHTTPClient):
                 f"model server {self.endpoint} failed after {attempts} attempt{'s' * (attempts != 1)} "
                 f"over {elapsed:.1f} s: {exc.reason}"
             )
-            if exc.connect and not self._answered:
+            if exc.connect and not self._gate.answered:
                 raise FatalLLMError(
                     self._redact(f"{message}; check --base-url (or ${BASE_URL_ENV}) and that the server is running")
                 ) from None
@@ -380,7 +374,7 @@ class ChatClient(KeyedHTTPClient):
                 held.attempts += 1
                 held.seconds += time.monotonic() - sent
                 raise
-            self._answered = True
+            self._gate.open()
             prompt_tokens, completion_tokens = usage_counts(raw)
             if prompt_tokens is not None or completion_tokens is not None:
                 permit.record_usage((prompt_tokens or 0) + (completion_tokens or 0))
@@ -432,7 +426,7 @@ class ChatClient(KeyedHTTPClient):
             message=message,
             param=param,
             endpoint=self.endpoint,
-            answered=self._answered,
+            answered=self._gate.answered,
             redact=self._redact,
         )
 

@@ -14,7 +14,8 @@ between); until one is learnt, requests after a 429 go one at a time, and once i
 slows the pace rather than halving the concurrency. The seconds spent waiting out 429s are
 counted across the run; a 429 that would take them past `max_wait_s` is the end of the run, not
 of one episode. Until the server has answered
-once, one request at a time is sent, so a wrong URL or an exhausted quota costs one request.
+once, one request at a time is sent (llm/first_answer.py), so a wrong URL or an exhausted quota
+costs one request.
 One limiter serves one event loop at a time.
 """
 
@@ -30,6 +31,7 @@ from typing import Any
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.buckets import Bucket, LearnedPace, ServerBucket
+from mapgpt_cli.llm.first_answer import FirstAnswerGate
 from mapgpt_cli.llm.image_size import data_uri_image_size
 from mapgpt_cli.llm.ratelimit_headers import DIMENSIONS, LimitHeaders, describe_limit, format_seconds
 from mapgpt_cli.llm.retry_policy import Backoff
@@ -174,7 +176,7 @@ class RateLimiter:
         self._in_flight = 0
         self._outstanding = {name: 0.0 for name in DIMENSIONS}  # booked by requests still in flight
         self._generation = 0  # bumped at every decrease, so one wave of 429s halves once
-        self._answered = False
+        self._gate = FirstAnswerGate()  # one slot until any answer comes back
         self._consecutive_429 = 0
         # After a 429 with nothing learnt yet, requests go one at a time (those booked after this
         # number) until PROBE_SUCCESSES of them are answered and as long again as the pause has
@@ -234,8 +236,8 @@ class RateLimiter:
         return not self._server_buckets
 
     def _open_slots(self) -> bool:
-        alone = not self._answered or self._probe_from is not None
-        return self._in_flight < (1 if alone else self.concurrency_limit)
+        slots = 1 if self._probe_from is not None else self._gate.slots(self.concurrency_limit)
+        return self._in_flight < slots
 
     async def _take_slot(self) -> None:
         if not self._slot_waiters and self._open_slots():
@@ -328,7 +330,7 @@ class RateLimiter:
         self._hand_over()
 
     def _observe(self, permit: RatePermit, headers: LimitHeaders | None) -> None:
-        self._answered = True
+        self._gate.open()
         if headers is None or permit.sent_at is None:
             return
         now = self._clock()
