@@ -21,7 +21,7 @@ from rich.text import Text
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.outcomes import OUTCOMES, TAGS
 from mapgpt_cli.report.analysis import Analysis, Change, ClassRow, RunSummary, Transition
-from mapgpt_cli.sweep.table import _tex
+from mapgpt_cli.report.table_model import tex as _tex
 
 FORMATS = ("table", "markdown", "csv", "json", "latex")
 LISTED = 20

@@ -9,8 +9,6 @@ success), so the numbers here are theirs. Renderers return a rich table or a str
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Sequence
@@ -19,12 +17,23 @@ from pathlib import Path
 from typing import Any
 
 from rich.table import Table
-from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError, DataError
 from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_BOOTSTRAP, Bootstrap, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.report.compare import LABELS, NamedComparison, compare_dict, compare_reports, format_p
+from mapgpt_cli.report.table_model import (
+    Cell,
+    Column,
+    TableModel,
+    cell_text,
+    data_model,
+    markdown_lines,
+    tex,
+    to_csv,
+    to_latex,
+    to_rich,
+)
 from mapgpt_cli.report.tables import CI_DIGITS
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path
 
@@ -159,118 +168,71 @@ def _episodes(row: SweepRow) -> str:
     return str(len(row.report.metrics))
 
 
-def _headers(table: SweepTable) -> list[str]:
-    headers = [*table.axes, *(LABELS.get(k, k) for k in table.metrics), "episodes"]
-    if table.baseline is not None:
-        headers += [f"Δ{LABELS.get(table.delta, table.delta)} [95 % CI]", "McNemar p (SR)"]
-    return headers
-
-
-def _text_rows(table: SweepTable, bold: str = "") -> list[list[str]]:
-    """Every row's cells as text; `bold` wraps the best value of each metric (`**{}**`)."""
-    best = {k: _best(table, k) for k in table.metrics}
-    rows = []
-    for row in table.rows:
-        cells = [v for _, v in row.cell.values]
-        for key in table.metrics:
-            value, interval = _metric_cell(row, key)
-            if bold and best[key] is not None and _value(row, key) == best[key]:
-                value = bold.format(value)
-            cells.append(f"{value} {interval}".strip())
-        cells.append(_episodes(row))
-        if table.baseline is not None:
-            delta, ci, p = _delta_cells(table, row)
-            cells += [f"{delta} {ci}".strip(), p or "-"]
-        rows.append(cells)
-    return rows
-
-
-def sweep_page_rows(table: SweepTable) -> tuple[list[str], list[dict[str, Any]]]:
-    """(headers, rows) for the HTML page: each row's cells, which are the best of their metric, its run."""
-    best = {k: _best(table, k) for k in table.metrics}
-    rows = []
-    for row, cells in zip(table.rows, _text_rows(table), strict=True):
-        bold = [False] * len(table.axes)
-        bold += [best[k] is not None and _value(row, k) == best[k] for k in table.metrics]
-        bold += [False] * (len(cells) - len(bold))
-        rows.append(
-            {
-                "cells": cells,
-                "bold": bold,
-                "name": row.cell.name,
-                "run_dir": str(row.cell.run_dir),
-                "baseline": row.cell.name == table.baseline,
-            }
-        )
-    return _headers(table), rows
-
-
-def render_sweep_rich(table: SweepTable) -> Table:
-    """The table for a terminal."""
-    out = Table(title=table.title, title_justify="left")
-    for k, header in enumerate(_headers(table)):
-        out.add_column(Text(header), justify="left" if k < len(table.axes) else "right", no_wrap=k >= len(table.axes))
-    for cells in _text_rows(table):
-        out.add_row(*(Text(c) for c in cells))
-    return out
-
-
-def render_sweep_markdown(table: SweepTable) -> str:
-    """A markdown table, the best value of each metric in bold."""
-    headers = _headers(table)
-    lines = [
-        f"{table.title}",
-        "",
-        "| " + " | ".join(headers) + " |",
-        "|" + "|".join([" --- "] * len(table.axes) + [" ---: "] * (len(headers) - len(table.axes))) + "|",
-    ]
-    for cells in _text_rows(table, bold="**{}**"):
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-_LATEX_SPECIAL = {c: "\\" + c for c in "&%$#_{}"} | {"~": r"\textasciitilde{}", "^": r"\^{}", "\\": r"\textbackslash{}"}
-
-
-def _tex(text: str) -> str:
-    return "".join(_LATEX_SPECIAL.get(c, c) for c in text)
+def _tex_header(key: str) -> str:
+    return _TEX_LABELS.get(
+        key, tex(LABELS.get(key, key).rstrip("↑")) + (r"$\uparrow$" if key not in NO_DIRECTION else "")
+    )
 
 
 _TEX_LABELS = {"ne": r"NE$\downarrow$", "tl": "TL"}
 
 
-def render_sweep_latex(table: SweepTable) -> str:
-    """A booktabs tabular: each value with its interval in small type, the best value of each metric in bold."""
-    best = {k: _best(table, k) for k in table.metrics}
-    heads = [_tex(a.capitalize()) for a in table.axes]
-    heads += [
-        _TEX_LABELS.get(k, _tex(LABELS.get(k, k).rstrip("↑")) + (r"$\uparrow$" if k not in NO_DIRECTION else ""))
-        for k in table.metrics
-    ]
+def sweep_model(table: SweepTable) -> TableModel:
+    """The printed table: grid values, each metric with its interval (the best in bold), episodes, the delta."""
+    columns = [Column(a, align="left", tex=tex(a.capitalize())) for a in table.axes]
+    columns += [Column(LABELS.get(k, k), no_wrap=True, tex=_tex_header(k)) for k in table.metrics]
+    columns.append(Column("episodes", no_wrap=True, in_latex=False))
     if table.baseline is not None:
-        heads += [r"$\Delta$" + _tex(LABELS.get(table.delta, table.delta).rstrip("↑↓")), "$p$"]
-    spec = "l" * len(table.axes) + "r" * (len(heads) - len(table.axes))
-    lines = [
-        "% " + _tex(table.title),
-        f"\\begin{{tabular}}{{{spec}}}",
-        "\\toprule",
-        " & ".join(heads) + " \\\\",
-        "\\midrule",
-    ]
+        delta = LABELS.get(table.delta, table.delta)
+        columns += [
+            Column(f"Δ{delta} [95 % CI]", no_wrap=True, tex=r"$\Delta$" + tex(delta.rstrip("↑↓"))),
+            Column("McNemar p (SR)", no_wrap=True, tex="$p$"),
+        ]
+    best = {k: _best(table, k) for k in table.metrics}
+    rows = []
     for row in table.rows:
-        cells = [_tex(v) for _, v in row.cell.values]
+        cells = [Cell(v) for _, v in row.cell.values]
         for key in table.metrics:
             value, interval = _metric_cell(row, key)
-            if best[key] is not None and _value(row, key) == best[key]:
-                value = f"\\textbf{{{value}}}"
-            cells.append(value + (f" {{\\scriptsize {interval}}}" if interval else ""))
+            cells.append(Cell(value, interval, bold=best[key] is not None and _value(row, key) == best[key]))
+        cells.append(Cell(_episodes(row)))
         if table.baseline is not None:
-            delta, ci, p = _delta_cells(table, row)
-            cells.append(("---" if delta == "baseline" else delta) + (f" {{\\scriptsize {ci}}}" if ci else ""))
-            cells.append(p or "---")
-        lines.append(" & ".join(cells) + " \\\\")
-    lines += ["\\bottomrule", "\\end{tabular}"]
-    return "\n".join(lines) + "\n"
+            delta_text, ci, p = _delta_cells(table, row)
+            cells.append(Cell(delta_text, ci, tex="---" if delta_text == "baseline" else None))
+            cells.append(Cell(p or "-", tex=None if p else "---"))
+        rows.append(tuple(cells))
+    return TableModel(tuple(columns), tuple(rows), title=table.title)
+
+
+def sweep_page_rows(table: SweepTable) -> tuple[list[str], list[dict[str, Any]]]:
+    """(headers, rows) for the HTML page: each row's cells, which are the best of their metric, its run."""
+    model = sweep_model(table)
+    rows = [
+        {
+            "cells": [cell_text(c) for c in cells],
+            "bold": [c.bold for c in cells],
+            "name": row.cell.name,
+            "run_dir": str(row.cell.run_dir),
+            "baseline": row.cell.name == table.baseline,
+        }
+        for row, cells in zip(table.rows, model.rows, strict=True)
+    ]
+    return [c.header for c in model.columns], rows
+
+
+def render_sweep_rich(table: SweepTable) -> Table:
+    """The table for a terminal."""
+    return to_rich(sweep_model(table))
+
+
+def render_sweep_markdown(table: SweepTable) -> str:
+    """A markdown table, the best value of each metric in bold."""
+    return "\n".join([table.title, "", *markdown_lines(sweep_model(table))]) + "\n"
+
+
+def render_sweep_latex(table: SweepTable) -> str:
+    """A booktabs tabular: each value with its interval in small type, the best value of each metric in bold."""
+    return to_latex([sweep_model(table)])
 
 
 def _finite(value: Any) -> Any:
@@ -305,15 +267,13 @@ def sweep_dict(table: SweepTable) -> dict[str, Any]:
 
 def render_sweep_csv(table: SweepTable) -> str:
     """One row per cell, full precision: values, each metric with its interval, each delta with its interval, McNemar."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
     header = [*table.axes, "name", "episodes"]
     for key in table.metrics:
         header += [key, f"{key}_ci_lo", f"{key}_ci_hi"]
     for key in table.metrics:
         header += [f"delta_{key}", f"delta_{key}_ci_lo", f"delta_{key}_ci_hi"]
     header += ["both", "baseline_only", "run_only", "neither", "mcnemar_p"]
-    writer.writerow(header)
+    rows = []
     for row in table.rows:
         cells: list[Any] = [v for _, v in row.cell.values] + [row.cell.name, _episodes(row)]
         for key in table.metrics:
@@ -325,8 +285,8 @@ def render_sweep_csv(table: SweepTable) -> str:
             cells += [d.delta, d.ci[0], d.ci[1]] if d is not None else [None, None, None]
         s = result.success if result is not None else None
         cells += [s.both, s.baseline_only, s.run_only, s.neither, s.mcnemar_p] if s is not None else [None] * 5
-        writer.writerow(["" if c is None else c for c in cells])
-    return buffer.getvalue()
+        rows.append(cells)
+    return to_csv(data_model(header, rows))
 
 
 def render_sweep(table: SweepTable, fmt: str = "table") -> Table | str:
