@@ -26,8 +26,10 @@ class Column:
 
     header: str
     align: str = "right"  # "left" or "right"
-    # rich only: str cells (rich highlights their numbers) instead of Text (what a user's name needs)
+    # rich only: str cells (rich highlights their numbers) instead of Text (what a user's name needs),
+    # and a str header (one the code writes, never a name) instead of a Text one
     highlight: bool = False
+    str_header: bool = False
     no_wrap: bool = False
     fold: bool = False  # rich folds a long value onto further lines instead of cutting it
     min_width: int | None = None
@@ -71,11 +73,11 @@ def cell_text(cell: Cell) -> str:
 
 
 def to_rich(model: TableModel) -> Table:
-    """A rich table (headers as Text: a run's name is never read as markup)."""
+    """A rich table (names as Text: a run's name is never read as markup)."""
     table = Table(title=model.title, title_justify="left")
     for column in model.columns:
         table.add_column(
-            Text(column.header),
+            column.header if column.str_header else Text(column.header),
             justify="left" if column.align == "left" else "right",
             no_wrap=column.no_wrap,
             overflow="fold" if column.fold else "ellipsis",

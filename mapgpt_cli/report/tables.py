@@ -8,22 +8,30 @@ tables below the first (each repeating the run column) and long run names wrap.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 from rich.cells import cell_len
 from rich.console import Console, ConsoleOptions, RenderResult
 from rich.table import Table
-from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import CI_KEYS, Bootstrap, Interval, bootstrap_intervals
 from mapgpt_cli.eval.submission import ScoreReport
 from mapgpt_cli.eval.summary import SUMMARY_KEYS, group_metrics
+from mapgpt_cli.report.table_model import (
+    Cell,
+    Column,
+    TableModel,
+    cell_text,
+    data_model,
+    markdown_lines,
+    to_csv,
+    to_rich,
+)
 
 FORMATS = ("table", "json", "csv", "markdown")
 
@@ -67,22 +75,42 @@ def _rows(reports: Sequence[ScoreReport], by: str | None, ci: Bootstrap | None =
     return rows
 
 
-def _cell(value: Any, digits: int, interval: Interval | None = None) -> str:
+def _cell(value: Any, digits: int, interval: Interval | None = None) -> Cell:
     if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
+        return Cell("-")
     if interval is not None:
         lo, hi = interval
-        return f"{value:.{CI_DIGITS}f} [{lo:.{CI_DIGITS}f}, {hi:.{CI_DIGITS}f}]"
-    return f"{value:.{digits}f}" if digits else str(int(value))
+        return Cell(f"{value:.{CI_DIGITS}f}", f"[{lo:.{CI_DIGITS}f}, {hi:.{CI_DIGITS}f}]")
+    return Cell(f"{value:.{digits}f}" if digits else str(int(value)))
 
 
-def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> list[str]:
+def _cells(summary: Mapping[str, Any], intervals: Mapping[str, Interval]) -> list[Cell]:
     return [_cell(summary[key], digits, intervals.get(key)) for key, _, digits in COLUMNS]
 
 
 def score_cells(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> list[tuple[str, list[str]]]:
     """(run name, the COLUMNS cells as text) per report, as the table and markdown show them."""
-    return [(report.name, _cells(summary, intervals)) for report, _, summary, intervals in _rows(reports, None, ci)]
+    return [
+        (report.name, [cell_text(c) for c in _cells(summary, intervals)])
+        for report, _, summary, intervals in _rows(reports, None, ci)
+    ]
+
+
+def score_model(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> TableModel:
+    """The score table: run (and group) columns, then COLUMNS; with `by`, a rule under each run's own row."""
+    rows = _rows(reports, by, ci)
+    columns = [Column("run", align="left", fold=True, str_header=True)]
+    columns += [Column(by, align="left", no_wrap=True, str_header=True)] if by else []
+    columns += [Column(header, highlight=True, no_wrap=True, str_header=True) for _, header, _ in COLUMNS]
+    return TableModel(
+        tuple(columns),
+        tuple(
+            (Cell(report.name), *([Cell(group or "all")] if by else []), *_cells(summary, intervals))
+            for report, group, summary, intervals in rows
+        ),
+        title=_title(reports, ci),
+        sections=frozenset(k for k, (_, group, _, _) in enumerate(rows) if by and group is None),
+    )
 
 
 # Rich's default box with (0, 1) padding: each column costs its content plus 3 cells, the table 1 more.
@@ -94,30 +122,35 @@ class ScoreTable:
     """The score rows as one rich table, folded into several when the console is too narrow."""
 
     def __init__(self, reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> None:
-        self.title = _title(reports, ci)
+        self.model = score_model(reports, by, ci)
         self.by = by
-        rows = _rows(reports, by, ci)
-        self.lead = [[report.name] + ([group or "all"] if by else []) for report, group, _, _ in rows]
-        self.cells = [_cells(summary, intervals) for _, _, summary, intervals in rows]
-        self.sections = [bool(by) and group is None for _, group, _, _ in rows]
+        self.lead = 1 + bool(by)  # the run (and group) columns every folded table repeats
+
+    @property
+    def title(self) -> str | None:
+        return self.model.title
 
     @property
     def row_count(self) -> int:
-        return len(self.cells)
+        return len(self.model.rows)
+
+    @property
+    def cells(self) -> list[list[str]]:
+        """Each row's COLUMNS cells as text."""
+        return [[cell_text(c) for c in row[self.lead :]] for row in self.model.rows]
 
     def _width(self, column: int) -> int:
-        header = COLUMNS[column][1]
-        return max([cell_len(header)] + [cell_len(row[column]) for row in self.cells])
+        """The widest text of a column of the model (its header included)."""
+        texts = [self.model.columns[column].header] + [cell_text(row[column]) for row in self.model.rows]
+        return max(cell_len(text) for text in texts)
 
     def tables(self, max_width: int) -> list[Table]:
         """Tables that together hold every column, each at most `max_width` cells wide where possible."""
-        group_width = cell_len(self.by) if self.by else 0
-        if self.by:
-            group_width = max([group_width] + [cell_len(lead[1]) for lead in self.lead]) + _COLUMN_OVERHEAD
-        longest_name = max([3] + [cell_len(lead[0]) for lead in self.lead])
+        group_width = self._width(1) + _COLUMN_OVERHEAD if self.by else 0
+        longest_name = max([3] + [cell_len(cell_text(row[0])) for row in self.model.rows])
         run_width = min(longest_name, max(_RUN_MIN_WIDTH, max_width // 4))
         room = max_width - 1 - group_width - (run_width + _COLUMN_OVERHEAD)
-        widths = [self._width(column) + _COLUMN_OVERHEAD for column in range(len(COLUMNS))]
+        widths = [self._width(self.lead + column) + _COLUMN_OVERHEAD for column in range(len(COLUMNS))]
         chunks = _pack(widths, room)
         # As many tables, but as even as they can be: no lone column in the last one.
         even = max(max(widths), -(-sum(widths) // len(chunks)))
@@ -127,16 +160,17 @@ class ScoreTable:
         return [self._table(chunk, run_width, first=k == 0) for k, chunk in enumerate(chunks)]
 
     def _table(self, columns: list[int], run_width: int, *, first: bool) -> Table:
-        table = Table(title=self.title if first else None, title_justify="left")
-        table.add_column("run", overflow="fold", max_width=run_width)
-        if self.by:
-            table.add_column(self.by, no_wrap=True)
-        for column in columns:
-            table.add_column(COLUMNS[column][1], justify="right", no_wrap=True, min_width=self._width(column))
-        for lead, cells, section in zip(self.lead, self.cells, self.sections, strict=True):
-            # Text, not str: a run name such as "run[2]" must not be read as rich markup.
-            table.add_row(*(Text(v) for v in lead), *(cells[c] for c in columns), end_section=section)
-        return table
+        keep = list(range(self.lead)) + [self.lead + c for c in columns]
+        model = self.model
+        shown = [replace(model.columns[0], max_width=run_width), *model.columns[1 : self.lead]]
+        shown += [replace(model.columns[k], min_width=self._width(k)) for k in keep[self.lead :]]
+        part = TableModel(
+            tuple(shown),
+            tuple(tuple(row[k] for k in keep) for row in model.rows),
+            title=model.title if first else None,
+            sections=model.sections,
+        )
+        return to_rich(part)
 
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
         yield from self.tables(options.max_width)
@@ -168,16 +202,7 @@ def _title(reports: Sequence[ScoreReport], ci: Bootstrap | None = None) -> str:
 
 def render_markdown(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """A GitHub-flavoured markdown table with the same rows and columns as the rich table."""
-    headers = ["run"] + ([by] if by else []) + [header for _, header, _ in COLUMNS]
-    lines = [
-        "| " + " | ".join(headers) + " |",
-        "|" + "|".join([" --- "] * (1 + bool(by)) + [" ---: "] * len(COLUMNS)) + "|",
-    ]
-    for report, group, summary, intervals in _rows(reports, by, ci):
-        cells = [report.name.replace("|", "\\|")] + ([group or "all"] if by else [])
-        cells += _cells(summary, intervals)
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(markdown_lines(score_model(reports, by, ci))) + "\n"
 
 
 def _csv_keys(ci: Bootstrap | None) -> list[str]:
@@ -202,17 +227,15 @@ def _with_intervals(summary: Mapping[str, Any], intervals: Mapping[str, Interval
 
 def render_csv(reports: Sequence[ScoreReport], by: str | None = None, ci: Bootstrap | None = None) -> str:
     """One CSV row per report (and per group), full-precision summary values under their summary keys."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
     keys = _csv_keys(ci)
-    writer.writerow(["name", "dataset", "split"] + ([by] if by else []) + keys)
+    rows = []
     for report, group, summary, intervals in _rows(reports, by, ci):
         lead = [report.name, report.dataset, report.split] + ([group or "all"] if by else [])
         flat = dict(summary)
         for key, (lo, hi) in intervals.items():
             flat[f"{key}_ci_lo"], flat[f"{key}_ci_hi"] = lo, hi
-        writer.writerow(lead + ["" if flat.get(key) is None else flat[key] for key in keys])
-    return buffer.getvalue()
+        rows.append(lead + [flat.get(key) for key in keys])
+    return to_csv(data_model(["name", "dataset", "split"] + ([by] if by else []) + keys, rows))
 
 
 def report_dict(report: ScoreReport, by: str | None = None, ci: Bootstrap | None = None) -> dict[str, Any]:
