@@ -11,18 +11,15 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from rich.console import Group
-from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.stats import CI_KEYS, DEFAULT_BOOTSTRAP, Bootstrap, PairedComparison, paired_comparison
 from mapgpt_cli.eval.submission import ScoreReport
-
-if TYPE_CHECKING:
-    import pandas as pd
+from mapgpt_cli.report.table_model import Column, TableModel, cells, data_model, markdown_lines, to_csv, to_rich
 
 FORMATS = ("table", "json", "markdown", "csv")
 LABELS = {
@@ -71,27 +68,6 @@ def compare_reports(
     ]
 
 
-def comparison_frame(comparisons: Sequence[NamedComparison]) -> pd.DataFrame:
-    """One row per (run, metric): baseline, run, delta, ci_lo, ci_hi (full precision)."""
-    import pandas as pd  # loaded by the CSV output alone, not by every command
-
-    rows = [
-        {
-            "run": c.run,
-            "metric": key,
-            "baseline": d.baseline,
-            "value": d.run,
-            "delta": d.delta,
-            "ci_lo": d.ci[0],
-            "ci_hi": d.ci[1],
-        }
-        for c in comparisons
-        for key, d in c.result.metrics.items()
-    ]
-    frame: pd.DataFrame = pd.DataFrame(rows, columns=["run", "metric", "baseline", "value", "delta", "ci_lo", "ci_hi"])
-    return frame
-
-
 def _number(value: float, signed: bool = False) -> str:
     if math.isnan(value):
         return "-"
@@ -134,18 +110,22 @@ def _id_lines(c: NamedComparison) -> list[str]:
     ]
 
 
+def _comparison_model(c: NamedComparison) -> TableModel:
+    """One run against the baseline: per metric the two values, the delta and its paired interval."""
+    columns = [Column("metric", align="left", highlight=True)]
+    columns += [Column(h, highlight=True) for h in (c.baseline, c.run, "delta", "95 % CI of delta")]
+    rows = tuple(
+        cells(LABELS.get(key, key), _number(d.baseline), _number(d.run), _number(d.delta, True), _interval(*d.ci))
+        for key, d in c.result.metrics.items()
+    )
+    return TableModel(tuple(columns), rows)
+
+
 def render_compare_table(comparisons: Sequence[NamedComparison], list_ids: bool = False) -> Group:
     """Per run: a rich table of the metrics (baseline, run, delta, paired 95 % interval), then success."""
     parts: list[Any] = []
     for c in comparisons:
-        table = Table()
-        for header in ("metric", c.baseline, c.run, "delta", "95 % CI of delta"):
-            table.add_column(Text(header), justify="left" if header == "metric" else "right")
-        for key, d in c.result.metrics.items():
-            table.add_row(
-                LABELS.get(key, key), _number(d.baseline), _number(d.run), _number(d.delta, True), _interval(*d.ci)
-            )
-        parts += [Text(coverage_line(c)), table, Text(success_line(c))]
+        parts += [Text(coverage_line(c)), to_rich(_comparison_model(c)), Text(success_line(c))]
         if list_ids:
             parts += [Text(line) for line in _id_lines(c)]
         parts.append(Text(""))
@@ -157,19 +137,7 @@ def render_compare_markdown(comparisons: Sequence[NamedComparison], list_ids: bo
     """A markdown table per run, with the coverage and success lines under it."""
     lines: list[str] = []
     for c in comparisons:
-        lines += [f"**{coverage_line(c)}**", ""]
-        names = [name.replace("|", "\\|") for name in (c.baseline, c.run)]
-        lines.append(f"| metric | {names[0]} | {names[1]} | delta | 95 % CI of delta |")
-        lines.append("| --- | ---: | ---: | ---: | ---: |")
-        for key, d in c.result.metrics.items():
-            cells = [
-                LABELS.get(key, key),
-                _number(d.baseline),
-                _number(d.run),
-                _number(d.delta, True),
-                _interval(*d.ci),
-            ]
-            lines.append("| " + " | ".join(cells) + " |")
+        lines += [f"**{coverage_line(c)}**", "", *markdown_lines(_comparison_model(c))]
         lines += ["", success_line(c)]
         if list_ids:
             lines += [""] + [f"- {line}" for line in _id_lines(c)]
@@ -177,33 +145,27 @@ def render_compare_markdown(comparisons: Sequence[NamedComparison], list_ids: bo
     return "\n".join(lines)
 
 
+def _csv_value(value: float) -> float | None:
+    return None if math.isnan(value) else float(value)  # an undefined delta is an empty cell
+
+
 def render_compare_csv(comparisons: Sequence[NamedComparison], list_ids: bool = False) -> str:
     """One row per (run, metric), full precision, with the run's episode count and success contingency.
 
     `list_ids` has no CSV form (the ids are in the table, markdown and JSON outputs).
     """
-    import pandas as pd
-
-    frame = comparison_frame(comparisons)
-    per_run = pd.DataFrame(
-        [
-            {
-                "run": c.run,
-                "baseline_name": c.baseline,
-                "episodes": c.result.episodes,
-                "both": c.result.success.both,
-                "baseline_only": c.result.success.baseline_only,
-                "run_only": c.result.success.run_only,
-                "neither": c.result.success.neither,
-                "mcnemar_p": c.result.success.mcnemar_p,
-            }
-            for c in comparisons
-        ]
-    )
-    merged = (
-        per_run[["baseline_name", "run"]].merge(frame, on="run").merge(per_run.drop(columns="baseline_name"), on="run")
-    )
-    return str(merged.to_csv(index=False, lineterminator="\n"))
+    headers = ["baseline_name", "run", "metric", "baseline", "value", "delta", "ci_lo", "ci_hi"]
+    headers += ["episodes", "both", "baseline_only", "run_only", "neither", "mcnemar_p"]
+    rows = []
+    for c in comparisons:
+        r, s = c.result, c.result.success
+        for key, d in r.metrics.items():
+            values = [d.baseline, d.run, d.delta, d.ci[0], d.ci[1]]
+            rows.append(
+                [c.baseline, c.run, key, *map(_csv_value, values)]
+                + [r.episodes, s.both, s.baseline_only, s.run_only, s.neither, float(s.mcnemar_p)]
+            )
+    return to_csv(data_model(headers, rows))
 
 
 def _finite(value: float) -> float | None:
