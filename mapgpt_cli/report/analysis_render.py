@@ -7,21 +7,29 @@ in US dollars per episode; steps are logged decisions. The table and markdown li
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Callable
 from typing import Any
 
 from rich.console import Group, RenderableType
-from rich.table import Table
 from rich.text import Text
 
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.eval.outcomes import OUTCOMES, TAGS
 from mapgpt_cli.report.analysis import Analysis, Change, ClassRow, RunSummary, Transition
-from mapgpt_cli.report.table_model import tex as _tex
+from mapgpt_cli.report.table_model import (
+    Cell,
+    Column,
+    TableModel,
+    Value,
+    cells,
+    data_model,
+    markdown_lines,
+    to_csv,
+    to_latex,
+    to_rich,
+)
 
 FORMATS = ("table", "markdown", "csv", "json", "latex")
 LISTED = 20
@@ -88,35 +96,49 @@ def _matrix_rows(t: Transition) -> list[list[str]]:
     return rows
 
 
+# -- the models ---------------------------------------------------------------------------------
+
+
+def _classes_model(analysis: Analysis, *, every_row_named: bool, title: str | None = None) -> TableModel:
+    """Every run's classes, a rule under each run; its name on its first row only, or on every row."""
+    columns = [Column("run", align="left", fold=True, str_header=True)]
+    columns += [
+        Column(h, align="left" if h in ("class", "examples") else "right", str_header=True) for h in CLASS_HEADERS
+    ]
+    rows: list[tuple[Cell, ...]] = []
+    sections = set()
+    for summary in analysis.summaries:
+        for k, row in enumerate(summary.rows):
+            rows.append(cells(summary.name if k == 0 or every_row_named else "", *_class_cells(row)))
+        sections.add(len(rows) - 1)
+    return TableModel(tuple(columns), tuple(rows), title=title, sections=frozenset(sections))
+
+
+def _tags_model(analysis: Analysis, title: str | None = None) -> TableModel:
+    columns = [Column("run", align="left", fold=True, str_header=True)]
+    columns += [Column(tag, highlight=True, str_header=True) for tag in TAGS]
+    rows = tuple(cells(s.name, *(_tag_cell(s, tag) for tag in TAGS)) for s in analysis.summaries)
+    return TableModel(tuple(columns), rows, title=title)
+
+
+def _matrix_model(t: Transition) -> TableModel:
+    columns = [Column("", align="left", highlight=True, str_header=True)]
+    columns += [Column(h, highlight=True, str_header=True) for h in (*OUTCOMES, "total")]
+    rows = tuple(cells(*row) for row in _matrix_rows(t))
+    return TableModel(tuple(columns), rows, title=_matrix_title(t), sections=frozenset({len(OUTCOMES) - 1}))
+
+
 # -- rich ---------------------------------------------------------------------------------------
 
 
 def render_analysis_table(analysis: Analysis) -> Group:
     """Rich tables: the classes of every run, the tags, and each transition matrix with its fixed / broken lists."""
-    parts: list[RenderableType] = []
-    classes = Table(title=_title(analysis), title_justify="left")
-    classes.add_column("run", overflow="fold")
-    for header in CLASS_HEADERS:
-        classes.add_column(header, justify="left" if header in ("class", "examples") else "right")
-    for summary in analysis.summaries:
-        for k, row in enumerate(summary.rows):
-            last = k == len(summary.rows) - 1
-            classes.add_row(Text(summary.name if k == 0 else ""), *map(Text, _class_cells(row)), end_section=last)
-    parts.append(classes)
-    tags = Table(title="tags (episodes; they overlap)", title_justify="left")
-    tags.add_column("run", overflow="fold")
-    for tag in TAGS:
-        tags.add_column(tag, justify="right")
-    for summary in analysis.summaries:
-        tags.add_row(Text(summary.name), *(_tag_cell(summary, tag) for tag in TAGS))
-    parts.append(tags)
+    parts: list[RenderableType] = [
+        to_rich(_classes_model(analysis, every_row_named=False, title=_title(analysis))),
+        to_rich(_tags_model(analysis, title="tags (episodes; they overlap)")),
+    ]
     for t in analysis.transitions:
-        matrix = Table(title=_matrix_title(t), title_justify="left")
-        matrix.add_column("")
-        for header in (*OUTCOMES, "total"):
-            matrix.add_column(header, justify="right")
-        for k, cells in enumerate(_matrix_rows(t)):
-            matrix.add_row(*cells, end_section=k == len(OUTCOMES) - 1)
+        matrix = to_rich(_matrix_model(t))
         parts += [matrix, Text(_changes("fixed", t.run, t.fixed)), Text(_changes("broke", t.run, t.broke))]
     return Group(*parts)
 
@@ -124,25 +146,15 @@ def render_analysis_table(analysis: Analysis) -> Group:
 # -- markdown -----------------------------------------------------------------------------------
 
 
-def _md_row(cells: list[str]) -> str:
-    return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
-
-
-def _md_table(headers: list[str], rows: list[list[str]], left: tuple[int, ...] = (0,)) -> list[str]:
-    align = [" --- " if k in left else " ---: " for k in range(len(headers))]
-    return [_md_row(headers), "|" + "|".join(align) + "|", *(_md_row(r) for r in rows)]
-
-
 def render_analysis_markdown(analysis: Analysis) -> str:
     """GitHub-flavoured markdown with the same tables and lists as the rich output."""
     lines = [f"**{_title(analysis)}**", ""]
-    rows = [[s.name, *_class_cells(r)] for s in analysis.summaries for r in s.rows]
-    lines += _md_table(["run", *CLASS_HEADERS], rows, left=(0, 1, len(CLASS_HEADERS)))
+    lines += markdown_lines(_classes_model(analysis, every_row_named=True))
     lines += ["", "**tags** (episodes; they overlap)", ""]
-    lines += _md_table(["run", *TAGS], [[s.name, *(_tag_cell(s, t) for t in TAGS)] for s in analysis.summaries])
+    lines += markdown_lines(_tags_model(analysis))
     for t in analysis.transitions:
         lines += ["", f"**{_matrix_title(t)}**", ""]
-        lines += _md_table(["", *OUTCOMES, "total"], _matrix_rows(t))
+        lines += markdown_lines(_matrix_model(t))
         lines += ["", "- " + _changes("fixed", t.run, t.fixed), "- " + _changes("broke", t.run, t.broke)]
     return "\n".join(lines) + "\n"
 
@@ -166,30 +178,23 @@ CSV_HEADERS = (
 
 def render_analysis_csv(analysis: Analysis) -> str:
     """One long table: kind class / tag rows per run, transition and fixed / broke rows per compared run."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_HEADERS)
-
-    def blank(value: float | None) -> Any:
-        return "" if value is None else value
-
+    rows: list[list[Value]] = []
     for s in analysis.summaries:
         for r in s.rows:
-            writer.writerow(
-                [s.name, "class", r.outcome, r.count, r.share, r.ci[0], r.ci[1]]
-                + [blank(r.mean_steps), blank(r.mean_cost_usd), "", " ".join(r.examples)]
-            )
+            head: list[Value] = [s.name, "class", r.outcome, r.count, r.share, r.ci[0], r.ci[1]]
+            rows.append(head + [r.mean_steps, r.mean_cost_usd, "", " ".join(r.examples)])
         for tag in TAGS:
-            writer.writerow([s.name, "tag", tag, s.tags[tag], 100.0 * s.tags[tag] / s.episodes, "", "", "", "", "", ""])
+            rows.append([s.name, "tag", tag, s.tags[tag], 100.0 * s.tags[tag] / s.episodes, "", "", "", "", "", ""])
     for t in analysis.transitions:
         for a in OUTCOMES:
             for b in OUTCOMES:
-                writer.writerow([t.run, "transition", f"{a}->{b}", t.matrix[a][b], "", "", "", "", "", "", t.baseline])
+                rows.append([t.run, "transition", f"{a}->{b}", t.matrix[a][b], "", "", "", "", "", "", t.baseline])
         for kind, changes in (("fixed", t.fixed), ("broke", t.broke)):
             for c in changes:
-                step = "" if c.first_difference is None else c.first_difference
-                writer.writerow([t.run, kind, c.instr_id, "", "", "", "", "", "", step, f"{c.before}->{c.after}"])
-    return buffer.getvalue()
+                rows.append(
+                    [t.run, kind, c.instr_id, "", "", "", "", "", "", c.first_difference, f"{c.before}->{c.after}"]
+                )
+    return to_csv(data_model(CSV_HEADERS, rows))
 
 
 # -- JSON ---------------------------------------------------------------------------------------
@@ -280,30 +285,26 @@ def render_analysis_json(analysis: Analysis) -> str:
 # -- LaTeX --------------------------------------------------------------------------------------
 
 
+def _shares_model(analysis: Analysis) -> TableModel:
+    """The class shares (with their intervals) and tag shares, one column per run."""
+    columns = [Column("Class", align="left")] + [Column(s.name) for s in analysis.summaries]
+    rows = [
+        (
+            Cell(outcome),
+            *(
+                Cell(f"{s.rows[k].share:.1f}", f"[{s.rows[k].ci[0]:.1f}, {s.rows[k].ci[1]:.1f}]")
+                for s in analysis.summaries
+            ),
+        )
+        for k, outcome in enumerate(OUTCOMES)
+    ]
+    rows += [cells(tag, *(f"{100.0 * s.tags[tag] / s.episodes:.1f}" for s in analysis.summaries)) for tag in TAGS]
+    return TableModel(tuple(columns), tuple(rows), title=_title(analysis), sections=frozenset({len(OUTCOMES) - 1}))
+
+
 def render_analysis_latex(analysis: Analysis) -> str:
     """Booktabs tabulars: the class shares (interval in small type) per run, then each transition matrix."""
-    names = [_tex(s.name) for s in analysis.summaries]
-    lines = ["% " + _tex(_title(analysis)), f"\\begin{{tabular}}{{l{'r' * len(names)}}}", "\\toprule"]
-    lines += [" & ".join(["Class", *names]) + " \\\\", "\\midrule"]
-    for k, outcome in enumerate(OUTCOMES):
-        cells = [
-            f"{s.rows[k].share:.1f} {{\\scriptsize [{s.rows[k].ci[0]:.1f}, {s.rows[k].ci[1]:.1f}]}}"
-            for s in analysis.summaries
-        ]
-        lines.append(" & ".join([_tex(outcome), *cells]) + " \\\\")
-    lines.append("\\midrule")
-    for tag in TAGS:
-        lines.append(
-            " & ".join([_tex(tag), *(f"{100.0 * s.tags[tag] / s.episodes:.1f}" for s in analysis.summaries)]) + " \\\\"
-        )
-    lines += ["\\bottomrule", "\\end{tabular}"]
-    for t in analysis.transitions:
-        lines += ["", "% " + _tex(_matrix_title(t)), f"\\begin{{tabular}}{{l{'r' * (len(OUTCOMES) + 1)}}}", "\\toprule"]
-        lines += [" & ".join(["", *(_tex(o) for o in OUTCOMES), "total"]) + " \\\\", "\\midrule"]
-        rows = _matrix_rows(t)
-        lines += [" & ".join(_tex(c) for c in row) + " \\\\" for row in rows[:-1]]
-        lines += ["\\midrule", " & ".join(rows[-1]) + " \\\\", "\\bottomrule", "\\end{tabular}"]
-    return "\n".join(lines) + "\n"
+    return to_latex([_shares_model(analysis), *(_matrix_model(t) for t in analysis.transitions)])
 
 
 def render_analysis(analysis: Analysis, fmt: str = "table") -> RenderableType | str:
