@@ -74,7 +74,7 @@ def test_templates_go_to_toml_and_back_unchanged(tmp_path: Path) -> None:
 
 
 def test_a_written_template_keeps_texts_of_several_lines_readable() -> None:
-    data = {"phrases": {"stop": "line one\nline two \"quoted\"\n"}, "layout": [["a", "x\ny"]], "when": {"k": "v"}}
+    data = {"phrases": {"stop": 'line one\nline two "quoted"\n'}, "layout": [["a", "x\ny"]], "when": {"k": "v"}}
     text = dumps(data)
     assert tomllib.loads(text) == data
     assert 'stop = """\nline one\nline two \\"quoted\\"\n"""' in text  # a section's own text: its lines as lines
