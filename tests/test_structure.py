@@ -205,3 +205,22 @@ def test_the_package_never_imports_its_testing_servers() -> None:
         if dep.startswith("mapgpt_cli.testing")
     )
     assert not users, "mapgpt_cli.testing is for tests, benchmarks and examples only:\n" + "\n".join(users)
+
+
+def test_the_size_report_lists_modules_largest_first_with_the_total(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("module_sizes", PACKAGE_DIR.parent / "scripts" / "module_sizes.py")
+    assert spec is not None and spec.loader is not None
+    sizes_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sizes_script)
+    package = tmp_path / "pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "a.py").write_text("x = 1\n")
+    (package / "sub" / "b.py").write_text("x = 1\ny = 2\nz = 3\n")
+    sizes = sizes_script.module_sizes(package)
+    assert [(n, p.as_posix()) for n, p in sizes] == [(3, "pkg/sub/b.py"), (1, "pkg/a.py")]
+    assert sizes_script.report(sizes, top=1).splitlines() == [
+        "     3   75.0%  pkg/sub/b.py",
+        "     4  100.0%  2 modules",
+    ]
