@@ -224,3 +224,16 @@ def test_the_size_report_lists_modules_largest_first_with_the_total(tmp_path: Pa
         "     3   75.0%  pkg/sub/b.py",
         "     4  100.0%  2 modules",
     ]
+
+
+def test_only_cli_imports_the_sweep_package() -> None:
+    # sweep/ sits between cli/ and report/: a layer below that imports it would close a loop of layers
+    graph = _graph()
+    users = sorted(
+        f"{name} -> {dep}"
+        for name, deps in graph.items()
+        if not name.startswith(("mapgpt_cli.sweep", "mapgpt_cli.cli"))
+        for dep in deps
+        if dep.startswith("mapgpt_cli.sweep")
+    )
+    assert not users, "only cli/ uses mapgpt_cli.sweep:\n" + "\n".join(users)

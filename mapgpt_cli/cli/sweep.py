@@ -167,7 +167,8 @@ def _print_table(
     )
     _emit(out, render_sweep(built, fmt))
     if html is not None:
-        from mapgpt_cli.report.html import build_sweep_report, write_report
+        from mapgpt_cli.report.html import write_report
+        from mapgpt_cli.sweep.page import build_sweep_report
 
         page = build_sweep_report(built, html, title=f"mapgpt sweep: {spec.out}")
         size = write_report(page, html)

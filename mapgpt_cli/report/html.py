@@ -9,7 +9,6 @@ full val_unseen run opens quickly. Templates are package data under `report/temp
 from __future__ import annotations
 
 import json
-import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +33,6 @@ from mapgpt_cli.runs.manifest import agent_label
 from mapgpt_cli.runs.scoring import ScoreOptions, score_run
 from mapgpt_cli.runs.store import LoadedRun, load_run
 from mapgpt_cli.sim.scan import Scan, load_scan
-from mapgpt_cli.sweep.table import SweepTable, sweep_page_rows
 
 TEMPLATE = "report.html.j2"
 SWEEP_TEMPLATE = "sweep.html.j2"
@@ -212,29 +210,3 @@ def write_report(built: BuiltReport, out: Path) -> int:
     except OSError as exc:
         raise cannot_write(out, exc) from None
     return out.stat().st_size
-
-
-def build_sweep_report(table: SweepTable, out: Path, *, title: str) -> BuiltReport:
-    """A page with a sweep's table, each cell linked to its run directory (relative to `out`)."""
-    require_folder_of(Path(out))
-    headers, rows = sweep_page_rows(table)
-    for row in rows:
-        row["href"] = os.path.relpath(Path(row.pop("run_dir")).resolve(), Path(out).resolve().parent)
-    html = (
-        _environment()
-        .get_template(SWEEP_TEMPLATE)
-        .render(
-            title=title,
-            caption=table.title,
-            headers=headers,
-            rows=rows,
-            axes=len(table.axes),
-            baseline=table.baseline,
-            resamples=table.bootstrap.resamples,
-            seed=table.bootstrap.seed,
-            version=__version__,
-            generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        )
-    )
-    scored = [row.report for row in table.rows if row.report is not None]
-    return BuiltReport(html=html, episodes=sum(len(r.metrics) for r in scored), runs=len(table.rows))
