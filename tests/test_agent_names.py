@@ -17,7 +17,7 @@ NAMES = {"mapgpt", "heuristic", "oracle", "random", "stop", "navgpt"}
 ALLOWED = {
     "plugins.py",
     "agent/registry.py",
-    "agent/spec.py",
+    "agent/agent_spec.py",
     "agent/builtins.py",
     "agent/baselines.py",
     "agent/mapgpt.py",
@@ -104,7 +104,7 @@ def test_the_import_scan_sees_each_form() -> None:
         "from mapgpt_cli.agent.mapgpt_options import MapGPTOptions\n"
         "import mapgpt_cli.agent.prompts\n"
         "from mapgpt_cli.agent import mapgpt\n"
-        "from mapgpt_cli.agent.spec import OfflinePrompt\n"
+        "from mapgpt_cli.agent.agent_spec import OfflinePrompt\n"
         "def f():\n    from mapgpt_cli.agent.heuristic.reply import reply_to\n"
     )
     assert [line for line, _ in mapgpt_imports(source)] == [1, 2, 3, 6]

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mapgpt_cli.agent.agent_spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.mapgpt_options import MapGPTOptions, run_flag_values, run_options
-from mapgpt_cli.agent.spec import PROMPT_FLAGS, AgentSpec, BuildContext, NoOptions, OfflineBuild, OfflineContext
 from mapgpt_cli.errors import ConfigError
 
 

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Agent, Decision, StepRecord
+from mapgpt_cli.agent.call_replay import ReplayMismatch, StepReplay, journal_calls, replaying
 from mapgpt_cli.agent.grounding import GroundingPolicy, pred_obj_id
-from mapgpt_cli.agent.replay import ReplayMismatch, StepReplay, journal_calls, replaying
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import ObjectSighting
 from mapgpt_cli.errors import ConfigError, FatalLLMError, LLMError

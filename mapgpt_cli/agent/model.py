@@ -38,7 +38,7 @@ class Model:
 
     async def complete(self, request: ChatRequest) -> ChatResponse:
         """The model's answer to `request`; an LLMError ends the episode (FatalLLMError the run)."""
-        from mapgpt_cli.agent.replay import active_replay, reserve_call
+        from mapgpt_cli.agent.call_replay import active_replay, reserve_call
 
         noted = reserve_call()
         replay = active_replay()  # a fork's steps before --at: answered from the parent's log, nothing sent

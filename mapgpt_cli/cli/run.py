@@ -21,12 +21,12 @@ from mapgpt_cli.config import LIMITS_PANEL, OUTPUT_PANEL, PANELS, AgentConfig, C
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.llm.ratelimit_headers import format_seconds
 from mapgpt_cli.records import EpisodeRecord
-from mapgpt_cli.report.usage import usage_lines
+from mapgpt_cli.report.usage_lines import usage_lines
 from mapgpt_cli.runs.execute import RunResult, execute_run, named_run_dir, run_dir_of
-from mapgpt_cli.runs.retry import RetryInterrupted, retry_config
+from mapgpt_cli.runs.retry_failed import RetryInterrupted, retry_config
+from mapgpt_cli.runs.run_usage import run_usage
 from mapgpt_cli.runs.runner import RunProgress
 from mapgpt_cli.runs.store import has_saved_episodes
-from mapgpt_cli.runs.usage import run_usage
 
 if TYPE_CHECKING:
     from mapgpt_cli.llm.batching import RoundStatus
@@ -106,9 +106,9 @@ def run_command(
         config = replace(config, out=named_run_dir(name, out=flags["out"]))
     if dry_run:
         # Deferred for start-up time only: a run never loads the tokenizer or the estimate.
-        from mapgpt_cli.report.estimate import FORMATS as ESTIMATE_FORMATS
-        from mapgpt_cli.report.estimate import estimate_json, render_estimate
-        from mapgpt_cli.runs.estimate import estimate_run
+        from mapgpt_cli.report.dry_run_table import FORMATS as ESTIMATE_FORMATS
+        from mapgpt_cli.report.dry_run_table import estimate_json, render_estimate
+        from mapgpt_cli.runs.dry_run import estimate_run
 
         if retry_failed is not None:
             raise ConfigError("--dry-run estimates a new run; drop --retry-failed")

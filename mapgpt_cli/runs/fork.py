@@ -31,7 +31,7 @@ from mapgpt_cli.records import EpisodeRecord, ForkNote, Manifest, RunIdentity
 from mapgpt_cli.runs.execute import RunResult, finish_run, plan_run, stopped_error
 from mapgpt_cli.runs.lookup import run_episodes
 from mapgpt_cli.runs.manifest import config_digest, recorded_spec
-from mapgpt_cli.runs.retry import server_record
+from mapgpt_cli.runs.retry_failed import server_record
 from mapgpt_cli.runs.runner import EpisodeJob, RunProgress, run_schedule
 from mapgpt_cli.runs.store import MANIFEST, LoadedRun, RunFileWarning, RunStore, load_run
 from mapgpt_cli.sim.scan import load_scan

@@ -11,9 +11,9 @@ import asyncio
 from dataclasses import dataclass
 from pathlib import Path
 
+from mapgpt_cli.agent.agent_spec import OfflinePrompt
 from mapgpt_cli.agent.observations import load_image
 from mapgpt_cli.agent.offline import offline_agent, offline_model
-from mapgpt_cli.agent.spec import OfflinePrompt
 from mapgpt_cli.config import RunConfig
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.paths import resolve_data_dir

@@ -19,11 +19,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from mapgpt_cli.agent.agent_spec import DryReply, OfferedOption, OfflineAgent, OfflinePolicy
 from mapgpt_cli.agent.base import Decision
 from mapgpt_cli.agent.grounding import GroundingPolicy
 from mapgpt_cli.agent.loop import run_episode
 from mapgpt_cli.agent.observations import ImageRef
-from mapgpt_cli.agent.spec import DryReply, OfferedOption, OfflineAgent, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import visible_objects
 from mapgpt_cli.llm.tokens import Tokenizer, cached_tokens_for_prefix, request_token_ids, shared_prefix_tokens

@@ -148,7 +148,7 @@ def _config(tmp_path: Path, **flags: Any) -> RunConfig:
 
 
 def test_the_dry_run_counts_the_summaries_and_the_turns(tmp_path: Path) -> None:
-    from mapgpt_cli.runs.estimate import estimate_run
+    from mapgpt_cli.runs.dry_run import estimate_run
 
     with_summaries = estimate_run(_config(tmp_path))
     without = estimate_run(_config(tmp_path, agent_options=("summarize=false",)))
@@ -172,7 +172,7 @@ def test_prompts_show_prints_the_first_react_turn(tmp_path: Path) -> None:
 
 
 def test_an_unknown_summary_model_is_a_one_line_error(tmp_path: Path) -> None:
-    from mapgpt_cli.runs.estimate import estimate_run
+    from mapgpt_cli.runs.dry_run import estimate_run
 
     with pytest.raises(ConfigError, match="^navgpt summary_llm: unknown model 'nonsense'"):
         estimate_run(_config(tmp_path, agent_options=("summary_llm=nonsense",)))

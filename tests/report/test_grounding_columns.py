@@ -60,6 +60,6 @@ def test_compare_pairs_grounding_when_both_runs_ground() -> None:
 
 
 def test_sweep_tables_take_the_grounding_metrics() -> None:
-    from mapgpt_cli.report.sweep_table import check_metrics
+    from mapgpt_cli.sweep.table import check_metrics
 
     assert check_metrics(["sr", "rgs", "rgspl"]) == ("sr", "rgs", "rgspl")

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from mapgpt_cli.agent.replay import ReplayMismatch
+from mapgpt_cli.agent.call_replay import ReplayMismatch
 from mapgpt_cli.config import AgentConfig, ClientConfig, RunConfig
 from mapgpt_cli.errors import ConfigError
 from mapgpt_cli.runs.execute import execute_run

@@ -15,7 +15,7 @@ import pytest
 
 from mapgpt_cli.config import AgentConfig, Dataset, RunConfig
 from mapgpt_cli.errors import ConfigError
-from mapgpt_cli.runs.estimate import estimate_run
+from mapgpt_cli.runs.dry_run import estimate_run
 from mapgpt_cli.runs.execute import execute_run
 from mapgpt_cli.runs.export import export_run
 from mapgpt_cli.runs.scoring import ScoreOptions, score_path

@@ -15,10 +15,11 @@ enough to navigate), and replies in the format an LLM would ("Thought: ...\nNew 
 Its progress (clause, backtracking goal, where the target was seen) is written into New
 Planning as a `[state: ...]` tag and read back at the next step.
 
-Modules: tuning (weights), lexicon (stems, object names), prompt_reader, instructions, policy,
+Modules: tuning (weights), lexicon (stems, object names), prompt_reader, instructions, heuristic_policy,
 reply (the reply text, the chat backend and the agent).
 """
 
+from mapgpt_cli.agent.heuristic.heuristic_policy import HeuristicPolicy, HeuristicState, PickedOption
 from mapgpt_cli.agent.heuristic.instructions import (
     Clause,
     InstructionPlan,
@@ -28,14 +29,12 @@ from mapgpt_cli.agent.heuristic.instructions import (
     target_stems,
 )
 from mapgpt_cli.agent.heuristic.lexicon import ObjectName, content_stems, object_names, scene_stems, stem
-from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy, HeuristicState
 from mapgpt_cli.agent.heuristic.prompt_reader import PastStep, PromptOption, PromptView, read_prompt, view_of
 from mapgpt_cli.agent.heuristic.reply import HeuristicAgent, HeuristicBackend, heuristic_agent, reply_for, reply_to
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 
 __all__ = [
     "MODEL_NAME",
-    "Choice",
     "Clause",
     "HeuristicAgent",
     "HeuristicBackend",
@@ -44,6 +43,7 @@ __all__ = [
     "InstructionPlan",
     "ObjectName",
     "PastStep",
+    "PickedOption",
     "PromptOption",
     "PromptView",
     "analyse_instruction",

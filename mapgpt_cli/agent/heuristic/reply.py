@@ -8,7 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mapgpt_cli.agent.heuristic.policy import Choice, HeuristicPolicy
+from mapgpt_cli.agent.heuristic.heuristic_policy import HeuristicPolicy, PickedOption
 from mapgpt_cli.agent.heuristic.prompt_reader import PromptView, read_prompt, view_of
 from mapgpt_cli.agent.heuristic.tuning import MODEL_NAME
 from mapgpt_cli.agent.mapgpt import MapGPTAgent, MapGPTPolicy
@@ -21,7 +21,7 @@ from mapgpt_cli.sim.scan import Scan
 # -- the reply ------------------------------------------------------------------------
 
 
-def _thought(view: PromptView, policy: HeuristicPolicy, choice: Choice) -> str:
+def _thought(view: PromptView, policy: HeuristicPolicy, choice: PickedOption) -> str:
     plan = policy.plan
     parts = [f"I am at Place {view.here} after {view.moves} move{'s' if view.moves != 1 else ''}."]
     if policy.reverie:
@@ -37,7 +37,7 @@ def _thought(view: PromptView, policy: HeuristicPolicy, choice: Choice) -> str:
     return " ".join(parts)
 
 
-def _planning(policy: HeuristicPolicy, choice: Choice) -> str:
+def _planning(policy: HeuristicPolicy, choice: PickedOption) -> str:
     plan, state = policy.plan, choice.state
     if choice.option.is_stop:
         text = "Navigation finished."

@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from mapgpt_cli.agent.base import PARSE_OK, Decision, StepRecord
+from mapgpt_cli.agent.navgpt.obs_summary import ObsSummarizer, SummaryModel
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions, NavGPTSettings
 from mapgpt_cli.agent.navgpt.perception import CaptionPerception, Perception
 from mapgpt_cli.agent.navgpt.react import Step, cut_at_stop, parse_chain_answer, parse_reply, scratchpad, thought_of
-from mapgpt_cli.agent.navgpt.summary import ObsSummarizer, SummaryModel
 from mapgpt_cli.agent.navgpt.template import NavGPTTemplate, load_template
 from mapgpt_cli.agent.navgpt.tools import NavState, ToolResult
 from mapgpt_cli.agent.observations import load_captions

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from mapgpt_cli.agent.agent_spec import AgentSpec, BuildContext, OfflineBuild, OfflineContext
 from mapgpt_cli.agent.base import Agent
 from mapgpt_cli.agent.navgpt.options import NavGPTOptions
-from mapgpt_cli.agent.spec import AgentSpec, BuildContext, OfflineBuild, OfflineContext
 from mapgpt_cli.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -62,7 +62,7 @@ def build_navgpt(ctx: BuildContext[NavGPTOptions]) -> Agent:
 
 def offline_navgpt(ctx: OfflineContext[NavGPTOptions]) -> OfflineBuild:
     """NavGPT on a local backend: the dry run's walks (agent/navgpt/dry_run.py) and `prompts show`."""
-    from mapgpt_cli.agent.navgpt.dry_run import DryNavGPT, dry_notes, dry_reply
+    from mapgpt_cli.agent.navgpt.navgpt_dry_run import DryNavGPT, dry_notes, dry_reply
     from mapgpt_cli.agent.navgpt.policy import build
 
     agent = ctx.config.agent

@@ -1,65 +1,85 @@
-"""A sweep's progress per cell (`--status`, and after a sweep) and its dry-run prices (`--dry-run`)."""
+"""`mapgpt sweep --dry-run`: every cell priced by `estimate_run` (runs/dry_run.py), the sweep's total, rendered."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
-from mapgpt_cli.report.estimate import _duration
-from mapgpt_cli.runs.estimate import Range
-from mapgpt_cli.runs.sweep_estimate import SweepEstimate
-from mapgpt_cli.runs.sweep_merge import CellStatus
+from mapgpt_cli.agent.registry import spec_of
+from mapgpt_cli.report.dry_run_table import _duration
+from mapgpt_cli.runs.dry_run import Estimate, Range, estimate_run
+from mapgpt_cli.sweep.sweep_spec import SweepCell, SweepSpec
+
+ZERO = Range(0.0, 0.0, 0.0)
 
 
-def render_status(statuses: Sequence[CellStatus]) -> Table:
-    """One row per cell: its grid values, finished / selected episodes, SR so far, cost."""
-    axes = [key for key, _ in statuses[0].cell.values] if statuses else []
-    table = Table(title="sweep status (SR over the finished episodes)", title_justify="left")
-    for key in axes:
-        table.add_column(key)
-    for header in ("finished", "SR↑", "cost (USD)", "state"):
-        table.add_column(header, justify="right")
-    for s in statuses:
-        state = "done" if s.complete else ("not started" if not s.finished else "partial")
-        sr = "-" if s.sr is None else f"{s.sr:.1f}"
-        table.add_row(
-            *(Text(v) for _, v in s.cell.values), f"{s.finished}/{s.selected}", sr, f"${s.cost_usd:.2f}", state
-        )
-    done = sum(s.finished for s in statuses)
-    total = sum(s.selected for s in statuses)
-    table.caption = (
-        f"{done}/{total} episodes over {len(statuses)} cells; ${sum(s.cost_usd for s in statuses):.2f} spent"
+@dataclass(frozen=True)
+class CellEstimate:
+    """One cell's estimate; None for a cell whose agent calls no model (a baseline, the heuristic)."""
+
+    cell: SweepCell
+    estimate: Estimate | None
+
+
+@dataclass(frozen=True)
+class SweepEstimate:
+    cells: list[CellEstimate]
+    calls: Range
+    input_tokens: Range
+    output_tokens: Range
+    cost_usd: Range
+    wall_time_s: Range  # all cells at once over the sweep's connections
+    max_connections: int
+
+
+def estimate_sweep(spec: SweepSpec, *, like: Path | None = None, latency_guess_s: float | None = None) -> SweepEstimate:
+    """Price every cell of the sweep as its own dry run would, then add them up; nothing is sent or written."""
+    cells = []
+    for cell in spec.cells():
+        model = spec_of(cell.config.agent).needs_model
+        estimate = estimate_run(cell.config, like=like, latency_guess_s=latency_guess_s) if model else None
+        cells.append(CellEstimate(cell, estimate))
+    priced = [c.estimate for c in cells if c.estimate is not None]
+
+    def total(attr: str) -> Range:
+        out = ZERO
+        for estimate in priced:
+            out = out + getattr(estimate, attr)
+        return out
+
+    # The cells share the connections: the sweep's wall time is all of their calls spread over them.
+    episodes = sum(e.episodes for e in priced)
+    lanes = max(1, min(spec.max_concurrency, episodes))
+    wall = ZERO
+    for estimate in priced:
+        wall = wall + Range.apply(lambda calls, e=estimate: calls * e.latency_s / lanes, estimate.calls)
+    rpm, tpm = _limits(spec)
+    calls, tokens = total("calls"), total("input_tokens") + total("output_tokens")
+    if rpm:
+        wall = Range.apply(lambda w, c: max(w, c / rpm * 60.0), wall, calls)
+    if tpm:
+        wall = Range.apply(lambda w, t: max(w, t / tpm * 60.0), wall, tokens)
+    return SweepEstimate(
+        cells=cells,
+        calls=calls,
+        input_tokens=total("input_tokens"),
+        output_tokens=total("output_tokens"),
+        cost_usd=total("cost_usd"),
+        wall_time_s=wall,
+        max_connections=spec.max_concurrency,
     )
-    table.caption_justify = "left"
-    return table
 
 
-def status_json(statuses: Sequence[CellStatus]) -> str:
-    """The `--status --format json` text."""
-    return (
-        json.dumps(
-            [
-                {
-                    "name": s.cell.name,
-                    "values": dict(s.cell.values),
-                    "run_dir": str(s.cell.run_dir),
-                    "selected": s.selected,
-                    "finished": s.finished,
-                    "sr": s.sr,
-                    "cost_usd": round(s.cost_usd, 6),
-                    "complete": s.complete,
-                }
-                for s in statuses
-            ],
-            indent=2,
-        )
-        + "\n"
-    )
+def _limits(spec: SweepSpec) -> tuple[int | None, int | None]:
+    rpm = spec.fixed.get("rpm")
+    tpm = spec.fixed.get("tpm")
+    return (int(rpm) if rpm else None, int(tpm) if tpm else None)
 
 
 def _three(rng: Range, fmt: str) -> list[str]:

@@ -13,9 +13,9 @@ import re
 import string
 from functools import cache
 
+from mapgpt_cli.agent.agent_spec import Choose, OfflinePolicy
 from mapgpt_cli.agent.navgpt.policy import NavGPTAgent, NavGPTPolicy
 from mapgpt_cli.agent.navgpt.template import NavGPTTemplate
-from mapgpt_cli.agent.spec import Choose, OfflinePolicy
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.llm.messages import message_text
 from mapgpt_cli.llm.types import ChatRequest
