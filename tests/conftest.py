@@ -16,8 +16,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 REQUIRE_DATA_ENV = "MAPGPT_REQUIRE_DATA"
-# Measured on 2 idle cores: see tests/README.md.
-WORKERS_PER_CORE = 1
 MISSING_REASON = (
     "needs the real data and golden references (../shared beside the repo, or MAPGPT_DATA and "
     "MAPGPT_SHARED; `mapgpt data download` fetches the data)"
@@ -36,16 +34,16 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
-    """`-n auto` (pyproject's default): WORKERS_PER_CORE workers a core, or MAPGPT_TEST_WORKERS.
+    """`-n auto` (pyproject's default): half as many workers again as cores, or MAPGPT_TEST_WORKERS.
 
     Much of the suite waits (servers' scripted latency, rate-limit pacing, processes being killed
-    and restarted); a second worker per core runs other tests in those waits."""
+    and restarted): a third worker on two cores runs other tests in those waits. Measured on 2 idle
+    cores (tests/README.md): 2 workers 3 min 28 s, 3 workers 2 min 44 s, 4 workers 3 min 21 s."""
     override = os.environ.get("MAPGPT_TEST_WORKERS", "").strip()
     if override.isdigit() and int(override) > 0:
         return int(override)
-    return WORKERS_PER_CORE * (
-        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    )
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores + (cores + 1) // 2
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
