@@ -45,16 +45,6 @@ def _step_of(request: dict[str, Any]) -> int:
 
 
 @pytest.fixture(scope="module")
-def data_dir() -> Path:
-    import os
-
-    folder = os.environ.get("MAPGPT_DATA")
-    if not folder or not (Path(folder) / "R2R" / "R2R_val_unseen.json").is_file():
-        pytest.skip("needs MAPGPT_DATA with R2R val_unseen")
-    return Path(folder)
-
-
-@pytest.fixture(scope="module")
 def parent(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("parent") / "run"
     with ScriptedChatServer(HashedModel()) as server_a:

@@ -5,7 +5,6 @@ Skips unless examples/plugin-agent is installed (fails instead with MAPGPT_REQUI
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import Any
@@ -38,11 +37,8 @@ def _step(request: dict[str, Any]) -> int:
 
 
 @pytest.fixture(scope="module")
-def parent(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def parent(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     _installed()
-    folder = os.environ.get("MAPGPT_DATA")
-    if not folder or not (Path(folder) / "R2R" / "R2R_val_unseen.json").is_file():
-        pytest.skip("needs MAPGPT_DATA with R2R val_unseen")
     out = tmp_path_factory.mktemp("plugin-parent") / "run"
     with ScriptedChatServer(hashed_letter) as server_a:
         execute_run(
@@ -51,7 +47,7 @@ def parent(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 client=ClientConfig(base_url=server_a.base_url, cache_mode="off"),
                 split="val_unseen",
                 limit=EPISODES,
-                data_dir=Path(folder),
+                data_dir=data_dir,
                 out=out,
             )
         )
