@@ -243,3 +243,36 @@ def test_the_policy_stops_on_its_own_max_steps_and_hides_distances_when_asked(pl
 def test_nothing_in_mapgpt_cli_names_the_plugin() -> None:
     sources = (REPO / "mapgpt_cli").rglob("*.py")
     assert not [p for p in sources if "mapgpt_direction_agent" in p.read_text(encoding="utf-8")]
+
+
+def test_it_grounds_on_reverie_through_the_spec_hook(plugin: None, data_dir: Path, tmp_path: Path) -> None:
+    """--grounding with no code of mapgpt's for it: the plug-in's `ground` names a visible object by letter."""
+    from mapgpt_cli.data.objects import visible_objects
+
+    out = tmp_path / "grounding"
+    with ScriptedChatServer(hashed_letter) as srv:
+        _invoke(
+            "run", "--agent", "direction", "--llm", "openai:scripted", "--base-url", srv.base_url,
+            "--data-dir", str(data_dir), "--dataset", "reverie", "--split", "val_unseen", "--limit", "12",
+            "--grounding", "--cache", "off", "--out", str(out), "--quiet",
+        )  # fmt: skip
+        texts = ["\n".join(message_text(m.get("content")) for m in r.body["messages"]) for r in srv.requests if r.body]
+    lines = _lines(out)
+    stopped = [line for line in lines if any(step["action"] == "stop" for step in line["steps"])]
+    assert len(stopped) == len(lines) == 12 and all(line["status"] == "ok" for line in lines)
+    asked = 0
+    for line in stopped:
+        ground = line["steps"][-1]
+        assert ground["action"] == "ground"
+        visible = {o.obj_id for o in visible_objects(data_dir, line["scan"], line["trajectory"][-1][0])}
+        if visible:
+            asked += 1
+            assert str(line["pred_obj_id"]) in visible and ground["raw_reply"] and ground["extra"]["object"]
+        else:
+            assert line["pred_obj_id"] is None and ground["raw_reply"] is None
+    assert asked > 0 and sum("Objects in view:" in text for text in texts) == asked
+    assert '"rgs"' in _invoke("score", str(out), "--format", "json")
+    submission = tmp_path / "submission.json"
+    _invoke("export", str(out), "--out", str(submission), "--data-dir", str(data_dir))
+    exported = {entry["instr_id"]: entry["predObjId"] for entry in json.loads(submission.read_text())}
+    assert exported == {line["instr_id"]: line["pred_obj_id"] for line in lines}

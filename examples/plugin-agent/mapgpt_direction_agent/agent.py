@@ -7,7 +7,8 @@ Written only against `mapgpt_cli.agent.api`, so `mapgpt run --agent direction` g
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from mapgpt_cli.agent.api import (
@@ -17,7 +18,9 @@ from mapgpt_cli.agent.api import (
     BuildContext,
     Decision,
     Episode,
+    Grounding,
     Model,
+    ObjectSighting,
     OfflineBuild,
     OfflineContext,
     Prompt,
@@ -25,12 +28,18 @@ from mapgpt_cli.agent.api import (
     Simulator,
     StepRecord,
     direction_phrase,
+    ground_record,
 )
 
 TASK = (
     "You guide a robot through a building along a route instruction. Each step you get the directions it "
     "can move in, as lettered options. Pick the one that best matches the next part of the instruction, or "
     "stop when the instruction's goal is reached. Answer in two lines:\n"
+    "Thought: <one short sentence>\nAction: <the letter>"
+)
+GROUND_TASK = (
+    "The robot has stopped where it thinks the instruction's goal is. Below are the objects it can see, as "
+    "lettered options. Pick the object the instruction asks for. Answer in two lines:\n"
     "Thought: <one short sentence>\nAction: <the letter>"
 )
 ACTION = re.compile(r"^\s*Action\s*:\s*\(?([A-Z]{1,2})\b", re.IGNORECASE | re.MULTILINE)
@@ -44,6 +53,11 @@ class DirectionOptions:
     temperature: float = field(default=0.0, metadata={"help": "sampling temperature of every request"})
     show_distance: bool = field(default=True, metadata={"help": "show each direction's distance in metres"})
     max_steps: int = field(default=10, metadata={"help": "stop after this many moves without asking"})
+
+
+def _label(k: int) -> str:
+    """A, B, ..., Z, AA, AB, ...: a stop viewpoint may show more objects than there are letters."""
+    return chr(ord("A") + k) if k < 26 else _label(k // 26 - 1) + chr(ord("A") + k % 26)
 
 
 class DirectionPolicy:
@@ -107,6 +121,33 @@ class DirectionPolicy:
         self.history.append(chosen.text)
         return Decision(stop=False, path=chosen.path, record=record)
 
+    async def ground(self, sim: Simulator, step: int, objects: Sequence[ObjectSighting]) -> Grounding:
+        """--grounding (REVERIE): ask the model, by letter, which visible object the instruction means."""
+        here = sim.state.viewpoint
+        if not objects:  # nothing in view: no request, no object
+            return Grounding(None, ground_record(step, here, None))
+        options = tuple(ActionOption(_label(k), obj.name, "ground") for k, obj in enumerate(objects))
+        lines = "\n".join(f"{o.label}. {o.text}" for o in options)
+        user = f"Instruction: {self.episode.instruction}\nObjects in view:\n{lines}"
+        messages = ({"role": "system", "content": GROUND_TASK}, {"role": "user", "content": user})
+        prompt = self.last_prompt = Prompt(
+            messages, {"instruction": self.episode.instruction, "objects": lines}, options
+        )
+        request = prompt.request(self.model.name, temperature=self.options.temperature, max_tokens=None)
+        response = await self.model.complete(request)
+        letters = ACTION.findall(response.text)
+        picked = prompt.option(letters[-1].upper()) if letters else None
+        obj = objects[options.index(picked)] if picked is not None else None
+        record = replace(
+            ground_record(step, here, obj),
+            action_label=picked.label if picked else None,
+            parse_status=PARSE_OK if obj is not None else "fallback:no offered letter",
+            prompt=prompt.sections,
+            raw_reply=response.text,
+            **self.model.usage(response),
+        )
+        return Grounding(obj.obj_id if obj is not None else None, record)
+
 
 class DirectionAgent:
     """Starts one DirectionPolicy per episode, all asking the same model."""
@@ -139,4 +180,5 @@ SPEC: AgentSpec[DirectionOptions] = AgentSpec(
     needs_model=True,
     observations="graph",
     offline=offline,
+    grounds=True,
 )
