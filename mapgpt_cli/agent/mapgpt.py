@@ -15,6 +15,7 @@ from mapgpt_cli.agent.base import PARSE_IMAGE_LIMIT, Decision, StepRecord
 from mapgpt_cli.agent.grounding import GROUND_ACTION, Grounding, ground_extra, ground_record
 from mapgpt_cli.agent.grounding_prompt import grounding_options, grounding_prompt
 from mapgpt_cli.agent.mapgpt_options import MapGPTOptions
+from mapgpt_cli.agent.model import reply_usage
 from mapgpt_cli.agent.observations import ImageRef, ObservationSource, load_captions, load_image
 from mapgpt_cli.agent.parse import parse_reply
 from mapgpt_cli.agent.prompt_template import load_template
@@ -22,7 +23,6 @@ from mapgpt_cli.agent.prompts import CandidateView, HistoryEntry, Prompt, build_
 from mapgpt_cli.agent.topo_map import Sighting, TopologicalMap
 from mapgpt_cli.data.episodes import Episode
 from mapgpt_cli.data.objects import ObjectSighting
-from mapgpt_cli.llm.cost import response_cost_usd
 from mapgpt_cli.llm.models import ModelSpec
 from mapgpt_cli.llm.types import ChatRequest, ChatResponse
 from mapgpt_cli.sim.scan import Scan
@@ -176,14 +176,7 @@ class MapGPTPolicy:
             raw_reply=response.text,
             thought=parsed.thought,
             plan=parsed.plan,
-            prompt_tokens=response.prompt_tokens,
-            completion_tokens=response.completion_tokens,
-            cached_prompt_tokens=response.cached_prompt_tokens,
-            reasoning_tokens=response.reasoning_tokens,
-            cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
-            latency_s=response.latency_s,
-            cache_hit=response.cache_hit,
-            retries=response.retries,
+            **reply_usage(spec, response),
         )
         extra: dict[str, Any] = {"images": len(prompt.images), "options": len(prompt.options)}
         if parsed.distance is not None:
@@ -240,14 +233,7 @@ class MapGPTPolicy:
             prompt=dict(prompt.sections),
             raw_reply=response.text,
             thought=parsed.thought,
-            prompt_tokens=response.prompt_tokens,
-            completion_tokens=response.completion_tokens,
-            cached_prompt_tokens=response.cached_prompt_tokens,
-            reasoning_tokens=response.reasoning_tokens,
-            cost_usd=response_cost_usd(spec, response) if spec is not None else 0.0,
-            latency_s=response.latency_s,
-            cache_hit=response.cache_hit,
-            retries=response.retries,
+            **reply_usage(spec, response),
             extra={**ground_extra(obj), "images": len(prompt.images), "options": len(options)},
         )
         return Grounding(obj.obj_id if obj is not None else None, record)

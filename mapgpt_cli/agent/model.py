@@ -59,13 +59,20 @@ class Model:
 
     def usage(self, response: ChatResponse) -> dict[str, Any]:
         """The StepRecord fields of one reply: tokens, cost, latency, cache hit and retries."""
-        return {
-            "prompt_tokens": response.prompt_tokens,
-            "completion_tokens": response.completion_tokens,
-            "cached_prompt_tokens": response.cached_prompt_tokens,
-            "reasoning_tokens": response.reasoning_tokens,
-            "cost_usd": self.cost_usd(response),
-            "latency_s": response.latency_s,
-            "cache_hit": response.cache_hit,
-            "retries": response.retries,
-        }
+        return reply_usage(self.spec, response)
+
+
+def reply_usage(spec: ModelSpec | None, response: ChatResponse) -> dict[str, Any]:
+    """The StepRecord fields of one reply at `spec`'s price (cost 0 without a spec)."""
+    from mapgpt_cli.llm.cost import response_cost_usd
+
+    return {
+        "prompt_tokens": response.prompt_tokens,
+        "completion_tokens": response.completion_tokens,
+        "cached_prompt_tokens": response.cached_prompt_tokens,
+        "reasoning_tokens": response.reasoning_tokens,
+        "cost_usd": response_cost_usd(spec, response) if spec is not None else 0.0,
+        "latency_s": response.latency_s,
+        "cache_hit": response.cache_hit,
+        "retries": response.retries,
+    }
